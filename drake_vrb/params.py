@@ -55,6 +55,14 @@ class QuadrotorParams:
         return np.array(self.inertia)
 
     @property
+    def radius(self):
+        """m, radius of the disc that encloses the airframe: arm plus a rotor of radius L/2.
+
+        Clearances (quad body to obstacle surface, collisions between quads) use this value.
+        """
+        return 1.5 * self.arm_length
+
+    @property
     def hover_rotor_thrust(self):
         """Per-rotor input that balances gravity."""
         return self.mass * self.gravity / (4 * self.force_constant)

@@ -1,0 +1,163 @@
+"""Geometric SE(3) tracking control with flatness feed-forward, and rotor allocation.
+
+Lee, Leok, McClamroch, "Geometric tracking control of a quadrotor UAV on SE(3)", CDC 2010
+(the paper's ref. [39]); the feed-forward (a_d, R_d, w_d, w_dot_d) comes from the flat
+outputs (drake_vrb.flatness), which is what this project adds to common implementations that
+feed forward only the acceleration and the yaw rate.
+
+Frames: world W (z up), body B (x nose, y left, z up), R = R_WB. Drake state conventions
+(Euler-angle RATES in state[9:12]) are converted to body rates here.
+"""
+
+import dataclasses
+import functools
+
+import numpy as np
+
+from drake_vrb.params import QuadrotorParams
+from drake_vrb.plant import _columns, _stack_last, rotation_and_body_rate, rotor_wrench_matrix
+
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
+def _cross(a, b):
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+
+
+def _as_gain(name, value):
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,):
+        raise ValueError(f"ControllerGains.{name}: expected a scalar or 3 numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"ControllerGains.{name}: expected positive finite values, got {arr.tolist()}")
+    return arr
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerGains:
+    """SE(3) controller gains, NORMALIZED so one set works across vehicle sizes.
+
+    kp [1/s^2], kv [1/s]: position / velocity gains per unit mass (x, y, z world axes); the
+        force is ``m (-kp * e_x - kv * e_v + a_d + g e3)``.
+    kR [1/s^2], kw [1/s]: attitude / body-rate gains per unit inertia (body x, y, z); the
+        torque feedback is ``-J (kR * e_R) - J (kw * e_w)``.
+
+    Defaults: position as RotorPy's SE3Control (6.5, 6.5, 15) / (4, 4, 9); attitude
+    kR = 544, kw = 46.6 (RotorPy's values, natural frequency 23 rad/s, damping ratio 1).
+    Stable at hover for Drake's default quadrotor and the Crazyflie preset
+    (tests/test_analysis.py checks the closed-loop eigenvalues).
+    """
+
+    kp: tuple = (6.5, 6.5, 15.0)
+    kv: tuple = (4.0, 4.0, 9.0)
+    kR: tuple = (544.0, 544.0, 544.0)
+    kw: tuple = (46.64, 46.64, 46.64)
+
+    def __post_init__(self):
+        for name in ("kp", "kv", "kR", "kw"):
+            object.__setattr__(self, name, tuple(_as_gain(name, getattr(self, name)).tolist()))
+
+
+def se3_control(state, reference, params, gains=None):
+    """Lee et al. (2010) geometric tracking controller, vectorized over N quads.
+
+    Args:
+        state: ``(N, 12)`` Drake QuadrotorPlant states (float, or object arrays of AutoDiffXd
+            / Expression for linearization).
+        reference: drake_vrb.flatness.FlatReference for the same N quads (floats).
+        params: QuadrotorParams.
+        gains: ControllerGains (default ``ControllerGains()``).
+    Returns:
+        ``(N, 4)`` wrench ``[F (N), tau_x, tau_y, tau_z (N m, body frame)]``.
+
+    Implementation (Lee et al., eqs. for f, e_R, e_Omega, M): the desired force
+    ``A = m(-kp e_x - kv e_v + a_d + g e3)`` gives ``F = A . R e3``; the commanded attitude
+    ``R_c`` has ``b3 = A / |A|`` and the flat yaw (body x axis = ``y_c x b3`` normalized, as in
+    drake_vrb.flatness, so ``R_c`` equals the flatness ``R_d`` when the errors vanish); the
+    angular feed-forward ``w_d, w_dot_d`` is the flatness one::
+
+        e_R = 0.5 vee(R_c^T R - R^T R_c),   e_w = w - R^T R_c w_d
+        tau = -J kR e_R - J kw e_w + w x J w - J (hat(w) R^T R_c w_d - R^T R_c w_dot_d)
+    """
+    gains = ControllerGains() if gains is None else gains
+    m, g = params.mass, params.gravity
+    J_T = _inertia_T(params)
+    kp, kv, kR, kw = _gain_arrays(gains)
+    R, w = rotation_and_body_rate(state)
+
+    A = m * (reference.acceleration - kp * (state[:, 0:3] - reference.position)
+             - kv * (state[:, 6:9] - reference.velocity))
+    A[:, 2] += m * g
+    thrust = (A * R[:, :, 2]).sum(axis=1)
+
+    # Commanded attitude from the desired force and the reference heading. The reference's
+    # body x axis projects horizontally onto [cos yaw, sin yaw], so y_c = e3 x x_ref / |.|.
+    x_ref = reference.rotation[:, :, 0]
+    yc = _columns([-x_ref[:, 1], x_ref[:, 0], np.zeros(len(x_ref))])
+    yc = yc / np.sqrt(yc[:, 0] ** 2 + yc[:, 1] ** 2)[:, None]
+    b3 = A / np.sqrt((A * A).sum(axis=1))[:, None]
+    b1 = _cross(yc, b3)
+    b1 = b1 / np.sqrt((b1 * b1).sum(axis=1))[:, None]
+    Rc = _stack_last([b1, _cross(b3, b1), b3])
+
+    E = np.swapaxes(Rc, 1, 2) @ R  # R_c^T R
+    e_R = 0.5 * _columns([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
+                          E[:, 1, 0] - E[:, 0, 1]])
+    # R^T R_c [w_d, w_dot_d] = E^T [w_d, w_dot_d] in one product.
+    feed_forward = np.swapaxes(E, 1, 2) @ _stack_last([reference.body_rate,
+                                                         reference.body_rate_dot])
+    w_d_body, w_dot_d_body = feed_forward[:, :, 0], feed_forward[:, :, 1]
+    alpha = w_dot_d_body - kR * e_R - kw * (w - w_d_body) - _cross(w, w_d_body)
+    torque = alpha @ J_T + _cross(w, w @ J_T)
+    return np.concatenate([thrust[:, None], torque], axis=1)
+
+
+@functools.lru_cache(maxsize=64)
+def _gain_arrays(gains):
+    return tuple(np.array(getattr(gains, name)) for name in ("kp", "kv", "kR", "kw"))
+
+
+@functools.lru_cache(maxsize=64)
+def _inertia_T(params):
+    return params.inertia_matrix.T.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _allocation_inverse_T(params):
+    return np.linalg.inv(rotor_wrench_matrix(params)).T.copy()
+
+
+def allocate_rotors(wrench, params):
+    """Rotor inputs for body wrenches, inverting Drake's "+" allocation, then clamped.
+
+    Args:
+        wrench: ``(N, 4)`` ``[F, Mx, My, Mz]`` (N, N m, body frame).
+        params: QuadrotorParams (kF, kM, L, max_rotor_thrust).
+    Returns:
+        rotor_thrusts: ``(N, 4)`` Drake inputs ``u`` clamped to ``[0, max_rotor_thrust]``.
+        clamped: ``(N,)`` bool, True where any rotor of that quad was clamped (the achieved
+            wrench then differs from the requested one; callers count these).
+    """
+    u = wrench @ _allocation_inverse_T(params)
+    if u.dtype != object:
+        low, high = u < 0.0, u > params.max_rotor_thrust
+        clamped = (low | high).any(axis=1)
+        if clamped.any():
+            u = np.clip(u, 0.0, params.max_rotor_thrust)
+        return u, clamped
+    # AutoDiffXd / Expression (linearization): the clamp is not differentiable, so a
+    # linearization point where it acts is refused rather than silently smoothed.
+    values = np.vectorize(_value_of, otypes=[float])(u)
+    clamped = ((values < 0.0) | (values > params.max_rotor_thrust)).any(axis=1)
+    if clamped.any():
+        raise ValueError(f"allocate_rotors: rotor limits active for quads "
+                         f"{np.nonzero(clamped)[0].tolist()} at a non-float evaluation "
+                         "(linearization point must not saturate)")
+    return u, clamped
+
+
+def _value_of(x):
+    return x.value() if hasattr(x, "value") else float(x.Evaluate())

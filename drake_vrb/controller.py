@@ -1,0 +1,225 @@
+"""FlatnessController: flatness feed-forward + SE(3) feedback + rotor allocation for N quads.
+
+Ports (docs/interfaces.md): inputs ``flat_reference`` (20N: the ``(N, 5, 4)`` flat-output jet,
+C order) and ``state`` (12N: ``(N, 12)`` Drake QuadrotorPlant states, quad-major); output
+``rotor_thrusts`` (4N: ``(N, 4)`` Drake rotor inputs, clamped to [0, max_rotor_thrust]).
+
+One step = drake_vrb.flatness.flat_to_reference -> drake_vrb.control.se3_control ->
+drake_vrb.control.allocate_rotors, vectorized over N (:func:`controller_step`).
+
+Two modes:
+
+* ``period=None`` (continuous): the output is computed from the inputs whenever it is
+  evaluated (direct feedthrough). This is the form that Drake's ``Linearize`` uses
+  (AutoDiffXd instance). How often the output gets evaluated depends on the integrator, so a
+  count of clamped evaluations would be meaningless; pass ``saturation_sample_period`` to
+  sample the clamp at a fixed rate in a discrete update (then it is a count of samples).
+* ``period=h`` (discrete, zero-order hold): a periodic discrete update at h computes the
+  command and stores it in the state; the output port is that state (no direct feedthrough,
+  so no algebraic loop). Before the first update (at t = 0) the held command is the hover
+  input. Each update also adds the quads whose rotors were clamped to a
+  per-quad counter held in discrete state, so the count is correct under the Simulator
+  (including reruns from a copied context). ``DEFAULT_PERIOD`` = 1/256 s: an exact binary
+  fraction (events line up), well above the attitude loop bandwidth (~23 rad/s natural
+  frequency, i.e. ~70 samples per period of the attitude mode).
+"""
+
+import numpy as np
+
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
+from pydrake.examples import QuadrotorPlant
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.primitives import Demultiplexer, Multiplexer
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from drake_vrb.control import ControllerGains, allocate_rotors, se3_control
+from drake_vrb.flatness import flat_to_reference
+from drake_vrb.params import QuadrotorParams
+
+DEFAULT_PERIOD = 1.0 / 256.0
+FLAT_SIZE = 20
+STATE_SIZE = 12
+INPUT_SIZE = 4
+
+
+def controller_step(flat, state, params, gains):
+    """One controller evaluation for N quads.
+
+    Args:
+        flat: ``(N, 5, 4)`` flat-output jets (float).
+        state: ``(N, 12)`` Drake states (float, or AutoDiffXd object array).
+        params: QuadrotorParams; gains: ControllerGains.
+    Returns:
+        rotor_thrusts ``(N, 4)`` (clamped), clamped ``(N,)`` bool.
+    """
+    reference = flat_to_reference(flat, params)
+    return allocate_rotors(se3_control(state, reference, params, gains), params)
+
+
+def _float_reference(values):
+    """The flat reference as floats; refuses derivatives w.r.t. the reference input."""
+    if values.dtype != object:
+        return values
+    if isinstance(values.flat[0], AutoDiffXd):
+        gradient = ExtractGradient(values)
+        if gradient.size and np.any(gradient != 0.0):
+            raise NotImplementedError(
+                "FlatnessController<AutoDiffXd>: derivatives with respect to the "
+                "flat_reference input are not supported (feed a constant reference)")
+        return ExtractValue(values).reshape(values.shape)
+    raise NotImplementedError(f"FlatnessController: unsupported scalar type {type(values.flat[0])}")
+
+
+@TemplateSystem.define("FlatnessController_", T_list=[float, AutoDiffXd])
+def FlatnessController_(T):
+
+    class Impl(LeafSystem_[T]):
+        """Flatness-based SE(3) controller for N quads (see module docstring).
+
+        Args:
+            num_quads: N >= 1.
+            params: QuadrotorParams (default Drake's QuadrotorPlant defaults).
+            gains: ControllerGains (default ``ControllerGains()``).
+            period: None (continuous, direct feedthrough) or the zero-order-hold period in s.
+            saturation_sample_period: continuous mode only: sample the rotor clamp at this
+                period into the saturation counter (None: no counting).
+        """
+
+        def _construct(self, num_quads, params=None, gains=None, period=None,
+                       saturation_sample_period=None, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            if int(num_quads) != num_quads or num_quads < 1:
+                raise ValueError(f"FlatnessController num_quads: expected an integer >= 1, got {num_quads!r}")
+            params = QuadrotorParams.drake_default() if params is None else params
+            gains = ControllerGains() if gains is None else gains
+            if not isinstance(params, QuadrotorParams):
+                raise TypeError(f"FlatnessController params: expected QuadrotorParams, got {type(params).__name__}")
+            if not isinstance(gains, ControllerGains):
+                raise TypeError(f"FlatnessController gains: expected ControllerGains, got {type(gains).__name__}")
+            for name, value in (("period", period), ("saturation_sample_period", saturation_sample_period)):
+                if value is not None and not (np.isfinite(value) and value > 0):
+                    raise ValueError(f"FlatnessController {name}: expected None or a positive number, got {value!r}")
+            if period is not None and saturation_sample_period is not None:
+                raise ValueError("FlatnessController saturation_sample_period: only for the continuous "
+                                 "mode (period=None); the discrete mode counts at every update")
+            self.num_quads = n = int(num_quads)
+            self.params, self.gains = params, gains
+            self.period = None if period is None else float(period)
+            self.saturation_sample_period = (None if saturation_sample_period is None
+                                             else float(saturation_sample_period))
+            self._flat_port = self.DeclareVectorInputPort("flat_reference", FLAT_SIZE * n)
+            self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
+            hover = np.full(INPUT_SIZE * n, params.hover_rotor_thrust)
+            self._count_index = None
+            if self.period is None:
+                self.DeclareVectorOutputPort("rotor_thrusts", INPUT_SIZE * n, self._calc_output)
+                if self.saturation_sample_period is not None:
+                    self._count_index = self.DeclareDiscreteState(n)
+                    self.DeclarePeriodicDiscreteUpdateEvent(
+                        self.saturation_sample_period, 0.0, self._sample_saturation)
+            else:
+                self._command_index = self.DeclareDiscreteState(hover)
+                self._count_index = self.DeclareDiscreteState(n)
+                self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+                self.DeclareStateOutputPort("rotor_thrusts", self._command_index)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.num_quads, other.params, other.gains, other.period,
+                            other.saturation_sample_period, converter=converter)
+
+        def _step(self, context):
+            flat = _float_reference(self._flat_port.Eval(context)).reshape(self.num_quads, 5, 4)
+            state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
+            return controller_step(flat, state, self.params, self.gains)
+
+        def _calc_output(self, context, output):
+            rotor_thrusts, _ = self._step(context)
+            output.SetFromVector(rotor_thrusts.reshape(-1))
+
+        def _update(self, context, discrete_state):
+            rotor_thrusts, clamped = self._step(context)
+            discrete_state.get_mutable_vector(self._command_index).SetFromVector(
+                rotor_thrusts.reshape(-1))
+            self._add_counts(context, discrete_state, clamped)
+
+        def _sample_saturation(self, context, discrete_state):
+            _, clamped = self._step(context)
+            self._add_counts(context, discrete_state, clamped)
+
+        def _add_counts(self, context, discrete_state, clamped):
+            counts = context.get_discrete_state(self._count_index).value()
+            discrete_state.get_mutable_vector(self._count_index).SetFromVector(counts + clamped.astype(float))
+
+        def get_flat_reference_input_port(self):
+            return self._flat_port
+
+        def get_state_input_port(self):
+            return self._state_port
+
+        def clamped_steps(self, context):
+            """``(N,)`` number of updates (samples) at which each quad's rotors were clamped."""
+            if self._count_index is None:
+                raise RuntimeError("FlatnessController: saturation is not counted in continuous mode "
+                                   "unless saturation_sample_period is given")
+            return np.asarray(context.get_discrete_state(self._count_index).value()).astype(int)
+
+        def saturation_count(self, context):
+            """Total (quad, update) samples with clamped rotors."""
+            return int(self.clamped_steps(context).sum())
+
+    return Impl
+
+
+FlatnessController = FlatnessController_[None]
+
+
+def connect_drake_plants(builder, controller, num_quads=None, params=None):
+    """Close the loop of ``controller`` with N of Drake's own ``QuadrotorPlant``s.
+
+    Adds N ``QuadrotorPlant(m, L, I, kF, kM)``, a Demultiplexer splitting ``rotor_thrusts``
+    (4N) into the plants' inputs and a Multiplexer stacking their states (12N, quad-major)
+    into the controller's ``state`` input. The ``flat_reference`` input is left to the caller.
+
+    Returns:
+        (state_port, plants): the Multiplexer's output port (12N) and the list of plants
+        (set each plant's initial state in its subsystem context).
+    """
+    num_quads = controller.num_quads if num_quads is None else int(num_quads)
+    params = controller.params if params is None else params
+    if num_quads != controller.num_quads:
+        raise ValueError(f"connect_drake_plants num_quads: {num_quads} != controller's {controller.num_quads}")
+    demux = builder.AddSystem(Demultiplexer(INPUT_SIZE * num_quads, INPUT_SIZE))
+    mux = builder.AddSystem(Multiplexer([STATE_SIZE] * num_quads))
+    builder.Connect(controller.get_output_port(0), demux.get_input_port(0))
+    plants = []
+    for i in range(num_quads):
+        plant = builder.AddSystem(QuadrotorPlant(params.mass, params.arm_length, params.inertia_matrix,
+                                                 params.force_constant, params.moment_constant))
+        plant.set_name(f"drake_quadrotor_{i}")
+        builder.Connect(demux.get_output_port(i), plant.get_input_port(0))
+        builder.Connect(plant.get_output_port(0), mux.get_input_port(i))
+        plants.append(plant)
+    builder.Connect(mux.get_output_port(0), controller.get_state_input_port())
+    return mux.get_output_port(0), plants
+
+
+class FlatTrajectorySource(LeafSystem_[float]):
+    """Source of ``flat_reference`` (20N) from an analytic jet function of time.
+
+    ``jet_function(t) -> (N, 5, 4)`` is evaluated at the context time whenever the output is
+    evaluated, so a continuous controller sees the exact reference at every integrator stage
+    (e.g. sums of sinusoids, whose derivatives are exact).
+    """
+
+    def __init__(self, num_quads, jet_function):
+        super().__init__()
+        self.num_quads = int(num_quads)
+        self._jet_function = jet_function
+        self.DeclareVectorOutputPort("flat_reference", FLAT_SIZE * self.num_quads, self._calc)
+
+    def _calc(self, context, output):
+        flat = np.asarray(self._jet_function(context.get_time()), dtype=float)
+        if flat.shape != (self.num_quads, 5, 4):
+            raise ValueError(f"FlatTrajectorySource: jet_function returned shape {flat.shape}, "
+                             f"expected ({self.num_quads}, 5, 4)")
+        output.SetFromVector(flat.reshape(-1))

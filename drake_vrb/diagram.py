@@ -1,0 +1,207 @@
+"""The swarm diagram: operator input to N quadrotor plants, one Drake Diagram.
+
+::
+
+    operator ─> joystick_filter ─> vrb_source ──────────────┐ vrb_jet
+    (scripted or live)               (or keyframes)          v
+       └─ formation_request ─> formation_planner ─> vector_fields ─> composer ─> controller ─> plant
+                                 slot_targets       local_reference  flat_reference   rotor_thrusts  │
+                                                                                       state <───────┘
+    plant.state ─> clearance, visualizer (Meshcat)
+
+Every box is one LeafSystem for the whole swarm (docs/interfaces.md). ``build_swarm_diagram``
+names the subsystems as above and exports ``state``, ``flat_reference``, ``vrb_jet``,
+``local_reference``, ``slot_targets``, ``formation_index``, ``rotor_thrusts`` and ``clearance``,
+so users can add their own systems, log any port, or linearize a sub-diagram.
+"""
+
+import numpy as np
+
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from drake_vrb.controller import FlatnessController, connect_drake_plants
+from drake_vrb.flatness import flat_to_state_and_input
+from drake_vrb.joystick import JoystickFilter
+from drake_vrb.monitors import ClearanceMonitor
+from drake_vrb.operator import ScriptedOperator
+from drake_vrb.plant import SwarmQuadrotorPlant
+from drake_vrb.planner import FormationPlanner
+from drake_vrb.vector_fields import VectorFieldSystem
+from drake_vrb.visualization import SwarmVisualizer
+from drake_vrb.vrb import VrbComposer, flat_outputs
+from drake_vrb.vrb_sources import VrbKeyframeSource, VrbTeleopSource
+
+EXPORTED_OUTPUTS = {
+    "state": ("plant", "state"),
+    "flat_reference": ("composer", "flat_reference"),
+    "vrb_jet": ("vrb_source", "vrb_jet"),
+    "local_reference": ("vector_fields", "local_reference"),
+    "slot_targets": ("formation_planner", "slot_targets"),
+    "formation_index": ("formation_planner", "formation_index"),
+    "rotor_thrusts": ("controller", "rotor_thrusts"),
+    "clearance": ("clearance", "clearance"),
+}
+
+
+def scenario_params(scenario):
+    """The scenario's QuadrotorParams."""
+    return scenario.quadrotor.params()
+
+
+def scenario_obstacles(scenario):
+    """``(K, 3)`` rows [x, y, radius] of the scenario's cylinders."""
+    return np.array([[*o.center, o.radius] for o in scenario.obstacles], dtype=float).reshape(-1, 3)
+
+
+class FormationEdgeSwitcher(LeafSystem):
+    """Shows the neighbour edges of the formation that the planner holds or is moving to.
+
+    Input ``formation_index`` (1). On each publish it hands the formation's edges to the
+    SwarmVisualizer when the index changes (a Meshcat side effect, like the visualizer's own).
+    """
+
+    def __init__(self, visualizer, library, period):
+        super().__init__()
+        self._visualizer, self._library = visualizer, library
+        self._shown = None
+        self._index_port = self.DeclareVectorInputPort("formation_index", 1)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
+        self.DeclareForcedPublishEvent(self._publish)
+
+    def _publish(self, context):
+        index = int(round(self._index_port.Eval(context)[0]))
+        if index != self._shown:
+            self._visualizer.set_edges(self._library[self._library.names[index]].edges)
+            self._shown = index
+
+
+def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
+    """The swarm diagram of ``scenario`` (a loaded ``drake_vrb.scenario.Scenario``).
+
+    Args:
+        scenario: from ``load_scenario``.
+        meshcat: a pydrake Meshcat to draw into (adds the ``visualizer`` subsystem), or None.
+        operator_source: a LeafSystem with outputs ``operator_command`` (4) and
+            ``formation_request`` (2) that replaces the scenario's scripted operator (live
+            teleoperation); ignored for a keyframed VRB except for formation requests.
+    Returns:
+        The Diagram, with the named subsystems and exported output ports listed in the module
+        docstring. Set the initial conditions with ``initialize_context``.
+    """
+    n = scenario.num_quads
+    params = scenario_params(scenario)
+    obstacles = scenario_obstacles(scenario)
+    library = scenario.library
+    planning = scenario.rates.planning
+    builder = DiagramBuilder()
+
+    operator = operator_source or ScriptedOperator(scenario.operator, library.names)
+    builder.AddNamedSystem("operator", operator)
+    if scenario.operator.keyframes:
+        frames = scenario.operator.keyframes
+        vrb_source = VrbKeyframeSource([k.time for k in frames], [k.position for k in frames],
+                                       [k.euler for k in frames])
+        builder.AddNamedSystem("vrb_source", vrb_source)
+    else:
+        joystick = builder.AddNamedSystem("joystick_filter", JoystickFilter(
+            planning, scenario.joystick.time_constant, initial_yaw=scenario.initial_vrb.yaw))
+        vrb_source = builder.AddNamedSystem("vrb_source", VrbTeleopSource(
+            planning, scenario.vrb_dynamics, obstacles, scenario.initial_vrb.position,
+            scenario.initial_vrb.yaw))
+        builder.Connect(operator.GetOutputPort("operator_command"), joystick.GetInputPort("operator_command"))
+        builder.Connect(joystick.GetOutputPort("filtered_command"), vrb_source.GetInputPort("filtered_command"))
+
+    planner = builder.AddNamedSystem("formation_planner", FormationPlanner(
+        library, scenario.initial_formation, scenario.transformation_duration or None, planning))
+    fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, obstacles, scenario.fields, planning))
+    composer = builder.AddNamedSystem("composer", VrbComposer(n))
+    builder.Connect(operator.GetOutputPort("formation_request"), planner.GetInputPort("formation_request"))
+    builder.Connect(planner.GetOutputPort("slot_targets"), fields.GetInputPort("slot_targets"))
+    builder.Connect(vrb_source.GetOutputPort("vrb_jet"), fields.GetInputPort("vrb_jet"))
+    builder.Connect(vrb_source.GetOutputPort("vrb_jet"), composer.GetInputPort("vrb_jet"))
+    builder.Connect(fields.GetOutputPort("local_reference"), composer.GetInputPort("local_reference"))
+
+    controller = builder.AddNamedSystem("controller", FlatnessController(
+        n, params, scenario.controller, period=scenario.rates.controller))
+    builder.Connect(composer.GetOutputPort("flat_reference"), controller.GetInputPort("flat_reference"))
+    if scenario.plant == "drake":
+        state_port, plants = connect_drake_plants(builder, controller, n, params)
+        # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
+        state_port.get_system().set_name("plant")
+        exports = dict(EXPORTED_OUTPUTS, state=("plant", state_port.get_name()))
+    else:
+        plant = builder.AddNamedSystem("plant", SwarmQuadrotorPlant(
+            n, params, time_step=scenario.plant_time_step or None))
+        builder.Connect(controller.GetOutputPort("rotor_thrusts"), plant.GetInputPort("rotor_thrusts"))
+        builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
+        state_port = plant.GetOutputPort("state")
+        exports = EXPORTED_OUTPUTS
+
+    clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(n, obstacles, params.radius))
+    builder.Connect(state_port, clearance.GetInputPort("state"))
+    if meshcat is not None:
+        visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
+            meshcat, n, params, obstacles, library[scenario.initial_formation].edges,
+            period=scenario.rates.visualization))
+        builder.Connect(state_port, visualizer.GetInputPort("state"))
+        builder.Connect(vrb_source.GetOutputPort("vrb_jet"), visualizer.GetInputPort("vrb_jet"))
+        edges = builder.AddNamedSystem("formation_edges", FormationEdgeSwitcher(
+            visualizer, library, scenario.rates.visualization))
+        builder.Connect(planner.GetOutputPort("formation_index"), edges.GetInputPort("formation_index"))
+
+    for name, (system_name, port_name) in exports.items():
+        system = next(s for s in builder.GetSystems() if s.get_name() == system_name)
+        builder.ExportOutput(system.GetOutputPort(port_name), name)
+    diagram = builder.Build()
+    diagram.set_name("swarm")
+    return diagram
+
+
+def initial_plant_state(scenario):
+    """``(N, 12)``: every quad at its slot of the initial formation, at rest, on the flatness
+    trajectory of the VRB at t = 0 (so the controller starts with zero error)."""
+    from drake_vrb.vrb import vrb_jet
+    library = scenario.library
+    if scenario.operator.keyframes:
+        frame = scenario.operator.keyframes[0]
+        vrb = vrb_jet(frame.position, frame.euler)
+    else:
+        vrb = vrb_jet(scenario.initial_vrb.position, (0.0, 0.0, scenario.initial_vrb.yaw))
+    local = library[scenario.initial_formation].rest_jets()
+    state, _ = flat_to_state_and_input(flat_outputs(vrb, local), scenario_params(scenario))
+    return state
+
+
+def initialize_context(diagram, context, scenario):
+    """Put the plant(s) of ``diagram`` (from build_swarm_diagram) in the ROOT ``context`` at the initial
+    state (``initial_plant_state``); the controller's held command starts at hover."""
+    state = initial_plant_state(scenario)
+    if scenario.plant == "drake":
+        for i in range(scenario.num_quads):
+            plant = diagram.GetSubsystemByName(f"drake_quadrotor_{i}")
+            plant.GetMyMutableContextFromRoot(context).SetContinuousState(state[i])
+        return
+    plant = diagram.GetSubsystemByName("plant")
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    if plant.time_step is None:
+        plant_context.SetContinuousState(state.reshape(-1))
+    else:
+        plant_context.SetDiscreteState(state.reshape(-1))
+
+
+def diagnostics(diagram, context):
+    """Counters kept by the systems: rotor saturation, planner requests, rejected inputs."""
+    controller = diagram.GetSubsystemByName("controller")
+    planner = diagram.GetSubsystemByName("formation_planner")
+    planner_context = planner.GetMyContextFromRoot(context)
+    status = planner.GetOutputPort("planner_status").Eval(planner_context)
+    out = {
+        "rotor_saturation_steps": controller.saturation_count(controller.GetMyContextFromRoot(context)),
+        "formation_requests_accepted": int(status[0]),
+        "formation_requests_ignored": int(status[1]),
+        "formation_requests_failed": [vars(f) for f in planner.failed_requests(planner_context)],
+    }
+    if diagram.HasSubsystemNamed("joystick_filter"):
+        joystick = diagram.GetSubsystemByName("joystick_filter")
+        out["rejected_operator_samples"] = joystick.rejection_counts(joystick.GetMyContextFromRoot(context))
+    return out

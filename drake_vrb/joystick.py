@@ -1,0 +1,155 @@
+"""Joystick signal conditioning (paper Sec. IV): low-pass, differentiate, integrate yaw.
+
+``JoystickFilter`` (one discrete LeafSystem):
+
+    input  ``operator_command`` (4): [roll, pitch, yaw_rate, throttle], each in [-1, 1]
+    output ``filtered_command`` (8): [roll, roll_dot, pitch, pitch_dot, yaw, yaw_rate,
+                                      throttle, throttle_dot]
+    output ``input_rejections`` (2): [non-finite samples, out-of-range samples] so far
+
+Each of roll, pitch, yaw_rate, throttle goes through the first-order low-pass
+``x' = (u - x) / tau`` the paper applies against hand jitter. The paper differentiates the
+filtered roll, pitch (and throttle) numerically; for a first-order filter the derivative is
+known exactly, ``x' = (u - x) / tau``, so that is what is output -- no noisy finite difference.
+Yaw is the exact integral of the filtered yaw rate. Everything is discretised exactly for a
+zero-order-held input over each ``period``:
+
+    x[k+1]   = u + (x[k] - u) exp(-h / tau)
+    yaw[k+1] = yaw[k] + u_r h + (x_r[k] - u_r) tau (1 - exp(-h / tau))
+
+The state after the update at t_k holds the values at t_{k+1} (Drake's discrete convention:
+they are exact at the update instants); derivatives are the left limits ``(u_k - x[k+1])/tau``.
+
+Bad samples (any non-finite entry, or any entry outside [-1, 1]) are rejected as a whole: the
+filter keeps using the last accepted command (initially zero: sticks centred), and the
+rejection is counted on ``input_rejections`` -- never clamped, never silently dropped. With
+``on_invalid="raise"`` a bad sample stops the simulation with a message naming the entry.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from pydrake.systems.framework import LeafSystem
+
+DEFAULT_PERIOD = 1.0 / 128.0  # s, exact binary fraction
+COMMAND_NAMES = ("roll", "pitch", "yaw_rate", "throttle")
+FILTERED_NAMES = ("roll", "roll_dot", "pitch", "pitch_dot", "yaw", "yaw_rate", "throttle",
+                  "throttle_dot")
+
+
+@dataclasses.dataclass
+class JoystickFilterParams:
+    """``time_constant`` tau (s) of the first-order stick filter. 0.1 s removes hand jitter
+    (>~ 2 Hz) and adds about 0.1 s of lag."""
+
+    time_constant: float = 0.1
+
+    def __post_init__(self):
+        if not (np.isfinite(self.time_constant) and self.time_constant > 0):
+            raise ValueError(f"JoystickFilterParams.time_constant: expected a positive finite "
+                             f"number of seconds, got {self.time_constant!r}")
+
+
+def check_command(command):
+    """Why a raw ``(4,)`` operator command is invalid, or None if it is valid.
+
+    Returns ``(kind, message)`` with kind ``"non_finite"`` or ``"out_of_range"``.
+    """
+    command = np.asarray(command, dtype=float)
+    bad = ~np.isfinite(command)
+    if bad.any():
+        names = [COMMAND_NAMES[i] for i in np.flatnonzero(bad)]
+        return "non_finite", f"operator_command {names}: expected finite numbers, got {command.tolist()}"
+    bad = np.abs(command) > 1.0
+    if bad.any():
+        names = [COMMAND_NAMES[i] for i in np.flatnonzero(bad)]
+        return "out_of_range", f"operator_command {names}: expected values in [-1, 1], got {command.tolist()}"
+    return None
+
+
+def filter_step(filtered, command, time_constant, period):
+    """Exact ZOH step of the stick filter.
+
+    Args:
+        filtered: ``(8,)`` current ``filtered_command`` (layout above).
+        command: ``(4,)`` accepted raw command [roll, pitch, yaw_rate, throttle].
+    Returns:
+        ``(8,)`` the ``filtered_command`` one ``period`` later.
+    """
+    decay = np.exp(-period / time_constant)
+    roll, pitch, yaw_rate, throttle = filtered[[0, 2, 5, 6]]
+    u_roll, u_pitch, u_rate, u_throttle = command
+    out = np.empty(8)
+    out[0] = u_roll + (roll - u_roll) * decay
+    out[2] = u_pitch + (pitch - u_pitch) * decay
+    out[5] = u_rate + (yaw_rate - u_rate) * decay
+    out[6] = u_throttle + (throttle - u_throttle) * decay
+    out[1] = (u_roll - out[0]) / time_constant
+    out[3] = (u_pitch - out[2]) / time_constant
+    out[7] = (u_throttle - out[6]) / time_constant
+    out[4] = (filtered[4] + u_rate * period
+              + (yaw_rate - u_rate) * time_constant * (1.0 - decay))
+    return out
+
+
+class JoystickFilter(LeafSystem):
+    """First-order stick filter with exact derivatives and integrated yaw (module docstring).
+
+    Args:
+        period: s, update period (default 1/128).
+        time_constant: s (default ``JoystickFilterParams().time_constant``).
+        initial_yaw: rad, the integrated yaw at t = 0.
+        on_invalid: ``"hold"`` (count, keep the last accepted command) or ``"raise"``.
+    """
+
+    def __init__(self, period=DEFAULT_PERIOD, time_constant=None, initial_yaw=0.0, on_invalid="hold"):
+        super().__init__()
+        time_constant = JoystickFilterParams().time_constant if time_constant is None else time_constant
+        JoystickFilterParams(time_constant)  # validates
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"JoystickFilter period: expected a positive number of seconds, got {period!r}")
+        if on_invalid not in ("hold", "raise"):
+            raise ValueError(f"JoystickFilter on_invalid: expected 'hold' or 'raise', got {on_invalid!r}")
+        if not np.isfinite(initial_yaw):
+            raise ValueError(f"JoystickFilter initial_yaw: expected a finite angle, got {initial_yaw!r}")
+        self.period = float(period)
+        self.time_constant = float(time_constant)
+        self.on_invalid = on_invalid
+        self._command_port = self.DeclareVectorInputPort("operator_command", 4)
+        initial = np.zeros(8)
+        initial[4] = initial_yaw
+        self._filtered_index = self.DeclareDiscreteState(initial)
+        self._accepted_index = self.DeclareDiscreteState(4)  # last accepted raw command
+        self._rejections_index = self.DeclareDiscreteState(2)  # [non_finite, out_of_range]
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareStateOutputPort("filtered_command", self._filtered_index)
+        self.DeclareStateOutputPort("input_rejections", self._rejections_index)
+
+    @classmethod
+    def from_params(cls, params, period=DEFAULT_PERIOD, **kwargs):
+        """Construct from a JoystickFilterParams."""
+        return cls(period=period, time_constant=params.time_constant, **kwargs)
+
+    def _update(self, context, discrete_state):
+        command = self._command_port.Eval(context)
+        accepted = context.get_discrete_state(self._accepted_index).get_value()
+        problem = check_command(command)
+        if problem is not None:
+            kind, message = problem
+            if self.on_invalid == "raise":
+                raise ValueError(f"JoystickFilter at t = {context.get_time():.6g} s: {message}")
+            rejections = discrete_state.get_mutable_vector(self._rejections_index)
+            slot = 0 if kind == "non_finite" else 1
+            rejections.SetAtIndex(slot, rejections.GetAtIndex(slot) + 1)
+            command = accepted
+        else:
+            discrete_state.get_mutable_vector(self._accepted_index).set_value(command)
+        filtered = context.get_discrete_state(self._filtered_index).get_value()
+        discrete_state.get_mutable_vector(self._filtered_index).set_value(
+            filter_step(filtered, command, self.time_constant, self.period))
+
+    def rejection_counts(self, context):
+        """``{"non_finite": n, "out_of_range": m}`` rejected samples so far."""
+        counts = context.get_discrete_state(self._rejections_index).get_value()
+        return {"non_finite": int(counts[0]), "out_of_range": int(counts[1])}

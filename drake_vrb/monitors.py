@@ -1,0 +1,106 @@
+"""Clearance of the swarm: to obstacles (vertical cylinders) and between quads.
+
+Obstacles are rows ``[x, y, radius]`` (world frame, m) of infinitely tall vertical cylinders.
+Clearances are measured from logged or live positions; nothing here assumes the fields work.
+"""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+def obstacle_surface_distances(positions, obstacles):
+    """Horizontal distance of each quad centre to each cylinder surface.
+
+    Args:
+        positions: (..., N, 3) world positions [m].
+        obstacles: (K, 3) rows [x, y, radius].
+    Returns:
+        (..., N, K) distances [m]; negative inside a cylinder.
+    """
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    delta = positions[..., None, :2] - obstacles[:, :2]
+    return np.linalg.norm(delta, axis=-1) - obstacles[:, 2]
+
+
+def min_pairwise_separation(positions):
+    """Minimum centre-to-centre distance of one snapshot ``(N, 3)`` and the pair ``(i, j)``.
+
+    Uses a KD-tree nearest-neighbour query, O(N log N).
+    """
+    if len(positions) < 2:
+        return np.inf, (-1, -1)
+    distances, indices = cKDTree(positions).query(positions, k=2)
+    i = int(np.argmin(distances[:, 1]))
+    return float(distances[i, 1]), (i, int(indices[i, 1]))
+
+
+def clearance_metrics(t, positions, obstacles, quad_radius):
+    """Summary clearances of a logged run.
+
+    Args:
+        t: (T,) sample times [s].
+        positions: (T, N, 3) actual world positions [m].
+        obstacles: (K, 3) rows [x, y, radius].
+        quad_radius: m, radius of the disc enclosing one airframe.
+    Returns:
+        dict with ``min_obstacle_clearance`` (m, quad body to cylinder surface, i.e. centre
+        distance minus quad_radius; +inf without obstacles), ``min_separation`` (m, centre to
+        centre), ``obstacle_collisions`` (number of (sample, quad, obstacle) triples with
+        clearance < 0), ``quad_collisions`` (number of (sample, pair) with separation <
+        2 quad_radius), ``collisions`` (their sum) and per-sample series ``clearance_series``
+        (T,), ``separation_series`` (T,).
+    """
+    positions = np.asarray(positions, dtype=float)
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    num_samples = positions.shape[0]
+    if len(obstacles):
+        clearance = obstacle_surface_distances(positions, obstacles) - quad_radius
+        clearance_series = clearance.min(axis=(1, 2))
+        obstacle_collisions = int(np.count_nonzero(clearance < 0))
+    else:
+        clearance_series = np.full(num_samples, np.inf)
+        obstacle_collisions = 0
+    separation_series = np.empty(num_samples)
+    quad_collisions = 0
+    for k in range(num_samples):
+        tree = cKDTree(positions[k])
+        separation_series[k] = min_pairwise_separation(positions[k])[0]
+        if separation_series[k] < 2 * quad_radius:
+            quad_collisions += len(tree.query_pairs(2 * quad_radius))
+    return {
+        "min_obstacle_clearance": float(clearance_series.min()) if num_samples else np.inf,
+        "min_separation": float(separation_series.min()) if num_samples else np.inf,
+        "obstacle_collisions": obstacle_collisions,
+        "quad_collisions": quad_collisions,
+        "collisions": obstacle_collisions + quad_collisions,
+        "clearance_series": clearance_series,
+        "separation_series": separation_series,
+    }
+
+
+class ClearanceMonitor(LeafSystem):
+    """Live clearance of the swarm.
+
+    Input port ``state`` (12N, Drake QuadrotorPlant convention, quad-major).
+    Output port ``clearance`` (2): [min quad-body-to-obstacle-surface clearance (m, +inf without
+    obstacles), min centre-to-centre separation (m)]. Computed only when evaluated (e.g. by a
+    logger at its own rate), so it costs nothing on steps where nobody reads it.
+    """
+
+    def __init__(self, num_quads, obstacles, quad_radius):
+        super().__init__()
+        self._num_quads = num_quads
+        self._obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+        self._quad_radius = float(quad_radius)
+        self._state = self.DeclareVectorInputPort("state", 12 * num_quads)
+        self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
+
+    def _calc_clearance(self, context, output):
+        positions = self._state.Eval(context).reshape(self._num_quads, 12)[:, :3]
+        clearance = np.inf
+        if len(self._obstacles):
+            clearance = float(obstacle_surface_distances(positions, self._obstacles).min()
+                              - self._quad_radius)
+        output.SetFromVector([clearance, min_pairwise_separation(positions)[0]])

@@ -1,0 +1,171 @@
+"""Formation planner (Sec. IV, Def. 3-5): holds the formation, plans transformations on request.
+
+``FormationPlanner`` (one LeafSystem for the whole swarm):
+
+    input  ``formation_request`` (2): [request_id, formation_index]; a NEW request is signalled
+           by request_id increasing (sampled signals cannot carry events, docs/interfaces.md).
+    output ``slot_targets`` (15N): r_i^d(t) jets ``(N, 5, 3)`` (VRB frame) at the context time.
+    output ``formation_index`` (1): the formation held, or being transformed into.
+    output ``planner_status`` (3): [accepted, ignored, failed] request counts.
+
+Every ``period`` an unrestricted update samples the request. A new request for another
+formation starts ``formations.plan_transformation`` from the CURRENT slot jets at the update
+time (derivatives 0..4 -- mid-transformation this is a replan whose start matches the old
+plan's jets, so every reference stays C4 across the switch); the transformation's start time
+is the update time. Requests for the formation already held or targeted are ignored (counted).
+If planning fails (``TransformationError``, or an index that names no formation) the current
+plan is kept, the failure is counted and recorded (``failed_requests(context)``), and the run
+goes on. Several id increments within one period are one request (only the latest sample is
+seen). The initial ``last request id`` is ``initial_request_id`` (default 0): ids start at 1.
+
+Plans live in abstract state as immutable ``PlannerState`` objects replaced (never mutated)
+on each accepted request; their ``__deepcopy__`` returns ``self``, because Drake deep-copies
+abstract state on every unrestricted update and copying N-quad plans each step would cost
+more than the planning itself.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+DEFAULT_PERIOD = 1.0 / 128.0  # s, exact binary fraction
+SIZE = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class FailedRequest:
+    """A request that could not be served: when, which, and why."""
+
+    time: float
+    request_id: float
+    formation_index: float
+    reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerState:
+    """Immutable planner state (see module docstring).
+
+    ``slots_at(t)`` gives the ``(N, 5, 3)`` slot jets: the transformation's while it runs
+    (``start_time <= t < start_time + duration``), afterwards ``final_jets`` (at rest).
+    """
+
+    formation_index: int
+    transformation: object
+    start_time: float
+    final_jets: np.ndarray
+    last_request_id: float
+    accepted: int = 0
+    ignored: int = 0
+    failed: tuple = ()
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: sharing is safe and keeps Drake's per-update copy free
+
+    def transforming(self, t):
+        return (self.transformation is not None
+                and t < self.start_time + self.transformation.duration)
+
+    def slots_at(self, t):
+        if self.transforming(t):
+            return self.transformation.jet(max(t - self.start_time, 0.0))
+        return self.final_jets
+
+
+class FormationPlanner(LeafSystem):
+    """Holds the formation and runs transformations on request (module docstring).
+
+    Args:
+        library: ``formations.FormationLibrary``; ``formation_index`` indexes ``library.names``.
+        initial_formation: name (or index) of the formation held at t = 0 (quad k at slot k).
+        duration: s, transformation time T (default: ``library.transformation_duration``).
+        period: s, how often requests are sampled (default 1/128).
+        initial_request_id: requests count as new only once their id exceeds this.
+    """
+
+    def __init__(self, library, initial_formation, duration=None, period=DEFAULT_PERIOD,
+                 initial_request_id=0.0):
+        super().__init__()
+        self.library = library
+        try:
+            formation = library[initial_formation]
+        except (KeyError, IndexError) as error:
+            raise ValueError(f"FormationPlanner initial_formation: {error}") from None
+        self.duration = float(library.transformation_duration if duration is None else duration)
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"FormationPlanner duration: expected a positive number of seconds, got {duration!r}")
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"FormationPlanner period: expected a positive number of seconds, got {period!r}")
+        self.period = float(period)
+        self.num_quads = n = library.num_quads
+        initial = PlannerState(formation_index=library.index(formation.name), transformation=None,
+                               start_time=0.0, final_jets=formation.rest_jets(),
+                               last_request_id=float(initial_request_id))
+        self._request_port = self.DeclareVectorInputPort("formation_request", 2)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.period, 0.0, self._update)
+        state_ticket = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareVectorOutputPort("slot_targets", 15 * n, self._calc_slot_targets,
+                                     prerequisites_of_calc=state_ticket | {self.time_ticket()})
+        self.DeclareVectorOutputPort("formation_index", 1, self._calc_formation_index,
+                                     prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("planner_status", 3, self._calc_status,
+                                     prerequisites_of_calc=state_ticket)
+
+    # -- pure logic (context free, so it is testable without a simulator) --
+    def handle_request(self, state, t, request_id, formation_index):
+        """The PlannerState after sampling ``[request_id, formation_index]`` at time ``t``."""
+        if not (np.isfinite(request_id) and request_id > state.last_request_id):
+            return state
+        base = dict(last_request_id=float(request_id))
+        index = formation_index
+        if not (np.isfinite(index) and float(index).is_integer() and 0 <= index < len(self.library)):
+            reason = (f"formation_index {index!r}: expected an integer in [0, {len(self.library) - 1}] "
+                      f"(one of {self.library.names})")
+            return dataclasses.replace(state, **base, failed=state.failed + (
+                FailedRequest(t, float(request_id), float(index), reason),))
+        index = int(index)
+        if index == state.formation_index:
+            return dataclasses.replace(state, **base, ignored=state.ignored + 1)
+        from drake_vrb.formations import TransformationError, plan_transformation
+        start = state.slots_at(t)
+        try:
+            transformation = plan_transformation(start, self.library[index], self.duration)
+        except TransformationError as error:
+            return dataclasses.replace(state, **base, failed=state.failed + (
+                FailedRequest(t, float(request_id), float(index), str(error)),))
+        final = np.zeros((self.num_quads, SIZE, 3))
+        final[:, 0] = transformation.jet(transformation.duration)[:, 0]
+        return dataclasses.replace(state, **base, formation_index=index, transformation=transformation,
+                                   start_time=float(t), final_jets=final, accepted=state.accepted + 1)
+
+    def _update(self, context, state):
+        request = self._request_port.Eval(context)
+        current = context.get_abstract_state(self._state_index).get_value()
+        new = self.handle_request(current, context.get_time(), request[0], request[1])
+        if new is current:
+            return EventStatus.DidNothing()
+        state.get_mutable_abstract_state(self._state_index).set_value(new)
+        return EventStatus.Succeeded()
+
+    def planner_state(self, context):
+        """The current PlannerState."""
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def failed_requests(self, context):
+        """List of FailedRequest (time, request_id, formation_index, reason)."""
+        return list(self.planner_state(context).failed)
+
+    def _calc_slot_targets(self, context, output):
+        slots = self.planner_state(context).slots_at(context.get_time())
+        output.SetFromVector(slots.reshape(-1))
+
+    def _calc_formation_index(self, context, output):
+        output.SetAtIndex(0, self.planner_state(context).formation_index)
+
+    def _calc_status(self, context, output):
+        s = self.planner_state(context)
+        output.SetFromVector([s.accepted, s.ignored, len(s.failed)])

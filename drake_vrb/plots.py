@@ -1,0 +1,115 @@
+"""Plots of a logged swarm run (matplotlib, Agg backend, PNG files).
+
+All functions take the arrays of ``log.npz`` (see ``drake_vrb.simulate``): ``t`` (T,),
+``positions`` and ``reference_positions`` (T, N, 3) world [m], ``obstacles`` (K, 3) rows
+[x, y, radius], ``quad_radius`` [m].
+"""
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drake_vrb.monitors import obstacle_surface_distances  # noqa: E402
+
+
+def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
+    """The paper's Fig. 7 panel: every quad's centre distance to each obstacle surface over time,
+    with the collision line at ``quad_radius`` (a curve below it is a collision)."""
+    obstacles = np.asarray(obstacles).reshape(-1, 3)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if len(obstacles):
+        distances = obstacle_surface_distances(positions, obstacles)  # (T, N, K)
+        colours = plt.cm.tab10(np.arange(len(obstacles)) % 10)
+        for k in range(len(obstacles)):
+            ax.plot(t, distances[:, :, k], color=colours[k], lw=0.5, alpha=0.5)
+            ax.plot([], [], color=colours[k], label=f"obstacle {k + 1}")
+        ax.axhline(quad_radius, color="k", lw=2, label="collision line")
+        ax.set_ylim(0, max(quad_radius * 4, float(np.percentile(distances, 50)) * 2))
+        ax.legend(loc="upper right")
+    else:
+        ax.text(0.5, 0.5, "no obstacles", transform=ax.transAxes, ha="center")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance to obstacle surface [m]")
+    ax.set_title("Distance of every quadrotor to each obstacle")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_min_separation(t, separation_series, quad_radius, path, safety_diameter=None):
+    """Minimum centre-to-centre distance between any two quads over time."""
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, separation_series, lw=1.2, label="min separation")
+    ax.axhline(2 * quad_radius, color="k", lw=2, label="collision (2 x quad radius)")
+    if safety_diameter:
+        ax.axhline(safety_diameter, color="tab:orange", ls="--", label="safety diameter")
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance [m]")
+    ax.set_title("Minimum separation between quadrotors")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_tracking_error(t, positions, reference_positions, path):
+    """Per-quad position tracking error |p - p_ref| over time: median, max and 95 % band."""
+    error = np.linalg.norm(positions - reference_positions, axis=-1)  # (T, N)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.fill_between(t, np.percentile(error, 5, axis=1), np.percentile(error, 95, axis=1),
+                    alpha=0.3, label="5-95 % of quads")
+    ax.plot(t, np.median(error, axis=1), lw=1.2, label="median")
+    ax.plot(t, error.max(axis=1), lw=1.0, color="tab:red", label="max")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tracking error [m]")
+    ax.set_title("Position tracking error")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_top_view_montage(t, positions, obstacles, quad_radius, path, vrb_position=None,
+                          edges_at=None, num_panels=6):
+    """Top views of the swarm at ``num_panels`` evenly spaced times, with the obstacles.
+
+    ``edges_at(k)`` optionally returns the (E, 2) neighbour edges to draw at log sample k.
+    """
+    obstacles = np.asarray(obstacles).reshape(-1, 3)
+    samples = np.linspace(0, len(t) - 1, num_panels).round().astype(int)
+    xy = positions[..., :2].reshape(-1, 2)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    if len(obstacles):
+        lo = np.minimum(lo, (obstacles[:, :2] - obstacles[:, 2:]).min(axis=0))
+        hi = np.maximum(hi, (obstacles[:, :2] + obstacles[:, 2:]).max(axis=0))
+    pad = 0.05 * max(hi - lo) + quad_radius
+    cols = 3
+    rows = int(np.ceil(num_panels / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
+    colours = plt.cm.turbo(np.linspace(0, 1, positions.shape[1]))
+    for ax, k in zip(axes.flat, samples):
+        for x, y, r in obstacles:
+            ax.add_patch(plt.Circle((x, y), r, color="k", alpha=0.8))
+        if edges_at is not None:
+            for i, j in edges_at(k):
+                ax.plot(positions[k, [i, j], 0], positions[k, [i, j], 1], color="m", lw=0.6)
+        ax.scatter(positions[k, :, 0], positions[k, :, 1], s=6, c=colours, zorder=3)
+        if vrb_position is not None:
+            ax.plot(vrb_position[:k + 1, 0], vrb_position[:k + 1, 1], color="tab:orange", lw=1)
+        ax.set_title(f"t = {t[k]:.1f} s")
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.2)
+    for ax in list(axes.flat)[len(samples):]:
+        ax.axis("off")
+    fig.suptitle("Top view (x east, y north); orange: VRB path")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

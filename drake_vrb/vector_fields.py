@@ -1,0 +1,522 @@
+"""The paper's layered vector fields (Sec. V) and the system that turns them into a C4 local
+reference per quad.
+
+Pure functions (vectorized numpy, no Drake):
+
+* :func:`v0` -- formation field ``A (r_d - r)`` (Sec. V-A), VRB frame.
+* :func:`v1_field` -- VRB obstacle field (eq. 2-3), world frame, horizontal; used by
+  ``vrb_sources.VrbTeleopSource`` on the VRB's commanded velocity.
+* :func:`v2_obstacles` -- per-quad obstacle repulsion (eq. 4), world frame, horizontal; rotate
+  it into the VRB frame with ``R_v^T`` (eq. 5) -- :func:`v2_local` does both.
+* :func:`v3_neighbours` -- inter-quad repulsion (Sec. V-C) over neighbour pairs found by
+  :func:`neighbour_pairs` (``scipy.spatial.cKDTree.query_pairs``), so a step is O(N log N).
+
+Obstacles are ``(K, 3)`` rows ``[x, y, radius]`` (world frame, m): vertical infinite cylinders.
+
+Magnitudes (a deliberate refinement of eq. 2, 4 and V3, documented here once):
+
+* Distances are to the cylinder SURFACE (``|p - o| - radius``), not to its axis, so one gain
+  works for obstacles of any radius (this is how the paper's "C_k related to the radius" is
+  realised: the Gaussian is shifted by the radius).
+* Inside a ``clearance`` shell the magnitude is the full gain; beyond it it decays as a
+  Gaussian ``exp(-x^2 / 2 sigma^2)`` of the distance ``x`` past the shell, shifted and rescaled
+  so that it is exactly zero at ``cutoff`` (and beyond). The exact zero matters: in free space
+  (no obstacle within ``obstacle_cutoff``, no neighbour closer than ``swarm_cutoff``) the fields
+  vanish and the local reference EQUALS the planned slot target. ``swarm_cutoff`` must
+  therefore be below the formations' slot spacing (the formation's safety diameter).
+* V2 gets a tangential part (``obstacle_swirl`` x the radial one, counter-clockwise about +z):
+  with the paper's purely radial field a quad whose slot path runs through a cylinder's axis is
+  only pushed backwards, stalls in front of it and is finally dragged through it by V0
+  (measured: clearance -0.5 m, i.e. through the axis); the swirl slides it round. Set 0 for
+  the paper's field.
+* Vertical components are zero for obstacles (cylinders); V3 is 3-D in the VRB frame by
+  default (``swarm_planar=False``) because 3-D formations such as the Pyramid may stack quads
+  vertically, where a planar field would not push at all.
+
+``VectorFieldSystem`` (one LeafSystem for the whole swarm) -- see its docstring for the
+smoothing chain that makes the local reference C4.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import scipy.linalg
+from scipy.spatial import cKDTree
+
+from pydrake.systems.framework import LeafSystem
+
+SIZE = 5  # jet orders 0..4
+DEFAULT_PERIOD = 1.0 / 128.0  # s, exact binary fraction
+
+
+# ---- parameters ------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class VectorFieldParams:
+    """Gains of V0, V2, V3 and of the reference smoothing chain (all SI).
+
+    Starting points were the public reference numbers in DESIGN.md (Gaussians
+    ``coef exp(-d^2 / 2 sigma^2)``: formation 1.0, obstacle 13.0, swarm 5.0, sigma 1.0, swarm
+    clearance 0.4 m, obstacle clearance 0.8 m). Here the fields are velocities of the
+    reference (m/s), so the gains were retuned: 13 m/s would drive the reference at up to
+    13 m/s and deform a formation by 4-5 m. With these defaults, a VRB at 1 m/s (2 m/s) flying
+    a slot straight at a 0.5 m cylinder keeps the reference >= 1.5 m (0.9 m) from its surface
+    with peak reference acceleration ~2.2 (4.2) m/s^2; tests/test_vector_fields.py measures
+    the clearance against the Drake default quad's radius (0.225 m).
+
+    Attributes:
+        formation_gain: A (1/s), V0 = A (r_d - r); also the rate at which a deformed
+            reference relaxes back to its slot.
+        smoothing_rate: lambda (1/s) of the 4-pole smoothing chain (see VectorFieldSystem).
+        obstacle_gain: C (m/s), V2 magnitude inside the obstacle clearance shell.
+        obstacle_sigma: m, Gaussian width of V2 beyond the shell.
+        obstacle_clearance: m, shell around each cylinder surface with full-strength V2.
+        obstacle_cutoff: m from the cylinder SURFACE beyond which V2 is exactly 0.
+        obstacle_swirl: ratio of a tangential (counter-clockwise about +z) component added to
+            the radial V2 (0 = the paper's purely radial field). A quad heading straight at a
+            cylinder axis is otherwise only pushed backwards and stalls in front of it.
+        swarm_gain: D (m/s), V3 magnitude for neighbours inside ``swarm_clearance``.
+        swarm_sigma: m, Gaussian width of V3.
+        swarm_clearance: m, centre-to-centre distance with full-strength V3.
+        swarm_cutoff: m, centre-to-centre neighbour radius (cKDTree); V3 is exactly 0 beyond.
+            Keep it at or below the formation library's safety diameter (0.6 m in
+            formations/*.yaml): then formations and collision-checked transformations are
+            undisturbed and V3 acts only when two references come closer than planned.
+        swarm_planar: zero the VRB-frame z component of V3.
+    """
+
+    formation_gain: float = 1.0
+    smoothing_rate: float = 8.0
+    obstacle_gain: float = 5.0
+    obstacle_sigma: float = 1.0
+    obstacle_clearance: float = 0.8
+    obstacle_cutoff: float = 3.0
+    obstacle_swirl: float = 0.5
+    swarm_gain: float = 2.0
+    swarm_sigma: float = 0.3
+    swarm_clearance: float = 0.4
+    swarm_cutoff: float = 0.6
+    swarm_planar: bool = False
+
+    def __post_init__(self):
+        for name in ("formation_gain", "smoothing_rate", "obstacle_sigma", "obstacle_cutoff",
+                     "swarm_sigma", "swarm_cutoff"):
+            _positive(getattr(self, name), f"VectorFieldParams.{name}")
+        for name in ("obstacle_gain", "swarm_gain", "obstacle_clearance", "swarm_clearance",
+                     "obstacle_swirl"):
+            _non_negative(getattr(self, name), f"VectorFieldParams.{name}")
+        if self.obstacle_cutoff <= self.obstacle_clearance:
+            raise ValueError(f"VectorFieldParams.obstacle_cutoff: expected > obstacle_clearance "
+                             f"({self.obstacle_clearance}), got {self.obstacle_cutoff}")
+        if self.swarm_cutoff <= self.swarm_clearance:
+            raise ValueError(f"VectorFieldParams.swarm_cutoff: expected > swarm_clearance "
+                             f"({self.swarm_clearance}), got {self.swarm_cutoff}")
+
+
+@dataclasses.dataclass
+class VrbFieldParams:
+    """V1 (eq. 2-3): the VRB's own obstacle field, acting on its commanded velocity.
+
+    Attributes:
+        gain: B (m/s), magnitude at the cylinder surface. Choose it below the VRB's top stick
+            speed so the operator can always overcome it (the VRB is virtual; the quads' own
+            V2 keeps them off the obstacle) -- ``VrbDynamicsParams`` checks this.
+        sigma_along: sigma_1 (m), Gaussian width along the heading v_hat.
+        sigma_across: sigma_2 (m), width across the heading (smaller: passing sideways is
+            repelled less than heading straight at the obstacle, Fig. 6 left).
+        still_speed: m/s. v_hat = normalize(v_cmd + still_speed * heading): the commanded
+            velocity's direction when moving, the VRB's heading (yaw) when (nearly) still,
+            blended continuously in between.
+    """
+
+    gain: float = 0.6
+    sigma_along: float = 1.5
+    sigma_across: float = 0.5
+    still_speed: float = 0.05
+
+    def __post_init__(self):
+        _non_negative(self.gain, "VrbFieldParams.gain")
+        for name in ("sigma_along", "sigma_across", "still_speed"):
+            _positive(getattr(self, name), f"VrbFieldParams.{name}")
+
+
+def _positive(value, name):
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+
+
+def _non_negative(value, name):
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
+
+
+def as_obstacles(obstacles, name="obstacles"):
+    """Validate obstacles: ``(K, 3)`` finite rows ``[x, y, radius > 0]`` (None -> (0, 3))."""
+    if obstacles is None:
+        return np.zeros((0, 3))
+    arr = np.asarray(obstacles, dtype=float)
+    if arr.size == 0:
+        return np.zeros((0, 3))
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (K, 3) rows [x, y, radius], got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected finite numbers, got NaN or inf")
+    if np.any(arr[:, 2] <= 0):
+        raise ValueError(f"{name}: expected positive radii (column 2), got {arr[:, 2].tolist()}")
+    return arr
+
+
+# ---- magnitude profile -----------------------------------------------------------------------
+
+def shifted_gaussian(distance, gain, sigma, clearance, cutoff):
+    """Field magnitude: ``gain`` for ``distance <= clearance``, then a Gaussian in
+    ``x = distance - clearance`` shifted and rescaled to reach exactly 0 at ``cutoff``.
+
+    ``distance`` any shape (m); returns the same shape (the units of ``gain``). Continuous and
+    monotone non-increasing in ``distance``.
+    """
+    x = np.maximum(distance - clearance, 0.0)
+    x_cut = cutoff - clearance
+    floor = np.exp(-x_cut ** 2 / (2.0 * sigma ** 2))
+    # beyond the cut-off exp(..) < floor, so clipping the shifted Gaussian at 0 zeroes it there
+    value = np.maximum(np.exp(x * x * (-0.5 / sigma ** 2)) - floor, 0.0)
+    return value * (gain / (1.0 - floor))
+
+
+# ---- V0 --------------------------------------------------------------------------------------
+
+def v0(r, r_d, A):
+    """Formation field (Sec. V-A): ``A (r_d - r)``; ``r``, ``r_d`` ``(N, 3)`` VRB frame (m),
+    ``A`` (1/s). Returns ``(N, 3)`` m/s."""
+    return A * (np.asarray(r_d, dtype=float) - np.asarray(r, dtype=float))
+
+
+# ---- V1 --------------------------------------------------------------------------------------
+
+def v1_field(p_xy, velocity_xy, obstacles, params=None, heading_xy=None):
+    """VRB obstacle field, eq. (2)-(3), world frame, horizontal.
+
+    Args:
+        p_xy: ``(2,)`` VRB horizontal position (world, m).
+        velocity_xy: ``(2,)`` the VRB's commanded horizontal velocity (world, m/s); its
+            direction is the heading v_hat of eq. (3).
+        obstacles: ``(K, 3)`` ``[x, y, radius]``.
+        params: VrbFieldParams.
+        heading_xy: ``(2,)`` unit vector used for v_hat when the VRB is (nearly) still
+            (default: +x). v_hat = normalize(velocity + still_speed * heading).
+    Returns:
+        ``(2,)`` repulsion (m/s): ``sum_k B exp(-d_k^T Sigma^-1 d_k) (p - o_k)/|p - o_k|`` with
+        ``d_k`` the vector from the cylinder SURFACE to p (the radial offset shortened by the
+        radius), Sigma^-1 = [v_hat, v_hat_perp] diag(1/2 sigma_1^2, 1/2 sigma_2^2) [..]^T.
+        Zero at an obstacle's axis (direction undefined).
+    """
+    params = VrbFieldParams() if params is None else params
+    obstacles = as_obstacles(obstacles)
+    heading = (1.0, 0.0) if heading_xy is None else heading_xy
+    return v1_field_unchecked(np.asarray(p_xy, dtype=float), velocity_xy, obstacles, params, heading)
+
+
+def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
+    """:func:`v1_field` without argument validation (``obstacles`` already checked)."""
+    if obstacles.shape[0] == 0 or params.gain == 0.0:
+        return np.zeros(2)
+    hx, hy = float(heading_xy[0]), float(heading_xy[1])
+    dx = float(velocity_xy[0]) + params.still_speed * hx
+    dy = float(velocity_xy[1]) + params.still_speed * hy
+    speed = math.hypot(dx, dy)
+    v_hat = np.array([dx / speed, dy / speed] if speed > 1e-12 else [hx, hy])
+    v_perp = np.array([-v_hat[1], v_hat[0]])
+    offset = p_xy[None, :] - obstacles[:, :2]  # (K, 2)
+    centre_distance = np.hypot(offset[:, 0], offset[:, 1])
+    safe = np.where(centre_distance > 1e-12, centre_distance, 1.0)
+    unit = np.where(centre_distance[:, None] > 1e-12, offset / safe[:, None], 0.0)
+    surface = np.maximum(centre_distance - obstacles[:, 2], 0.0)
+    along = surface * (unit @ v_hat)
+    across = surface * (unit @ v_perp)
+    exponent = (along ** 2 / (2.0 * params.sigma_along ** 2)
+                + across ** 2 / (2.0 * params.sigma_across ** 2))
+    magnitude = params.gain * np.exp(-exponent)
+    return magnitude @ unit
+
+
+# ---- V2 --------------------------------------------------------------------------------------
+
+def v2_obstacles(p_world, obstacles, params=None):
+    """Per-quad obstacle repulsion, eq. (4), world frame.
+
+    Args:
+        p_world: ``(N, 3)`` quad reference positions (world, m).
+        obstacles: ``(K, 3)`` ``[x, y, radius]``.
+        params: VectorFieldParams (obstacle_gain, obstacle_sigma, obstacle_clearance,
+            obstacle_cutoff).
+    Returns:
+        ``(N, 3)`` m/s, horizontal (z = 0), pointing from each cylinder axis to the quad, with
+        the magnitude :func:`shifted_gaussian` of the distance to the cylinder SURFACE; zero
+        on an axis.
+    """
+    params = VectorFieldParams() if params is None else params
+    p_world = np.asarray(p_world, dtype=float)
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    out = np.zeros(p_world.shape)
+    if obstacles.shape[0] == 0 or params.obstacle_gain == 0.0:
+        return out
+    offset = p_world[:, None, :2] - obstacles[None, :, :2]  # (N, K, 2)
+    centre_distance = np.sqrt(np.einsum("nkd,nkd->nk", offset, offset))
+    magnitude = shifted_gaussian(centre_distance - obstacles[None, :, 2], params.obstacle_gain,
+                                 params.obstacle_sigma, params.obstacle_clearance,
+                                 params.obstacle_cutoff)
+    # (on an axis the offset is 0, so the floor only avoids 0/0 and the field is 0 there)
+    radial = np.einsum("nk,nkd->nd", magnitude / np.maximum(centre_distance, 1e-12), offset)
+    out[:, :2] = radial
+    if params.obstacle_swirl:
+        # Tangential part (counter-clockwise about +z): breaks the head-on symmetry in which a
+        # purely radial field only pushes a quad backwards (a potential-field deadlock).
+        out[:, 0] -= params.obstacle_swirl * radial[:, 1]
+        out[:, 1] += params.obstacle_swirl * radial[:, 0]
+    return out
+
+
+def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None):
+    """Eq. (5): V2 at the quads' local positions, expressed in the VRB frame.
+
+    ``r_local`` ``(N, 3)`` VRB frame; ``vrb_position`` ``(3,)`` and ``vrb_rotation`` ``(3, 3)``
+    (R_v, VRB -> world). Returns ``(N, 3)`` = R_v^T V2(p_v + R_v r) in the VRB frame (m/s).
+    """
+    p_world = vrb_position[None, :] + r_local @ vrb_rotation.T
+    return v2_obstacles(p_world, obstacles, params) @ vrb_rotation
+
+
+# ---- V3 --------------------------------------------------------------------------------------
+
+def neighbour_pairs(r, cutoff):
+    """Pairs ``(M, 2)`` (i < j) of points of ``r`` ``(N, 3)`` closer than ``cutoff`` (m),
+    from a ``scipy.spatial.cKDTree`` (O(N log N) for bounded density)."""
+    if len(r) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    return cKDTree(r).query_pairs(cutoff, output_type="ndarray")
+
+
+class NeighbourCache:
+    """Verlet-list neighbour search: candidate pairs within ``cutoff + skin`` from one
+    ``cKDTree``, reused until some point has moved more than ``skin / 2`` since the build.
+
+    Any pair closer than ``cutoff`` now is among the candidates (two points close the gap by
+    at most ``skin``), and :func:`v3_neighbours` gives exactly zero for candidates beyond the
+    cut-off, so the field is identical to a fresh search every step -- only cheaper (slot
+    targets move a few mm per step, so the tree is rebuilt every few dozen steps).
+    """
+
+    def __init__(self, cutoff, skin=0.3):
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self._anchor = None
+        self._pairs = None
+        self.builds = 0
+
+    def pairs(self, r):
+        if self._anchor is not None and self._anchor.shape == r.shape:
+            moved = r - self._anchor
+            stale = np.einsum("nd,nd->n", moved, moved).max() > (0.5 * self.skin) ** 2
+        else:
+            stale = True
+        if stale:
+            self._pairs = neighbour_pairs(r, self.cutoff + self.skin)
+            self._anchor = r.copy()
+            self.builds += 1
+        return self._pairs
+
+
+def v3_neighbours(r, pairs, params=None):
+    """Inter-quad repulsion (Sec. V-C, the equation after (5)), VRB frame.
+
+    Args:
+        r: ``(N, 3)`` local reference positions (VRB frame, m).
+        pairs: ``(M, 2)`` neighbour index pairs (each unordered pair once), e.g. from
+            :func:`neighbour_pairs` with ``params.swarm_cutoff``; pairs farther apart than the
+            cut-off contribute exactly zero, so any superset of the true neighbours gives the
+            same result.
+        params: VectorFieldParams (swarm_gain, swarm_sigma, swarm_clearance, swarm_cutoff,
+            swarm_planar).
+    Returns:
+        ``(N, 3)`` m/s: ``V3_i = sum_{j in N_i} D g(|r_i - r_j|) (r_i - r_j)/|r_i - r_j|``.
+        Coincident points (direction undefined) are pushed apart along the VRB x axis.
+    """
+    params = VectorFieldParams() if params is None else params
+    r = np.asarray(r, dtype=float)
+    n = r.shape[0]
+    out = np.zeros((n, 3))
+    pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    if pairs.shape[0] == 0 or params.swarm_gain == 0.0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    offset = r[i] - r[j]
+    if params.swarm_planar:
+        offset[:, 2] = 0.0
+    distance = np.sqrt(np.einsum("md,md->m", offset, offset))
+    magnitude = shifted_gaussian(distance, params.swarm_gain, params.swarm_sigma,
+                                 params.swarm_clearance, params.swarm_cutoff)
+    force = offset * (magnitude / np.maximum(distance, 1e-12))[:, None]
+    coincident = distance <= 1e-12
+    if coincident.any():
+        force[coincident] = 0.0
+        force[coincident, 0] = magnitude[coincident]
+    for axis in range(3):
+        out[:, axis] = (np.bincount(i, weights=force[:, axis], minlength=n)
+                        - np.bincount(j, weights=force[:, axis], minlength=n))
+    return out
+
+
+# ---- linear smoothing chains -----------------------------------------------------------------
+
+def zoh_discretize(F, G, period):
+    """Exact zero-order-hold discretisation of ``x' = F x + G u``: returns ``(Phi, Gamma)`` with
+    ``x[k+1] = Phi x[k] + Gamma u[k]`` (expm of the augmented matrix, Van Loan)."""
+    n, m = G.shape
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = F
+    augmented[:n, n:] = G
+    exp = scipy.linalg.expm(augmented * period)
+    return exp[:n, :n], exp[:n, n:]
+
+
+def companion(poles):
+    """Companion matrix of ``prod (s - p)`` acting on ``[y, y', ..., y^(n-1)]``."""
+    coefficients = np.real(np.poly(poles))  # monic, highest power first
+    n = len(poles)
+    F = np.zeros((n, n))
+    F[:-1, 1:] = np.eye(n - 1)
+    F[-1, :] = -coefficients[::-1][:n]
+    return F
+
+
+def reference_chain(formation_gain, smoothing_rate):
+    """Continuous-time deformation chain of one coordinate (see VectorFieldSystem).
+
+    State ``x = [z, e, e', e'', e''']``: ``z' = -A z + u`` (the paper's vector-field flow with
+    V0 = -A z and u = V2 + V3), and ``e`` follows ``z`` through four real poles at
+    ``-lambda``: ``e'''' = lambda^4 (z - e) - 4 lambda^3 e' - 6 lambda^2 e'' - 4 lambda e'''``.
+
+    Returns ``(F (5, 5), G (5, 1), C (5, 5))`` where ``C x`` is the jet ``[e, e', .., e'''']``.
+    """
+    lam = smoothing_rate
+    F = np.zeros((5, 5))
+    F[0, 0] = -formation_gain
+    smoothing = companion([-lam] * 4)  # acts on [e, e', e'', e''']
+    F[1:, 1:] = smoothing
+    F[4, 0] = lam ** 4
+    G = np.zeros((5, 1))
+    G[0, 0] = 1.0
+    C = np.zeros((5, 5))
+    C[:4, 1:] = np.eye(4)
+    C[4, :] = F[4, :]
+    return F, G, C
+
+
+# ---- the system ------------------------------------------------------------------------------
+
+class VectorFieldSystem(LeafSystem):
+    """V0 + V2 + V3 in the VRB frame, smoothed into a C4 local reference for every quad.
+
+    Ports (docs/interfaces.md):
+        input ``slot_targets`` (15N): the planner's r_i^d jets ``(N, 5, 3)`` (VRB frame).
+        input ``vrb_jet`` (30): VRB jet ``(2, 5, 3)``.
+        output ``local_reference`` (15N): r_i = r_i^d + e_i, jets ``(N, 5, 3)`` (VRB frame).
+        output ``field_magnitude`` (N): |V2 + V3| per quad (m/s) at the last update.
+
+    Each coordinate of each quad's deformation carries the state ``[z, e, e', e'', e''']``:
+
+        z' = -A z + V2(r^d + z) + V3(r^d + z)     (the paper's field flow, V0 = A (r^d - r))
+        e  = z smoothed by four real poles at -lambda (no overshoot), so e^(0..4) are continuous
+             and e^(5) is bounded -- the local reference r = r^d + e is C4 whatever the fields do.
+
+    With the fields zero (free space) z = e = 0 stays exactly 0 and ``local_reference`` equals
+    ``slot_targets`` bit for bit; near obstacles and neighbours the reference deforms and, once
+    clear, relaxes back at the rate A. The fields are evaluated at the unsmoothed flow r^d + z:
+    the flow is a first-order system, stable for any repulsion stiffness, whereas feeding the
+    smoothed e back through four lags would oscillate for stiff fields.
+
+    The linear part is discretised exactly (zero-order hold on the fields, ``expm`` once at
+    construction); the fields are sampled every ``period``. Obstacle positions in the VRB frame
+    use the VRB pose from ``vrb_jet`` and the quads' REFERENCE positions (not the measured
+    state): there is no feedback from the plant, hence no loop through the controller.
+    ``local_reference`` depends directly only on ``slot_targets`` (plus the state).
+    """
+
+    def __init__(self, num_quads, obstacles=None, params=None, period=DEFAULT_PERIOD):
+        super().__init__()
+        if int(num_quads) != num_quads or num_quads < 1:
+            raise ValueError(f"VectorFieldSystem num_quads: expected a positive integer, got {num_quads!r}")
+        _positive(period, "VectorFieldSystem period")
+        self.num_quads = n = int(num_quads)
+        self.obstacles = as_obstacles(obstacles)
+        self.params = VectorFieldParams() if params is None else params
+        self.period = float(period)
+        F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
+        self._phi, gamma = zoh_discretize(F, G, self.period)
+        self._gamma = gamma[:, 0]
+        # Not context state: a pure cache, the field is the same with or without it.
+        self._neighbours = NeighbourCache(self.params.swarm_cutoff)
+        self._slot_port = self.DeclareVectorInputPort("slot_targets", 15 * n)
+        self._vrb_port = self.DeclareVectorInputPort("vrb_jet", 30)
+        # State (N, 5, 3): axis 1 is [z, e, e', e'', e'''] (not a jet; see _jet_map).
+        self._chain_index = self.DeclareDiscreteState(15 * n)
+        self._magnitude_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareVectorOutputPort(
+            "local_reference", 15 * n, self._calc_local_reference,
+            prerequisites_of_calc={self.input_port_ticket(self._slot_port.get_index()),
+                                   self.discrete_state_ticket(self._chain_index)})
+        self.DeclareStateOutputPort("field_magnitude", self._magnitude_index)
+
+    # -- pure step (also used by benchmarks) --
+    def fields(self, slot_positions, z, vrb):
+        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``."""
+        r = slot_positions + z
+        total = np.zeros_like(r)
+        if self.obstacles.shape[0]:
+            rotation = _rotation(vrb[1, 0])
+            total += v2_local(r, vrb[0, 0], rotation, self.obstacles, self.params)
+        if self.num_quads > 1 and self.params.swarm_gain > 0:
+            total += v3_neighbours(r, self._neighbours.pairs(r), self.params)
+        return total
+
+    def step(self, chain, slot_positions, vrb):
+        """One exact ZOH step: ``chain`` ``(N, 5, 3)`` -> (next chain, field ``(N, 3)``)."""
+        field = self.fields(slot_positions, chain[:, 0, :], vrb)
+        return np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :], field
+
+    def _inputs(self, context):
+        slots = self._slot_port.Eval(context).reshape(self.num_quads, SIZE, 3)
+        vrb = self._vrb_port.Eval(context).reshape(2, SIZE, 3)
+        if not (np.all(np.isfinite(slots)) and np.all(np.isfinite(vrb))):
+            raise RuntimeError("VectorFieldSystem: non-finite value on input 'slot_targets' or 'vrb_jet'")
+        return slots, vrb
+
+    def _update(self, context, discrete_state):
+        slots, vrb = self._inputs(context)
+        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
+        new_chain, field = self.step(chain, slots[:, 0, :], vrb)
+        discrete_state.get_mutable_vector(self._chain_index).set_value(new_chain.reshape(-1))
+        discrete_state.get_mutable_vector(self._magnitude_index).set_value(
+            np.sqrt(np.einsum("nd,nd->n", field, field)))
+
+    def deformation_jet(self, chain):
+        """``(N, 5, 3)`` jets of e from the chain state ``(N, 5, 3)``."""
+        return np.matmul(self._jet_map, chain)
+
+    def _calc_local_reference(self, context, output):
+        slots = self._slot_port.Eval(context)
+        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
+        output.SetFromVector(slots + self.deformation_jet(chain).reshape(-1))
+
+
+def _rotation(euler):
+    """R_v = Rz(yaw) Ry(pitch) Rx(roll) from ``(3,)`` ZYX angles."""
+    roll, pitch, yaw = (float(x) for x in euler)
+    sr, cr = math.sin(roll), math.cos(roll)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])

@@ -1,0 +1,228 @@
+"""Sources of the Virtual Rigid Body trajectory: teleoperated (Sec. IV) or keyframed (Sec. III).
+
+Both output ``vrb_jet`` (30 = ``(2, 5, 3)``, docs/interfaces.md): ``[0]`` the VRB position
+p_v (world, m) and its derivatives 0..4, ``[1]`` ZYX Euler angles [roll, pitch, yaw] (rad) and
+derivatives 0..4.
+
+Teleoperation (``VrbTeleopSource``)
+-----------------------------------
+The paper maps filtered sticks to the VRB through ``v' = -a v + u1`` with
+``u1 = [e1 theta_J, e1 phi_J, e2 f_J, e3 psi_dot_J]`` and a separate filter
+``a_v' = -alpha a_v + u2`` for the acceleration. Those two filters do not agree with each other
+(the filtered acceleration is not the derivative of the filtered velocity), so here ONE linear
+chain per axis produces p, v, a, j, s that are exact derivatives of each other:
+
+    v_cmd  = u1 / a                      (the paper's steady state of v' = -a v + u1)
+    v      = v_cmd through (a / (s + a)) (alpha / (s + alpha))^3     (real poles, no overshoot;
+                                          critically damped when alpha == a, the default)
+    p' = v,  a = v',  j = v'',  s = v'''  (state [p, v, a, j, s]; s' is bounded -> C4 jet)
+
+The chain is linear and time invariant; it is discretised exactly with a zero-order hold on
+v_cmd (``expm`` of the augmented matrix, once at construction). Yaw uses the same chain on
+the yaw rate (yaw_rate_cmd = e3 psi_dot_J / a), yaw by integration; roll = pitch = 0.
+
+Sign conventions (sticks act in the VRB HEADING frame, not the world frame):
+    pitch > 0    -> forward, along the VRB heading (cos yaw, sin yaw)
+    roll > 0     -> sideways to the RIGHT of the heading (body -y; Drake bodies have +y left),
+                    like banking an aircraft right
+    yaw_rate > 0 -> counter-clockwise seen from above (yaw increases; z up)
+    throttle > 0 -> up (world +z); throttle 0 holds altitude. Set e2 = 0 to fly at a fixed height.
+
+V1 (eq. 2-3, ``vector_fields.v1_field``) is added to the commanded horizontal velocity, with
+the heading v_hat taken from the stick's commanded velocity (the VRB's yaw when still). Its
+gain B must stay below the top stick speed e1/a so the operator can always push through (the
+paper's requirement; checked at construction): the VRB is virtual and the quads' own V2 field
+keeps them off the obstacle.
+
+Keyframes (``VrbKeyframeSource``): ``trajectories.min_snap_vrb`` through keyframed positions and
+Euler angles (the Pyramid "rotates in place": keep the position, key roll/pitch/yaw), evaluated
+at the context time (no state).
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from pydrake.systems.framework import LeafSystem
+
+from drake_vrb.vector_fields import (VrbFieldParams, as_obstacles, companion, v1_field,
+                                     v1_field_unchecked, zoh_discretize)
+
+DEFAULT_PERIOD = 1.0 / 128.0  # s, exact binary fraction
+SIZE = 5
+
+__all__ = ["VrbDynamicsParams", "VrbFieldParams", "VrbTeleopSource", "VrbKeyframeSource",
+           "v1_field", "vrb_chain", "stick_velocity_command"]
+
+
+@dataclasses.dataclass
+class VrbDynamicsParams:
+    """Virtual VRB dynamics (Sec. IV), SI units.
+
+    Attributes:
+        e1: horizontal stick scale (m/s^2 per unit stick); top speed e1 / a.
+        e2: throttle scale (m/s^2 per unit stick); top climb rate e2 / a.
+        e3: yaw stick scale (rad/s^2 per unit stick); top yaw rate e3 / a.
+        a: 1/s, the paper's velocity filter rate (first pole of the chain).
+        alpha: 1/s, the three smoothing poles that give a, j, s (the paper's acceleration filter).
+        obstacle_field: V1 parameters (VrbFieldParams).
+
+    Defaults: top speed 1 m/s, climb 0.5 m/s, yaw rate 0.5 rad/s, all poles at 3 /s (a step of
+    the stick reaches 90 % of its speed in about 2.2 s; peak acceleration ~ 1.1 m/s^2).
+    """
+
+    e1: float = 3.0
+    e2: float = 1.5
+    e3: float = 1.5
+    a: float = 3.0
+    alpha: float = 3.0
+    obstacle_field: VrbFieldParams = dataclasses.field(default_factory=VrbFieldParams)
+
+    def __post_init__(self):
+        for name in ("e1", "e2", "e3"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"VrbDynamicsParams.{name}: expected a non-negative finite number, got {value!r}")
+        for name in ("a", "alpha"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"VrbDynamicsParams.{name}: expected a positive finite rate (1/s), got {value!r}")
+
+    @property
+    def max_speed(self):
+        """m/s, horizontal speed at full stick."""
+        return self.e1 / self.a
+
+
+def vrb_chain(a, alpha):
+    """``(F (5, 5), G (5, 1))`` of one axis: state [p, v, a, j, s], input v_cmd; poles
+    ``{0, -a, -alpha, -alpha, -alpha}``, unit DC gain from v_cmd to v."""
+    F = companion([0.0, -a, -alpha, -alpha, -alpha])
+    G = np.zeros((5, 1))
+    G[4, 0] = a * alpha ** 3
+    return F, G
+
+
+def stick_velocity_command(filtered, yaw, params):
+    """Stick part of the commanded velocity (before V1).
+
+    Args:
+        filtered: ``(8,)`` filtered_command [roll, roll_dot, pitch, pitch_dot, yaw, yaw_rate,
+            throttle, throttle_dot].
+        yaw: rad, the VRB's current yaw (defines the heading frame).
+        params: VrbDynamicsParams.
+    Returns:
+        ``(4,)`` [vx, vy (world, m/s), vz (m/s), yaw_rate (rad/s)] commands.
+    """
+    forward = params.e1 / params.a * float(filtered[2])
+    left = -params.e1 / params.a * float(filtered[0])  # roll > 0 = right = body -y
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * forward - s * left, s * forward + c * left,
+                     params.e2 / params.a * float(filtered[6]), params.e3 / params.a * float(filtered[5])])
+
+
+class VrbTeleopSource(LeafSystem):
+    """Teleoperated VRB: filtered sticks -> consistent C4 VRB jet (module docstring).
+
+    Ports:
+        input ``filtered_command`` (8) from JoystickFilter.
+        output ``vrb_jet`` (30): the state itself (no direct feedthrough).
+        output ``obstacle_field`` (2): V1 (world xy, m/s) added at the last update.
+
+    Args:
+        period: s (default 1/128).
+        params: VrbDynamicsParams (gains e1, e2, e3, a, alpha and V1).
+        obstacles: ``(K, 3)`` ``[x, y, radius]`` world frame, or None.
+        initial_position: ``(3,)`` world (m); the VRB starts at rest.
+        initial_yaw: rad.
+    """
+
+    def __init__(self, period=DEFAULT_PERIOD, params=None, obstacles=None,
+                 initial_position=(0.0, 0.0, 0.0), initial_yaw=0.0):
+        super().__init__()
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"VrbTeleopSource period: expected a positive number of seconds, got {period!r}")
+        self.params = VrbDynamicsParams() if params is None else params
+        field = self.params.obstacle_field
+        if field.gain >= self.params.max_speed and self.params.max_speed > 0:
+            raise ValueError(
+                f"VrbDynamicsParams.obstacle_field.gain: {field.gain} m/s must be below the top "
+                f"stick speed e1/a = {self.params.max_speed:.4g} m/s so the operator can overcome V1")
+        self.obstacles = as_obstacles(obstacles)
+        initial_position = np.asarray(initial_position, dtype=float)
+        if initial_position.shape != (3,) or not np.all(np.isfinite(initial_position)):
+            raise ValueError(f"VrbTeleopSource initial_position: expected 3 finite numbers, got {initial_position}")
+        if not np.isfinite(initial_yaw):
+            raise ValueError(f"VrbTeleopSource initial_yaw: expected a finite angle, got {initial_yaw!r}")
+        self.period = float(period)
+        F, G = vrb_chain(self.params.a, self.params.alpha)
+        self._phi, gamma = zoh_discretize(F, G, self.period)
+        self._gamma = gamma[:, 0]
+        self._command_port = self.DeclareVectorInputPort("filtered_command", 8)
+        initial = np.zeros((2, SIZE, 3))
+        initial[0, 0] = initial_position
+        initial[1, 0, 2] = initial_yaw
+        self._jet_index = self.DeclareDiscreteState(initial.reshape(-1))
+        self._field_index = self.DeclareDiscreteState(2)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareStateOutputPort("vrb_jet", self._jet_index)
+        self.DeclareStateOutputPort("obstacle_field", self._field_index)
+
+    def step(self, jet, filtered):
+        """One exact ZOH step: ``jet`` ``(2, 5, 3)``, ``filtered`` ``(8,)`` -> (next jet, V1 (2,))."""
+        yaw = float(jet[1, 0, 2])
+        command = stick_velocity_command(filtered, yaw, self.params)
+        field = np.zeros(2)
+        if self.obstacles.shape[0]:
+            field = v1_field_unchecked(jet[0, 0, :2], command[:2], self.obstacles,
+                                       self.params.obstacle_field, (math.cos(yaw), math.sin(yaw)))
+            command[:2] += field
+        chains = np.empty((SIZE, 4))  # columns x, y, z, yaw; rows [p, v, a, j, s]
+        chains[:, :3] = jet[0]
+        chains[:, 3] = jet[1, :, 2]
+        chains = self._phi @ chains + self._gamma[:, None] * command[None, :]
+        out = np.zeros((2, SIZE, 3))
+        out[0] = chains[:, :3]
+        out[1, :, 2] = chains[:, 3]
+        return out, field
+
+    def _update(self, context, discrete_state):
+        filtered = self._command_port.Eval(context)
+        if not np.all(np.isfinite(filtered)):
+            raise RuntimeError(f"VrbTeleopSource: non-finite value on input 'filtered_command': {filtered.tolist()}")
+        jet = context.get_discrete_state(self._jet_index).get_value().reshape(2, SIZE, 3)
+        new_jet, field = self.step(jet, filtered)
+        discrete_state.get_mutable_vector(self._jet_index).set_value(new_jet.reshape(-1))
+        discrete_state.get_mutable_vector(self._field_index).set_value(field)
+
+    def set_vrb_jet(self, context, jet):
+        """Overwrite the VRB state with a ``(2, 5, 3)`` jet (roll/pitch entries must be 0)."""
+        jet = np.asarray(jet, dtype=float).reshape(2, SIZE, 3)
+        if np.any(jet[1, :, :2] != 0):
+            raise ValueError("VrbTeleopSource.set_vrb_jet: a teleoperated VRB is yaw-only (roll = pitch = 0)")
+        context.get_mutable_discrete_state(self._jet_index).set_value(jet.reshape(-1))
+
+
+class VrbKeyframeSource(LeafSystem):
+    """Choreographed VRB: min-snap through keyframes, ``vrb_jet`` at the context time.
+
+    Args:
+        times: ``(K,)`` strictly increasing (s).
+        positions: ``(K, 3)`` VRB positions (world, m).
+        euler: ``(K, 3)`` ZYX Euler angles [roll, pitch, yaw] (rad), yaw unwrapped.
+        fixed_derivatives: passed to ``trajectories.min_snap_vrb`` (None = rest at both ends).
+
+    Before the first / after the last keyframe the VRB rests at the end pose (the trajectory
+    clamps; with rest-to-rest ends this is C4). Output only, no state.
+    """
+
+    def __init__(self, times, positions, euler, fixed_derivatives=None):
+        super().__init__()
+        from drake_vrb.trajectories import min_snap_vrb
+        self.trajectory = min_snap_vrb(times, positions, euler, fixed_derivatives)
+        self.DeclareVectorOutputPort("vrb_jet", 30, self._calc_vrb_jet,
+                                     prerequisites_of_calc={self.time_ticket()})
+
+    def _calc_vrb_jet(self, context, output):
+        output.SetFromVector(self.trajectory.jet(context.get_time()).reshape(-1))

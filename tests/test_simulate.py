@@ -1,0 +1,141 @@
+"""End to end: the paper's scenarios through ``run_simulation``, checked from the files they write."""
+
+import json
+import pathlib
+import re
+
+import numpy as np
+import pytest
+
+from drake_vrb.cli import main as cli_main
+from drake_vrb.monitors import obstacle_surface_distances
+from drake_vrb.scenario import load_scenario
+from drake_vrb.simulate import run_simulation
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+OUTPUTS = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
+           "min_separation.png", "tracking_error.png", "top_view.png")
+
+
+def recompute(log):
+    """Summary figures from log.npz by brute force, independent of drake_vrb.monitors."""
+    positions, radius = log["positions"], float(log["quad_radius"])
+    clearance = np.inf
+    for x, y, r in log["obstacles"]:
+        clearance = min(clearance, float((np.hypot(positions[..., 0] - x, positions[..., 1] - y) - r).min() - radius))
+    diff = positions[:, :, None, :] - positions[:, None, :, :]
+    distance = np.linalg.norm(diff, axis=-1)
+    distance[:, np.arange(positions.shape[1]), np.arange(positions.shape[1])] = np.inf
+    error = np.linalg.norm(positions - log["reference_positions"], axis=-1)
+    return {"min_obstacle_clearance": clearance, "min_separation": float(distance.min()),
+            "rms_tracking_error": float(np.sqrt(np.mean(error ** 2)))}
+
+
+def check_outputs(out_dir, num_quads):
+    for name in OUTPUTS:
+        assert (out_dir / name).stat().st_size > 0, name
+    summary = json.loads((out_dir / "summary.json").read_text())
+    with np.load(out_dir / "log.npz") as data:
+        log = dict(data)
+    assert log["positions"].shape[1:] == (num_quads, 3)
+    assert log["reference_positions"].shape == log["positions"].shape
+    assert log["vrb_position"].shape == (len(log["t"]), 3)
+    for key, value in recompute(log).items():
+        if np.isfinite(value):
+            assert np.isclose(summary[key], value, rtol=1e-9, atol=1e-12), key
+    return summary, log
+
+
+@pytest.fixture(scope="module")
+def exp2(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp2")
+    scenario = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml")
+    return run_simulation(scenario, out, progress=False), out
+
+
+def test_exp2_passes_both_obstacles_without_collision(exp2):
+    summary, out = exp2
+    summary_file, log = check_outputs(out, 5)
+    assert summary_file["collisions"] == 0
+    assert summary["min_obstacle_clearance"] > 0
+    # The formation really was deformed by the obstacles: some quad came within the V2 range of
+    # an obstacle, and after the obstacles the reference relaxed back onto the formation.
+    distances = obstacle_surface_distances(log["positions"], log["obstacles"])
+    assert distances.min() < 1.5
+    assert summary["rms_tracking_error"] < 0.05
+    assert not summary["interrupted"]
+
+
+def test_replay_is_self_contained_and_holds_every_quad(exp2):
+    html = (exp2[1] / "replay.html").read_text()
+    assert not re.search(r"<script[^>]+src=[\"']https?://", html)
+    for i in range(5):
+        assert f"quads/{i}" in html
+
+
+def test_exp1_formation_switches(tmp_path):
+    scenario = load_scenario(REPO / "diagrams" / "paper_exp1_five_quads.yaml")
+    summary = run_simulation(scenario, tmp_path, duration=8.0, progress=False)
+    _, log = check_outputs(tmp_path, 5)
+    assert summary["collisions"] == 0
+    assert summary["formation_requests_accepted"] == 1
+    line = scenario.library.index("Line")
+    assert log["formation_index"][-1] == line
+    # After the 4 s transformation the quads fly the Line: local positions match its slots.
+    vrb = log["vrb_position"][-1]
+    yaw = log["vrb_yaw"][-1]
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    local = (log["positions"][-1, :, :2] - vrb[:2]) @ rotation
+    slots = scenario.library["Line"].positions[:, :2]
+    gaps = np.linalg.norm(local[:, None] - slots[None], axis=-1).min(axis=1)
+    assert gaps.max() < 0.05
+
+
+def test_200_quads_short(tmp_path):
+    scenario = load_scenario(REPO / "diagrams" / "paper_200_msl.yaml")
+    summary = run_simulation(scenario, tmp_path, duration=1.0, progress=False)
+    check_outputs(tmp_path, 200)
+    assert summary["collisions"] == 0
+    html = (tmp_path / "replay.html").read_text()
+    assert "quads/199" in html
+
+
+def test_swarm_plant_and_drake_plants_fly_the_same(tmp_path):
+    logs = {}
+    for plant in ("swarm", "drake"):
+        scenario = load_scenario(REPO / "diagrams" / "paper_exp1_five_quads.yaml")
+        scenario.plant, scenario.plant_time_step = plant, 0.0
+        run_simulation(scenario, tmp_path / plant, duration=3.0, progress=False)
+        with np.load(tmp_path / plant / "log.npz") as data:
+            logs[plant] = data["positions"]
+    assert np.abs(logs["swarm"] - logs["drake"]).max() < 1e-6
+
+
+def test_cli_simulate_writes_outputs(tmp_path, capsys):
+    assert cli_main(["simulate", str(REPO / "diagrams" / "paper_exp2_obstacles.yaml"),
+                     "--duration", "0.5", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert "real time" in capsys.readouterr().out
+    check_outputs(tmp_path, 5)
+
+
+def test_interrupted_run_still_writes_everything(tmp_path):
+    from pydrake.systems.framework import LeafSystem
+
+    from drake_vrb.operator import ScriptedOperator
+
+    scenario = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml")
+
+    class Interrupting(ScriptedOperator):
+        """The scripted operator, with Ctrl-C pressed at t = 1 s."""
+
+        def _calc_command(self, context, output):
+            if context.get_time() >= 1.0:
+                raise KeyboardInterrupt
+            super()._calc_command(context, output)
+
+    source = Interrupting(scenario.operator, scenario.library.names)
+    assert isinstance(source, LeafSystem)
+    summary = run_simulation(scenario, tmp_path, operator_source=source, progress=False)
+    assert summary["interrupted"]
+    assert 0.9 <= summary["simulated_time"] < 1.1
+    check_outputs(tmp_path, 5)

@@ -1,0 +1,224 @@
+"""Vector fields V0/V2/V3 (paper Sec. V) and VectorFieldSystem: neighbour search vs brute force,
+surface-distance magnitudes, free-space exactness, obstacle avoidance with measured clearance and
+relaxation, separation of forced-close slots, and C4 consistency of the local reference."""
+
+import numpy as np
+import pytest
+
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_vrb.params import QuadrotorParams
+from drake_vrb.vector_fields import (VectorFieldParams, VectorFieldSystem, neighbour_pairs,
+                                     shifted_gaussian, v0, v2_local, v2_obstacles, v3_neighbours)
+
+H = 1.0 / 64.0
+QUAD_RADIUS = QuadrotorParams.drake_default().radius  # 0.225 m
+
+
+class JetFunctionSource(LeafSystem):
+    """Test helper: output ``name`` = fn(t).ravel() (no state)."""
+
+    def __init__(self, name, size, fn):
+        super().__init__()
+        self._fn = fn
+        self.DeclareVectorOutputPort(name, size, lambda c, o: o.SetFromVector(np.ravel(fn(c.get_time()))),
+                                     prerequisites_of_calc={self.time_ticket()})
+
+
+def vrb_straight_line(start, velocity, yaw):
+    """VRB jet (2, 5, 3) at constant velocity and constant yaw."""
+    start, velocity = np.asarray(start, float), np.asarray(velocity, float)
+
+    def fn(t):
+        jet = np.zeros((2, 5, 3))
+        jet[0, 0] = start + velocity * t
+        jet[0, 1] = velocity
+        jet[1, 0, 2] = yaw
+        return jet
+    return fn
+
+
+def static_slots(positions):
+    positions = np.asarray(positions, float)
+
+    def fn(t):
+        jets = np.zeros((len(positions), 5, 3))
+        jets[:, 0] = positions
+        return jets
+    return fn
+
+
+def simulate_fields(slots_fn, vrb_fn, num_quads, obstacles, params, duration, period=H):
+    builder = DiagramBuilder()
+    slots = builder.AddSystem(JetFunctionSource("slot_targets", 15 * num_quads, slots_fn))
+    vrb = builder.AddSystem(JetFunctionSource("vrb_jet", 30, vrb_fn))
+    fields = builder.AddSystem(VectorFieldSystem(num_quads, obstacles, params, period=period))
+    log_period = period
+    builder.Connect(slots.get_output_port(), fields.GetInputPort("slot_targets"))
+    builder.Connect(vrb.get_output_port(), fields.GetInputPort("vrb_jet"))
+    ref_log = LogVectorOutput(fields.GetOutputPort("local_reference"), builder, log_period)
+    slot_log = LogVectorOutput(slots.get_output_port(), builder, log_period)
+    vrb_log = LogVectorOutput(vrb.get_output_port(), builder, log_period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(duration)
+    context = simulator.get_context()
+    logs = [log.FindLog(context) for log in (ref_log, slot_log, vrb_log)]
+    t = logs[0].sample_times()
+    ref = logs[0].data().T.reshape(-1, num_quads, 5, 3)
+    slot = logs[1].data().T.reshape(-1, num_quads, 5, 3)
+    vrbs = logs[2].data().T.reshape(-1, 2, 5, 3)
+    return t, ref, slot, vrbs
+
+
+def world_positions(ref, vrbs):
+    """(T, N, 3) world positions p_v + R_v r (yaw-only VRBs)."""
+    yaw = vrbs[:, 1, 0, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    r = ref[:, :, 0, :]
+    x = c[:, None] * r[..., 0] - s[:, None] * r[..., 1]
+    y = s[:, None] * r[..., 0] + c[:, None] * r[..., 1]
+    return vrbs[:, None, 0, 0, :] + np.stack([x, y, r[..., 2]], axis=-1)
+
+
+# ---------------------------------------------------------------------------- pure functions
+
+def test_neighbour_search_equals_brute_force():
+    rng = np.random.default_rng(4)
+    params = VectorFieldParams()
+    r = rng.uniform(-3.0, 3.0, size=(400, 3))
+    r[:, 2] *= 0.2  # dense enough that many pairs are inside the cut-off
+    pairs = neighbour_pairs(r, params.swarm_cutoff)
+    i, j = np.triu_indices(len(r), k=1)
+    distance = np.linalg.norm(r[i] - r[j], axis=1)
+    brute = {(a, b) for a, b, d in zip(i, j, distance) if d < params.swarm_cutoff}
+    assert len(brute) > 50
+    assert {tuple(sorted(p)) for p in pairs.tolist()} == brute
+    # the field over the KD-tree pairs equals the field summed over ALL pairs
+    all_pairs = np.stack([i, j], axis=1)
+    np.testing.assert_allclose(v3_neighbours(r, pairs, params), v3_neighbours(r, all_pairs, params),
+                               rtol=0, atol=1e-12)
+    # and a direct per-quad double loop of the paper's formula
+    expected = np.zeros_like(r)
+    for a in range(len(r)):
+        for b in range(len(r)):
+            if a != b:
+                d = np.linalg.norm(r[a] - r[b])
+                expected[a] += shifted_gaussian(d, params.swarm_gain, params.swarm_sigma,
+                                                params.swarm_clearance, params.swarm_cutoff) * (r[a] - r[b]) / d
+    np.testing.assert_allclose(v3_neighbours(r, pairs, params), expected, atol=1e-12)
+
+
+def test_obstacle_field_uses_surface_distance_and_vanishes_beyond_cutoff():
+    params = VectorFieldParams(obstacle_swirl=0.0)
+    obstacles = np.array([[0.0, 0.0, 0.3], [20.0, 0.0, 1.5]])
+    # same distance to the SURFACE of a thin and a thick cylinder -> same magnitude
+    p = np.array([[0.3 + 1.2, 0.0, 1.0], [20.0, 1.5 + 1.2, 1.0]])
+    field = v2_obstacles(p, obstacles, params)
+    np.testing.assert_allclose(np.linalg.norm(field, axis=1), np.full(2, field[0, 0]), rtol=1e-12)
+    np.testing.assert_allclose(field[0, 1:], 0.0, atol=1e-15)  # radial, horizontal
+    assert field[1, 1] > 0 and field[0, 0] > 0
+    # full gain inside the clearance shell, exactly zero beyond the cut-off
+    inside = np.array([[0.3 + 0.5 * params.obstacle_clearance, 0.0, 0.0]])
+    assert v2_obstacles(inside, obstacles[:1], params)[0, 0] == pytest.approx(params.obstacle_gain)
+    far = np.array([[0.3 + params.obstacle_cutoff + 1e-9, 0.0, 0.0]])
+    assert np.all(v2_obstacles(far, obstacles[:1], params) == 0.0)
+    # eq. (5): in a yawed VRB frame the field is R_v^T times the world field
+    yaw = 0.8
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    r_local = np.array([[1.0, 0.5, 0.0]])
+    p_v = np.array([-0.5, 0.2, 1.0])
+    world = v2_obstacles(p_v + r_local @ rotation.T, obstacles, params)
+    np.testing.assert_allclose(rotation @ v2_local(r_local, p_v, rotation, obstacles, params)[0], world[0])
+    np.testing.assert_allclose(v0(np.zeros((2, 3)), np.ones((2, 3)), 2.0), 2.0 * np.ones((2, 3)))
+
+
+# ---------------------------------------------------------------------------- the system
+
+def test_free_space_reference_equals_slot_targets_exactly():
+    n = 6
+    base = np.array([[1.2 * k, 0.0, 0.0] for k in range(n)])
+
+    def slots(t):  # moving, rotating slots with non-trivial derivatives, always >= 1 m apart
+        jets = np.zeros((n, 5, 3))
+        w = 0.7
+        for order in range(5):
+            phase = order * np.pi / 2
+            jets[:, order, 0] = base[:, 0] * (w ** order) * np.cos(w * t + phase) if order else base[:, 0] * np.cos(w * t)
+            jets[:, order, 1] = base[:, 0] * (w ** order) * np.sin(w * t + phase) if order else base[:, 0] * np.sin(w * t)
+        jets[:, 0, 2] = 0.3
+        return jets
+
+    obstacles = np.array([[40.0, 40.0, 1.0]])  # far outside every cut-off
+    t, ref, slot, _ = simulate_fields(slots, vrb_straight_line([0, 0, 1.5], [0.8, 0.3, 0.0], 0.4),
+                                      n, obstacles, VectorFieldParams(), 3.0)
+    assert len(t) > 100
+    np.testing.assert_allclose(ref, slot, rtol=0, atol=1e-12)
+
+
+def test_obstacle_on_slot_path_keeps_clearance_and_formation_relaxes_back():
+    """A yawed VRB flies a 3-quad line past a cylinder that sits exactly on quad 1's slot path."""
+    yaw = 0.5
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    slots_local = np.array([[0.0, -1.2, 0.0], [0.0, 0.0, 0.0], [0.0, 1.2, 0.0]])
+    start = np.array([0.0, 0.0, 1.5])
+    speed = 1.0
+    obstacle = np.array([[*(start + 5.0 * heading)[:2], 0.4]])  # on quad 1's straight path
+    params = VectorFieldParams()
+    duration = 20.0
+    t, ref, slot, vrbs = simulate_fields(static_slots(slots_local),
+                                         vrb_straight_line(start, speed * heading, yaw), 3,
+                                         obstacle, params, duration, period=1.0 / 256.0)
+    world = world_positions(ref, vrbs)
+    clearance = np.hypot(world[..., 0] - obstacle[0, 0], world[..., 1] - obstacle[0, 1]) - obstacle[0, 2]
+    # without the field quad 1 would fly through the cylinder's axis
+    free_world = world_positions(slot, vrbs)
+    free_clearance = np.hypot(free_world[:, 1, 0] - obstacle[0, 0], free_world[:, 1, 1] - obstacle[0, 1]) - 0.4
+    assert free_clearance.min() < -0.39
+    assert clearance.min() >= QUAD_RADIUS + 0.2, f"min clearance {clearance.min():.3f} m"
+    deviation = np.linalg.norm(ref[:, :, 0] - slot[:, :, 0], axis=-1)
+    assert deviation[:, 1].max() > 0.5  # it really deformed
+    # ... and relaxed back once past (the VRB passed the obstacle at t = 5 s)
+    assert deviation[-1].max() < 0.01, deviation[-1]
+    # the reference jet is consistent: central differences of order k match order k+1 and
+    # integrating order k+1 (trapezoid) reproduces order k (both errors shrink as period^2)
+    dt = t[1] - t[0]
+    for k in range(4):
+        fd = (ref[2:, :, k] - ref[:-2, :, k]) / (2 * dt)
+        scale = np.abs(ref[:, :, k + 1]).max()
+        assert scale > 1e-3
+        err = np.abs(fd - ref[1:-1, :, k + 1]).max()
+        assert err < 0.01 * scale, (k, err, scale)
+        integral = ref[0, :, k] + np.concatenate(
+            [np.zeros((1, 3, 3)), np.cumsum(0.5 * dt * (ref[1:, :, k + 1] + ref[:-1, :, k + 1]), axis=0)])
+        assert np.abs(integral - ref[:, :, k]).max() < 0.005 * np.abs(ref[:, :, k]).max(), k
+
+
+def test_head_on_slot_does_not_stall_in_front_of_obstacle():
+    """Slot path through the cylinder AXIS: the swirl term slides the quad around it."""
+    params = VectorFieldParams()
+    obstacle = np.array([[5.0, 0.0, 0.5]])
+    t, ref, slot, vrbs = simulate_fields(static_slots([[0.0, 0.0, 0.0]]),
+                                         vrb_straight_line([0, 0, 1.5], [1.0, 0, 0], 0.0), 1,
+                                         obstacle, params, 16.0)
+    world = world_positions(ref, vrbs)
+    clearance = np.hypot(world[:, 0, 0] - 5.0, world[:, 0, 1]) - 0.5
+    assert clearance.min() >= QUAD_RADIUS + 0.2, clearance.min()
+    assert world[-1, 0, 0] > 10.0 and np.abs(ref[-1, 0, 0]).max() < 0.05
+
+
+def test_v3_keeps_forced_close_slots_apart():
+    slots_local = np.array([[0.0, -0.05, 0.0], [0.0, 0.05, 0.0], [3.0, 0.0, 0.0]])
+    vrb = vrb_straight_line([0, 0, 1.5], [0.5, 0, 0], 0.0)
+    separation = {}
+    for gain in (VectorFieldParams().swarm_gain, 0.0):
+        params = VectorFieldParams(swarm_gain=gain)
+        _, ref, slot, _ = simulate_fields(static_slots(slots_local), vrb, 3, None, params, 8.0)
+        separation[gain] = np.linalg.norm(ref[:, 0, 0] - ref[:, 1, 0], axis=-1)
+        np.testing.assert_allclose(ref[:, 2], slot[:, 2], atol=1e-12)  # the far quad is untouched
+    with_v3 = separation[VectorFieldParams().swarm_gain]
+    assert np.allclose(separation[0.0], 0.1)
+    assert with_v3[-1] >= 2 * QUAD_RADIUS + 0.05, with_v3[-1]
+    assert with_v3[-1] <= VectorFieldParams().swarm_cutoff
