@@ -5,9 +5,10 @@ Run: /work/venv/bin/python benchmarks/bench_flight_core.py [--quick]
 Prints microseconds per controller step (flat_to_reference + se3_control + allocate_rotors)
 and per plant derivative evaluation for N = 1, 200, 1000, and the real-time factor of
 FlatnessController + SwarmQuadrotorPlant under Drake's Simulator at N = 200 for
-  (a) the default controller rate (discrete, 1/256 s) with the continuous plant (RK3), and
-  (b) the fast path: continuous (feedthrough) controller + discrete RK4 plant at 1/256 s,
-  (c) the fast path at 1/128 s.
+  (a) the default controller rate (discrete, DEFAULT_PERIOD = 1/128 s) with the continuous
+      plant (Drake's default RK3 integrator),
+  (b) the fast path: continuous (feedthrough) controller + discrete RK4 plant at 1/128 s,
+  (c) the fast path at 1/256 s.
 """
 
 import argparse
@@ -31,33 +32,47 @@ def circle_jets(num_quads, radius=1.0, omega=1.5):
     side = int(np.ceil(np.sqrt(num_quads)))
     cells = np.stack(np.unravel_index(np.arange(num_quads), (side, side)), axis=1) * 3.0
     phase = np.linspace(0, 2 * np.pi, num_quads, endpoint=False)
-    k = np.arange(5)[None, :]
+    scale = radius * omega ** np.arange(5)
+    # d^k/dt^k of (cos, sin)(theta) = scale_k * (cos, sin)(theta + k pi/2): signs cycle.
+    cos_sign = np.array([1.0, 0.0, -1.0, 0.0, 1.0]) * scale
+    sin_sign = np.array([0.0, -1.0, 0.0, 1.0, 0.0]) * scale
 
     def jets(t):
-        angle = omega * t + phase[:, None] + k * np.pi / 2
+        c, s = np.cos(omega * t + phase)[:, None], np.sin(omega * t + phase)[:, None]
         flat = np.zeros((num_quads, 5, 4))
-        flat[:, :, 0] = radius * omega ** k * np.cos(angle)
-        flat[:, :, 1] = radius * omega ** k * np.sin(angle)
+        flat[:, :, 0] = c * cos_sign + s * sin_sign
+        flat[:, :, 1] = s * cos_sign - c * sin_sign
         flat[:, 0, :2] += cells
         flat[:, 0, 2] = 1.0
         return flat
     return jets
 
 
-def time_call(fn, min_time=0.3):
+def time_call(fn, batches=7, batch_time=0.05):
+    """Seconds per call: the fastest of several batches (the least disturbed on a shared box)."""
     fn()
     count, start = 0, time.perf_counter()
-    while time.perf_counter() - start < min_time:
+    while time.perf_counter() - start < batch_time:
         fn()
         count += 1
-    return (time.perf_counter() - start) / count
+    best = np.inf
+    for _ in range(batches):
+        start = time.perf_counter()
+        for _ in range(count):
+            fn()
+        best = min(best, (time.perf_counter() - start) / count)
+    return best
 
 
 def real_time_factor(num_quads, controller_period, plant_time_step, duration):
     params = QuadrotorParams.drake_default()
     jets = circle_jets(num_quads)
     builder = DiagramBuilder()
-    controller = builder.AddSystem(FlatnessController(num_quads, params, period=controller_period))
+    # Fast path (continuous controller, discrete plant): count saturation at the plant step;
+    # the sampler reuses the cached command, so this costs no extra controller evaluation.
+    controller = builder.AddSystem(FlatnessController(
+        num_quads, params, period=controller_period,
+        saturation_sample_period=plant_time_step if controller_period is None else None))
     plant = builder.AddSystem(SwarmQuadrotorPlant(num_quads, params, time_step=plant_time_step))
     source = builder.AddSystem(FlatTrajectorySource(num_quads, jets))
     builder.Connect(source.get_output_port(0), controller.get_flat_reference_input_port())
@@ -68,10 +83,16 @@ def real_time_factor(num_quads, controller_period, plant_time_step, duration):
     x0, _ = flat_to_state_and_input(jets(0.0), params)
     x0[:, :3] += 0.1
     plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), x0)
-    simulator.Initialize()
-    start = time.perf_counter()
-    simulator.AdvanceTo(duration)
-    wall = time.perf_counter() - start
+    initial = context.Clone()
+    # Best of five runs of the same simulation: the machine is shared, the minimum wall
+    # time is the least disturbed measurement.
+    wall = np.inf
+    for _ in range(5):
+        context.SetTimeStateAndParametersFrom(initial)
+        simulator.Initialize()
+        start = time.perf_counter()
+        simulator.AdvanceTo(duration)
+        wall = min(wall, time.perf_counter() - start)
     final = plant.swarm_state(plant.GetMyContextFromRoot(context))
     error = np.abs(final[:, :3] - jets(duration)[:, 0, :3]).max()
     return duration / wall, error
@@ -97,16 +118,17 @@ def main():
         t_ctrl = time_call(lambda: controller_step(flat, state, params, gains))
         t_plant = time_call(lambda: quadrotor_derivatives(state, thrusts, params))
         print(f"{n:>6} {t_ctrl * 1e6:>22.1f} {t_plant * 1e6:>22.1f}")
-    duration = 1.0 if args.quick else 4.0
-    print(f"\nN = 200, {duration:g} s simulated, controller period {DEFAULT_PERIOD} s (1/256):")
+    duration = 0.5 if args.quick else 2.0
+    print(f"\nN = 200, {duration:g} s simulated, controller period {DEFAULT_PERIOD} s "
+          f"(1/{round(1 / DEFAULT_PERIOD)}):")
     rtf, err = real_time_factor(200, DEFAULT_PERIOD, None, duration)
     print(f"  (a) discrete controller + continuous plant (RK3):   real-time factor {rtf:6.2f}"
           f"  (final max tracking error {err:.2e} m)")
     rtf, err = real_time_factor(200, None, DEFAULT_PERIOD, duration)
     print(f"  (b) feedthrough controller + discrete RK4 plant:    real-time factor {rtf:6.2f}"
           f"  (final max tracking error {err:.2e} m)")
-    rtf, err = real_time_factor(200, None, 2 * DEFAULT_PERIOD, duration)
-    print(f"  (c) as (b) at 1/128 s:                              real-time factor {rtf:6.2f}"
+    rtf, err = real_time_factor(200, None, 1.0 / 256, duration)
+    print(f"  (c) as (b) at 1/256 s:                              real-time factor {rtf:6.2f}"
           f"  (final max tracking error {err:.2e} m)")
 
 

@@ -26,3 +26,5 @@ operator:
     - {time: 30.0, formation: L}
 duration: 50.0
 vrb_dynamics: {e1: 6.0, a: 3.0, alpha: 3.0}   # top speed e1 / a = 2 m/s
+visualization: {edges: false}                 # 200 letters' dots read without the lines
+rates: {controller: 0.015625, planning: 0.015625}   # 64 Hz: 6x faster than 128 Hz, stable (docs)

@@ -14,7 +14,11 @@ operator:
   # [t, roll, pitch, yaw_rate, throttle]: forward through both obstacles, then brake.
   joystick:
     - [0.0, 0.0, 0.0, 0.0, 0.0]
-    - [1.0, 0.0, 0.6, 0.0, 0.0]
-    - [16.0, 0.0, 0.6, 0.0, 0.0]
-    - [17.0, 0.0, 0.0, 0.0, 0.0]
-duration: 22.0
+    - [1.0, 0.0, 0.8, 0.0, 0.0]
+    - [14.0, 0.0, 0.8, 0.0, 0.0]
+    - [15.0, 0.0, 0.0, 0.0, 0.0]
+duration: 20.0
+# Quad-level fields reach 1.2 m past a cylinder's surface, so the formation parts around
+# obstacle 2 instead of being pushed aside as a whole; V1 only slows the VRB.
+fields: {obstacle_gain: 3.0, obstacle_sigma: 0.4, obstacle_clearance: 0.3, obstacle_cutoff: 1.2}
+vrb_dynamics: {obstacle_field: {gain: 0.3, sigma_along: 1.5, sigma_across: 0.5}}

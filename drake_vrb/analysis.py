@@ -72,3 +72,39 @@ def controllability(params=None, position=(0.0, 0.0, 1.0), yaw=0.0):
     singular = np.linalg.svd(matrix, compute_uv=False)
     rank = int(np.sum(singular > singular[0] * 1e-12))
     return rank, bool(IsControllable(system))
+
+
+def controller_state_gain(params=None, gains=None, position=(0.0, 0.0, 1.0), yaw=0.0):
+    """``(4, 12)`` Jacobian of the controller's rotor command w.r.t. the state at hover
+    (Drake ``Linearize`` of the continuous FlatnessController with the hover reference)."""
+    params = QuadrotorParams.drake_default() if params is None else params
+    gains = ControllerGains() if gains is None else gains
+    controller = FlatnessController(1, params, gains)
+    context = controller.CreateDefaultContext()
+    controller.get_flat_reference_input_port().FixValue(
+        context, hover_flat_reference(position, yaw).reshape(-1))
+    controller.get_state_input_port().FixValue(context, hover_state([position], [yaw])[0])
+    linear = Linearize(controller, context,
+                       input_port_index=controller.get_state_input_port().get_index(),
+                       output_port_index=controller.get_output_port(0).get_index())
+    return linear.D()
+
+
+def sampled_closed_loop_eigenvalues(period, params=None, gains=None,
+                                    position=(0.0, 0.0, 1.0), yaw=0.0):
+    """Eigenvalues ``(12,)`` of the hover loop with the controller sampled at ``period`` s.
+
+    Plant discretized exactly with a zero-order hold (matrix exponential), command
+    ``u_k = u0 + K (x_k - x0)``: x_{k+1} = (A_d + B_d K) x_k. Stable iff all |z| < 1.
+    """
+    from scipy.linalg import expm
+    if not (np.isfinite(period) and period > 0):
+        raise ValueError(f"period: expected a positive number, got {period!r}")
+    plant = linearize_open_loop_hover(params, position, yaw)
+    A, B = plant.A(), plant.B()
+    K = controller_state_gain(params, gains, position, yaw)
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = A, B
+    phi = expm(block * period)
+    return np.linalg.eigvals(phi[:n, :n] + phi[:n, n:] @ K)

@@ -14,7 +14,6 @@ import functools
 
 import numpy as np
 
-from drake_vrb.params import QuadrotorParams
 from drake_vrb.plant import _columns, _stack_last, rotation_and_body_rate, rotor_wrench_matrix
 
 _NEXT = np.array([1, 2, 0])
@@ -36,7 +35,7 @@ def _as_gain(name, value):
     return arr
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass
 class ControllerGains:
     """SE(3) controller gains, NORMALIZED so one set works across vehicle sizes.
 
@@ -51,14 +50,15 @@ class ControllerGains:
     (tests/test_analysis.py checks the closed-loop eigenvalues).
     """
 
-    kp: tuple = (6.5, 6.5, 15.0)
-    kv: tuple = (4.0, 4.0, 9.0)
-    kR: tuple = (544.0, 544.0, 544.0)
-    kw: tuple = (46.64, 46.64, 46.64)
+    kp: list[float] = dataclasses.field(default_factory=lambda: [6.5, 6.5, 15.0])
+    kv: list[float] = dataclasses.field(default_factory=lambda: [4.0, 4.0, 9.0])
+    kR: list[float] = dataclasses.field(default_factory=lambda: [544.0, 544.0, 544.0])
+    kw: list[float] = dataclasses.field(default_factory=lambda: [46.64, 46.64, 46.64])
 
     def __post_init__(self):
+        # Lists (not tuples) so that scenario files load into this class with yaml_load_typed.
         for name in ("kp", "kv", "kR", "kw"):
-            object.__setattr__(self, name, tuple(_as_gain(name, getattr(self, name)).tolist()))
+            setattr(self, name, _as_gain(name, getattr(self, name)).tolist())
 
 
 def se3_control(state, reference, params, gains=None):
@@ -96,11 +96,16 @@ def se3_control(state, reference, params, gains=None):
     # Commanded attitude from the desired force and the reference heading. The reference's
     # body x axis projects horizontally onto [cos yaw, sin yaw], so y_c = e3 x x_ref / |.|.
     x_ref = reference.rotation[:, :, 0]
-    yc = _columns([-x_ref[:, 1], x_ref[:, 0], np.zeros(len(x_ref))])
-    yc = yc / np.sqrt(yc[:, 0] ** 2 + yc[:, 1] ** 2)[:, None]
+    inv_h = 1.0 / np.sqrt(x_ref[:, 0] ** 2 + x_ref[:, 1] ** 2)
+    cos_yaw, sin_yaw = x_ref[:, 0] * inv_h, x_ref[:, 1] * inv_h
     b3 = A / np.sqrt((A * A).sum(axis=1))[:, None]
-    b1 = _cross(yc, b3)
-    b1 = b1 / np.sqrt((b1 * b1).sum(axis=1))[:, None]
+    # b1 = y_c x b3 with y_c = [-sin yaw, cos yaw, 0], written out.
+    # |b1|^2 = b3z^2 (cos^2 + sin^2) + b1z^2.
+    b3z = b3[:, 2]
+    b1z = -sin_yaw * b3[:, 1] - cos_yaw * b3[:, 0]
+    inv_b1 = 1.0 / np.sqrt(b3z * b3z + b1z * b1z)
+    b3z_inv = b3z * inv_b1
+    b1 = _columns([cos_yaw * b3z_inv, sin_yaw * b3z_inv, b1z * inv_b1])
     Rc = _stack_last([b1, _cross(b3, b1), b3])
 
     E = np.swapaxes(Rc, 1, 2) @ R  # R_c^T R
@@ -115,7 +120,6 @@ def se3_control(state, reference, params, gains=None):
     return np.concatenate([thrust[:, None], torque], axis=1)
 
 
-@functools.lru_cache(maxsize=64)
 def _gain_arrays(gains):
     return tuple(np.array(getattr(gains, name)) for name in ("kp", "kv", "kR", "kw"))
 

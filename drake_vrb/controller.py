@@ -14,21 +14,34 @@ Two modes:
   (AutoDiffXd instance). How often the output gets evaluated depends on the integrator, so a
   count of clamped evaluations would be meaningless; pass ``saturation_sample_period`` to
   sample the clamp at a fixed rate in a discrete update (then it is a count of samples).
+  The command is a cache entry shared by the output port and the sampler: paired with a
+  discrete SwarmQuadrotorPlant of the same step, the sampler reads the evaluation the plant's
+  step already made (no second controller evaluation).
 * ``period=h`` (discrete, zero-order hold): a periodic discrete update at h computes the
   command and stores it in the state; the output port is that state (no direct feedthrough,
   so no algebraic loop). Before the first update (at t = 0) the held command is the hover
-  input. Each update also adds the quads whose rotors were clamped to a
-  per-quad counter held in discrete state, so the count is correct under the Simulator
-  (including reruns from a copied context). ``DEFAULT_PERIOD`` = 1/256 s: an exact binary
-  fraction (events line up), well above the attitude loop bandwidth (~23 rad/s natural
-  frequency, i.e. ~70 samples per period of the attitude mode).
+  input. Each update also adds the quads whose rotors were clamped to a per-quad counter
+  held in discrete state, so the count is correct under the Simulator (including reruns
+  from a copied context).
+
+``DEFAULT_PERIOD`` = 1/128 s, chosen deliberately: an exact binary fraction (events line up
+with 1/256 s and 1/512 s systems); the sampled hover loop
+(drake_vrb.analysis.sampled_closed_loop_eigenvalues, exact ZOH discretization) is stable up
+to 1/32 s and unstable at 1/16 s, and at 1/128 s its slowest mode decays at 2.200 1/s, the
+continuous loop's at 2.209 1/s; the aggressive figure-eight of tests/test_controller.py is
+tracked to 1.1 mm RMS (0.5 mm at 1/256 s, 0.08 mm continuous). Going from 1/256 s to 1/128 s
+doubles the simulation speed of the whole swarm (benchmarks/bench_flight_core.py). Use
+1/256 s for more margin.
 """
+
+import dataclasses
 
 import numpy as np
 
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
+from pydrake.common.value import AbstractValue
 from pydrake.examples import QuadrotorPlant
-from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.primitives import Demultiplexer, Multiplexer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
@@ -36,7 +49,7 @@ from drake_vrb.control import ControllerGains, allocate_rotors, se3_control
 from drake_vrb.flatness import flat_to_reference
 from drake_vrb.params import QuadrotorParams
 
-DEFAULT_PERIOD = 1.0 / 256.0
+DEFAULT_PERIOD = 1.0 / 128.0
 FLAT_SIZE = 20
 STATE_SIZE = 12
 INPUT_SIZE = 4
@@ -96,6 +109,7 @@ def FlatnessController_(T):
                 raise TypeError(f"FlatnessController params: expected QuadrotorParams, got {type(params).__name__}")
             if not isinstance(gains, ControllerGains):
                 raise TypeError(f"FlatnessController gains: expected ControllerGains, got {type(gains).__name__}")
+            gains = dataclasses.replace(gains)  # validates, and a private copy
             for name, value in (("period", period), ("saturation_sample_period", saturation_sample_period)):
                 if value is not None and not (np.isfinite(value) and value > 0):
                     raise ValueError(f"FlatnessController {name}: expected None or a positive number, got {value!r}")
@@ -112,7 +126,15 @@ def FlatnessController_(T):
             hover = np.full(INPUT_SIZE * n, params.hover_rotor_thrust)
             self._count_index = None
             if self.period is None:
-                self.DeclareVectorOutputPort("rotor_thrusts", INPUT_SIZE * n, self._calc_output)
+                # One cached evaluation serves both the output port and the saturation
+                # sampler, so counting at the plant's step rate costs no second evaluation.
+                self._command_cache = self.DeclareCacheEntry(
+                    "rotor command and clamp flags",
+                    ValueProducer(allocate=lambda: AbstractValue.Make((hover, np.zeros(n, bool))),
+                                  calc=self._calc_command),
+                    {self._flat_port.ticket(), self._state_port.ticket()})
+                self.DeclareVectorOutputPort("rotor_thrusts", INPUT_SIZE * n, self._calc_output,
+                                             {self._command_cache.ticket()})
                 if self.saturation_sample_period is not None:
                     self._count_index = self.DeclareDiscreteState(n)
                     self.DeclarePeriodicDiscreteUpdateEvent(
@@ -132,9 +154,12 @@ def FlatnessController_(T):
             state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
             return controller_step(flat, state, self.params, self.gains)
 
+        def _calc_command(self, context, value):
+            rotor_thrusts, clamped = self._step(context)
+            value.set_value((rotor_thrusts.reshape(-1), clamped))
+
         def _calc_output(self, context, output):
-            rotor_thrusts, _ = self._step(context)
-            output.SetFromVector(rotor_thrusts.reshape(-1))
+            output.SetFromVector(self._command_cache.Eval(context)[0])
 
         def _update(self, context, discrete_state):
             rotor_thrusts, clamped = self._step(context)
@@ -143,7 +168,7 @@ def FlatnessController_(T):
             self._add_counts(context, discrete_state, clamped)
 
         def _sample_saturation(self, context, discrete_state):
-            _, clamped = self._step(context)
+            _, clamped = self._command_cache.Eval(context)
             self._add_counts(context, discrete_state, clamped)
 
         def _add_counts(self, context, discrete_state, clamped):

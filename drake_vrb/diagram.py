@@ -11,7 +11,8 @@
 
 Every box is one LeafSystem for the whole swarm (docs/interfaces.md). ``build_swarm_diagram``
 names the subsystems as above and exports ``state``, ``flat_reference``, ``vrb_jet``,
-``local_reference``, ``slot_targets``, ``formation_index``, ``rotor_thrusts`` and ``clearance``,
+``local_reference``, ``slot_targets``, ``formation_index``, ``slot_assignment``, ``rotor_thrusts``
+and ``clearance``,
 so users can add their own systems, log any port, or linearize a sub-diagram.
 """
 
@@ -38,6 +39,7 @@ EXPORTED_OUTPUTS = {
     "local_reference": ("vector_fields", "local_reference"),
     "slot_targets": ("formation_planner", "slot_targets"),
     "formation_index": ("formation_planner", "formation_index"),
+    "slot_assignment": ("formation_planner", "slot_assignment"),
     "rotor_thrusts": ("controller", "rotor_thrusts"),
     "clearance": ("clearance", "clearance"),
 }
@@ -53,11 +55,20 @@ def scenario_obstacles(scenario):
     return np.array([[*o.center, o.radius] for o in scenario.obstacles], dtype=float).reshape(-1, 3)
 
 
+def quad_edges(slot_edges, slot_of_quad):
+    """Formation edges ``(E, 2)`` between slots -> the same edges between the quads that hold
+    those slots (``slot_of_quad`` ``(N,)``: the planner's ``slot_assignment``)."""
+    quad_of_slot = np.empty(len(slot_of_quad), dtype=int)
+    quad_of_slot[np.asarray(slot_of_quad, dtype=int)] = np.arange(len(slot_of_quad))
+    return quad_of_slot[np.asarray(slot_edges, dtype=int).reshape(-1, 2)]
+
+
 class FormationEdgeSwitcher(LeafSystem):
     """Shows the neighbour edges of the formation that the planner holds or is moving to.
 
-    Input ``formation_index`` (1). On each publish it hands the formation's edges to the
-    SwarmVisualizer when the index changes (a Meshcat side effect, like the visualizer's own).
+    Inputs ``formation_index`` (1) and ``slot_assignment`` (N) from the FormationPlanner. On
+    each publish where either changed it hands the edges, mapped from slots to quads, to the
+    SwarmVisualizer (a Meshcat side effect, like the visualizer's own).
     """
 
     def __init__(self, visualizer, library, period):
@@ -65,14 +76,18 @@ class FormationEdgeSwitcher(LeafSystem):
         self._visualizer, self._library = visualizer, library
         self._shown = None
         self._index_port = self.DeclareVectorInputPort("formation_index", 1)
+        self._assignment_port = self.DeclareVectorInputPort("slot_assignment", library.num_quads)
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
     def _publish(self, context):
         index = int(round(self._index_port.Eval(context)[0]))
-        if index != self._shown:
-            self._visualizer.set_edges(self._library[self._library.names[index]].edges)
-            self._shown = index
+        assignment = self._assignment_port.Eval(context).round().astype(int)
+        key = (index, assignment.tobytes())
+        if key != self._shown:
+            edges = self._library[self._library.names[index]].edges
+            self._visualizer.set_edges(quad_edges(edges, assignment))
+            self._shown = key
 
 
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
@@ -121,17 +136,26 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     builder.Connect(vrb_source.GetOutputPort("vrb_jet"), composer.GetInputPort("vrb_jet"))
     builder.Connect(fields.GetOutputPort("local_reference"), composer.GetInputPort("local_reference"))
 
-    controller = builder.AddNamedSystem("controller", FlatnessController(
-        n, params, scenario.controller, period=scenario.rates.controller))
+    period = scenario.rates.controller
+    if scenario.plant == "swarm_rk4":
+        # The plant's RK4 update reads the controller's output at the step time, so the
+        # controller is evaluated once per step with no extra delay (a discrete controller at
+        # the same period would apply each command one step late). Saturation is sampled at
+        # the same instants from the cached command.
+        controller = FlatnessController(n, params, scenario.controller, saturation_sample_period=period)
+        plant = SwarmQuadrotorPlant(n, params, time_step=period)
+    else:
+        controller = FlatnessController(n, params, scenario.controller, period=period)
+        plant = SwarmQuadrotorPlant(n, params) if scenario.plant == "swarm" else None
+    builder.AddNamedSystem("controller", controller)
     builder.Connect(composer.GetOutputPort("flat_reference"), controller.GetInputPort("flat_reference"))
-    if scenario.plant == "drake":
-        state_port, plants = connect_drake_plants(builder, controller, n, params)
+    if plant is None:
+        state_port, _ = connect_drake_plants(builder, controller, n, params)
         # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
         state_port.get_system().set_name("plant")
         exports = dict(EXPORTED_OUTPUTS, state=("plant", state_port.get_name()))
     else:
-        plant = builder.AddNamedSystem("plant", SwarmQuadrotorPlant(
-            n, params, time_step=scenario.plant_time_step or None))
+        builder.AddNamedSystem("plant", plant)
         builder.Connect(controller.GetOutputPort("rotor_thrusts"), plant.GetInputPort("rotor_thrusts"))
         builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
         state_port = plant.GetOutputPort("state")
@@ -140,14 +164,16 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(n, obstacles, params.radius))
     builder.Connect(state_port, clearance.GetInputPort("state"))
     if meshcat is not None:
+        config = scenario.visualization
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
-            meshcat, n, params, obstacles, library[scenario.initial_formation].edges,
-            period=scenario.rates.visualization))
+            meshcat, n, params, obstacles, period=config.period, trails=config.trails))
         builder.Connect(state_port, visualizer.GetInputPort("state"))
         builder.Connect(vrb_source.GetOutputPort("vrb_jet"), visualizer.GetInputPort("vrb_jet"))
-        edges = builder.AddNamedSystem("formation_edges", FormationEdgeSwitcher(
-            visualizer, library, scenario.rates.visualization))
-        builder.Connect(planner.GetOutputPort("formation_index"), edges.GetInputPort("formation_index"))
+        if config.edges:
+            edges = builder.AddNamedSystem("formation_edges", FormationEdgeSwitcher(
+                visualizer, library, config.period))
+            builder.Connect(planner.GetOutputPort("formation_index"), edges.GetInputPort("formation_index"))
+            builder.Connect(planner.GetOutputPort("slot_assignment"), edges.GetInputPort("slot_assignment"))
 
     for name, (system_name, port_name) in exports.items():
         system = next(s for s in builder.GetSystems() if s.get_name() == system_name)
@@ -182,11 +208,7 @@ def initialize_context(diagram, context, scenario):
             plant.GetMyMutableContextFromRoot(context).SetContinuousState(state[i])
         return
     plant = diagram.GetSubsystemByName("plant")
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    if plant.time_step is None:
-        plant_context.SetContinuousState(state.reshape(-1))
-    else:
-        plant_context.SetDiscreteState(state.reshape(-1))
+    plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), state)
 
 
 def diagnostics(diagram, context):

@@ -103,7 +103,7 @@ def simulate(meshcat, params, duration=None, realtime=False):
     if realtime:
         simulator.set_target_realtime_rate(1.0)
     visualizer = parts["visualizer"]
-    visualizer.start_recording()
+    visualizer.start_recording(live=realtime)  # headless: record only (cheaper)
     simulator.AdvanceTo(duration)
     # The final state, so the replay ends where the simulation does.
     visualizer.ForcedPublish(visualizer.GetMyContextFromRoot(context))

@@ -22,7 +22,6 @@ from typing import NamedTuple
 import numpy as np
 
 from drake_vrb import jets
-from drake_vrb.params import QuadrotorParams
 from drake_vrb.plant import (_columns, _stack_last, body_rates_to_euler_rates,
                              rotor_wrench_matrix)
 
@@ -115,7 +114,8 @@ def flat_to_reference(flat, params):
     zero = np.zeros_like(c)
     x_c = _columns([cos_psi, sin_psi, zero])
     y_c = _columns([-sin_psi, cos_psi, zero])
-    v = _cross(y_c, z)
+    # v = y_c x z_b, written out (y_c has no z component).
+    v = _columns([cos_psi * z[:, 2], sin_psi * z[:, 2], -sin_psi * z[:, 1] - cos_psi * z[:, 0]])
     n = np.sqrt(_dot(v, v))
     if np.any(n < 1e-9):
         bad = np.nonzero(n < 1e-9)[0]

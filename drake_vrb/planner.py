@@ -7,6 +7,8 @@
     output ``slot_targets`` (15N): r_i^d(t) jets ``(N, 5, 3)`` (VRB frame) at the context time.
     output ``formation_index`` (1): the formation held, or being transformed into.
     output ``planner_status`` (3): [accepted, ignored, failed] request counts.
+    output ``slot_assignment`` (N): the slot of each quad in formation ``formation_index``
+           (formation edges join slots; map them through this to join quads).
 
 Every ``period`` an unrestricted update samples the request. A new request for another
 formation starts ``formations.plan_transformation`` from the CURRENT slot jets at the update
@@ -58,6 +60,7 @@ class PlannerState:
     start_time: float
     final_jets: np.ndarray
     last_request_id: float
+    slot_of_quad: np.ndarray = None  # (N,) slot of each quad in formation ``formation_index``
     accepted: int = 0
     ignored: int = 0
     failed: tuple = ()
@@ -103,7 +106,7 @@ class FormationPlanner(LeafSystem):
         self.num_quads = n = library.num_quads
         initial = PlannerState(formation_index=library.index(formation.name), transformation=None,
                                start_time=0.0, final_jets=formation.rest_jets(),
-                               last_request_id=float(initial_request_id))
+                               last_request_id=float(initial_request_id), slot_of_quad=np.arange(n))
         self._request_port = self.DeclareVectorInputPort("formation_request", 2)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period, 0.0, self._update)
@@ -113,6 +116,8 @@ class FormationPlanner(LeafSystem):
         self.DeclareVectorOutputPort("formation_index", 1, self._calc_formation_index,
                                      prerequisites_of_calc=state_ticket)
         self.DeclareVectorOutputPort("planner_status", 3, self._calc_status,
+                                     prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("slot_assignment", n, self._calc_slot_assignment,
                                      prerequisites_of_calc=state_ticket)
 
     # -- pure logic (context free, so it is testable without a simulator) --
@@ -140,7 +145,8 @@ class FormationPlanner(LeafSystem):
         final = np.zeros((self.num_quads, SIZE, 3))
         final[:, 0] = transformation.jet(transformation.duration)[:, 0]
         return dataclasses.replace(state, **base, formation_index=index, transformation=transformation,
-                                   start_time=float(t), final_jets=final, accepted=state.accepted + 1)
+                                   start_time=float(t), final_jets=final, accepted=state.accepted + 1,
+                                   slot_of_quad=np.asarray(transformation.assignment, dtype=int))
 
     def _update(self, context, state):
         request = self._request_port.Eval(context)
@@ -165,6 +171,9 @@ class FormationPlanner(LeafSystem):
 
     def _calc_formation_index(self, context, output):
         output.SetAtIndex(0, self.planner_state(context).formation_index)
+
+    def _calc_slot_assignment(self, context, output):
+        output.SetFromVector(self.planner_state(context).slot_of_quad)
 
     def _calc_status(self, context, output):
         s = self.planner_state(context)

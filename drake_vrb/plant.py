@@ -22,7 +22,7 @@ import functools
 
 import numpy as np
 
-from pydrake.systems.framework import LeafSystem_, BasicVector_
+from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_vrb.params import QuadrotorParams
@@ -116,6 +116,16 @@ def rotation_and_body_rate(state):
     return R, w
 
 
+@functools.lru_cache(maxsize=64)
+def _diagonal_inertia_constants(params):
+    """For a diagonal inertia: (1/J_ii, gyroscopic coefficients (J_zz - J_yy)/J_xx, ...)."""
+    J = params.inertia_matrix
+    if np.any(J != np.diag(np.diag(J))):
+        return None
+    jx, jy, jz = np.diag(J)
+    return (1.0 / jx, 1.0 / jy, 1.0 / jz), ((jz - jy) / jx, (jx - jz) / jy, (jy - jx) / jz)
+
+
 def quadrotor_derivatives(state, rotor_thrusts, params):
     """Time derivatives of N Drake quadrotors.
 
@@ -141,22 +151,32 @@ def _derivatives_from_wrench(state, wrench, params):
 
     f = wrench[:, 0] / params.mass
     cr_f, sr_f = cr * f, sr * f
+    sp_cr_f = sp * cr_f
     # Translational: (R e3) F / m - g e3, R e3 = third column of Rz Ry Rx.
-    accel = _columns([cy * sp * cr_f + sy * sr_f, sy * sp * cr_f - cy * sr_f,
+    accel = _columns([cy * sp_cr_f + sy * sr_f, sy * sp_cr_f - cy * sr_f,
                       cp * cr_f - params.gravity])
 
     # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
-    cp_yd = cp * yd
+    cr_cp, sr_cp = cr * cp, sr * cp
     wx = rd - sp * yd
-    wy = cr * pd + sr * cp_yd
-    wz = cr * cp_yd - sr * pd
-    w = _columns([wx, wy, wz])
-    Jw = w @ J_T
-    alpha = (wrench[:, 1:] - _cross(w, Jw)) @ J_inv_T
+    wy = cr * pd + sr_cp * yd
+    wz = cr_cp * yd - sr * pd
+    diagonal = _diagonal_inertia_constants(params)
+    if diagonal is not None:
+        # Principal axes (both presets): Euler's equations component-wise, no 3x3 products.
+        (ix, iy, iz), (gx, gy, gz) = diagonal
+        ax = wrench[:, 1] * ix - gx * (wy * wz)
+        ay = wrench[:, 2] * iy - gy * (wz * wx)
+        az = wrench[:, 3] * iz - gz * (wx * wy)
+    else:
+        w = _columns([wx, wy, wz])
+        alpha = (wrench[:, 1:] - _cross(w, w @ J_T)) @ J_inv_T
+        ax, ay, az = alpha[:, 0], alpha[:, 1], alpha[:, 2]
     # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
-    bx = alpha[:, 0] + cp * pd * yd
-    by = alpha[:, 1] + sr * rd * pd - (cr * cp * rd - sr * sp * pd) * yd
-    bz = alpha[:, 2] + cr * rd * pd + (sr * cp * rd + cr * sp * pd) * yd
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = ax + cp * (pd * yd)
+    by = ay + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = az + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
     yaw_dd = (sr * by + cr * bz) / cp
     rpy_ddot = _columns([bx + sp * yaw_dd, cr * by - sr * bz, yaw_dd])
     return np.concatenate([state[:, 6:12], accel, rpy_ddot], axis=1)
@@ -215,8 +235,9 @@ def SwarmQuadrotorPlant_(T):
                 with no delay. (With a discrete controller at the same period the plant
                 would apply the command computed one period earlier, because simultaneous
                 discrete updates all read the pre-update state.) With the input held over a
-                step the plant ODE is smooth rigid-body motion, so RK4 at h = 1/256 s agrees
-                with the continuous plant to ~1e-9 m over 0.5 s (tests/test_plant.py).
+                step the plant ODE is smooth rigid-body motion: over 0.5 s RK4 agrees with
+                the continuous plant to 3e-8 at h = 1/256 s and 5e-7 at h = 1/128 s
+                (tests/test_plant.py).
         """
 
         def _construct(self, num_quads, params=None, time_step=None, converter=None):

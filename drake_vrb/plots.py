@@ -26,7 +26,9 @@ def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
             ax.plot(t, distances[:, :, k], color=colours[k], lw=0.5, alpha=0.5)
             ax.plot([], [], color=colours[k], label=f"obstacle {k + 1}")
         ax.axhline(quad_radius, color="k", lw=2, label="collision line")
-        ax.set_ylim(0, max(quad_radius * 4, float(np.percentile(distances, 50)) * 2))
+        # Show the near range, where collisions would be; far quads leave the top.
+        top = max(4 * quad_radius, min(10.0, float(np.percentile(distances.min(axis=2), 25)) * 2))
+        ax.set_ylim(min(0.0, float(distances.min()) - 0.1), top)
         ax.legend(loc="upper right")
     else:
         ax.text(0.5, 0.5, "no obstacles", transform=ax.transAxes, ha="center")

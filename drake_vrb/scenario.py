@@ -23,6 +23,9 @@ from drake_vrb.vrb_sources import VrbDynamicsParams
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
+PLANTS = ("swarm_rk4", "swarm", "drake")
+
+
 class ScenarioError(ValueError):
     """A scenario file is malformed; the message names the file and the key."""
 
@@ -71,14 +74,29 @@ class VrbPose:
 class Rates:
     """Periods in seconds; exact binary fractions keep every event on one time grid.
 
-    ``controller``: FlatnessController zero-order hold (and the fixed integration step);
-    ``planning``: joystick filter, VRB source, formation planner and vector fields;
-    ``visualization``: Meshcat publish and replay frame period.
+    ``controller``: the control period: the RK4 step of the ``swarm_rk4`` plant, or the
+    FlatnessController's zero-order hold and the fixed integration step of continuous plants;
+    ``planning``: joystick filter, VRB source, formation planner and vector fields.
+
+    Keep them equal (the default): the planning stages hold their jets between updates, so a
+    controller running faster than they do would see a reference up to one planning period
+    old (measured: 5 mm RMS apparent tracking error at 1.6 m/s with 1/128 vs 1/64). The
+    planning period must be a whole multiple of the controller period.
     """
 
-    controller: float = 1.0 / 256.0
-    planning: float = 1.0 / 64.0
-    visualization: float = 1.0 / 32.0
+    controller: float = 1.0 / 128.0
+    planning: float = 1.0 / 128.0
+
+
+@dataclasses.dataclass
+class VisualizationConfig:
+    """Meshcat drawing and the replay: ``period`` (s) between frames; ``edges``: draw the
+    formation's neighbour edges (the paper's magenta lines; one Meshcat object per edge, so
+    large swarms may prefer false); ``trails``: the flown path of every quad."""
+
+    period: float = 1.0 / 32.0
+    edges: bool = True
+    trails: bool = False
 
 
 @dataclasses.dataclass
@@ -94,11 +112,13 @@ class Scenario:
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
     operator: OperatorScript = dataclasses.field(default_factory=OperatorScript)
     duration: float = 10.0
-    plant: str = "swarm"  # "swarm": one vectorized plant; "drake": N pydrake QuadrotorPlants
-    # s; > 0: the swarm plant is discrete, one RK4 step per period (fast path); 0: continuous
-    # states integrated by a fixed-step RK3 at rates.controller (always so for plant "drake").
-    plant_time_step: float = 1.0 / 256.0
+    # "swarm_rk4": one vectorized plant stepped by RK4 every rates.controller, fed by the
+    #   controller evaluated at each step (the fast path, default);
+    # "swarm": the vectorized plant with continuous states; "drake": N pydrake QuadrotorPlants.
+    #   Both integrate with fixed-step RK3 at rates.controller under a zero-order-hold controller.
+    plant: str = "swarm_rk4"
     rates: Rates = dataclasses.field(default_factory=Rates)
+    visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
     joystick: JoystickFilterParams = dataclasses.field(default_factory=JoystickFilterParams)
     vrb_dynamics: VrbDynamicsParams = dataclasses.field(default_factory=VrbDynamicsParams)
     fields: VectorFieldParams = dataclasses.field(default_factory=VectorFieldParams)
@@ -141,6 +161,16 @@ def _check_keys(data, schema, where, prefix=""):
         raise ScenarioError(f"{where}: '{path}': expected an integer, got {data!r}")
     elif schema is str and not isinstance(data, str):
         raise ScenarioError(f"{where}: '{path}': expected a string, got {data!r}")
+
+
+def revalidated(value):
+    """A copy of a (nested) parameter dataclass built through its constructor again, so that
+    its ``__post_init__`` checks values that yaml_load_typed assigned field by field."""
+    if not dataclasses.is_dataclass(value):
+        return value
+    nested = {f.name: revalidated(getattr(value, f.name)) for f in dataclasses.fields(value)
+              if dataclasses.is_dataclass(getattr(value, f.name))}
+    return dataclasses.replace(value, **nested)
 
 
 def _check_finite(value, where):
@@ -201,14 +231,24 @@ def validate_scenario(scenario, where="<scenario>"):
     _check_finite(scenario, where + ":")
     if scenario.num_quads < 1:
         raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {scenario.num_quads}")
-    if scenario.plant not in ("swarm", "drake"):
-        raise ScenarioError(f"{where}: plant: expected 'swarm' or 'drake', got {scenario.plant!r}")
+    if scenario.plant not in PLANTS:
+        raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {scenario.plant!r}")
     if scenario.duration <= 0:
         raise ScenarioError(f"{where}: duration: expected a positive number of seconds")
-    for name in ("controller", "planning", "visualization"):
-        period = getattr(scenario.rates, name)
+    for name, period in (("rates.controller", scenario.rates.controller),
+                         ("rates.planning", scenario.rates.planning),
+                         ("visualization.period", scenario.visualization.period)):
         if period <= 0:
-            raise ScenarioError(f"{where}: rates.{name}: expected a positive period in seconds")
+            raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
+    for name in ("joystick", "vrb_dynamics", "fields", "controller"):
+        try:
+            setattr(scenario, name, revalidated(getattr(scenario, name)))
+        except ValueError as error:
+            raise ScenarioError(f"{where}: {name}: {error}") from None
+    ratio = scenario.rates.planning / scenario.rates.controller
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ScenarioError(f"{where}: rates.planning: {scenario.rates.planning} s must be a whole "
+                            f"multiple of rates.controller ({scenario.rates.controller} s)")
     try:
         params = scenario.quadrotor.params()
     except ValueError as error:

@@ -5,7 +5,8 @@ Outputs in ``--out DIR``:
 * ``replay.html`` -- self-contained Meshcat recording (opens offline);
 * ``log.npz`` -- ``t`` (T,), ``positions`` (T, N, 3) actual and ``reference_positions``
   (T, N, 3) world [m], ``yaw`` (T, N), ``vrb_position`` (T, 3), ``vrb_euler`` (T, 3),
-  ``vrb_yaw`` (T,), ``formation_index`` (T,), ``obstacles`` (K, 3) rows [x, y, radius],
+  ``vrb_yaw`` (T,), ``formation_index`` (T,), ``slot_assignment`` (T, N) (slot of each quad
+  in that formation), ``obstacles`` (K, 3) rows [x, y, radius],
   ``quad_radius`` [m];
 * ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface),
   ``min_separation`` (m, centre to centre), ``collisions``, ``rms_tracking_error`` (m),
@@ -35,8 +36,9 @@ def add_arguments(parser):
     parser.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
     parser.add_argument("--meshcat", action="store_true", help="also show the run live in Meshcat (prints the URL)")
     parser.add_argument("--realtime", action="store_true", help="run at real-time rate")
-    parser.add_argument("--plant", choices=["swarm", "drake"], default=None,
-                        help="override the scenario's plant: one vectorized plant or N Drake QuadrotorPlants")
+    parser.add_argument("--plant", choices=["swarm_rk4", "swarm", "drake"], default=None,
+                        help="override the scenario's plant: the vectorized plant (RK4 fast path or "
+                             "continuous) or N Drake QuadrotorPlants")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -110,6 +112,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = scenario.duration if duration is None else float(duration)
+    live = meshcat is not None
     if meshcat is None:
         meshcat = _headless_meshcat()
 
@@ -117,7 +120,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
         scenario, meshcat=meshcat, operator_source=operator_source))
     loggers = {name: LogVectorOutput(swarm.GetOutputPort(name), builder, LOG_PERIOD)
-               for name in ("state", "flat_reference", "vrb_jet", "formation_index")}
+               for name in ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")}
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -130,7 +133,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
 
     bar = _Progress(duration, progress)
     interrupted = False
-    visualizer.start_recording()
+    visualizer.start_recording(live=live)  # headless: record only, do not also send frames
     simulator.Initialize()
     wall_start = time.perf_counter()
     try:
@@ -156,7 +159,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         **swarm_diagnostics(swarm, context),
     })
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_plots(log, out_dir, safety_diameter=summary.get("safety_diameter"))
+    write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
+                edges=[scenario.library[name].edges for name in scenario.library.names])
     return summary
 
 
@@ -187,6 +191,7 @@ def _collect_log(scenario, swarm, loggers, root_context):
         "vrb_euler": vrb[:, 1, 0],
         "vrb_yaw": vrb[:, 1, 0, 2],
         "formation_index": logs["formation_index"].data()[0],
+        "slot_assignment": logs["slot_assignment"].data().T.round().astype(int),
         "obstacles": scenario_obstacles(scenario),
         "quad_radius": np.float64(scenario_params(scenario).radius),
     }
@@ -217,7 +222,8 @@ def swarm_diagnostics(swarm, context):
     return diagnostics(swarm, context)
 
 
-def write_plots(log, out_dir, safety_diameter=None):
+def write_plots(log, out_dir, safety_diameter=None, edges=None):
+    """The four PNGs of a run; ``edges[k]`` are the neighbour edges of formation k."""
     from drake_vrb import plots
     from drake_vrb.monitors import clearance_metrics
 
@@ -230,8 +236,14 @@ def write_plots(log, out_dir, safety_diameter=None):
     plots.plot_min_separation(t, metrics["separation_series"], quad_radius, out_dir / "min_separation.png",
                               safety_diameter=safety_diameter)
     plots.plot_tracking_error(t, positions, log["reference_positions"], out_dir / "tracking_error.png")
+    edges_at = None
+    if edges is not None:
+        from drake_vrb.diagram import quad_edges
+
+        def edges_at(k):
+            return quad_edges(edges[int(round(log["formation_index"][k]))], log["slot_assignment"][k])
     plots.plot_top_view_montage(t, positions, log["obstacles"], quad_radius, out_dir / "top_view.png",
-                                vrb_position=log["vrb_position"])
+                                vrb_position=log["vrb_position"], edges_at=edges_at)
 
 
 def print_summary(summary, out_dir):

@@ -153,6 +153,11 @@ class SwarmVisualizer(LeafSystem):
         ``vrb_jet`` (30, only if ``show_vrb``; optional -- may stay unconnected).
 
     Quads whose state is not finite are not moved; ``num_skipped_poses`` counts them.
+
+    Cost per publish measured on the 2-core development machine (no browser connected, median):
+    N = 5 with 4 edges about 0.2 ms; N = 200 with 199 edges about 3 ms (2.5 ms recording only,
+    5 ms recording and sending live) -- under 20 % of real time at 32 Hz. A recorded replay
+    grows by about 2 MB per second for N = 200 with edges at 32 frames per second.
     """
 
     def __init__(self, meshcat, num_quads, params, obstacles=None, edges=None, period=1 / 32,
@@ -236,7 +241,8 @@ class SwarmVisualizer(LeafSystem):
             self.meshcat.SetObject(self._edge_bar_paths[k], Box(1.0, w, w), Rgba(1.0, 0.0, 1.0, 0.8))
         if len(edges) > self._num_edge_objects:
             added = len(edges) - self._num_edge_objects
-            self._edges_visible = np.concatenate([self._edges_visible, np.ones(added, bool)])  # Meshcat default
+            # New Meshcat objects are visible; nothing sent yet.
+            self._edges_visible = np.concatenate([self._edges_visible, np.ones(added, bool)])
             self._sent_lengths = np.concatenate([self._sent_lengths, np.full(added, np.nan)])
             self._sent_times = np.concatenate([self._sent_times, np.full(added, -np.inf)])
             self._num_edge_objects = len(edges)
@@ -341,21 +347,20 @@ class SwarmVisualizer(LeafSystem):
 
     # ---- recording ------------------------------------------------------------------------
 
-    def start_recording(self, frames_per_second=None, live=None, reset=True):
+    def start_recording(self, frames_per_second=None, live=True, reset=True):
         """Start a Meshcat recording; publishes from now on are saved at their context time.
 
         Args:
             frames_per_second: defaults to ``1 / period`` (one frame per publish).
-            live: also send each frame to connected browsers while recording; None = only if
-                a browser is connected now (headless recording is about twice as fast).
+            live: also send each frame to browsers while recording (default). False records
+                only -- about 40 % cheaper per publish for headless runs, but a browser opened
+                meanwhile shows nothing until :meth:`finish_recording`.
             reset: discard frames recorded earlier on this Meshcat (``DeleteRecording``);
                 False appends to them.
         """
         fps = 1.0 / self.period if frames_per_second is None else float(frames_per_second)
         if reset:
             self.meshcat.DeleteRecording()
-        if live is None:
-            live = self.meshcat.GetNumActiveConnections() > 0
         self.meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=bool(live))
         self._recording = True
         self._force_visibility = True
@@ -383,3 +388,29 @@ def write_static_html(meshcat, html_path):
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml(), encoding="utf-8")
     return path
+
+
+def static_html_commands(html):
+    """The Meshcat commands embedded in a ``Meshcat.StaticHtml()`` page, decoded.
+
+    Drake embeds each scene command as a base64 msgpack ``data:`` URL, so paths such as
+    ``quads/3`` never appear in the page as plain text; this returns them as dicts (``type``,
+    ``path`` -- prefixed ``/drake/`` --, ``object``, ``matrix``, ``animations``, ...), e.g. to
+    check a replay in a test. Needs ``msgpack`` (a test dependency).
+    """
+    import base64
+    import re
+
+    import msgpack
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    return [msgpack.unpackb(base64.b64decode(blob), raw=False, strict_map_key=False) for blob in blobs]
+
+
+def static_html_paths(html):
+    """``(object_paths, animated_paths)``: sets of Meshcat paths with an object, and with an
+    animation track, in a StaticHtml page (see :func:`static_html_commands`)."""
+    commands = static_html_commands(html)
+    objects = {c["path"] for c in commands if c.get("type") == "set_object"}
+    animated = {entry["path"] for c in commands if c.get("type") == "set_animation"
+                for entry in c["animations"]}
+    return objects, animated

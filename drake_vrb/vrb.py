@@ -21,7 +21,7 @@ import numpy as np
 
 from drake_vrb import jets
 
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 SIZE = jets.SIZE  # derivative orders 0..4
 
@@ -110,9 +110,10 @@ def compose_world_positions(vrb, local):
     return _compose(vrb, local)
 
 
-def _compose(vrb, local):
+def _compose(vrb, local, operator=None):
     # One (N, 15) x (15, 15) product: the whole swarm in a single BLAS call.
-    operator = leibniz_operator(euler_zyx_rotation_jet(vrb[1]))
+    if operator is None:
+        operator = leibniz_operator(euler_zyx_rotation_jet(vrb[1]))
     world = local.reshape(local.shape[0], 3 * SIZE) @ operator.T
     world += vrb[0].reshape(3 * SIZE)
     return world.reshape(local.shape)
@@ -159,12 +160,18 @@ class VrbComposer(LeafSystem):
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", 2 * SIZE * 3)
         self._local_port = self.DeclareVectorInputPort("local_reference", n * SIZE * 3)
         self.DeclareVectorOutputPort("flat_reference", n * SIZE * 4, self._calc_flat_reference)
+        self._operator_key = self._operator = None  # cache, see _calc_flat_reference
 
     def _calc_flat_reference(self, context, output):
         vrb = self._vrb_port.Eval(context).reshape(2, SIZE, 3)
         local = self._local_port.Eval(context).reshape(self.num_quads, SIZE, 3)
+        # The VRB jet changes only at its source's updates, the local reference at every
+        # controller step: keep the Prop. 2 operator of the last VRB attitude jet.
+        if self._operator_key is None or not np.array_equal(vrb[1], self._operator_key):
+            self._operator_key = vrb[1].copy()
+            self._operator = leibniz_operator(euler_zyx_rotation_jet(vrb[1]))
         out = np.empty((self.num_quads, SIZE, 4))
-        out[:, :, :3] = _compose(vrb, local)
+        out[:, :, :3] = _compose(vrb, local, self._operator)
         out[:, :, 3] = vrb[1, :, 2]
         output.SetFromVector(out.reshape(-1))
 

@@ -10,7 +10,9 @@ import argparse
 
 import numpy as np
 
-from drake_vrb.analysis import closed_loop_eigenvalues, controllability
+from drake_vrb.analysis import (closed_loop_eigenvalues, controllability,
+                                sampled_closed_loop_eigenvalues)
+from drake_vrb.controller import DEFAULT_PERIOD
 from drake_vrb.control import ControllerGains
 from drake_vrb.params import QuadrotorParams
 
@@ -35,6 +37,10 @@ def main():
             print(f"    {value.real:+10.4f} {value.imag:+10.4f}j")
         print(f"  max real part {eigenvalues.real.max():+.4f} -> "
               f"{'stable' if eigenvalues.real.max() < 0 else 'NOT stable'}")
+        for period in (DEFAULT_PERIOD, 1.0 / 256, 1.0 / 32, 1.0 / 16):
+            z = sampled_closed_loop_eigenvalues(period, params, gains, args.position, args.yaw)
+            print(f"  controller sampled at 1/{round(1 / period)} s: spectral radius "
+                  f"{np.abs(z).max():.5f} ({'stable' if np.abs(z).max() < 1 else 'NOT stable'})")
         print(f"  open-loop controllability matrix rank {rank} of 12; "
               f"IsControllable: {controllable}")
 

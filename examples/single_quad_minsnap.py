@@ -12,7 +12,8 @@ from drake_vrb import example_single_quad
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     example_single_quad.add_arguments(parser)
     return example_single_quad.run(parser.parse_args(argv))
 

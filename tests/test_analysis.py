@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from drake_vrb.analysis import (closed_loop_eigenvalues, controllability, linearize_hover,
-                                linearize_open_loop_hover)
+from drake_vrb.analysis import (closed_loop_eigenvalues, controllability, controller_state_gain,
+                                linearize_hover, linearize_open_loop_hover,
+                                sampled_closed_loop_eigenvalues)
+from drake_vrb.controller import DEFAULT_PERIOD
 from drake_vrb.control import ControllerGains
 from drake_vrb.params import QuadrotorParams
 from drake_vrb.plant import quadrotor_derivatives, hover_state
@@ -58,3 +60,23 @@ def test_open_loop_hover_is_controllable(preset):
                              - quadrotor_derivatives(x0, u0 - h * e, params))[0] / (2 * h)
                             for e in np.eye(4)])
     assert np.allclose(system.B(), B_fd, rtol=1e-6, atol=1e-6 * np.abs(B_fd).max())
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_sampled_loop_at_default_period_is_stable(preset):
+    params = QuadrotorParams.preset(preset)
+    z = sampled_closed_loop_eigenvalues(DEFAULT_PERIOD, params, yaw=0.3)
+    assert np.abs(z).max() < 1.0
+    # The sampled loop approaches the continuous one: slowest decay rate within 1 %.
+    slowest = np.log(np.abs(z)).max() / DEFAULT_PERIOD
+    assert slowest == pytest.approx(closed_loop_eigenvalues(params, yaw=0.3).real.max(), rel=0.01)
+    # ... and the analysis does detect a too-slow controller.
+    assert np.abs(sampled_closed_loop_eigenvalues(1.0 / 16, params)).max() > 1.0
+
+
+def test_controller_gain_matches_closed_loop():
+    # A_cl = A + B K for the continuous loop.
+    params = QuadrotorParams.drake_default()
+    plant = linearize_open_loop_hover(params)
+    K = controller_state_gain(params)
+    assert np.allclose(plant.A() + plant.B() @ K, linearize_hover(params).A(), rtol=1e-10, atol=1e-8)

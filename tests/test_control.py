@@ -27,7 +27,7 @@ def hover_reference(n=1, yaw=0.0):
 
 def test_gains_validation():
     gains = ControllerGains(kp=2.0)
-    assert gains.kp == (2.0, 2.0, 2.0)
+    assert gains.kp == [2.0, 2.0, 2.0]
     with pytest.raises(ValueError, match="ControllerGains.kv"):
         ControllerGains(kv=(1.0, -1.0, 1.0))
     with pytest.raises(ValueError, match="ControllerGains.kR"):

@@ -6,9 +6,8 @@ import pytest
 from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput
 
-from drake_vrb.control import ControllerGains
 from drake_vrb.controller import (DEFAULT_PERIOD, FlatnessController, FlatnessController_,
                                   FlatTrajectorySource, connect_drake_plants)
 from drake_vrb.flatness import flat_to_state_and_input
@@ -74,7 +73,8 @@ def fly(trajectory, params, num_quads, initial_offset, duration, period, swarm_p
 
 
 @pytest.mark.parametrize("preset", ["drake_default", "crazyflie"])
-@pytest.mark.parametrize("period", [None, DEFAULT_PERIOD], ids=["continuous", "discrete"])
+@pytest.mark.parametrize("period", [None, DEFAULT_PERIOD, 1.0 / 256],
+                         ids=["continuous", "discrete_default", "discrete_256"])
 def test_figure_eight_from_offset_with_drake_plant(preset, period):
     params = QuadrotorParams.preset(preset)
     trajectory = FigureEight(np.zeros((1, 3)))
@@ -117,7 +117,7 @@ def test_saturation_is_counted():
     *_, controller, context = fly(step, params, 1, [0.0, 0.0, -3.0], 1.0, DEFAULT_PERIOD,
                                   swarm_plant=True)
     count = controller.saturation_count(context)
-    assert 0 < count < 256
+    assert 0 < count < 1.0 / DEFAULT_PERIOD  # saturated for a while, not the whole second
     assert controller.clamped_steps(context).tolist() == [count]
 
 
@@ -163,3 +163,29 @@ def test_bad_arguments():
         FlatnessController(1, period=0.0)
     with pytest.raises(TypeError, match="gains"):
         FlatnessController(1, gains={"kp": 1})
+
+
+def test_fast_path_counts_saturation_with_one_evaluation_per_step():
+    params = QuadrotorParams.drake_default()
+    h = DEFAULT_PERIOD
+    builder = DiagramBuilder()
+    controller = builder.AddSystem(FlatnessController(1, params, saturation_sample_period=h))
+    plant = builder.AddSystem(SwarmQuadrotorPlant(1, params, time_step=h))
+    step = FigureEight(np.array([[0.0, 0.0, 3.0]]), w=1.0, A=0.0, B=0.0, C=0.0, Y=0.0)
+    source = builder.AddSystem(FlatTrajectorySource(1, step))
+    builder.Connect(source.get_output_port(0), controller.get_flat_reference_input_port())
+    builder.Connect(plant.get_output_port(0), controller.get_state_input_port())
+    builder.Connect(controller.get_output_port(0), plant.get_input_port(0))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), hover_state([[0.0, 0.0, 1.0]]))
+    evaluations = []
+    original = controller._step
+    controller._step = lambda ctx: evaluations.append(ctx.get_time()) or original(ctx)
+    simulator.AdvanceTo(1.0)
+    steps = round(1.0 / h)  # updates at t = 0, h, ..., 1 - h (t = 1 is the next step)
+    assert len(evaluations) == steps
+    count = controller.saturation_count(controller.GetMyContextFromRoot(context))
+    assert 0 < count < steps
+    final = plant.swarm_state(plant.GetMyContextFromRoot(context))
+    assert final[0, 2] > 2.0  # it climbed towards z = 4

@@ -41,7 +41,7 @@ def test_example_writes_replay_and_plot_and_tracks(tmp_path, capsys):
     assert np.linalg.norm(reference[-1] - reference[0]) > 0.3
     # ... and the flatness feed-forward + SE(3) feedback follow it closely. The reference
     # starts at rest at the initial state, so the error is small from the start.
-    assert error.max() < 0.01  # m
+    assert error.max() < 0.002  # m (measured about 0.2 mm)
     assert np.all(np.isfinite(log["states"]))
 
 

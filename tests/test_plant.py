@@ -124,7 +124,7 @@ def test_discrete_rk4_agrees_with_continuous():
     state[:, 6:12] = rng.normal(size=(n, 6)) * 0.5
     thrusts = params.hover_rotor_thrust * (1 + 0.05 * rng.normal(size=(n, 4)))
     final = {}
-    for time_step in (None, 1.0 / 256):
+    for time_step in (None, 1.0 / 256, 1.0 / 128):
         plant = SwarmQuadrotorPlant(n, params, time_step=time_step)
         simulator = Simulator(plant)
         context = simulator.get_mutable_context()
@@ -136,6 +136,7 @@ def test_discrete_rk4_agrees_with_continuous():
     moved = np.abs(final[None] - state).max()
     assert moved > 0.1
     assert np.abs(final[None] - final[1.0 / 256]).max() < 1e-7
+    assert np.abs(final[None] - final[1.0 / 128]).max() < 2e-6
 
 
 def test_bad_arguments():

@@ -84,3 +84,12 @@ def test_wrong_type_names_the_key(tmp_path):
     path = write(tmp_path, "obstacles:\n  - {center: [5.0, 1.0], radius: big}\n")
     with pytest.raises(ScenarioError, match=r"scenario\.yaml: 'obstacles\[0\]\.radius': expected a number, got 'big'"):
         load_scenario(path)
+
+
+def test_gains_load_and_are_validated(tmp_path):
+    scenario = load_scenario(write(tmp_path, "controller: {kp: [6.0, 6.0, 14.0]}\nfields: {obstacle_gain: 2.0}\n"))
+    assert scenario.controller.kp == [6.0, 6.0, 14.0] and scenario.fields.obstacle_gain == 2.0
+    with pytest.raises(ScenarioError, match=r"controller: ControllerGains\.kv: expected positive"):
+        load_scenario(write(tmp_path, "controller: {kv: [4.0, -4.0, 9.0]}\n", "bad.yaml"))
+    with pytest.raises(ScenarioError, match=r"fields: VectorFieldParams\.swarm_cutoff"):
+        load_scenario(write(tmp_path, "fields: {swarm_cutoff: 0.1}\n", "bad2.yaml"))

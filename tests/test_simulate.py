@@ -11,6 +11,7 @@ from drake_vrb.cli import main as cli_main
 from drake_vrb.monitors import obstacle_surface_distances
 from drake_vrb.scenario import load_scenario
 from drake_vrb.simulate import run_simulation
+from drake_vrb.visualization import static_html_paths
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 OUTPUTS = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
@@ -66,11 +67,16 @@ def test_exp2_passes_both_obstacles_without_collision(exp2):
     assert not summary["interrupted"]
 
 
+def replay_quads(html):
+    """Indices of the quads that the replay draws (Meshcat's commands are base64 in the page)."""
+    objects, _ = static_html_paths(html)
+    return {int(m.group(1)) for path in objects for m in [re.search(r"/quads/(\d+)/", path)] if m}
+
+
 def test_replay_is_self_contained_and_holds_every_quad(exp2):
     html = (exp2[1] / "replay.html").read_text()
     assert not re.search(r"<script[^>]+src=[\"']https?://", html)
-    for i in range(5):
-        assert f"quads/{i}" in html
+    assert replay_quads(html) == set(range(5))
 
 
 def test_exp1_formation_switches(tmp_path):
@@ -96,15 +102,14 @@ def test_200_quads_short(tmp_path):
     summary = run_simulation(scenario, tmp_path, duration=1.0, progress=False)
     check_outputs(tmp_path, 200)
     assert summary["collisions"] == 0
-    html = (tmp_path / "replay.html").read_text()
-    assert "quads/199" in html
+    assert replay_quads((tmp_path / "replay.html").read_text()) == set(range(200))
 
 
 def test_swarm_plant_and_drake_plants_fly_the_same(tmp_path):
     logs = {}
     for plant in ("swarm", "drake"):
         scenario = load_scenario(REPO / "diagrams" / "paper_exp1_five_quads.yaml")
-        scenario.plant, scenario.plant_time_step = plant, 0.0
+        scenario.plant = plant
         run_simulation(scenario, tmp_path / plant, duration=3.0, progress=False)
         with np.load(tmp_path / plant / "log.npz") as data:
             logs[plant] = data["positions"]

@@ -185,7 +185,7 @@ class SyntheticStick(op.LiveOperatorSource):
         if 1.0 <= t < 1.8:
             return op.PollResult()  # device silent
         k = round(t / self.period)
-        pressed = [1] if k == 20 else [3] if k == 130 else []
+        pressed = [1] if k == round(0.3 / self.period) else [3] if k == round(2.0 / self.period) else []
         command = np.array([0.5 * math.sin(0.7 * t), 0.6 * math.cos(0.3 * t), 0.3 * math.sin(t),
                             0.2 * math.sin(1.3 * t)])
         return op.PollResult(command=np.round(command, 3), pressed=pressed)

@@ -14,7 +14,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_vrb.params import QuadrotorParams
-from drake_vrb.visualization import SwarmVisualizer, edge_poses, quad_colors
+from drake_vrb.visualization import (SwarmVisualizer, edge_poses, quad_colors, static_html_commands,
+                                     static_html_paths)
 
 PARAMS = QuadrotorParams.drake_default()
 
@@ -90,6 +91,9 @@ def test_replay_html_has_every_quad_and_is_self_contained(meshcat, tmp_path):
     assert "/drake/replay_test/quads/6/body" not in objects
     assert {"/drake/replay_test/obstacles/0", "/drake/replay_test/obstacles/1"} <= objects
     tracks = animation_tracks(messages)
+    objects_helper, animated = static_html_paths(html)
+    assert objects_helper == objects and messages == static_html_commands(html)
+    assert {f"/drake/replay_test/quads/{i}" for i in range(num_quads)} <= animated
     for i in range(num_quads):
         times, positions = tracks[f"/drake/replay_test/quads/{i}"][".position"]
         # One frame per publish at 32 Hz over [0, 0.5] s.
@@ -179,7 +183,8 @@ def test_edge_poses_and_colors():
         assert np.linalg.det(rotations[k]) == pytest.approx(1.0)
         np.testing.assert_allclose(midpoints[k], 0.5 * (positions[a] + positions[b]))
         if a != b:
-            np.testing.assert_allclose(rotations[k][:, 0] * lengths[k], positions[b] - positions[a], atol=1e-12)
+            np.testing.assert_allclose(rotations[k][:, 0] * lengths[k], positions[b] - positions[a],
+                                       atol=1e-12)
     assert lengths[3] > 0  # coincident quads: a tiny, invertible bar
     for n in (4, 10, 200):
         colors = quad_colors(n)
@@ -207,7 +212,8 @@ def test_trails_are_drawn_from_the_flown_positions(meshcat, tmp_path):
     lines = {m["path"]: m for m in messages if m["type"] == "set_object" and "trails" in m["path"]}
     assert set(lines) == {"/drake/trail_test/trails/0", "/drake/trail_test/trails/1"}
     # The line's vertices (meshcat packs them as a msgpack float32 extension, type 23).
-    attribute = lines["/drake/trail_test/trails/0"]["object"]["geometries"][0]["data"]["attributes"]["position"]
+    geometry = lines["/drake/trail_test/trails/0"]["object"]["geometries"][0]
+    attribute = geometry["data"]["attributes"]["position"]
     vertices = np.frombuffer(attribute["array"].data, dtype=np.float32).reshape(-1, 3)
     np.testing.assert_allclose(vertices, np.column_stack([0.4 * np.arange(10), np.zeros(10), np.ones(10)]),
                                atol=1e-6)
