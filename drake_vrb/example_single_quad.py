@@ -56,11 +56,12 @@ def build(meshcat, params, trajectory):
 
     from drake_vrb.controller import DEFAULT_PERIOD, FlatnessController
     from drake_vrb.plant import SwarmQuadrotorPlant
-    from drake_vrb.trajectories import FlatTrajectorySource
+    from drake_vrb.controller import FlatTrajectorySource
+    from drake_vrb.trajectories import flat_jet_function
     from drake_vrb.visualization import SwarmVisualizer
 
     builder = DiagramBuilder()
-    source = builder.AddNamedSystem("reference", FlatTrajectorySource(trajectory))
+    source = builder.AddNamedSystem("reference", FlatTrajectorySource(1, flat_jet_function(trajectory)))
     controller = builder.AddNamedSystem("controller", FlatnessController(1, params, period=DEFAULT_PERIOD))
     plant = builder.AddNamedSystem("plant", SwarmQuadrotorPlant(1, params))
     visualizer = builder.AddNamedSystem(

@@ -26,7 +26,6 @@ import math
 import numpy as np
 
 from pydrake.solvers import MathematicalProgram, Solve
-from pydrake.systems.framework import LeafSystem
 
 SIZE = 5  # derivative orders 0..4 in a jet
 DEGREE = 9  # polynomial degree per segment (10 coefficients)
@@ -381,47 +380,35 @@ def min_snap_vrb(times, positions, euler, fixed_derivatives=None):
     return MinSnapVrbTrajectory(times, positions, euler, fixed_derivatives)
 
 
-class FlatTrajectorySource(LeafSystem):
-    """Flat reference of ONE quad from a trajectory evaluated at the context time.
+def flat_jet_function(trajectory, yaw_trajectory=None):
+    """``t -> (1, 5, 4)`` flat outputs of ONE quad from trajectories, for
+    ``drake_vrb.controller.FlatTrajectorySource(1, ...)``.
 
     Args:
-        trajectory: object with ``.jet(t) -> (5, 3)`` (xyz world, m) or ``(5, 4)``
-            (xyz and yaw), e.g. :class:`MinSnapTrajectory`.
+        trajectory: object with ``.jet(t) -> (5, 3)`` (xyz world, m) or ``(5, 4)`` (xyz and
+            yaw), e.g. :class:`MinSnapTrajectory`.
         yaw_trajectory: object with ``.jet(t) -> (5, 1)`` or ``(5,)`` (rad), or None: yaw from
             a 4-D ``trajectory``, else yaw = 0.
-
-    Output port ``flat_reference`` (20): the ``(1, 5, 4)`` flat outputs ``[x, y, z, yaw]``,
-    derivatives 0..4, C-order (docs/interfaces.md). Depends on time only.
     """
+    sample = np.asarray(trajectory.jet(_start_time(trajectory)), dtype=float)
+    if sample.shape not in ((SIZE, 3), (SIZE, 4)):
+        raise ValueError(f"trajectory: .jet(t) must return shape (5, 3) or (5, 4), got {sample.shape}")
+    if sample.shape == (SIZE, 4) and yaw_trajectory is not None:
+        raise ValueError("yaw_trajectory: must be None when trajectory already has yaw (5, 4)")
+    if yaw_trajectory is not None:
+        yaw_sample = np.asarray(yaw_trajectory.jet(_start_time(yaw_trajectory)), dtype=float)
+        if yaw_sample.reshape(-1).shape != (SIZE,):
+            raise ValueError(f"yaw_trajectory: .jet(t) must return shape (5,) or (5, 1), "
+                             f"got {yaw_sample.shape}")
 
-    def __init__(self, trajectory, yaw_trajectory=None):
-        super().__init__()
-        sample = np.asarray(trajectory.jet(_start_time(trajectory)), dtype=float)
-        if sample.shape not in ((SIZE, 3), (SIZE, 4)):
-            raise ValueError(f"trajectory: .jet(t) must return shape (5, 3) or (5, 4), got {sample.shape}")
-        if sample.shape == (SIZE, 4) and yaw_trajectory is not None:
-            raise ValueError("yaw_trajectory: must be None when trajectory already has yaw (5, 4)")
+    def flat(t):
+        out = np.zeros((1, SIZE, 4))
+        out[0, :, :sample.shape[1]] = trajectory.jet(t)
         if yaw_trajectory is not None:
-            yaw_sample = np.asarray(yaw_trajectory.jet(_start_time(yaw_trajectory)), dtype=float)
-            if yaw_sample.reshape(-1).shape != (SIZE,):
-                raise ValueError(f"yaw_trajectory: .jet(t) must return shape (5,) or (5, 1), "
-                                 f"got {yaw_sample.shape}")
-        self._trajectory = trajectory
-        self._yaw_trajectory = yaw_trajectory
-        self._has_yaw = sample.shape[1] == 4
-        self.DeclareVectorOutputPort("flat_reference", SIZE * 4, self._calc_flat_reference,
-                                     prerequisites_of_calc={self.time_ticket()})
+            out[0, :, 3] = np.asarray(yaw_trajectory.jet(t), dtype=float).reshape(SIZE)
+        return out
 
-    def _calc_flat_reference(self, context, output):
-        t = context.get_time()
-        flat = np.zeros((SIZE, 4))
-        if self._has_yaw:
-            flat[:] = self._trajectory.jet(t)
-        else:
-            flat[:, :3] = self._trajectory.jet(t)
-            if self._yaw_trajectory is not None:
-                flat[:, 3] = np.asarray(self._yaw_trajectory.jet(t), dtype=float).reshape(SIZE)
-        output.SetFromVector(flat.reshape(-1))
+    return flat
 
 
 def _start_time(trajectory):

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from drake_vrb.trajectories import (FlatTrajectorySource, MinSnapTrajectory, MinSnapVrbTrajectory,
+from drake_vrb.controller import FlatTrajectorySource
+from drake_vrb.trajectories import (flat_jet_function, MinSnapTrajectory, MinSnapVrbTrajectory,
                                     min_snap_vrb)
 
 TIMES = np.array([0.0, 1.0, 2.5, 3.0, 5.0, 8.0])  # uneven segments (0.5 s to 3 s)
@@ -255,8 +256,9 @@ def test_min_snap_vrb():
 
 def test_flat_trajectory_source(trajectory):
     yaw = MinSnapTrajectory(TIMES, np.linspace(0, 2, len(TIMES)))
-    for source, expected_yaw in ((FlatTrajectorySource(trajectory), lambda t: np.zeros(5)),
-                                 (FlatTrajectorySource(trajectory, yaw), lambda t: yaw.jet(t)[:, 0])):
+    for source, expected_yaw in ((FlatTrajectorySource(1, flat_jet_function(trajectory)), lambda t: np.zeros(5)),
+                                 (FlatTrajectorySource(1, flat_jet_function(trajectory, yaw)),
+                                  lambda t: yaw.jet(t)[:, 0])):
         context = source.CreateDefaultContext()
         port = source.GetOutputPort("flat_reference")
         assert port.size() == 20
@@ -266,7 +268,7 @@ def test_flat_trajectory_source(trajectory):
             np.testing.assert_allclose(flat[0, :, :3], trajectory.jet(t), atol=1e-15)
             np.testing.assert_allclose(flat[0, :, 3], expected_yaw(t), atol=1e-15)
     with pytest.raises(ValueError, match="trajectory"):
-        FlatTrajectorySource(yaw)  # 1-D
+        flat_jet_function(yaw)  # 1-D
 
 
 @pytest.mark.parametrize("kwargs, name", [
