@@ -90,6 +90,22 @@ class FormationEdgeSwitcher(LeafSystem):
             self._shown = key
 
 
+def frame_camera(meshcat, scenario):
+    """Point Meshcat's camera at the scene: the initial formation and every obstacle, seen
+    from behind the start heading and above (recorded into the replay as well)."""
+    start = np.asarray(scenario.initial_vrb.position, dtype=float)
+    formation = scenario.library[scenario.initial_formation].positions
+    points = [start + formation, np.c_[scenario_obstacles(scenario)[:, :2], np.full(len(scenario.obstacles), start[2])]]
+    points = np.concatenate(points)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    target = 0.5 * (lo + hi)
+    extent = max(float(np.max(hi - lo)), 4.0)
+    yaw = scenario.initial_vrb.yaw
+    back = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    meshcat.SetCameraPose(target + extent * (0.5 * back - 0.6 * side + np.array([0, 0, 0.6])), target)
+
+
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     """The swarm diagram of ``scenario`` (a loaded ``drake_vrb.scenario.Scenario``).
 
@@ -165,6 +181,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     builder.Connect(state_port, clearance.GetInputPort("state"))
     if meshcat is not None:
         config = scenario.visualization
+        frame_camera(meshcat, scenario)
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
             meshcat, n, params, obstacles, period=config.period, trails=config.trails))
         builder.Connect(state_port, visualizer.GetInputPort("state"))

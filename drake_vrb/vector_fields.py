@@ -84,6 +84,12 @@ class VectorFieldParams:
             formations/*.yaml): then formations and collision-checked transformations are
             undisturbed and V3 acts only when two references come closer than planned.
         swarm_planar: zero the VRB-frame z component of V3.
+        field_substeps: the flow z is integrated with this many field evaluations per period
+            (slot targets and VRB pose advanced along their jets within the period). A crowd
+            pressed together by V2 is a stiff system -- each quad feels several neighbours'
+            V3 over a band of a few cm -- and one explicit sample per period then chatters
+            (measured: 200 quads at 64 Hz, V3 gain 10 m/s); the chatter is what the smoothing
+            chain turns into snap the rotors cannot follow. 1 = one sample per period.
     """
 
     formation_gain: float = 1.0
@@ -98,8 +104,13 @@ class VectorFieldParams:
     swarm_clearance: float = 0.4
     swarm_cutoff: float = 0.6
     swarm_planar: bool = False
+    field_substeps: int = 1
 
     def __post_init__(self):
+        if (isinstance(self.field_substeps, bool) or int(self.field_substeps) != self.field_substeps
+                or self.field_substeps < 1):
+            raise ValueError(f"VectorFieldParams.field_substeps: expected a positive integer, "
+                             f"got {self.field_substeps!r}")
         for name in ("formation_gain", "smoothing_rate", "obstacle_sigma", "obstacle_cutoff",
                      "swarm_sigma", "swarm_cutoff"):
             _positive(getattr(self, name), f"VectorFieldParams.{name}")
@@ -453,7 +464,8 @@ class VectorFieldSystem(LeafSystem):
         self.params = VectorFieldParams() if params is None else params
         self.period = float(period)
         F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
-        self._phi, gamma = zoh_discretize(F, G, self.period)
+        self._substeps = int(self.params.field_substeps)
+        self._phi, gamma = zoh_discretize(F, G, self.period / self._substeps)
         self._gamma = gamma[:, 0]
         # Not context state: a pure cache, the field is the same with or without it.
         self._neighbours = NeighbourCache(self.params.swarm_cutoff)
@@ -481,10 +493,28 @@ class VectorFieldSystem(LeafSystem):
             total += v3_neighbours(r, self._neighbours.pairs(r), self.params)
         return total
 
-    def step(self, chain, slot_positions, vrb):
-        """One exact ZOH step: ``chain`` ``(N, 5, 3)`` -> (next chain, field ``(N, 3)``)."""
-        field = self.fields(slot_positions, chain[:, 0, :], vrb)
-        return np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :], field
+    def step(self, chain, slots, vrb):
+        """One period: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
+        ``(N, 3)``), VRB jet ``(2, 5, 3)`` -> (next chain, field ``(N, 3)`` at the period start).
+
+        ``field_substeps`` exact ZOH sub-steps; in sub-step k the fields are sampled at the
+        slot targets and VRB pose advanced by ``k h`` along their first derivatives.
+        """
+        slots = np.asarray(slots, dtype=float)
+        if slots.ndim == 2:
+            slots = np.concatenate([slots[:, None, :], np.zeros((len(slots), SIZE - 1, 3))], axis=1)
+        h = self.period / self._substeps
+        first_field = None
+        for k in range(self._substeps):
+            tau = k * h
+            if k:
+                pose = vrb.copy()
+                pose[:, 0] = vrb[:, 0] + tau * vrb[:, 1]
+                field = self.fields(slots[:, 0] + tau * slots[:, 1], chain[:, 0, :], pose)
+            else:
+                field = first_field = self.fields(slots[:, 0], chain[:, 0, :], vrb)
+            chain = np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :]
+        return chain, first_field
 
     def _inputs(self, context):
         slots = self._slot_port.Eval(context).reshape(self.num_quads, SIZE, 3)
@@ -496,7 +526,7 @@ class VectorFieldSystem(LeafSystem):
     def _update(self, context, discrete_state):
         slots, vrb = self._inputs(context)
         chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
-        new_chain, field = self.step(chain, slots[:, 0, :], vrb)
+        new_chain, field = self.step(chain, slots, vrb)
         discrete_state.get_mutable_vector(self._chain_index).set_value(new_chain.reshape(-1))
         discrete_state.get_mutable_vector(self._magnitude_index).set_value(
             np.sqrt(np.einsum("nd,nd->n", field, field)))
