@@ -84,9 +84,13 @@ class ClearanceMonitor(LeafSystem):
     """Live clearance of the swarm.
 
     Input port ``state`` (12N, Drake QuadrotorPlant convention, quad-major).
-    Output port ``clearance`` (2): [min quad-body-to-obstacle-surface clearance (m, +inf without
-    obstacles), min centre-to-centre separation (m)]. Computed only when evaluated (e.g. by a
-    logger at its own rate), so it costs nothing on steps where nobody reads it.
+    Output ports, computed only when evaluated (e.g. by a logger at its own rate), so they cost
+    nothing on steps where nobody reads them:
+
+    * ``clearance`` (2): [min quad-body-to-obstacle-surface clearance (m, +inf without
+      obstacles), min centre-to-centre separation (m)];
+    * ``obstacle_distances`` (N K): every quad centre's distance to every cylinder surface (m),
+      quad-major ``(N, K)`` -- the paper's Fig. 7 panel.
     """
 
     def __init__(self, num_quads, obstacles, quad_radius):
@@ -96,9 +100,17 @@ class ClearanceMonitor(LeafSystem):
         self._quad_radius = float(quad_radius)
         self._state = self.DeclareVectorInputPort("state", 12 * num_quads)
         self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
+        self.DeclareVectorOutputPort("obstacle_distances", num_quads * len(self._obstacles),
+                                     self._calc_obstacle_distances)
+
+    def _positions(self, context):
+        return self._state.Eval(context).reshape(self._num_quads, 12)[:, :3]
+
+    def _calc_obstacle_distances(self, context, output):
+        output.SetFromVector(obstacle_surface_distances(self._positions(context), self._obstacles).reshape(-1))
 
     def _calc_clearance(self, context, output):
-        positions = self._state.Eval(context).reshape(self._num_quads, 12)[:, :3]
+        positions = self._positions(context)
         clearance = np.inf
         if len(self._obstacles):
             clearance = float(obstacle_surface_distances(positions, self._obstacles).min()

@@ -46,3 +46,5 @@ def test_clearance_monitor_matches_the_pure_function():
     value = monitor.GetOutputPort("clearance").Eval(context)
     metrics = clearance_metrics([0.0], positions[None], obstacles, 0.25)
     np.testing.assert_allclose(value, [metrics["min_obstacle_clearance"], metrics["min_separation"]])
+    distances = monitor.GetOutputPort("obstacle_distances").Eval(context)
+    np.testing.assert_allclose(distances, np.hypot(positions[:, 0], positions[:, 1]) - 0.5)

@@ -93,3 +93,23 @@ def test_gains_load_and_are_validated(tmp_path):
         load_scenario(write(tmp_path, "controller: {kv: [4.0, -4.0, 9.0]}\n", "bad.yaml"))
     with pytest.raises(ScenarioError, match=r"fields: VectorFieldParams\.swarm_cutoff"):
         load_scenario(write(tmp_path, "fields: {swarm_cutoff: 0.1}\n", "bad2.yaml"))
+
+
+def scenario_keys(cls, prefix=""):
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            yield from scenario_keys(hints[f.name], f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}"
+
+
+def test_reference_page_documents_every_key():
+    from drake_vrb.scenario import Scenario
+
+    page = (REPO / "docs" / "scenarios.md").read_text()
+    missing = [key for key in scenario_keys(Scenario) if f"`{key}`" not in page]
+    assert not missing

@@ -144,3 +144,23 @@ def test_interrupted_run_still_writes_everything(tmp_path):
     assert summary["interrupted"]
     assert 0.9 <= summary["simulated_time"] < 1.1
     check_outputs(tmp_path, 5)
+
+
+def test_choreographed_vrb_rolls_pitches_and_yaws_the_pyramid(tmp_path):
+    from pydrake.math import RollPitchYaw
+
+    scenario = load_scenario(REPO / "diagrams" / "choreography_pyramid.yaml")
+    summary = run_simulation(scenario, tmp_path, duration=10.5, progress=False)
+    _, log = check_outputs(tmp_path, 5)
+    assert summary["collisions"] == 0
+    for frame in scenario.operator.keyframes[1:4]:
+        k = np.searchsorted(log["t"], frame.time)
+        np.testing.assert_allclose(log["vrb_euler"][k], frame.euler, atol=1e-9)
+    # While rolled and pitched (t = 7 s and 10 s), every quad flies p_v + R_v r of its Pyramid
+    # slot (Prop. 1 with full SO(3) attitude), to within the controller's tracking error.
+    pyramid = scenario.library["Pyramid"].positions
+    for t in (7.0, 10.0):
+        k = np.searchsorted(log["t"], t)
+        rotation = RollPitchYaw(log["vrb_euler"][k]).ToRotationMatrix().matrix()
+        expected = log["vrb_position"][k] + pyramid[log["slot_assignment"][k]] @ rotation.T
+        assert np.abs(log["positions"][k] - expected).max() < 0.01
