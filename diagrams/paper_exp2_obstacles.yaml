@@ -17,7 +17,7 @@ operator:
     - [1.0, 0.0, 0.8, 0.0, 0.0]
     - [14.0, 0.0, 0.8, 0.0, 0.0]
     - [15.0, 0.0, 0.0, 0.0, 0.0]
-duration: 20.0
+duration: 25.0
 # Quad-level fields reach 1.2 m past a cylinder's surface, so the formation parts around
 # obstacle 2 instead of being pushed aside as a whole; V1 only slows the VRB.
 fields: {obstacle_gain: 3.0, obstacle_sigma: 0.4, obstacle_clearance: 0.3, obstacle_cutoff: 1.2}

@@ -27,6 +27,7 @@ from drake_vrb.monitors import ClearanceMonitor
 from drake_vrb.operator import ScriptedOperator
 from drake_vrb.plant import SwarmQuadrotorPlant
 from drake_vrb.planner import FormationPlanner
+from drake_vrb.scenario import initial_vrb_pose
 from drake_vrb.vector_fields import VectorFieldSystem
 from drake_vrb.visualization import SwarmVisualizer
 from drake_vrb.vrb import VrbComposer, flat_outputs
@@ -43,11 +44,6 @@ EXPORTED_OUTPUTS = {
     "rotor_thrusts": ("controller", "rotor_thrusts"),
     "clearance": ("clearance", "clearance"),
 }
-
-
-def scenario_params(scenario):
-    """The scenario's QuadrotorParams."""
-    return scenario.quadrotor.params()
 
 
 def scenario_obstacles(scenario):
@@ -93,14 +89,14 @@ class FormationEdgeSwitcher(LeafSystem):
 def frame_camera(meshcat, scenario):
     """Point Meshcat's camera at the scene: the initial formation and every obstacle, seen
     from behind the start heading and above (recorded into the replay as well)."""
-    start = np.asarray(scenario.initial_vrb.position, dtype=float)
+    start, euler = initial_vrb_pose(scenario)
     formation = scenario.library[scenario.initial_formation].positions
     points = [start + formation, np.c_[scenario_obstacles(scenario)[:, :2], np.full(len(scenario.obstacles), start[2])]]
     points = np.concatenate(points)
     lo, hi = points.min(axis=0), points.max(axis=0)
     target = 0.5 * (lo + hi)
     extent = max(float(np.max(hi - lo)), 4.0)
-    yaw = scenario.initial_vrb.yaw
+    yaw = euler[2]
     back = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
     side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
     meshcat.SetCameraPose(target + extent * (0.5 * back - 0.6 * side + np.array([0, 0, 0.6])), target)
@@ -120,7 +116,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         docstring. Set the initial conditions with ``initialize_context``.
     """
     n = scenario.num_quads
-    params = scenario_params(scenario)
+    params = scenario.quadrotor.params()
     obstacles = scenario_obstacles(scenario)
     library = scenario.library
     planning = scenario.rates.planning
@@ -182,8 +178,11 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     if meshcat is not None:
         config = scenario.visualization
         frame_camera(meshcat, scenario)
+        # Cylinders drawn well above the start altitude (they are infinitely tall in the model).
+        height = 2.0 * initial_vrb_pose(scenario)[0][2] + 2.0
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
-            meshcat, n, params, obstacles, period=config.period, trails=config.trails))
+            meshcat, n, params, obstacles, period=config.period, trails=config.trails,
+            obstacle_height=height))
         builder.Connect(state_port, visualizer.GetInputPort("state"))
         builder.Connect(vrb_source.GetOutputPort("vrb_jet"), visualizer.GetInputPort("vrb_jet"))
         if config.edges:
@@ -204,14 +203,9 @@ def initial_plant_state(scenario):
     """``(N, 12)``: every quad at its slot of the initial formation, at rest, on the flatness
     trajectory of the VRB at t = 0 (so the controller starts with zero error)."""
     from drake_vrb.vrb import vrb_jet
-    library = scenario.library
-    if scenario.operator.keyframes:
-        frame = scenario.operator.keyframes[0]
-        vrb = vrb_jet(frame.position, frame.euler)
-    else:
-        vrb = vrb_jet(scenario.initial_vrb.position, (0.0, 0.0, scenario.initial_vrb.yaw))
-    local = library[scenario.initial_formation].rest_jets()
-    state, _ = flat_to_state_and_input(flat_outputs(vrb, local), scenario_params(scenario))
+    vrb = vrb_jet(*initial_vrb_pose(scenario))
+    local = scenario.library[scenario.initial_formation].rest_jets()
+    state, _ = flat_to_state_and_input(flat_outputs(vrb, local), scenario.quadrotor.params())
     return state
 
 

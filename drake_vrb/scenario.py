@@ -17,10 +17,21 @@ from drake_vrb.control import ControllerGains
 from drake_vrb.joystick import JoystickFilterParams
 from drake_vrb.operator import OperatorScript
 from drake_vrb.params import QuadrotorParams
+from drake_vrb.plant import rotation_from_rpy
 from drake_vrb.vector_fields import VectorFieldParams
 from drake_vrb.vrb_sources import VrbDynamicsParams
 
-REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+_PACKAGE = pathlib.Path(__file__).resolve().parent
+
+
+def shipped_file(relative):
+    """A file of the project's ``diagrams/`` or ``formations/`` (e.g.
+    ``"diagrams/paper_200_msl.yaml"``): in a source checkout, else in the installed package
+    (the wheel carries them as ``drake_vrb/_data/...``)."""
+    for root in (_PACKAGE.parent, _PACKAGE / "_data"):
+        if (root / relative).exists():
+            return root / relative
+    return _PACKAGE.parent / relative
 
 
 PLANTS = ("swarm_rk4", "swarm", "drake")
@@ -151,7 +162,9 @@ def _check_keys(data, schema, where, prefix=""):
         item = (typing.get_args(schema) or (None,))[0]
         for i, entry in enumerate(data):
             _check_keys(entry, item, where, f"{path}[{i}].")
-    elif origin is dict and isinstance(data, dict):
+    elif origin is dict:
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{where}: '{path}': expected a mapping, got {data!r}")
         value_type = typing.get_args(schema)[1]
         for key, entry in data.items():
             _check_keys(entry, value_type, where, f"{path}.{key}.")
@@ -173,29 +186,27 @@ def revalidated(value):
     return dataclasses.replace(value, **nested)
 
 
-def _check_finite(value, where):
+def _check_finite(value, where, path=""):
     if dataclasses.is_dataclass(value):
         for f in dataclasses.fields(value):
-            _check_finite(getattr(value, f.name), f"{where}.{f.name}")
+            _check_finite(getattr(value, f.name), where, f"{path}.{f.name}" if path else f.name)
     elif isinstance(value, dict):
         for key, entry in value.items():
-            _check_finite(entry, f"{where}.{key}")
+            _check_finite(entry, where, f"{path}.{key}")
     elif isinstance(value, (list, tuple)):
         for i, entry in enumerate(value):
-            _check_finite(entry, f"{where}[{i}]")
+            _check_finite(entry, where, f"{path}[{i}]")
     elif isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{where}: expected a finite number, got {value}")
+        raise ScenarioError(f"{where}: {path}: expected a finite number, got {value}")
 
 
 def resolve_path(scenario_dir, name):
-    """A file named in a scenario: relative to the scenario's folder, else to the repository."""
+    """A file named in a scenario: relative to the scenario's folder, else one of the project's
+    shipped files (``formations/five_quads.yaml``)."""
     candidate = pathlib.Path(scenario_dir) / name
     if candidate.exists():
         return candidate
-    candidate = REPO_ROOT / name
-    if candidate.exists():
-        return candidate
-    return pathlib.Path(name)
+    return shipped_file(name)
 
 
 def load_scenario(path=None, *, data=None):
@@ -208,7 +219,7 @@ def load_scenario(path=None, *, data=None):
     where = str(path) if path is not None else "<string>"
     try:
         raw = yaml_load(filename=str(path)) if data is None else yaml_load(data=data)
-    except (RuntimeError, OSError) as error:
+    except Exception as error:  # noqa: BLE001 -- OSError, or any YAML parser error
         raise ScenarioError(f"{where}: cannot read YAML: {error}") from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys at the top level")
@@ -224,17 +235,30 @@ def load_scenario(path=None, *, data=None):
     return scenario
 
 
+def initial_vrb_pose(scenario):
+    """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
+    choreographed VRB, else ``initial_vrb``."""
+    if scenario.operator.keyframes:
+        frame = scenario.operator.keyframes[0]
+        return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
+    return (np.asarray(scenario.initial_vrb.position, dtype=float),
+            np.array([0.0, 0.0, scenario.initial_vrb.yaw]))
+
+
 def validate_scenario(scenario, where="<scenario>"):
     """Semantic checks of a loaded Scenario (see load_scenario)."""
     from drake_vrb.formations import FormationLibrary
 
-    _check_finite(scenario, where + ":")
+    _check_finite(scenario, where)
     if scenario.num_quads < 1:
         raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {scenario.num_quads}")
     if scenario.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {scenario.plant!r}")
     if scenario.duration <= 0:
         raise ScenarioError(f"{where}: duration: expected a positive number of seconds")
+    if scenario.transformation_duration < 0:
+        raise ScenarioError(f"{where}: transformation_duration: expected seconds > 0 (or 0 for "
+                            f"the formation library's own), got {scenario.transformation_duration}")
     for name, period in (("rates.controller", scenario.rates.controller),
                          ("rates.planning", scenario.rates.planning),
                          ("visualization.period", scenario.visualization.period)):
@@ -245,14 +269,30 @@ def validate_scenario(scenario, where="<scenario>"):
             setattr(scenario, name, revalidated(getattr(scenario, name)))
         except ValueError as error:
             raise ScenarioError(f"{where}: {name}: {error}") from None
-    ratio = scenario.rates.planning / scenario.rates.controller
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ScenarioError(f"{where}: rates.planning: {scenario.rates.planning} s must be a whole "
-                            f"multiple of rates.controller ({scenario.rates.controller} s)")
+    # Every periodic event on one time grid: planning, visualization and the log (LOG_PERIOD)
+    # are whole multiples of the control period, the log of the planning period.
+    from drake_vrb.simulate import LOG_PERIOD
+    for name, period, base, base_name in (
+            ("rates.planning", scenario.rates.planning, scenario.rates.controller, "rates.controller"),
+            ("visualization.period", scenario.visualization.period, scenario.rates.controller, "rates.controller"),
+            ("the log period", LOG_PERIOD, scenario.rates.planning, "rates.planning")):
+        ratio = period / base
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ScenarioError(f"{where}: {name} ({period} s) must be a whole multiple of {base_name} "
+                                f"({base} s); binary fractions such as 1/128 s line up")
     try:
         params = scenario.quadrotor.params()
     except ValueError as error:
         raise ScenarioError(f"{where}: quadrotor: {error}") from None
+    if scenario.plant == "drake" and params.gravity != 9.81:
+        raise ScenarioError(f"{where}: quadrotor.overrides.gravity: Drake's QuadrotorPlant (plant: drake) "
+                            f"has g = 9.81 built in; got {params.gravity}")
+    frames = scenario.operator.keyframes
+    if frames and len(frames) < 2:
+        raise ScenarioError(f"{where}: operator.keyframes: a choreographed VRB needs at least 2 keyframes")
+    if frames and scenario.operator.joystick:
+        raise ScenarioError(f"{where}: operator: give either joystick samples (teleoperated VRB) or "
+                            f"keyframes (choreographed VRB), not both")
     if len(scenario.initial_vrb.position) != 3:
         raise ScenarioError(f"{where}: initial_vrb.position: expected [x, y, z]")
     for i, obstacle in enumerate(scenario.obstacles):
@@ -281,9 +321,9 @@ def validate_scenario(scenario, where="<scenario>"):
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
-    yaw = scenario.initial_vrb.yaw
-    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-    world = np.asarray(scenario.initial_vrb.position) + library[scenario.initial_formation].positions @ rotation.T
+    position, euler = initial_vrb_pose(scenario)
+    rotation = rotation_from_rpy(np.asarray(euler)[None])[0]
+    world = position + library[scenario.initial_formation].positions @ rotation.T
     for k, obstacle in enumerate(scenario.obstacles):
         clearance = np.linalg.norm(world[:, :2] - obstacle.center, axis=1) - obstacle.radius - params.radius
         i = int(np.argmin(clearance))

@@ -25,13 +25,13 @@ import time
 
 import numpy as np
 
-DEFAULT_SCENARIO = pathlib.Path(__file__).resolve().parent.parent / "diagrams" / "paper_200_msl.yaml"
+DEFAULT_SCENARIO = "diagrams/paper_200_msl.yaml"  # resolved by scenario.shipped_file
 LOG_PERIOD = 1.0 / 32.0  # s; log and replay rate (an exact binary fraction).
 
 
 def add_arguments(parser):
     parser.add_argument("scenario", nargs="?", default=None,
-                        help=f"scenario YAML (default: {DEFAULT_SCENARIO.name}, the paper's 200-quad run)")
+                        help=f"scenario YAML (default: {DEFAULT_SCENARIO}, the paper's 200-quad run)")
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
     parser.add_argument("--meshcat", action="store_true", help="also show the run live in Meshcat (prints the URL)")
@@ -43,13 +43,16 @@ def add_arguments(parser):
 
 
 def run(args):
-    from drake_vrb.scenario import load_scenario, ScenarioError
+    from drake_vrb.scenario import ScenarioError, load_scenario, shipped_file
 
-    path = pathlib.Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    path = pathlib.Path(args.scenario) if args.scenario else shipped_file(DEFAULT_SCENARIO)
     try:
         scenario = load_scenario(path)
     except ScenarioError as error:
         print(f"error: {error}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"error: --duration: expected a positive number of seconds, got {args.duration}", file=sys.stderr)
         return 2
     if args.plant:
         scenario.plant = args.plant
@@ -107,11 +110,13 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from drake_vrb.diagram import build_swarm_diagram, initialize_context
+    from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = scenario.duration if duration is None else float(duration)
+    if not duration > 0:
+        raise ValueError(f"run_simulation duration: expected a positive number of seconds, got {duration}")
     live = meshcat is not None
     if meshcat is None:
         meshcat = _headless_meshcat()
@@ -156,7 +161,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         "wall_time": wall_time,
         "real_time_factor": float(context.get_time() / max(wall_time, 1e-9)),
         "interrupted": interrupted,
-        **swarm_diagnostics(swarm, context),
+        **diagnostics(swarm, context),
     })
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
@@ -178,7 +183,7 @@ def _collect_log(scenario, swarm, loggers, root_context):
     state = logs["state"].data().T.reshape(len(t), n, 12)
     flat = logs["flat_reference"].data().T.reshape(len(t), n, 5, 4)
     vrb = logs["vrb_jet"].data().T.reshape(len(t), 2, 5, 3)
-    from drake_vrb.diagram import scenario_obstacles, scenario_params
+    from drake_vrb.diagram import scenario_obstacles
     return {
         "t": t,
         "positions": state[:, :, :3],
@@ -193,7 +198,7 @@ def _collect_log(scenario, swarm, loggers, root_context):
         "formation_index": logs["formation_index"].data()[0],
         "slot_assignment": logs["slot_assignment"].data().T.round().astype(int),
         "obstacles": scenario_obstacles(scenario),
-        "quad_radius": np.float64(scenario_params(scenario).radius),
+        "quad_radius": np.float64(scenario.quadrotor.params().radius),
     }
 
 
@@ -214,12 +219,6 @@ def summarize(log):
         "max_tracking_error": float(error.max()) if error.size else 0.0,
         "log_samples": int(len(log["t"])),
     }
-
-
-def swarm_diagnostics(swarm, context):
-    """Counters kept by the diagram's systems (failed formation requests, rejected inputs...)."""
-    from drake_vrb.diagram import diagnostics
-    return diagnostics(swarm, context)
 
 
 def write_plots(log, out_dir, safety_diameter=None, edges=None):

@@ -25,22 +25,19 @@ import math
 import pathlib
 import sys
 
-DEFAULT_SCENARIOS = ("paper_exp1_five_quads.yaml", "paper_exp2_obstacles.yaml")
+DEFAULT_SCENARIO = "diagrams/paper_exp1_five_quads.yaml"  # resolved by scenario.shipped_file
 INPUTS = ("gamepad", "joystick", "keyboard", "mavlink")
 REALTIME_WARNING_THRESHOLD = 0.95
 
 
 def default_scenario_path():
-    root = pathlib.Path(__file__).resolve().parent.parent / "diagrams"
-    for name in DEFAULT_SCENARIOS:
-        if (root / name).exists():
-            return root / name
-    return root / DEFAULT_SCENARIOS[0]
+    from drake_vrb.scenario import shipped_file
+    return shipped_file(DEFAULT_SCENARIO)
 
 
 def add_arguments(parser):
     parser.add_argument("scenario", nargs="?", default=None,
-                        help=f"scenario YAML (default: diagrams/{DEFAULT_SCENARIOS[0]})")
+                        help=f"scenario YAML (default: {DEFAULT_SCENARIO})")
     parser.add_argument("--input", choices=INPUTS, default="keyboard",
                         help="gamepad: browser Gamepad API via Meshcat; joystick: USB stick via "
                              "pygame; keyboard: Meshcat keys; mavlink: MANUAL_CONTROL "
@@ -111,9 +108,7 @@ def write_replay_scenario(scenario, script, path, duration):
         raise ValueError("write_replay_scenario: the scenario was not loaded from a file")
     raw = yaml_load(filename=str(source))
     raw["operator"] = yaml_load(data=yaml_dump_typed(script, schema=OperatorScript))
-    candidate = pathlib.Path(scenario.base_dir) / scenario.formations
-    library = candidate if candidate.exists() else resolve_path(source, scenario.formations)
-    raw["formations"] = str(pathlib.Path(library).resolve())
+    raw["formations"] = str(resolve_path(scenario.base_dir, scenario.formations).resolve())
     raw["duration"] = float(duration)
     pathlib.Path(path).write_text(
         f"# Replay of a drake-vrb teleop session of {source}\n" + yaml_dump(raw))

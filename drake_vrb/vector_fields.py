@@ -28,7 +28,12 @@ Magnitudes (a deliberate refinement of eq. 2, 4 and V3, documented here once):
   with the paper's purely radial field a quad whose slot path runs through a cylinder's axis is
   only pushed backwards, stalls in front of it and is finally dragged through it by V0
   (measured: clearance -0.5 m, i.e. through the axis); the swirl slides it round. Set 0 for
-  the paper's field.
+  the paper's field. For dense formations ``obstacle_parting`` turns each quad round its own
+  side instead (the crowd parts like a stream round a post).
+* Dense formations (the 200-quad letters, 1 m spacing, strokes 4 quads thick) also need
+  ``swarm_guard_smoothed`` (V3 acting on the smoothed references too, against the smoothing
+  chain's lag); see VectorFieldParams. Both are off by default (the paper's fields);
+  diagrams/paper_200_msl.yaml turns them on and records the measured clearances.
 * Vertical components are zero for obstacles (cylinders); V3 is 3-D in the VRB frame by
   default (``swarm_planar=False``) because 3-D formations such as the Pyramid may stack quads
   vertically, where a planar field would not push at all.
@@ -76,6 +81,15 @@ class VectorFieldParams:
         obstacle_swirl: ratio of a tangential (counter-clockwise about +z) component added to
             the radial V2 (0 = the paper's purely radial field). A quad heading straight at a
             cylinder axis is otherwise only pushed backwards and stalls in front of it.
+        obstacle_parting: turn the tangential part round the side each quad is already on
+            (seen along its slot's world velocity; :func:`parting_direction`) instead of always
+            counter-clockwise. A dense formation then parts round a cylinder like a stream
+            round a post; with the one-way swirl every quad in front of the cylinder is sent
+            round the same side, and the crowd on that side is bulldozed into its neighbours
+            (measured on the 200-quad letters: the swirl alone, or no swirl, leave quads
+            pushed straight ahead of the cylinder into the quads in front of them).
+        obstacle_parting_width: m, lateral offset over which the parting sense blends
+            smoothly from one side to the other (a tanh, so V2 stays continuous).
         swarm_gain: D (m/s), V3 magnitude for neighbours inside ``swarm_clearance``.
         swarm_sigma: m, Gaussian width of V3.
         swarm_clearance: m, centre-to-centre distance with full-strength V3.
@@ -84,12 +98,14 @@ class VectorFieldParams:
             formations/*.yaml): then formations and collision-checked transformations are
             undisturbed and V3 acts only when two references come closer than planned.
         swarm_planar: zero the VRB-frame z component of V3.
-        field_substeps: the flow z is integrated with this many field evaluations per period
-            (slot targets and VRB pose advanced along their jets within the period). A crowd
-            pressed together by V2 is a stiff system -- each quad feels several neighbours'
-            V3 over a band of a few cm -- and one explicit sample per period then chatters
-            (measured: 200 quads at 64 Hz, V3 gain 10 m/s); the chatter is what the smoothing
-            chain turns into snap the rotors cannot follow. 1 = one sample per period.
+        swarm_guard_smoothed: V3 also acts on pairs whose SMOOTHED references (what the quads
+            fly, ``r_d + e``) are closer than their flow positions ``r_d + z``. The smoothing
+            chain lags the flow by ~4 / smoothing_rate (0.5 s at 8 /s), so two quads deformed
+            towards each other at ~1 m/s keep approaching for that long after V3 has stopped
+            their flows: in the 200-quad letters the flows held 0.6 m while the references
+            met at 0.35 m. With the guard V3 keeps pushing the flows apart (along the smoothed
+            offset) until the references follow. In free space z = e = 0, so it changes
+            nothing there; it is a feedback through the lag, but one-sided (repulsive only).
     """
 
     formation_gain: float = 1.0
@@ -103,16 +119,14 @@ class VectorFieldParams:
     swarm_sigma: float = 0.3
     swarm_clearance: float = 0.4
     swarm_cutoff: float = 0.6
+    obstacle_parting: bool = False
+    obstacle_parting_width: float = 0.5
     swarm_planar: bool = False
-    field_substeps: int = 1
+    swarm_guard_smoothed: bool = False
 
     def __post_init__(self):
-        if (isinstance(self.field_substeps, bool) or int(self.field_substeps) != self.field_substeps
-                or self.field_substeps < 1):
-            raise ValueError(f"VectorFieldParams.field_substeps: expected a positive integer, "
-                             f"got {self.field_substeps!r}")
         for name in ("formation_gain", "smoothing_rate", "obstacle_sigma", "obstacle_cutoff",
-                     "swarm_sigma", "swarm_cutoff"):
+                     "swarm_sigma", "swarm_cutoff", "obstacle_parting_width"):
             _positive(getattr(self, name), f"VectorFieldParams.{name}")
         for name in ("obstacle_gain", "swarm_gain", "obstacle_clearance", "swarm_clearance",
                      "obstacle_swirl"):
@@ -253,18 +267,22 @@ def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
 
 # ---- V2 --------------------------------------------------------------------------------------
 
-def v2_obstacles(p_world, obstacles, params=None):
+def v2_obstacles(p_world, obstacles, params=None, velocity_world=None):
     """Per-quad obstacle repulsion, eq. (4), world frame.
 
     Args:
         p_world: ``(N, 3)`` quad reference positions (world, m).
         obstacles: ``(K, 3)`` ``[x, y, radius]``.
         params: VectorFieldParams (obstacle_gain, obstacle_sigma, obstacle_clearance,
-            obstacle_cutoff).
+            obstacle_cutoff, obstacle_swirl, obstacle_parting).
+        velocity_world: ``(N, 3)`` the quads' slot velocities (world, m/s); used only with
+            ``params.obstacle_parting`` (None = at rest).
     Returns:
-        ``(N, 3)`` m/s, horizontal (z = 0), pointing from each cylinder axis to the quad, with
-        the magnitude :func:`shifted_gaussian` of the distance to the cylinder SURFACE; zero
-        on an axis.
+        ``(N, 3)`` m/s, horizontal (z = 0): the radial part points from each cylinder axis to
+        the quad, with the magnitude :func:`shifted_gaussian` of the distance to the cylinder
+        SURFACE (zero on an axis); plus ``obstacle_swirl`` times it tangentially, either
+        always counter-clockwise or, with ``obstacle_parting``, round the side the quad is on
+        as seen along its own velocity (see VectorFieldParams).
     """
     params = VectorFieldParams() if params is None else params
     p_world = np.asarray(p_world, dtype=float)
@@ -278,24 +296,53 @@ def v2_obstacles(p_world, obstacles, params=None):
                                  params.obstacle_sigma, params.obstacle_clearance,
                                  params.obstacle_cutoff)
     # (on an axis the offset is 0, so the floor only avoids 0/0 and the field is 0 there)
-    radial = np.einsum("nk,nkd->nd", magnitude / np.maximum(centre_distance, 1e-12), offset)
-    out[:, :2] = radial
+    scaled = (magnitude / np.maximum(centre_distance, 1e-12))[..., None] * offset  # (N, K, 2)
+    out[:, :2] = scaled.sum(axis=1)
     if params.obstacle_swirl:
-        # Tangential part (counter-clockwise about +z): breaks the head-on symmetry in which a
-        # purely radial field only pushes a quad backwards (a potential-field deadlock).
-        out[:, 0] -= params.obstacle_swirl * radial[:, 1]
-        out[:, 1] += params.obstacle_swirl * radial[:, 0]
+        # Tangential part: breaks the head-on symmetry in which a purely radial field only
+        # pushes a quad backwards (a potential-field deadlock). Counter-clockwise about +z, or
+        # with parting +1 = counter-clockwise / -1 = clockwise per (quad, obstacle) so that each
+        # quad passes on its own side, like a stream parting round a post.
+        turn = np.ones(centre_distance.shape)
+        if params.obstacle_parting:
+            turn = parting_direction(offset, velocity_world, params)
+        tangential = params.obstacle_swirl * turn[..., None] * scaled
+        out[:, 0] -= tangential[..., 1].sum(axis=1)
+        out[:, 1] += tangential[..., 0].sum(axis=1)
     return out
 
 
-def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None):
+def parting_direction(offset, velocity_world, params):
+    """``(N, K)`` in [-1, 1]: the sense (+1 counter-clockwise) in which quad n should turn
+    round obstacle k so that it passes the obstacle on the side it is already on.
+
+    ``offset`` ``(N, K, 2)`` quad minus obstacle axis (world, m); ``velocity_world``
+    ``(N, 3)`` or None. With ``v_hat`` the quad's direction of travel, the lateral offset
+    ``l = v_hat x offset`` (m, > 0: the obstacle is on the quad's right) asks for a clockwise
+    turn: ``-tanh(l / w + 1/2)`` with ``w = obstacle_parting_width``. The 1/2 settles the
+    exactly head-on case (turn clockwise); the tanh keeps the field continuous. A quad at
+    rest (speed below 1 cm/s) gets the counter-clockwise default.
+    """
+    if velocity_world is None:
+        return np.ones(offset.shape[:2])
+    velocity = np.asarray(velocity_world, dtype=float)[:, :2]
+    speed = np.sqrt(np.einsum("nd,nd->n", velocity, velocity))
+    moving = speed > 0.01
+    heading = np.where(moving[:, None], velocity / np.maximum(speed, 1e-12)[:, None], 0.0)
+    lateral = heading[:, None, 0] * offset[..., 1] - heading[:, None, 1] * offset[..., 0]
+    turn = -np.tanh(lateral / params.obstacle_parting_width + 0.5)
+    return np.where(moving[:, None], turn, 1.0)
+
+
+def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None, velocity_world=None):
     """Eq. (5): V2 at the quads' local positions, expressed in the VRB frame.
 
     ``r_local`` ``(N, 3)`` VRB frame; ``vrb_position`` ``(3,)`` and ``vrb_rotation`` ``(3, 3)``
-    (R_v, VRB -> world). Returns ``(N, 3)`` = R_v^T V2(p_v + R_v r) in the VRB frame (m/s).
+    (R_v, VRB -> world); ``velocity_world`` as in :func:`v2_obstacles`. Returns ``(N, 3)`` =
+    R_v^T V2(p_v + R_v r) in the VRB frame (m/s).
     """
     p_world = vrb_position[None, :] + r_local @ vrb_rotation.T
-    return v2_obstacles(p_world, obstacles, params) @ vrb_rotation
+    return v2_obstacles(p_world, obstacles, params, velocity_world) @ vrb_rotation
 
 
 # ---- V3 --------------------------------------------------------------------------------------
@@ -338,7 +385,7 @@ class NeighbourCache:
         return self._pairs
 
 
-def v3_neighbours(r, pairs, params=None):
+def v3_neighbours(r, pairs, params=None, r_smoothed=None):
     """Inter-quad repulsion (Sec. V-C, the equation after (5)), VRB frame.
 
     Args:
@@ -349,6 +396,13 @@ def v3_neighbours(r, pairs, params=None):
             same result.
         params: VectorFieldParams (swarm_gain, swarm_sigma, swarm_clearance, swarm_cutoff,
             swarm_planar).
+        r_smoothed: optional ``(N, 3)`` positions the quads will actually fly (the smoothed
+            local reference, which lags ``r``). Each pair then uses whichever offset is
+            shorter, ``r_i - r_j`` or ``s_i - s_j`` (magnitude and direction), so a pair whose
+            smoothed references are closer than their flow positions is pushed apart -- in the
+            direction that separates the references -- until they follow
+            (``VectorFieldParams.swarm_guard_smoothed``). ``pairs`` must then also contain
+            the pairs closer than the cut-off in ``r_smoothed``. Equal to ``r`` in free space.
     Returns:
         ``(N, 3)`` m/s: ``V3_i = sum_{j in N_i} D g(|r_i - r_j|) (r_i - r_j)/|r_i - r_j|``.
         Coincident points (direction undefined) are pushed apart along the VRB x axis.
@@ -365,10 +419,20 @@ def v3_neighbours(r, pairs, params=None):
     if params.swarm_planar:
         offset[:, 2] = 0.0
     distance = np.sqrt(np.einsum("md,md->m", offset, offset))
-    magnitude = shifted_gaussian(distance, params.swarm_gain, params.swarm_sigma,
+    gap = distance
+    if r_smoothed is not None:
+        smoothed = np.asarray(r_smoothed, dtype=float)
+        lagged = smoothed[i] - smoothed[j]
+        if params.swarm_planar:
+            lagged[:, 2] = 0.0
+        lagged_distance = np.sqrt(np.einsum("md,md->m", lagged, lagged))
+        use_lagged = lagged_distance < distance
+        offset[use_lagged] = lagged[use_lagged]
+        gap = np.where(use_lagged, lagged_distance, distance)
+    magnitude = shifted_gaussian(gap, params.swarm_gain, params.swarm_sigma,
                                  params.swarm_clearance, params.swarm_cutoff)
-    force = offset * (magnitude / np.maximum(distance, 1e-12))[:, None]
-    coincident = distance <= 1e-12
+    force = offset * (magnitude / np.maximum(gap, 1e-12))[:, None]
+    coincident = gap <= 1e-12
     if coincident.any():
         force[coincident] = 0.0
         force[coincident, 0] = magnitude[coincident]
@@ -445,7 +509,10 @@ class VectorFieldSystem(LeafSystem):
     ``slot_targets`` bit for bit; near obstacles and neighbours the reference deforms and, once
     clear, relaxes back at the rate A. The fields are evaluated at the unsmoothed flow r^d + z:
     the flow is a first-order system, stable for any repulsion stiffness, whereas feeding the
-    smoothed e back through four lags would oscillate for stiff fields.
+    smoothed e back through four lags would oscillate for stiff fields. The one exception is
+    ``swarm_guard_smoothed``: V3 also repels pairs whose smoothed references are closer than
+    their flows (one-sided, so it can over-separate briefly but not oscillate into contact).
+    With ``obstacle_parting`` V2 also reads the slot velocities (order 1 of ``slot_targets``).
 
     The linear part is discretised exactly (zero-order hold on the fields, ``expm`` once at
     construction); the fields are sampled every ``period``. Obstacle positions in the VRB frame
@@ -464,11 +531,11 @@ class VectorFieldSystem(LeafSystem):
         self.params = VectorFieldParams() if params is None else params
         self.period = float(period)
         F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
-        self._substeps = int(self.params.field_substeps)
-        self._phi, gamma = zoh_discretize(F, G, self.period / self._substeps)
+        self._phi, gamma = zoh_discretize(F, G, self.period)
         self._gamma = gamma[:, 0]
         # Not context state: a pure cache, the field is the same with or without it.
         self._neighbours = NeighbourCache(self.params.swarm_cutoff)
+        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff)
         self._slot_port = self.DeclareVectorInputPort("slot_targets", 15 * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", 30)
         # State (N, 5, 3): axis 1 is [z, e, e', e'', e'''] (not a jet; see _jet_map).
@@ -482,39 +549,40 @@ class VectorFieldSystem(LeafSystem):
         self.DeclareStateOutputPort("field_magnitude", self._magnitude_index)
 
     # -- pure step (also used by benchmarks) --
-    def fields(self, slot_positions, z, vrb):
-        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``."""
+    def fields(self, slot_positions, z, vrb, e=None, slot_velocities=None):
+        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``;
+        with the smoothed deformation ``e`` V3 also guards the smoothed references
+        ``slot_positions + e`` (:func:`v3_neighbours` ``r_smoothed``)."""
         r = slot_positions + z
         total = np.zeros_like(r)
         if self.obstacles.shape[0]:
             rotation = _rotation(vrb[1, 0])
-            total += v2_local(r, vrb[0, 0], rotation, self.obstacles, self.params)
+            velocity = None
+            if self.params.obstacle_parting:
+                # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only
+                # (a teleoperated VRB is yaw-only; this only picks a side to pass on)
+                local = slot_velocities if slot_velocities is not None else np.zeros_like(r)
+                local = local + vrb[1, 1, 2] * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1)
+                velocity = vrb[0, 1][None, :] + local @ rotation.T
+            total += v2_local(r, vrb[0, 0], rotation, self.obstacles, self.params, velocity)
         if self.num_quads > 1 and self.params.swarm_gain > 0:
-            total += v3_neighbours(r, self._neighbours.pairs(r), self.params)
+            pairs = self._neighbours.pairs(r)
+            smoothed = None
+            if e is not None:
+                smoothed = slot_positions + e
+                pairs = np.unique(np.concatenate([pairs, self._smoothed_neighbours.pairs(smoothed)]), axis=0)
+            total += v3_neighbours(r, pairs, self.params, smoothed)
         return total
 
     def step(self, chain, slots, vrb):
-        """One period: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
-        ``(N, 3)``), VRB jet ``(2, 5, 3)`` -> (next chain, field ``(N, 3)`` at the period start).
-
-        ``field_substeps`` exact ZOH sub-steps; in sub-step k the fields are sampled at the
-        slot targets and VRB pose advanced by ``k h`` along their first derivatives.
-        """
+        """One exact ZOH step: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
+        ``(N, 3)``), VRB jet ``(2, 5, 3)`` -> (next chain, field ``(N, 3)``)."""
         slots = np.asarray(slots, dtype=float)
-        if slots.ndim == 2:
-            slots = np.concatenate([slots[:, None, :], np.zeros((len(slots), SIZE - 1, 3))], axis=1)
-        h = self.period / self._substeps
-        first_field = None
-        for k in range(self._substeps):
-            tau = k * h
-            if k:
-                pose = vrb.copy()
-                pose[:, 0] = vrb[:, 0] + tau * vrb[:, 1]
-                field = self.fields(slots[:, 0] + tau * slots[:, 1], chain[:, 0, :], pose)
-            else:
-                field = first_field = self.fields(slots[:, 0], chain[:, 0, :], vrb)
-            chain = np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :]
-        return chain, first_field
+        slot_velocities = slots[:, 1] if slots.ndim == 3 else None
+        slot_positions = slots[:, 0] if slots.ndim == 3 else slots
+        smoothed = chain[:, 1] if self.params.swarm_guard_smoothed else None
+        field = self.fields(slot_positions, chain[:, 0], vrb, smoothed, slot_velocities)
+        return np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :], field
 
     def _inputs(self, context):
         slots = self._slot_port.Eval(context).reshape(self.num_quads, SIZE, 3)

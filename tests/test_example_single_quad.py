@@ -6,10 +6,7 @@ import re
 import numpy as np
 import pytest
 
-pytest.importorskip("drake_vrb.controller")
-pytest.importorskip("drake_vrb.plant")
-
-from drake_vrb import example_single_quad  # noqa: E402
+from drake_vrb import example_single_quad
 
 
 def parse(argv):

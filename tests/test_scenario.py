@@ -113,3 +113,23 @@ def test_reference_page_documents_every_key():
     page = (REPO / "docs" / "scenarios.md").read_text()
     missing = [key for key in scenario_keys(Scenario) if f"`{key}`" not in page]
     assert not missing
+
+
+@pytest.mark.parametrize("text, message", [
+    ("quadrotor: {overrides: 5}\n", r"'quadrotor\.overrides': expected a mapping"),
+    ("transformation_duration: -2.0\n", r"transformation_duration: expected seconds > 0"),
+    ("rates: {controller: 0.01}\n", r"rates\.planning .* must be a whole multiple of rates\.controller"),
+    ("operator:\n  keyframes: [{time: 0.0, position: [0, 0, 1]}]\n", r"operator\.keyframes: .* at least 2"),
+    ("plant: drake\nquadrotor: {overrides: {gravity: 9.0}}\n", r"quadrotor\.overrides\.gravity"),
+    ("obstacles: [{center: [0, 0], radius: 1.0]\n", r"cannot read YAML"),
+])
+def test_more_mistakes_are_named(tmp_path, text, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(write(tmp_path, text))
+
+
+def test_keyframed_start_is_checked_against_obstacles(tmp_path):
+    text = ("obstacles: [{center: [10.0, 0.0], radius: 0.5}]\noperator:\n  keyframes:\n"
+            "    - {time: 0.0, position: [10.0, 0.0, 1.0]}\n    - {time: 2.0, position: [12.0, 0.0, 1.0]}\n")
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]: the initial formation"):
+        load_scenario(write(tmp_path, text))

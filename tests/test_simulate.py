@@ -59,10 +59,16 @@ def test_exp2_passes_both_obstacles_without_collision(exp2):
     summary_file, log = check_outputs(out, 5)
     assert summary_file["collisions"] == 0
     assert summary["min_obstacle_clearance"] > 0
-    # The formation really was deformed by the obstacles: some quad came within the V2 range of
-    # an obstacle, and after the obstacles the reference relaxed back onto the formation.
+    # The formation really was deformed by the obstacles (Fig. 9): quads came close to them and
+    # left their slots by decimetres; after the obstacles the swarm relaxed back onto the
+    # Trapezoid (local positions = slots to 1 cm).
     distances = obstacle_surface_distances(log["positions"], log["obstacles"])
-    assert distances.min() < 1.5
+    assert distances.min() < 0.6
+    slots = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml").library["Trapezoid"].positions
+    local = log["positions"] - log["vrb_position"][:, None, :]  # the VRB does not rotate here
+    deformation = np.linalg.norm(local - slots, axis=-1)
+    assert deformation.max() > 0.3
+    assert deformation[-1].max() < 0.01
     assert summary["rms_tracking_error"] < 0.05
     assert not summary["interrupted"]
 
@@ -81,20 +87,22 @@ def test_replay_is_self_contained_and_holds_every_quad(exp2):
 
 def test_exp1_formation_switches(tmp_path):
     scenario = load_scenario(REPO / "diagrams" / "paper_exp1_five_quads.yaml")
-    summary = run_simulation(scenario, tmp_path, duration=8.0, progress=False)
+    summary = run_simulation(scenario, tmp_path, progress=False)
     _, log = check_outputs(tmp_path, 5)
     assert summary["collisions"] == 0
-    assert summary["formation_requests_accepted"] == 1
-    line = scenario.library.index("Line")
-    assert log["formation_index"][-1] == line
-    # After the 4 s transformation the quads fly the Line: local positions match its slots.
-    vrb = log["vrb_position"][-1]
-    yaw = log["vrb_yaw"][-1]
-    rotation = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    local = (log["positions"][-1, :, :2] - vrb[:2]) @ rotation
-    slots = scenario.library["Line"].positions[:, :2]
-    gaps = np.linalg.norm(local[:, None] - slots[None], axis=-1).min(axis=1)
-    assert gaps.max() < 0.05
+    assert summary["formation_requests_accepted"] == 3
+    # Fig. 8: after each transformation the quads fly its formation (local positions equal the
+    # slots that the planner assigned, to 1 cm) -- Line while it rotates in place (d), Pentagon
+    # (f), and the 3-D Pyramid while it rotates (h).
+    for name, t in (("Line", 7.0), ("Line", 12.0), ("Pentagon", 19.5), ("Pyramid", 30.0)):
+        k = np.searchsorted(log["t"], t)
+        assert log["formation_index"][k] == scenario.library.index(name)
+        yaw = log["vrb_yaw"][k]
+        rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+        local = (log["positions"][k] - log["vrb_position"][k]) @ rotation
+        slots = scenario.library[name].positions[log["slot_assignment"][k]]
+        assert np.abs(local - slots).max() < 0.01, (name, t)
+    assert np.ptp(log["vrb_yaw"]) > 2.0  # it did rotate in place
 
 
 def test_200_quads_short(tmp_path):

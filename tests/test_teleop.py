@@ -20,7 +20,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 from drake_vrb import operator as op  # noqa: E402
 from drake_vrb import teleop  # noqa: E402
 from drake_vrb.diagram import build_swarm_diagram, initialize_context  # noqa: E402
-from drake_vrb.scenario import REPO_ROOT, load_scenario  # noqa: E402
+from drake_vrb.scenario import load_scenario, shipped_file  # noqa: E402
 from test_operator import VirtualJoystick, free_udp_port, inject_gamepad  # noqa: E402
 
 H = 1.0 / 64.0
@@ -33,7 +33,7 @@ BRAKE_SPEED = 0.02
 
 SCENARIO = f"""
 num_quads: 5
-formations: {REPO_ROOT / 'formations' / 'five_quads.yaml'}
+formations: {shipped_file('formations/five_quads.yaml')}
 initial_formation: Trapezoid
 initial_vrb: {{position: [0.0, 0.0, 1.5], yaw: 0.0}}
 duration: 10.0
@@ -201,7 +201,7 @@ def test_recorded_session_replays_exactly_with_simulate(scenario, tmp_path):
     script = op.load_operator_yaml(tmp_path / "live" / "operator.yaml")
     # The recorded command sequence replayed by ScriptedOperator is the live one, tick by tick.
     recorded = np.array(source.recording.commands)
-    replayed = op.sample_joystick(op.joystick_samples(script), recorded[:, 0] + H / 2, "hold")
+    replayed = op.sample_joystick(op.joystick_samples(script), recorded[:, 0] + scenario.rates.planning / 2, "hold")
     np.testing.assert_array_equal(replayed, recorded[:, 1:])
     assert cli.main(["simulate", str(tmp_path / "live" / "scenario.yaml"), "--out",
                      str(tmp_path / "replay"), "--no-progress"]) == 0
