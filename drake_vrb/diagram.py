@@ -33,6 +33,7 @@ from drake_vrb.visualization import SwarmVisualizer
 from drake_vrb.vrb import VrbComposer, flat_outputs
 from drake_vrb.vrb_sources import VrbKeyframeSource, VrbTeleopSource
 
+MONITOR_PERIOD = 1.0 / 32.0  # s, ClearanceMonitor's running collision counts (= the log rate)
 EXPORTED_OUTPUTS = {
     "state": ("plant", "state"),
     "flat_reference": ("composer", "flat_reference"),
@@ -43,6 +44,7 @@ EXPORTED_OUTPUTS = {
     "slot_assignment": ("formation_planner", "slot_assignment"),
     "rotor_thrusts": ("controller", "rotor_thrusts"),
     "clearance": ("clearance", "clearance"),
+    "collision_counts": ("clearance", "collision_counts"),
 }
 
 
@@ -173,7 +175,8 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         state_port = plant.GetOutputPort("state")
         exports = EXPORTED_OUTPUTS
 
-    clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(n, obstacles, params.radius))
+    clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
+        n, obstacles, params.radius, period=MONITOR_PERIOD))
     builder.Connect(state_port, clearance.GetInputPort("state"))
     if meshcat is not None:
         config = scenario.visualization
@@ -228,7 +231,10 @@ def diagnostics(diagram, context):
     planner = diagram.GetSubsystemByName("formation_planner")
     planner_context = planner.GetMyContextFromRoot(context)
     status = planner.GetOutputPort("planner_status").Eval(planner_context)
+    monitor = diagram.GetSubsystemByName("clearance")
+    counts = monitor.GetOutputPort("collision_counts").Eval(monitor.GetMyContextFromRoot(context))
     out = {
+        "monitor_collisions": int(counts[2] + counts[3]),
         "rotor_saturation_steps": controller.saturation_count(controller.GetMyContextFromRoot(context)),
         "formation_requests_accepted": int(status[0]),
         "formation_requests_ignored": int(status[1]),

@@ -91,9 +91,13 @@ class ClearanceMonitor(LeafSystem):
       obstacles), min centre-to-centre separation (m)];
     * ``obstacle_distances`` (N K): every quad centre's distance to every cylinder surface (m),
       quad-major ``(N, K)`` -- the paper's Fig. 7 panel.
+
+    With a ``period``, a periodic update also keeps running totals, output ``collision_counts``
+    (4): [min clearance so far, min separation so far, (quad, obstacle) samples with clearance
+    < 0, (pair) samples closer than 2 quad_radius], sampled every ``period`` s.
     """
 
-    def __init__(self, num_quads, obstacles, quad_radius):
+    def __init__(self, num_quads, obstacles, quad_radius, period=None):
         super().__init__()
         self._num_quads = num_quads
         self._obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
@@ -102,6 +106,18 @@ class ClearanceMonitor(LeafSystem):
         self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
         self.DeclareVectorOutputPort("obstacle_distances", num_quads * len(self._obstacles),
                                      self._calc_obstacle_distances)
+        if period is not None:
+            totals = self.DeclareDiscreteState(np.array([np.inf, np.inf, 0.0, 0.0]))
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._count)
+            self.DeclareStateOutputPort("collision_counts", totals)
+
+    def _count(self, context, discrete_state):
+        positions = self._positions(context)
+        metrics = clearance_metrics([context.get_time()], positions[None], self._obstacles, self._quad_radius)
+        old = context.get_discrete_state(0).get_value()
+        discrete_state.get_mutable_vector(0).set_value([
+            min(old[0], metrics["min_obstacle_clearance"]), min(old[1], metrics["min_separation"]),
+            old[2] + metrics["obstacle_collisions"], old[3] + metrics["quad_collisions"]])
 
     def _positions(self, context):
         return self._state.Eval(context).reshape(self._num_quads, 12)[:, :3]

@@ -85,9 +85,11 @@ class VectorFieldParams:
             (seen along its slot's world velocity; :func:`parting_direction`) instead of always
             counter-clockwise. A dense formation then parts round a cylinder like a stream
             round a post; with the one-way swirl every quad in front of the cylinder is sent
-            round the same side, and the crowd on that side is bulldozed into its neighbours
-            (measured on the 200-quad letters: the swirl alone, or no swirl, leave quads
-            pushed straight ahead of the cylinder into the quads in front of them).
+            round the same side and that side's crowd is bulldozed (without any swirl the
+            quads in front are pushed straight ahead into the quads before them). Measured on
+            a 5 x 13 block at 1 m spacing flown at 1.6 m/s through a 1.5 m cylinder with the
+            diagrams/paper_200_msl.yaml fields: body clearance 1.13 m with parting, 0.40 m
+            with the one-way swirl (tests/test_vector_fields.py).
         obstacle_parting_width: m, lateral offset over which the parting sense blends
             smoothly from one side to the other (a tanh, so V2 stays continuous).
         swarm_gain: D (m/s), V3 magnitude for neighbours inside ``swarm_clearance``.

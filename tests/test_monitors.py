@@ -48,3 +48,25 @@ def test_clearance_monitor_matches_the_pure_function():
     np.testing.assert_allclose(value, [metrics["min_obstacle_clearance"], metrics["min_separation"]])
     distances = monitor.GetOutputPort("obstacle_distances").Eval(context)
     np.testing.assert_allclose(distances, np.hypot(positions[:, 0], positions[:, 1]) - 0.5)
+
+
+def test_running_counts_match_the_samples():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    rng = np.random.default_rng(5)
+    state = np.zeros((20, 12))
+    state[:, :3] = rng.uniform(-2, 2, size=(20, 3))
+    obstacles = np.array([[0.0, 0.0, 0.6]])
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantVectorSource(state.reshape(-1)))
+    monitor = builder.AddSystem(ClearanceMonitor(20, obstacles, 0.2, period=0.25))
+    builder.Connect(source.get_output_port(), monitor.GetInputPort("state"))
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(1.0)  # updates at 0, 0.25, 0.5, 0.75 (the one at 1.0 comes with the next step)
+    counts = monitor.GetOutputPort("collision_counts").Eval(monitor.GetMyContextFromRoot(simulator.get_context()))
+    metrics = clearance_metrics([0.0], state[None, :, :3], obstacles, 0.2)
+    np.testing.assert_allclose(counts, [metrics["min_obstacle_clearance"], metrics["min_separation"],
+                                        4 * metrics["obstacle_collisions"], 4 * metrics["quad_collisions"]])
+    assert metrics["collisions"] > 0

@@ -57,7 +57,7 @@ def exp2(tmp_path_factory):
 def test_exp2_passes_both_obstacles_without_collision(exp2):
     summary, out = exp2
     summary_file, log = check_outputs(out, 5)
-    assert summary_file["collisions"] == 0
+    assert summary_file["collisions"] == summary_file["monitor_collisions"] == 0
     assert summary["min_obstacle_clearance"] > 0
     # The formation really was deformed by the obstacles (Fig. 9): quads came close to them and
     # left their slots by decimetres; after the obstacles the swarm relaxed back onto the
@@ -105,11 +105,17 @@ def test_exp1_formation_switches(tmp_path):
     assert np.ptp(log["vrb_yaw"]) > 2.0  # it did rotate in place
 
 
-def test_200_quads_short(tmp_path):
+def test_200_quads_fly_m_s_l_past_both_cylinders(tmp_path):
+    """The README's main job, in full: 50 s, both cylinders, both formation switches."""
     scenario = load_scenario(REPO / "diagrams" / "paper_200_msl.yaml")
-    summary = run_simulation(scenario, tmp_path, duration=1.0, progress=False)
-    check_outputs(tmp_path, 200)
+    summary = run_simulation(scenario, tmp_path, progress=False)
+    _, log = check_outputs(tmp_path, 200)
     assert summary["collisions"] == 0
+    assert summary["min_obstacle_clearance"] > 0.5 and summary["min_separation"] > 0.45
+    assert summary["formation_requests_accepted"] == 2
+    assert [scenario.library.names[int(i)] for i in log["formation_index"][[0, -1]]] == ["M", "L"]
+    # The letters really met the cylinders: some quad centre came within 2 m of a surface.
+    assert obstacle_surface_distances(log["positions"], log["obstacles"]).min() < 2.0
     assert replay_quads((tmp_path / "replay.html").read_text()) == set(range(200))
 
 

@@ -1,6 +1,8 @@
 """Vector fields V0/V2/V3 (paper Sec. V) and VectorFieldSystem: neighbour search vs brute force,
 surface-distance magnitudes, free-space exactness, obstacle avoidance with measured clearance and
-relaxation, separation of forced-close slots, and C4 consistency of the local reference."""
+relaxation, separation of forced-close slots, C4 consistency of the local reference, and the
+dense-formation options (parting V2, V3 guarding the smoothed references) on a block of slots
+as dense as the 200-quad letters."""
 
 import numpy as np
 import pytest
@@ -10,11 +12,17 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_vrb.params import QuadrotorParams
+from scipy.spatial.distance import pdist
+
 from drake_vrb.vector_fields import (VectorFieldParams, VectorFieldSystem, neighbour_pairs,
-                                     shifted_gaussian, v0, v2_local, v2_obstacles, v3_neighbours)
+                                     parting_direction, shifted_gaussian, v0, v2_local,
+                                     v2_obstacles, v3_neighbours)
 
 H = 1.0 / 64.0
 QUAD_RADIUS = QuadrotorParams.drake_default().radius  # 0.225 m
+# The `fields` of diagrams/paper_200_msl.yaml (dense letters, 1 m spacing).
+DENSE = dict(obstacle_gain=7.0, obstacle_parting=True, smoothing_rate=12.0, swarm_gain=5.0,
+             swarm_clearance=0.5, swarm_guard_smoothed=True)
 
 
 class JetFunctionSource(LeafSystem):
@@ -222,3 +230,78 @@ def test_v3_keeps_forced_close_slots_apart():
     assert np.allclose(separation[0.0], 0.1)
     assert with_v3[-1] >= 2 * QUAD_RADIUS + 0.05, with_v3[-1]
     assert with_v3[-1] <= VectorFieldParams().swarm_cutoff
+
+
+def test_parting_sends_each_quad_round_its_own_side():
+    params = VectorFieldParams(obstacle_parting=True)
+    obstacle = np.array([[0.0, 0.0, 0.5]])
+    velocity = np.array([[1.0, 0.0, 0.0]] * 3)  # flying +x at the obstacle
+    p = np.array([[-1.5, 0.3, 0.0], [-1.5, -0.3, 0.0], [-1.5, 0.0, 0.0]])
+    parted = v2_obstacles(p, obstacle, params, velocity)
+    assert parted[0, 1] > 0.3 and parted[1, 1] < -0.3  # each goes further out on its own side
+    assert parted[2, 1] > 0.3  # exactly head-on: a definite side (clockwise), no stall
+    one_way = v2_obstacles(p, obstacle, VectorFieldParams(), velocity)
+    assert one_way[0, 1] < 0 and one_way[1, 1] < 0  # the default swirl sends both the same way
+    # no velocity (or parting off): the counter-clockwise default, bit for bit
+    np.testing.assert_array_equal(v2_obstacles(p, obstacle, params), one_way)
+    # same radial part; the side turns smoothly (continuous in the lateral offset)
+    np.testing.assert_allclose(np.einsum("nd,nd->n", parted[:, :2], p[:, :2]),
+                               np.einsum("nd,nd->n", one_way[:, :2], p[:, :2]), rtol=1e-12)
+    lateral = np.linspace(-1.0, 1.0, 2001)
+    sweep = np.stack([np.full_like(lateral, -1.5), lateral, np.zeros_like(lateral)], axis=1)
+    field = v2_obstacles(sweep, obstacle, params, np.tile([1.0, 0.0, 0.0], (len(lateral), 1)))
+    assert np.abs(np.diff(field, axis=0)).max() < 0.02
+    # the sense follows the quad's own velocity: flying -x flips it
+    turn = parting_direction((p[:, None, :2] - obstacle[None, :, :2]), -velocity, params)
+    assert turn[0, 0] > 0 and turn[1, 0] < 0
+
+
+def test_guard_repels_pairs_whose_smoothed_references_are_close():
+    params = VectorFieldParams(**DENSE)
+    r = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])  # flows at formation spacing
+    pairs = np.array([[0, 1]])
+    assert np.all(v3_neighbours(r, pairs, params) == 0.0)
+    np.testing.assert_array_equal(v3_neighbours(r, pairs, params, r_smoothed=r), 0.0)
+    lagging = np.array([[0.0, 0.0, 0.0], [0.0, 0.45, 0.0]])  # the references are about to touch
+    field = v3_neighbours(r, pairs, params, r_smoothed=lagging)
+    np.testing.assert_allclose(field[0], [0.0, -params.swarm_gain, 0.0], atol=1e-12)
+    np.testing.assert_allclose(field[1], -field[0])  # along the smoothed offset, action = reaction
+
+
+def test_free_space_exact_with_dense_options():
+    """Parting and the guard act only near obstacles / close references: a formation at 1 m
+    spacing flown past a distant obstacle gives the slot targets bit for bit."""
+    slots = np.array([[x, y, 0.0] for x in range(3) for y in range(3)], float)
+    obstacles = np.array([[40.0, 40.0, 1.0]])
+    t, ref, slot, _ = simulate_fields(static_slots(slots), vrb_straight_line([0, 0, 1.5], [1.0, 0.5, 0], 0.3),
+                                      len(slots), obstacles, VectorFieldParams(**DENSE), 2.0)
+    np.testing.assert_array_equal(ref, slot)
+
+
+def dense_block_through_obstacle(params):
+    """A 5 x 13 block of slots at 1 m spacing (a letter's stroke) flown at 1.6 m/s through a
+    1.5 m cylinder just off its centre line. Returns (min clearance of the quad bodies to the
+    cylinder, min centre-to-centre separation, max final deviation from the slots), all m."""
+    xs, ys = np.meshgrid(np.arange(5.0), np.arange(-6.0, 7.0), indexing="ij")
+    slots = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    obstacle = np.array([[-6.0, -0.2, 1.5]])
+    t, ref, slot, vrbs = simulate_fields(static_slots(slots), vrb_straight_line([-20, 0, 1.5], [1.6, 0, 0], 0.0),
+                                         len(slots), obstacle, params, 16.0)
+    world = world_positions(ref, vrbs)
+    clearance = np.hypot(world[..., 0] - obstacle[0, 0], world[..., 1] - obstacle[0, 1]) - obstacle[0, 2] - QUAD_RADIUS
+    separation = min(pdist(world[k]).min() for k in range(len(t)))
+    return clearance.min(), separation, np.linalg.norm(ref[-1, :, 0] - slot[-1, :, 0], axis=-1).max()
+
+
+def test_dense_block_keeps_obstacle_clearance_and_separation():
+    """The dense options keep a real margin to the cylinder AND between quads; the default
+    (one-way swirl, V3 on the flows only) bulldozes quads through the cylinder."""
+    clearance, separation, final = dense_block_through_obstacle(VectorFieldParams(**DENSE))
+    assert clearance > 0.8, clearance            # measured 1.13 m
+    assert separation > 2 * QUAD_RADIUS + 0.07, separation  # measured 0.547 m
+    assert final < 0.05, final                   # relaxed back to the slots
+    default_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams())
+    assert default_clearance < 0.0, default_clearance  # measured -1.6 m
+    # parting is what keeps the margin: the one-way swirl with everything else the same
+    one_way_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams(**{**DENSE, "obstacle_parting": False}))
+    assert one_way_clearance < clearance - 0.4, one_way_clearance  # measured 0.40 m
