@@ -4,9 +4,11 @@ Every stage of ``build_swarm_diagram`` runs (scripted operator, joystick filter,
 with V1, formation planner with a formation switch, vector fields, composition, flatness
 controller, vectorized plant, clearance monitor) plus the Meshcat visualizer recording the
 replay, as ``drake-vrb simulate`` runs it. N = 5 and 200 fly the paper's scenarios; N = 50 and
-1000 fly grid <-> circle libraries generated here past the same two cylinders.
+1000 fly grid <-> circle libraries generated here past the same two cylinders, with the
+200-quad scenario's rates (64 Hz) and fields. "us/step" is wall time per control step of the
+whole diagram.
 
-Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000] [--duration 4] [--profile 200]
+Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000] [--duration 10] [--profile 200]
 """
 
 import argparse
@@ -35,6 +37,11 @@ operator:
   formation_requests: [{{time: 0.5, formation: Circle}}]
 duration: 10.0
 vrb_dynamics: {{e1: 6.0}}
+# The 200-quad scenario's rates and fields, so that N = 50, 200, 1000 compare like for like.
+rates: {{controller: 0.015625, planning: 0.015625}}
+visualization: {{edges: false, period: 0.0625}}
+fields: {{obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
+         swarm_clearance: 0.5, swarm_guard_smoothed: true}}
 """
 
 LIBRARY = """
@@ -60,10 +67,10 @@ def scenario_for(n, folder):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 50, 200, 1000])
-    parser.add_argument("--duration", type=float, default=4.0, help="simulated seconds per size")
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per size")
     parser.add_argument("--profile", type=int, default=None, help="also print the profile of this size")
     args = parser.parse_args()
-    print(f"{'N':>5} {'sim s':>6} {'wall s':>7} {'RTF':>7} {'us/ctrl step':>13} {'collisions':>10}")
+    print(f"{'N':>5} {'rate Hz':>7} {'sim s':>6} {'wall s':>7} {'RTF':>7} {'us/step':>8} {'collisions':>10}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
         for n in args.sizes:
@@ -71,8 +78,9 @@ def main():
             start = time.perf_counter()
             summary = run_simulation(scenario, folder / f"out_{n}", duration=args.duration, progress=False)
             steps = summary["simulated_time"] / scenario.rates.controller
-            print(f"{n:>5} {summary['simulated_time']:>6.1f} {summary['wall_time']:>7.2f} "
-                  f"{summary['real_time_factor']:>7.2f} {1e6 * summary['wall_time'] / steps:>13.0f} "
+            print(f"{n:>5} {1 / scenario.rates.controller:>7.0f} {summary['simulated_time']:>6.1f} "
+                  f"{summary['wall_time']:>7.2f} {summary['real_time_factor']:>7.2f} "
+                  f"{1e6 * summary['wall_time'] / steps:>8.0f} "
                   f"{summary['collisions']:>10}   (incl. writing outputs: {time.perf_counter() - start:.1f} s)")
         if args.profile:
             scenario = scenario_for(args.profile, folder)

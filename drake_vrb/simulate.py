@@ -170,10 +170,20 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
 
 
 def _headless_meshcat():
+    """A private Meshcat that only records the replay (nobody is meant to connect to it, so
+    its "listening at http://..." message is not printed)."""
+    import logging
+
     from pydrake.geometry import Meshcat, MeshcatParams
     params = MeshcatParams()
     params.port = 0  # any free port: runs (and tests) can go in parallel.
-    return Meshcat(params)
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    drake_logger.setLevel(logging.WARNING)
+    try:
+        return Meshcat(params)
+    finally:
+        drake_logger.setLevel(level)
 
 
 def _collect_log(scenario, swarm, loggers, root_context):
