@@ -2,8 +2,9 @@
 
 Run: /work/venv/bin/python benchmarks/bench_flight_core.py [--quick]
 
-Prints microseconds per controller step (flat_to_reference + se3_control + allocate_rotors)
-and per plant derivative evaluation for N = 1, 200, 1000, and the real-time factor of
+Prints microseconds per controller step (flat_to_reference + se3_control + allocate_rotors),
+per plant derivative evaluation and per plant RK4 step (4 derivative evaluations) for
+N = 5, 200, 1000, and the real-time factor of
 FlatnessController + SwarmQuadrotorPlant under Drake's Simulator at N = 200 for
   (a) the default controller rate (discrete, DEFAULT_PERIOD = 1/128 s) with the continuous
       plant (Drake's default RK3 integrator),
@@ -24,7 +25,7 @@ from drake_vrb.control import ControllerGains
 from drake_vrb.controller import DEFAULT_PERIOD, FlatnessController, FlatTrajectorySource, controller_step
 from drake_vrb.flatness import flat_to_state_and_input
 from drake_vrb.params import QuadrotorParams
-from drake_vrb.plant import SwarmQuadrotorPlant, quadrotor_derivatives
+from drake_vrb.plant import SwarmQuadrotorPlant, quadrotor_derivatives, rk4_step
 
 
 def circle_jets(num_quads, radius=1.0, omega=1.5):
@@ -109,15 +110,17 @@ def main():
     probe = np.ones((200, 3))
     print(f"numpy (200, 3) multiply: {time_call(lambda: probe * probe) * 1e6:.2f} us "
           f"(load average {os.getloadavg()[0]:.2f})\n")
-    print(f"{'N':>6} {'controller step [us]':>22} {'plant derivative [us]':>22}")
-    for n in (1, 200, 1000):
+    print(f"{'N':>6} {'controller step [us]':>22} {'plant derivative [us]':>22} "
+          f"{'plant RK4 step [us]':>20}")
+    for n in (5, 200, 1000):
         flat = circle_jets(n)(0.3)
         state, _ = flat_to_state_and_input(flat, params)
         state = state + 0.01 * rng.normal(size=state.shape)
         thrusts = np.full((n, 4), params.hover_rotor_thrust)
         t_ctrl = time_call(lambda: controller_step(flat, state, params, gains))
         t_plant = time_call(lambda: quadrotor_derivatives(state, thrusts, params))
-        print(f"{n:>6} {t_ctrl * 1e6:>22.1f} {t_plant * 1e6:>22.1f}")
+        t_rk4 = time_call(lambda: rk4_step(state, thrusts, params, DEFAULT_PERIOD))
+        print(f"{n:>6} {t_ctrl * 1e6:>22.1f} {t_plant * 1e6:>22.1f} {t_rk4 * 1e6:>20.1f}")
     duration = 0.5 if args.quick else 2.0
     print(f"\nN = 200, {duration:g} s simulated, controller period {DEFAULT_PERIOD} s "
           f"(1/{round(1 / DEFAULT_PERIOD)}):")

@@ -101,7 +101,7 @@ def frame_camera(meshcat, scenario):
     yaw = euler[2]
     back = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
     side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
-    meshcat.SetCameraPose(target + extent * (0.5 * back - 0.6 * side + np.array([0, 0, 0.6])), target)
+    meshcat.SetCameraPose(target + extent * (0.35 * back - 0.4 * side + np.array([0, 0, 0.45])), target)
 
 
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None):

@@ -11,12 +11,16 @@ with the body x axis chosen as Faessler et al. do so that the body's ZYX yaw IS 
     tau = J w' + w x J w
 
 ``flat_to_reference`` projects the order-2 jet of R onto the body axes by hand (closed form,
-about 60 numpy calls for any N, no per-quad loop: it runs every controller step).
+about 70 numpy calls for any N, no per-quad loop: it runs every controller step); the work
+is done component-major by ``reference_rows``, which the controller's fast path uses
+directly.
 ``flat_to_reference_jets`` carries R as a jet with the generic arithmetic of
 :mod:`drake_vrb.jets` (slower; an independent implementation, checked equal to 1e-12 in
 tests/test_flatness.py). Both are exact to round-off: no finite differences anywhere.
 """
 
+import functools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -47,12 +51,29 @@ class FlatReference(NamedTuple):
     torque: np.ndarray
 
 
+class ReferenceRows(NamedTuple):
+    """The feed-forward of :class:`FlatReference`, COMPONENT-MAJOR (last axis = quad).
+
+    flat: ``(20, N)`` view of the flat outputs, row ``4 k + i`` = derivative order k of
+    component i of ``[x, y, z, yaw]`` (so position = rows 0..2, velocity 4..6, acceleration
+    8..10); axes: ``(3, 3, N)``, ``axes[j, i]`` = component i of body axis j (world), i.e.
+    ``R[:, i, j]``; rates: ``(2, 3, N)`` body rate and body angular acceleration (body frame);
+    thrust: ``(N,)`` N; torque: ``(3, N)`` N m, body frame.
+    """
+    flat: np.ndarray
+    axes: np.ndarray
+    rates: np.ndarray
+    thrust: np.ndarray
+    torque: np.ndarray
+
+
 def _check_flat(flat):
     flat = np.asarray(flat, dtype=float)
     if flat.ndim != 3 or flat.shape[1:] != (5, 4):
         raise ValueError(f"flat outputs: expected shape (N, 5, 4) (derivative order 0..4 of "
                          f"[x, y, z, yaw]), got {flat.shape}")
-    if not np.all(np.isfinite(flat)):
+    # One reduction on the fast path; a non-finite sum (or an overflowing one) is looked at.
+    if not math.isfinite(flat.sum()) and not np.isfinite(flat).all():
         bad = np.unique(np.nonzero(~np.isfinite(flat))[0])
         raise ValueError(f"flat outputs: non-finite values for quads {bad.tolist()}")
     return flat
@@ -67,6 +88,11 @@ def _cross(a, b):
     return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
 
 
+def _cross_rows(a, b):
+    """Cross product of component-major ``(3, N)`` arrays."""
+    return a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT]
+
+
 def _dot(a, b):
     return np.einsum("...i,...i->...", a, b)
 
@@ -77,6 +103,18 @@ def _vee_skew(A):
                            A[:, 1, 0] - A[:, 0, 1]])
 
 
+@functools.lru_cache(maxsize=64)
+def _torque_constants(params):
+    """``(J, gyro)`` for ``tau = J w' + w x J w``: gyro is the ``(3, 1)`` column
+    ``[Jz - Jy, Jx - Jz, Jy - Jx]`` for a diagonal inertia (``w x J w`` = gyro * w_j w_k),
+    None for a full one."""
+    J = params.inertia_matrix
+    if np.any(J != np.diag(np.diag(J))):
+        return J, None
+    jx, jy, jz = np.diag(J)
+    return np.diag(J)[:, None].copy(), np.array([[jz - jy], [jx - jz], [jy - jx]])
+
+
 def flat_to_reference(flat, params):
     """Feed-forward reference of N quads from their flat-output jets.
 
@@ -84,14 +122,37 @@ def flat_to_reference(flat, params):
         flat: ``(N, 5, 4)`` derivative order 0..4 of ``[x, y, z, yaw]``.
         params: QuadrotorParams (mass, inertia, gravity are used).
     Returns:
-        FlatReference.
+        FlatReference (rotation, body_rate, body_rate_dot and torque are transposed views of
+        the component-major result of :func:`reference_rows`).
     Raises:
         ValueError: bad shape, non-finite values, or a quad in free fall (``|a + g e3|``
         below MIN_SPECIFIC_THRUST), where the attitude is undefined.
+    """
+    flat = _check_flat(flat)
+    rows = reference_rows(flat, params)
+    return FlatReference(position=flat[:, 0, :3], velocity=flat[:, 1, :3],
+                         acceleration=flat[:, 2, :3], rotation=rows.axes.transpose(2, 1, 0),
+                         body_rate=rows.rates[0].T, body_rate_dot=rows.rates[1].T,
+                         thrust=rows.thrust, torque=rows.torque.T)
 
-    The jet of R to order 2 is never formed: its Leibniz expansion is projected onto the
-    body axes, which leaves a handful of dot products (with c = |t|, j = jerk, s = snap,
-    x_c = [cos yaw, sin yaw, 0]; same result as Faessler et al. 2018, eqs. for w, w_dot)::
+
+def reference_rows(flat, params):
+    """:func:`flat_to_reference` in component-major form (the controller's fast path).
+
+    Args:
+        flat: ``(N, 5, 4)`` float flat-output jets, already validated (``_check_flat``).
+        params: QuadrotorParams.
+    Returns:
+        ReferenceRows.
+    Raises:
+        ValueError: a quad in free fall, or with its body z axis horizontal along the yaw
+        heading (attitude undefined).
+
+    Every quantity is a ``(3, N)`` block or an ``(N,)`` row, so each numpy call (~1 us of
+    overhead whatever N) serves all quads and all components at once. The jet of R to order
+    2 is never formed: its Leibniz expansion is projected onto the body axes, which leaves a
+    handful of dot products (with c = |t|, j = jerk, s = snap, x_c = [cos yaw, sin yaw, 0];
+    same result as Faessler et al. 2018, eqs. for w, w_dot)::
 
         z_b' = (j - c' z_b)/c = w_y x_b - w_x y_b   =>  w_x = -y_b.j/c,  w_y = x_b.j/c
         x_b . y_c = 0 (differentiated)                =>  w_z = (w_y z_b.y_c + yaw' x_b.x_c) / y_b.y_c
@@ -99,36 +160,33 @@ def flat_to_reference(flat, params):
                                                           w_x' = w_y w_z - y_b.z_b''
         and w_z' from differentiating the w_z relation once more.
     """
-    flat = _check_flat(flat)
-    g, m, J = params.gravity, params.mass, params.inertia_matrix
-    t = flat[:, 2, :3].copy()
-    t[:, 2] += g
-    c = np.sqrt(_dot(t, t))
-    if np.any(c < MIN_SPECIFIC_THRUST):
+    N = flat.shape[0]
+    F = flat.reshape(N, 20).T
+    t = F[8:11].copy()
+    t[2] += params.gravity
+    c = np.sqrt((t * t).sum(axis=0))
+    if not c.min() >= MIN_SPECIFIC_THRUST:
         bad = np.nonzero(c < MIN_SPECIFIC_THRUST)[0]
         raise ValueError(f"flat outputs: |a + g e3| ~ 0 (free fall) for quads {bad.tolist()}; "
                          "the body attitude is undefined there")
-    z = t / c[:, None]
-    psi_d, psi_dd = flat[:, 1, 3], flat[:, 2, 3]
-    cos_psi, sin_psi = np.cos(flat[:, 0, 3]), np.sin(flat[:, 0, 3])
-    zero = np.zeros_like(c)
-    x_c = _columns([cos_psi, sin_psi, zero])
-    y_c = _columns([-sin_psi, cos_psi, zero])
-    # v = y_c x z_b, written out (y_c has no z component).
-    v = _columns([cos_psi * z[:, 2], sin_psi * z[:, 2], -sin_psi * z[:, 1] - cos_psi * z[:, 0]])
-    n = np.sqrt(_dot(v, v))
-    if np.any(n < 1e-9):
+    inv_c = 1.0 / c
+    z = t * inv_c
+    psi_d, psi_dd = F[7], F[11]
+    cos_psi, sin_psi = np.cos(F[3]), np.sin(F[3])
+    # v = y_c x z_b with y_c = [-sin yaw, cos yaw, 0], written out (y_c has no z component).
+    v = np.array([cos_psi * z[2], sin_psi * z[2], -sin_psi * z[1] - cos_psi * z[0]])
+    n = np.sqrt((v * v).sum(axis=0))
+    if not n.min() >= 1e-9:
         bad = np.nonzero(n < 1e-9)[0]
         raise ValueError(f"flat outputs: body z axis is horizontal along the yaw heading for "
                          f"quads {bad.tolist()}; the body x axis is undefined")
-    x = v / n[:, None]
-    y = _cross(z, x)
-    R = _stack_last([x, y, z])
-    # All needed dot products in one matmul: rows x_b, y_b, z_b; columns jerk, snap, x_c, y_c.
-    D = np.swapaxes(R, 1, 2) @ _stack_last([flat[:, 3, :3], flat[:, 4, :3], x_c, y_c])
-    xj, yj, zj, xs, ys = D[:, 0, 0], D[:, 1, 0], D[:, 2, 0], D[:, 0, 1], D[:, 1, 1]
-    xxc, yxc, zxc, yyc, zyc = D[:, 0, 2], D[:, 1, 2], D[:, 2, 2], D[:, 1, 3], D[:, 2, 3]
-    inv_c = 1.0 / c
+    x = v / n
+    axes = np.array([x, _cross_rows(z, x), z])
+    # The dot products of the body axes with jerk, snap, x_c and y_c, a few blocks at once.
+    xj, yj, zj = (axes * F[12:15]).sum(axis=1)
+    xs, ys = (axes[:2] * F[16:19]).sum(axis=1)
+    xxc, yxc, zxc = axes[:, 0] * cos_psi + axes[:, 1] * sin_psi
+    yyc, zyc = axes[1:, 1] * cos_psi - axes[1:, 0] * sin_psi
     c_d = zj
     wx = -yj * inv_c
     wy = xj * inv_c
@@ -137,12 +195,14 @@ def flat_to_reference(flat, params):
     wx_d = wy * wz - (ys + 2.0 * c_d * wx) * inv_c
     wz_d = (wy_d * zyc - wy * (wx * yyc + psi_d * zxc) + psi_dd * xxc
             + psi_d * (wz * yxc - wy * zxc) - wz * (wx * zyc - psi_d * yxc)) / yyc
-    w = _columns([wx, wy, wz])
-    w_d = _columns([wx_d, wy_d, wz_d])
-    torque = w_d @ J.T + _cross(w, w @ J.T)
-    return FlatReference(position=flat[:, 0, :3], velocity=flat[:, 1, :3],
-                         acceleration=flat[:, 2, :3], rotation=R, body_rate=w,
-                         body_rate_dot=w_d, thrust=m * c, torque=torque)
+    rates = np.array([[wx, wy, wz], [wx_d, wy_d, wz_d]])
+    w, w_d = rates[0], rates[1]
+    J, gyro = _torque_constants(params)
+    if gyro is None:
+        torque = J @ w_d + _cross_rows(w, J @ w)
+    else:
+        torque = J * w_d + gyro * (w[_NEXT] * w[_PREV])
+    return ReferenceRows(flat=F, axes=axes, rates=rates, thrust=params.mass * c, torque=torque)
 
 
 def flat_to_reference_jets(flat, params):

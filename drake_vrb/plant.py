@@ -95,13 +95,6 @@ def rotation_from_rpy(rpy):
                      -sp, cp * sr, cp * cr]).reshape(-1, 3, 3)
 
 
-@functools.lru_cache(maxsize=64)
-def _inertia_constants(params):
-    """(J, J^-1 transposed for row-vector products) of a (hashable, frozen) QuadrotorParams."""
-    J = params.inertia_matrix
-    return J.T.copy(), np.linalg.inv(J).T.copy()
-
-
 def rotation_and_body_rate(state):
     """``(R (N, 3, 3), w_B (N, 3))`` of ``(N, 12)`` Drake states, sharing the trig calls."""
     sin, cos = np.sin(state[:, 3:6]), np.cos(state[:, 3:6])
@@ -117,13 +110,97 @@ def rotation_and_body_rate(state):
 
 
 @functools.lru_cache(maxsize=64)
-def _diagonal_inertia_constants(params):
-    """For a diagonal inertia: (1/J_ii, gyroscopic coefficients (J_zz - J_yy)/J_xx, ...)."""
+def _derivative_constants(params):
+    """Constants of :func:`_derivative_rows` for a (hashable, frozen) QuadrotorParams.
+
+    Returns ``(input_map, gyro)``: ``input_map`` ``(4, 4)`` maps rotor inputs ``u`` to
+    ``[F / m, J^-1 M]`` (one matmul per held input); ``gyro`` is ``(3, 1)`` Euler coefficients
+    ``[(Jz - Jy)/Jx, (Jx - Jz)/Jy, (Jy - Jx)/Jz]`` for a diagonal (principal-axes) inertia,
+    or ``(J, J^-1)`` for a full one.
+    """
     J = params.inertia_matrix
-    if np.any(J != np.diag(np.diag(J))):
-        return None
-    jx, jy, jz = np.diag(J)
-    return (1.0 / jx, 1.0 / jy, 1.0 / jz), ((jz - jy) / jx, (jx - jz) / jy, (jy - jx) / jz)
+    J_inv = np.linalg.inv(J)
+    A = rotor_wrench_matrix(params)
+    input_map = np.vstack([A[:1] / params.mass, J_inv @ A[1:]])
+    if np.all(J == np.diag(np.diag(J))):
+        jx, jy, jz = np.diag(J)
+        input_map[1:] = A[1:] / np.diag(J)[:, None]  # exact per-axis division, as before
+        gyro = np.array([[(jz - jy) / jx], [(jx - jz) / jy], [(jy - jx) / jz]])
+    else:
+        gyro = (J, J_inv)
+    return input_map, gyro
+
+
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
+def _cross_rows(a, b):
+    """Cross product of component-major ``(3, N)`` arrays (float or object)."""
+    return a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT]
+
+
+def _cross(a, b):
+    """Row-wise cross product of ``(N, 3)`` arrays (float or object)."""
+    return a[:, _NEXT] * b[:, _PREV] - a[:, _PREV] * b[:, _NEXT]
+
+
+def _derivative_rows(X, held, params):
+    """Time derivatives of N quads, COMPONENT-MAJOR (the hot loop of the plant).
+
+    Args:
+        X: ``(12, N)`` states, row k = Drake state component k of every quad (float or
+            object arrays of AutoDiffXd / Expression).
+        held: ``(4, N)`` = ``_derivative_constants(params)[0] @ u``: rows ``F / m`` and
+            ``J^-1 M`` (body frame) of the rotor input, computed once per held input.
+        params: QuadrotorParams.
+    Returns:
+        ``(12, N)`` state derivatives, equal to Drake's QuadrotorPlant's (to round-off).
+
+    Component-major because every numpy call here costs ~1 us whatever N: rows are
+    contiguous (views, no strided copies) and the angle and gyroscopic terms run as one
+    ``(3, N)`` call each instead of three.
+    """
+    _, gyro = _derivative_constants(params)
+    sin, cos = np.sin(X[3:6]), np.cos(X[3:6])
+    sr, sp, sy = sin[0], sin[1], sin[2]
+    cr, cp, cy = cos[0], cos[1], cos[2]
+    rd, pd, yd = X[9], X[10], X[11]
+    out = np.empty_like(X)
+    out[0:6] = X[6:12]
+
+    # Translational: (R e3) F / m - g e3, R e3 = third column of Rz Ry Rx.
+    f = held[0]
+    cr_f, sr_f = cr * f, sr * f
+    sp_cr_f = sp * cr_f
+    out[6] = cy * sp_cr_f + sy * sr_f
+    out[7] = sy * sp_cr_f - cy * sr_f
+    out[8] = cp * cr_f - params.gravity
+
+    # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
+    cr_cp, sr_cp = cr * cp, sr * cp
+    w = np.array([rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd])
+    if isinstance(gyro, tuple):
+        J, J_inv = gyro
+        alpha = held[1:] - J_inv @ _cross_rows(w, J @ w)
+    else:
+        # Principal axes (both presets): w x J w is component-wise J-scaled w_j w_k.
+        alpha = held[1:] - gyro * (w[_NEXT] * w[_PREV])
+    # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha[0] + cp * (pd * yd)
+    by = alpha[1] + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha[2] + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    out[9] = bx + sp * yaw_dd
+    out[10] = cr * by - sr * bz
+    out[11] = yaw_dd
+    return out
+
+
+def _held_input(rotor_thrusts, params):
+    """``(4, N)`` rows ``[F / m, J^-1 M]`` of ``(N, 4)`` rotor inputs (see _derivative_rows)."""
+    return _derivative_constants(params)[0] @ rotor_thrusts.T
 
 
 def quadrotor_derivatives(state, rotor_thrusts, params):
@@ -134,72 +211,32 @@ def quadrotor_derivatives(state, rotor_thrusts, params):
         rotor_thrusts: ``(N, 4)`` rotor inputs ``u``.
         params: QuadrotorParams.
     Returns:
-        ``(N, 12)`` state derivatives, equal to ``QuadrotorPlant(m, L, I, kF, kM)``'s.
+        ``(N, 12)`` state derivatives, equal to ``QuadrotorPlant(m, L, I, kF, kM)``'s (a
+        transposed view of the component-major result; ``reshape(-1)`` gives the flat
+        quad-major vector).
 
     Float arrays take the vectorized numpy path; numpy object arrays of AutoDiffXd or
     symbolic Expression work through the same code (numpy dispatches sin/cos per element).
     """
-    return _derivatives_from_wrench(state, rotor_wrench(rotor_thrusts, params), params)
-
-
-def _derivatives_from_wrench(state, wrench, params):
-    J_T, J_inv_T = _inertia_constants(params)
-    sin, cos = np.sin(state[:, 3:5]), np.cos(state[:, 3:5])
-    sr, sp, cr, cp = sin[:, 0], sin[:, 1], cos[:, 0], cos[:, 1]
-    sy, cy = np.sin(state[:, 5]), np.cos(state[:, 5])
-    rd, pd, yd = state[:, 9], state[:, 10], state[:, 11]
-
-    f = wrench[:, 0] / params.mass
-    cr_f, sr_f = cr * f, sr * f
-    sp_cr_f = sp * cr_f
-    # Translational: (R e3) F / m - g e3, R e3 = third column of Rz Ry Rx.
-    accel = _columns([cy * sp_cr_f + sy * sr_f, sy * sp_cr_f - cy * sr_f,
-                      cp * cr_f - params.gravity])
-
-    # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
-    cr_cp, sr_cp = cr * cp, sr * cp
-    wx = rd - sp * yd
-    wy = cr * pd + sr_cp * yd
-    wz = cr_cp * yd - sr * pd
-    diagonal = _diagonal_inertia_constants(params)
-    if diagonal is not None:
-        # Principal axes (both presets): Euler's equations component-wise, no 3x3 products.
-        (ix, iy, iz), (gx, gy, gz) = diagonal
-        ax = wrench[:, 1] * ix - gx * (wy * wz)
-        ay = wrench[:, 2] * iy - gy * (wz * wx)
-        az = wrench[:, 3] * iz - gz * (wx * wy)
-    else:
-        w = _columns([wx, wy, wz])
-        alpha = (wrench[:, 1:] - _cross(w, w @ J_T)) @ J_inv_T
-        ax, ay, az = alpha[:, 0], alpha[:, 1], alpha[:, 2]
-    # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
-    rd_pd, sp_pd = rd * pd, sp * pd
-    bx = ax + cp * (pd * yd)
-    by = ay + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
-    bz = az + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
-    yaw_dd = (sr * by + cr * bz) / cp
-    rpy_ddot = _columns([bx + sp * yaw_dd, cr * by - sr * bz, yaw_dd])
-    return np.concatenate([state[:, 6:12], accel, rpy_ddot], axis=1)
-
-
-_NEXT = np.array([1, 2, 0])
-_PREV = np.array([2, 0, 1])
-
-
-def _cross(a, b):
-    """Row-wise cross product of ``(N, 3)`` arrays (float or object)."""
-    return a[:, _NEXT] * b[:, _PREV] - a[:, _PREV] * b[:, _NEXT]
+    state, rotor_thrusts = np.asarray(state), np.asarray(rotor_thrusts)
+    return _derivative_rows(state.T, _held_input(rotor_thrusts, params), params).T
 
 
 def rk4_step(state, rotor_thrusts, params, time_step):
-    """One classical Runge-Kutta-4 step of :func:`quadrotor_derivatives` with the input held."""
+    """One classical Runge-Kutta-4 step of :func:`quadrotor_derivatives` with the input held.
+
+    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``; returns the ``(N, 12)`` state after
+    ``time_step`` s (a transposed view). The four stages share the held input's wrench and
+    run component-major on one contiguous ``(12, N)`` copy of the state.
+    """
     h = time_step
-    wrench = rotor_wrench(rotor_thrusts, params)
-    k1 = _derivatives_from_wrench(state, wrench, params)
-    k2 = _derivatives_from_wrench(state + (0.5 * h) * k1, wrench, params)
-    k3 = _derivatives_from_wrench(state + (0.5 * h) * k2, wrench, params)
-    k4 = _derivatives_from_wrench(state + h * k3, wrench, params)
-    return state + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    held = _held_input(np.asarray(rotor_thrusts), params)
+    X = np.asarray(state).T.copy()
+    k1 = _derivative_rows(X, held, params)
+    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params)
+    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params)
+    k4 = _derivative_rows(X + h * k3, held, params)
+    return (X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)).T
 
 
 def hover_state(positions, yaws=None):

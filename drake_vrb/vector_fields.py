@@ -203,12 +203,37 @@ def shifted_gaussian(distance, gain, sigma, clearance, cutoff):
     ``distance`` any shape (m); returns the same shape (the units of ``gain``). Continuous and
     monotone non-increasing in ``distance``.
     """
-    x = np.maximum(distance - clearance, 0.0)
-    x_cut = cutoff - clearance
-    floor = np.exp(-x_cut ** 2 / (2.0 * sigma ** 2))
-    # beyond the cut-off exp(..) < floor, so clipping the shifted Gaussian at 0 zeroes it there
-    value = np.maximum(np.exp(x * x * (-0.5 / sigma ** 2)) - floor, 0.0)
-    return value * (gain / (1.0 - floor))
+    return ShiftedGaussian(gain, sigma, clearance, cutoff)(distance)
+
+
+class ShiftedGaussian:
+    """:func:`shifted_gaussian` with its constants computed once (the systems evaluate it
+    every step); ``profile(distance)`` gives exactly ``shifted_gaussian(distance, ...)``.
+
+    ``zero_beyond`` (m): at and beyond this distance the value is provably exactly 0 (the
+    cut-off plus a margin far above the round-off of the exponent), so callers may skip
+    such distances altogether.
+    """
+
+    def __init__(self, gain, sigma, clearance, cutoff):
+        self.gain, self.sigma, self.clearance, self.cutoff = gain, sigma, clearance, cutoff
+        x_cut = cutoff - clearance
+        self._floor = np.exp(-x_cut ** 2 / (2.0 * sigma ** 2))
+        self._exponent_scale = -0.5 / sigma ** 2
+        self._scale = gain / (1.0 - self._floor)
+        self.zero_beyond = cutoff + 1e-6 * max(1.0, cutoff)
+
+    def __call__(self, distance):
+        x = np.subtract(distance, self.clearance, out=np.empty(np.shape(distance)))
+        np.maximum(x, 0.0, out=x)
+        np.multiply(x, x, out=x)
+        x *= self._exponent_scale
+        np.exp(x, out=x)
+        # beyond the cut-off exp(..) < floor, so clipping the shifted Gaussian at 0 zeroes it there
+        x -= self._floor
+        np.maximum(x, 0.0, out=x)
+        x *= self._scale
+        return x if x.ndim else x[()]
 
 
 # ---- V0 --------------------------------------------------------------------------------------
