@@ -14,14 +14,8 @@ import functools
 
 import numpy as np
 
-from drake_vrb.plant import _columns, _stack_last, rotation_and_body_rate, rotor_wrench_matrix
-
-_NEXT = np.array([1, 2, 0])
-_PREV = np.array([2, 0, 1])
-
-
-def _cross(a, b):
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+from drake_vrb.flatness import _torque_constants
+from drake_vrb.plant import _NEXT, _PREV, _cross_rows, rotor_wrench_matrix
 
 
 def _as_gain(name, value):
@@ -83,55 +77,79 @@ def se3_control(state, reference, params, gains=None):
         tau = -J kR e_R - J kw e_w + w x J w - J (hat(w) R^T R_c w_d - R^T R_c w_dot_d)
     """
     gains = ControllerGains() if gains is None else gains
-    m, g = params.mass, params.gravity
-    J_T = _inertia_T(params)
-    kp, kv, kR, kw = _gain_arrays(gains)
-    R, w = rotation_and_body_rate(state)
+    axes = np.asarray(reference.rotation).transpose(2, 1, 0)
+    rates = np.array([np.asarray(reference.body_rate).T, np.asarray(reference.body_rate_dot).T])
+    return se3_control_rows(np.asarray(state).T, np.asarray(reference.position).T,
+                            np.asarray(reference.velocity).T, np.asarray(reference.acceleration).T,
+                            axes, rates, params, gains).T
 
-    A = m * (reference.acceleration - kp * (state[:, 0:3] - reference.position)
-             - kv * (state[:, 6:9] - reference.velocity))
-    A[:, 2] += m * g
-    thrust = (A * R[:, :, 2]).sum(axis=1)
+
+def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, gains):
+    """:func:`se3_control` in component-major form (the controller's fast path).
+
+    Args:
+        X: ``(12, N)`` states, row k = Drake state component k (float or object).
+        position, velocity, acceleration: ``(3, N)`` reference (world frame, m, m/s, m/s^2).
+        axes: ``(3, 3, N)`` reference body axes, ``axes[j, i]`` = component i of axis j
+            (world), i.e. ``R_d[:, i, j]``.
+        rates: ``(2, 3, N)`` reference body rate and body angular acceleration (body frame).
+        params: QuadrotorParams; gains: ControllerGains.
+    Returns:
+        ``(4, N)`` wrench rows ``[F, tau_x, tau_y, tau_z]``.
+
+    Vectors are ``(3, N)`` blocks and matrices ``(3, 3, N)`` so one numpy call serves every
+    quad and component (the per-call overhead, not arithmetic, is the cost at these sizes).
+    """
+    m, g = params.mass, params.gravity
+    kp, kv, kR, kw = np.array([gains.kp, gains.kv, gains.kR, gains.kw])[:, :, None]
+    sin, cos = np.sin(X[3:6]), np.cos(X[3:6])
+    sr, sp, sy = sin[0], sin[1], sin[2]
+    cr, cp, cy = cos[0], cos[1], cos[2]
+    sp_sr, sp_cr = sp * sr, sp * cr
+    # R = Rz(yaw) Ry(pitch) Rx(roll), R[i, k] = entry (i, k) for every quad.
+    R = np.array([[cy * cp, cy * sp_sr - sy * cr, cy * sp_cr + sy * sr],
+                  [sy * cp, sy * sp_sr + cy * cr, sy * sp_cr - cy * sr],
+                  [-sp, cp * sr, cp * cr]])
+    rd, pd, yd = X[9], X[10], X[11]
+    cp_yd = cp * yd
+    w = np.array([rd - sp * yd, cr * pd + sr * cp_yd, cr * cp_yd - sr * pd])
+
+    A = m * (acceleration - kp * (X[0:3] - position) - kv * (X[6:9] - velocity))
+    A[2] += m * g
+    thrust = (A * R[:, 2]).sum(axis=0)
 
     # Commanded attitude from the desired force and the reference heading. The reference's
     # body x axis projects horizontally onto [cos yaw, sin yaw], so y_c = e3 x x_ref / |.|.
-    x_ref = reference.rotation[:, :, 0]
-    inv_h = 1.0 / np.sqrt(x_ref[:, 0] ** 2 + x_ref[:, 1] ** 2)
-    cos_yaw, sin_yaw = x_ref[:, 0] * inv_h, x_ref[:, 1] * inv_h
-    b3 = A / np.sqrt((A * A).sum(axis=1))[:, None]
+    x_ref = axes[0]
+    inv_h = 1.0 / np.sqrt(x_ref[0] ** 2 + x_ref[1] ** 2)
+    cos_yaw, sin_yaw = x_ref[0] * inv_h, x_ref[1] * inv_h
+    b3 = A / np.sqrt((A * A).sum(axis=0))
     # b1 = y_c x b3 with y_c = [-sin yaw, cos yaw, 0], written out.
     # |b1|^2 = b3z^2 (cos^2 + sin^2) + b1z^2.
-    b3z = b3[:, 2]
-    b1z = -sin_yaw * b3[:, 1] - cos_yaw * b3[:, 0]
+    b3z = b3[2]
+    b1z = -sin_yaw * b3[1] - cos_yaw * b3[0]
     inv_b1 = 1.0 / np.sqrt(b3z * b3z + b1z * b1z)
     b3z_inv = b3z * inv_b1
-    b1 = _columns([cos_yaw * b3z_inv, sin_yaw * b3z_inv, b1z * inv_b1])
-    Rc = _stack_last([b1, _cross(b3, b1), b3])
+    b1 = np.array([cos_yaw * b3z_inv, sin_yaw * b3z_inv, b1z * inv_b1])
+    commanded_axes = np.array([b1, _cross_rows(b3, b1), b3])
 
-    E = np.swapaxes(Rc, 1, 2) @ R  # R_c^T R
-    e_R = 0.5 * _columns([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
-                          E[:, 1, 0] - E[:, 0, 1]])
+    E = np.einsum("jin,ikn->jkn", commanded_axes, R)  # R_c^T R
+    e_R = 0.5 * (E[_PREV, _NEXT] - E[_NEXT, _PREV])   # vee(E - E^T) / 2
     # R^T R_c [w_d, w_dot_d] = E^T [w_d, w_dot_d] in one product.
-    feed_forward = np.swapaxes(E, 1, 2) @ _stack_last([reference.body_rate,
-                                                         reference.body_rate_dot])
-    w_d_body, w_dot_d_body = feed_forward[:, :, 0], feed_forward[:, :, 1]
-    alpha = w_dot_d_body - kR * e_R - kw * (w - w_d_body) - _cross(w, w_d_body)
-    torque = alpha @ J_T + _cross(w, w @ J_T)
-    return np.concatenate([thrust[:, None], torque], axis=1)
-
-
-def _gain_arrays(gains):
-    return tuple(np.array(getattr(gains, name)) for name in ("kp", "kv", "kR", "kw"))
-
-
-@functools.lru_cache(maxsize=64)
-def _inertia_T(params):
-    return params.inertia_matrix.T.copy()
+    feed_forward = np.einsum("jkn,mjn->mkn", E, rates)
+    w_d_body, w_dot_d_body = feed_forward[0], feed_forward[1]
+    alpha = w_dot_d_body - kR * e_R - kw * (w - w_d_body) - _cross_rows(w, w_d_body)
+    J, gyro = _torque_constants(params)
+    if gyro is None:
+        torque = J @ alpha + _cross_rows(w, J @ w)
+    else:
+        torque = J * alpha + gyro * (w[_NEXT] * w[_PREV])  # w x J w for principal axes
+    return np.concatenate([thrust[None], torque])
 
 
 @functools.lru_cache(maxsize=64)
-def _allocation_inverse_T(params):
-    return np.linalg.inv(rotor_wrench_matrix(params)).T.copy()
+def _allocation_inverse(params):
+    return np.linalg.inv(rotor_wrench_matrix(params))
 
 
 def allocate_rotors(wrench, params):
@@ -145,17 +163,25 @@ def allocate_rotors(wrench, params):
         clamped: ``(N,)`` bool, True where any rotor of that quad was clamped (the achieved
             wrench then differs from the requested one; callers count these).
     """
-    u = wrench @ _allocation_inverse_T(params)
+    u, clamped = allocate_rotors_rows(np.asarray(wrench).T, params)
+    return u.T, clamped
+
+
+def allocate_rotors_rows(wrench, params):
+    """:func:`allocate_rotors` component-major: ``(4, N)`` wrench rows -> ``(4, N)`` u, ``(N,)``."""
+    u = _allocation_inverse(params) @ wrench
     if u.dtype != object:
-        low, high = u < 0.0, u > params.max_rotor_thrust
-        clamped = (low | high).any(axis=1)
+        high = params.max_rotor_thrust
+        if u.min() >= 0.0 and u.max() <= high:  # the common case: two reductions
+            return u, np.zeros(u.shape[1], dtype=bool)
+        clamped = ((u < 0.0) | (u > high)).any(axis=0)
         if clamped.any():
-            u = np.clip(u, 0.0, params.max_rotor_thrust)
+            u = np.clip(u, 0.0, high)
         return u, clamped
     # AutoDiffXd / Expression (linearization): the clamp is not differentiable, so a
     # linearization point where it acts is refused rather than silently smoothed.
     values = np.vectorize(_value_of, otypes=[float])(u)
-    clamped = ((values < 0.0) | (values > params.max_rotor_thrust)).any(axis=1)
+    clamped = ((values < 0.0) | (values > params.max_rotor_thrust)).any(axis=0)
     if clamped.any():
         raise ValueError(f"allocate_rotors: rotor limits active for quads "
                          f"{np.nonzero(clamped)[0].tolist()} at a non-float evaluation "

@@ -45,8 +45,8 @@ from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.primitives import Demultiplexer, Multiplexer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from drake_vrb.control import ControllerGains, allocate_rotors, se3_control
-from drake_vrb.flatness import flat_to_reference
+from drake_vrb.control import ControllerGains, allocate_rotors_rows, se3_control_rows
+from drake_vrb.flatness import reference_rows
 from drake_vrb.params import QuadrotorParams
 
 DEFAULT_PERIOD = 1.0 / 128.0
@@ -63,10 +63,17 @@ def controller_step(flat, state, params, gains):
         state: ``(N, 12)`` Drake states (float, or AutoDiffXd object array).
         params: QuadrotorParams; gains: ControllerGains.
     Returns:
-        rotor_thrusts ``(N, 4)`` (clamped), clamped ``(N,)`` bool.
+        rotor_thrusts ``(N, 4)`` (clamped; a transposed view), clamped ``(N,)`` bool.
+
+    Equal to ``allocate_rotors(se3_control(state, flat_to_reference(flat, params), params,
+    gains), params)`` (tests/test_controller.py), but stays component-major from end to end:
+    the reference is never converted to the quad-major FlatReference and back.
     """
-    reference = flat_to_reference(flat, params)
-    return allocate_rotors(se3_control(state, reference, params, gains), params)
+    ref = reference_rows(flat, params)
+    wrench = se3_control_rows(np.asarray(state).T, ref.flat[0:3], ref.flat[4:7], ref.flat[8:11],
+                              ref.axes, ref.rates, params, gains)
+    rotor_thrusts, clamped = allocate_rotors_rows(wrench, params)
+    return rotor_thrusts.T, clamped
 
 
 def _float_reference(values):

@@ -93,10 +93,6 @@ def _cross_rows(a, b):
     return a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT]
 
 
-def _dot(a, b):
-    return np.einsum("...i,...i->...", a, b)
-
-
 def _vee_skew(A):
     """vee of the skew-symmetric part of ``(N, 3, 3)`` matrices -> ``(N, 3)``."""
     return 0.5 * _columns([A[:, 2, 1] - A[:, 1, 2], A[:, 0, 2] - A[:, 2, 0],
@@ -128,10 +124,9 @@ def flat_to_reference(flat, params):
         ValueError: bad shape, non-finite values, or a quad in free fall (``|a + g e3|``
         below MIN_SPECIFIC_THRUST), where the attitude is undefined.
     """
-    flat = _check_flat(flat)
     rows = reference_rows(flat, params)
-    return FlatReference(position=flat[:, 0, :3], velocity=flat[:, 1, :3],
-                         acceleration=flat[:, 2, :3], rotation=rows.axes.transpose(2, 1, 0),
+    return FlatReference(position=rows.flat[0:3].T, velocity=rows.flat[4:7].T,
+                         acceleration=rows.flat[8:11].T, rotation=rows.axes.transpose(2, 1, 0),
                          body_rate=rows.rates[0].T, body_rate_dot=rows.rates[1].T,
                          thrust=rows.thrust, torque=rows.torque.T)
 
@@ -140,12 +135,12 @@ def reference_rows(flat, params):
     """:func:`flat_to_reference` in component-major form (the controller's fast path).
 
     Args:
-        flat: ``(N, 5, 4)`` float flat-output jets, already validated (``_check_flat``).
+        flat: ``(N, 5, 4)`` derivative order 0..4 of ``[x, y, z, yaw]``.
         params: QuadrotorParams.
     Returns:
         ReferenceRows.
     Raises:
-        ValueError: a quad in free fall, or with its body z axis horizontal along the yaw
+        ValueError: bad shape, non-finite values, a quad in free fall, or with its body z axis horizontal along the yaw
         heading (attitude undefined).
 
     Every quantity is a ``(3, N)`` block or an ``(N,)`` row, so each numpy call (~1 us of
@@ -160,6 +155,7 @@ def reference_rows(flat, params):
                                                           w_x' = w_y w_z - y_b.z_b''
         and w_z' from differentiating the w_z relation once more.
     """
+    flat = _check_flat(flat)
     N = flat.shape[0]
     F = flat.reshape(N, 20).T
     t = F[8:11].copy()

@@ -14,6 +14,19 @@ import numpy as np  # noqa: E402
 from drake_vrb.monitors import obstacle_surface_distances  # noqa: E402
 
 
+def _finish(fig, ax, path, title, ylabel, legend=True):
+    """Common axes dressing of the time plots, then write the PNG and close the figure."""
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if legend:
+        ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
     """The paper's Fig. 7 panel: every quad's centre distance to each obstacle surface over time,
     with the collision line at ``quad_radius`` (a curve below it is a collision)."""
@@ -29,16 +42,10 @@ def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
         # Show the near range, where collisions would be; far quads leave the top.
         top = max(4 * quad_radius, min(10.0, float(np.percentile(distances.min(axis=2), 25)) * 2))
         ax.set_ylim(min(0.0, float(distances.min()) - 0.1), top)
-        ax.legend(loc="upper right")
     else:
         ax.text(0.5, 0.5, "no obstacles", transform=ax.transAxes, ha="center")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance to obstacle surface [m]")
-    ax.set_title("Distance of every quadrotor to each obstacle")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, path, "Distance of every quadrotor to each obstacle",
+            "distance to obstacle surface [m]", legend=len(obstacles) > 0)
 
 
 def plot_min_separation(t, separation_series, quad_radius, path, safety_diameter=None):
@@ -49,14 +56,7 @@ def plot_min_separation(t, separation_series, quad_radius, path, safety_diameter
     if safety_diameter:
         ax.axhline(safety_diameter, color="tab:orange", ls="--", label="safety diameter")
     ax.set_ylim(bottom=0)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance [m]")
-    ax.set_title("Minimum separation between quadrotors")
-    ax.legend(loc="upper right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, path, "Minimum separation between quadrotors", "distance [m]")
 
 
 def plot_tracking_error(t, positions, reference_positions, path):
@@ -67,14 +67,7 @@ def plot_tracking_error(t, positions, reference_positions, path):
                     alpha=0.3, label="5-95 % of quads")
     ax.plot(t, np.median(error, axis=1), lw=1.2, label="median")
     ax.plot(t, error.max(axis=1), lw=1.0, color="tab:red", label="max")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("tracking error [m]")
-    ax.set_title("Position tracking error")
-    ax.legend(loc="upper right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, path, "Position tracking error", "tracking error [m]")
 
 
 def plot_top_view_montage(t, positions, obstacles, quad_radius, path, vrb_position=None,

@@ -237,6 +237,7 @@ def write_plots(log, out_dir, safety_diameter=None, edges=None):
     from drake_vrb.monitors import clearance_metrics
 
     out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     t, positions, quad_radius = log["t"], log["positions"], float(log["quad_radius"])
     if len(t) == 0:
         return

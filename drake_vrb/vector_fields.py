@@ -319,21 +319,38 @@ def v2_obstacles(p_world, obstacles, params=None, velocity_world=None):
         return out
     offset = p_world[:, None, :2] - obstacles[None, :, :2]  # (N, K, 2)
     centre_distance = np.sqrt(np.einsum("nkd,nkd->nk", offset, offset))
-    magnitude = shifted_gaussian(centre_distance - obstacles[None, :, 2], params.obstacle_gain,
-                                 params.obstacle_sigma, params.obstacle_clearance,
-                                 params.obstacle_cutoff)
+    out[:, :2] = _v2_horizontal(offset, centre_distance, obstacles[:, 2], params, velocity_world)
+    return out
+
+
+def obstacle_profile(params):
+    """The :class:`ShiftedGaussian` magnitude of V2 for ``params`` (VectorFieldParams)."""
+    return ShiftedGaussian(params.obstacle_gain, params.obstacle_sigma, params.obstacle_clearance,
+                           params.obstacle_cutoff)
+
+
+def _v2_horizontal(offset, centre_distance, radii, params, velocity_world=None, profile=None):
+    """Eq. (4) from the quad-obstacle geometry (the body of :func:`v2_obstacles`).
+
+    ``offset`` ``(N, K, 2)`` quad minus obstacle axis and ``centre_distance`` ``(N, K)`` its
+    norm (world, m); ``radii`` ``(K,)``; ``velocity_world`` ``(N, 2 or 3)`` or None;
+    ``profile`` :func:`obstacle_profile` (built if None). Returns ``(N, 2)`` world m/s. Each
+    row depends only on its own quad, so a subset of quads gives exactly those rows.
+    """
+    profile = obstacle_profile(params) if profile is None else profile
+    magnitude = profile(centre_distance - radii)
     # (on an axis the offset is 0, so the floor only avoids 0/0 and the field is 0 there)
     scaled = (magnitude / np.maximum(centre_distance, 1e-12))[..., None] * offset  # (N, K, 2)
-    out[:, :2] = scaled.sum(axis=1)
+    out = scaled.sum(axis=1)
     if params.obstacle_swirl:
         # Tangential part: breaks the head-on symmetry in which a purely radial field only
         # pushes a quad backwards (a potential-field deadlock). Counter-clockwise about +z, or
         # with parting +1 = counter-clockwise / -1 = clockwise per (quad, obstacle) so that each
         # quad passes on its own side, like a stream parting round a post.
-        turn = np.ones(centre_distance.shape)
-        if params.obstacle_parting:
-            turn = parting_direction(offset, velocity_world, params)
-        tangential = params.obstacle_swirl * turn[..., None] * scaled
+        if params.obstacle_parting and velocity_world is not None:
+            tangential = params.obstacle_swirl * parting_direction(offset, velocity_world, params)[..., None] * scaled
+        else:
+            tangential = params.obstacle_swirl * scaled
         out[:, 0] -= tangential[..., 1].sum(axis=1)
         out[:, 1] += tangential[..., 0].sum(axis=1)
     return out
@@ -344,21 +361,24 @@ def parting_direction(offset, velocity_world, params):
     round obstacle k so that it passes the obstacle on the side it is already on.
 
     ``offset`` ``(N, K, 2)`` quad minus obstacle axis (world, m); ``velocity_world``
-    ``(N, 3)`` or None. With ``v_hat`` the quad's direction of travel, the lateral offset
-    ``l = v_hat x offset`` (m, > 0: the obstacle is on the quad's right) asks for a clockwise
-    turn: ``-tanh(l / w + 1/2)`` with ``w = obstacle_parting_width``. The 1/2 settles the
-    exactly head-on case (turn clockwise); the tanh keeps the field continuous. A quad at
-    rest (speed below 1 cm/s) gets the counter-clockwise default.
+    ``(N, 3)`` (or its ``(N, 2)`` horizontal part) or None. With ``v_hat`` the quad's
+    direction of travel, the lateral offset ``l = v_hat x offset`` (m, > 0: the obstacle is
+    on the quad's right) asks for a clockwise turn: ``-tanh(l / w + 1/2)`` with
+    ``w = obstacle_parting_width``. The 1/2 settles the exactly head-on case (turn
+    clockwise); the tanh keeps the field continuous. A quad at rest (speed below 1 cm/s) gets
+    the counter-clockwise default.
     """
     if velocity_world is None:
         return np.ones(offset.shape[:2])
     velocity = np.asarray(velocity_world, dtype=float)[:, :2]
     speed = np.sqrt(np.einsum("nd,nd->n", velocity, velocity))
-    moving = speed > 0.01
-    heading = np.where(moving[:, None], velocity / np.maximum(speed, 1e-12)[:, None], 0.0)
+    heading = velocity / np.maximum(speed, 1e-12)[:, None]  # (rows at rest: replaced below)
     lateral = heading[:, None, 0] * offset[..., 1] - heading[:, None, 1] * offset[..., 0]
     turn = -np.tanh(lateral / params.obstacle_parting_width + 0.5)
-    return np.where(moving[:, None], turn, 1.0)
+    at_rest = speed <= 0.01
+    if at_rest.any():
+        turn[at_rest] = 1.0
+    return turn
 
 
 def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None, velocity_world=None):
@@ -436,37 +456,59 @@ def v3_neighbours(r, pairs, params=None, r_smoothed=None):
     """
     params = VectorFieldParams() if params is None else params
     r = np.asarray(r, dtype=float)
-    n = r.shape[0]
-    out = np.zeros((n, 3))
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
-    if pairs.shape[0] == 0 or params.swarm_gain == 0.0:
-        return out
+    smoothed = None if r_smoothed is None else np.asarray(r_smoothed, dtype=float)
+    field = None
+    if params.swarm_gain != 0.0:
+        field = _v3_field(r, pairs, params, swarm_profile(params), smoothed)
+    return np.zeros((r.shape[0], 3)) if field is None else field
+
+
+def swarm_profile(params):
+    """The :class:`ShiftedGaussian` magnitude of V3 for ``params`` (VectorFieldParams)."""
+    return ShiftedGaussian(params.swarm_gain, params.swarm_sigma, params.swarm_clearance,
+                           params.swarm_cutoff)
+
+
+_XYZ = np.arange(3)
+
+
+def _v3_field(r, pairs, params, profile, r_smoothed=None):
+    """The body of :func:`v3_neighbours` (validated arrays, ``profile`` =
+    :func:`swarm_profile`); returns None where the field is exactly zero for every quad (no
+    pair inside the cut-off), which is most steps of a formation flown at its spacing."""
+    if pairs.shape[0] == 0:
+        return None
     i, j = pairs[:, 0], pairs[:, 1]
     offset = r[i] - r[j]
     if params.swarm_planar:
         offset[:, 2] = 0.0
-    distance = np.sqrt(np.einsum("md,md->m", offset, offset))
-    gap = distance
+    gap = np.sqrt(np.einsum("md,md->m", offset, offset))
     if r_smoothed is not None:
-        smoothed = np.asarray(r_smoothed, dtype=float)
-        lagged = smoothed[i] - smoothed[j]
+        lagged = r_smoothed[i] - r_smoothed[j]
         if params.swarm_planar:
             lagged[:, 2] = 0.0
         lagged_distance = np.sqrt(np.einsum("md,md->m", lagged, lagged))
-        use_lagged = lagged_distance < distance
-        offset[use_lagged] = lagged[use_lagged]
-        gap = np.where(use_lagged, lagged_distance, distance)
-    magnitude = shifted_gaussian(gap, params.swarm_gain, params.swarm_sigma,
-                                 params.swarm_clearance, params.swarm_cutoff)
+        np.copyto(offset, lagged, where=(lagged_distance < gap)[:, None])
+        gap = np.minimum(gap, lagged_distance)
+    # Candidates beyond the cut-off contribute exactly 0: drop them before the arithmetic.
+    active = np.flatnonzero(gap < profile.zero_beyond)
+    if active.size == 0:
+        return None
+    if active.size < gap.size:
+        i, j, offset, gap = i[active], j[active], offset[active], gap[active]
+    magnitude = profile(gap)
     force = offset * (magnitude / np.maximum(gap, 1e-12))[:, None]
     coincident = gap <= 1e-12
     if coincident.any():
         force[coincident] = 0.0
         force[coincident, 0] = magnitude[coincident]
-    for axis in range(3):
-        out[:, axis] = (np.bincount(i, weights=force[:, axis], minlength=n)
-                        - np.bincount(j, weights=force[:, axis], minlength=n))
-    return out
+    # sum_j over both ends of each pair: one bincount per end over flattened (quad, axis) bins
+    size = 3 * r.shape[0]
+    force = force.ravel()
+    out = (np.bincount(((3 * i)[:, None] + _XYZ).ravel(), weights=force, minlength=size)
+           - np.bincount(((3 * j)[:, None] + _XYZ).ravel(), weights=force, minlength=size))
+    return out.reshape(r.shape[0], 3)
 
 
 # ---- linear smoothing chains -----------------------------------------------------------------

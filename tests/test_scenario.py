@@ -36,54 +36,50 @@ def test_paper_scenarios_are_shipped():
     assert {"paper_exp1_five_quads.yaml", "paper_exp2_obstacles.yaml", "paper_200_msl.yaml"} <= names
 
 
-def test_unknown_key_is_named_with_its_path(tmp_path):
-    path = write(tmp_path, "controller: {kpp: [1, 2, 3]}\n")
-    with pytest.raises(ScenarioError, match=r"scenario\.yaml.*unknown key 'controller\.kpp'"):
-        load_scenario(path)
+def write_replacing(tmp_path, old, new):
+    """The base scenario with ``old`` replaced by ``new``, as bad.yaml."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(write(tmp_path, "").read_text().replace(old, new))
+    return path
 
 
-def test_unknown_top_level_key(tmp_path):
-    path = write(tmp_path, "obstacle: []\n")
-    with pytest.raises(ScenarioError, match=r"unknown key 'obstacle'.*obstacles"):
-        load_scenario(path)
+# One case per kind of mistake: (edit of the base scenario, what the error must say).
+MISTAKES = {
+    "unknown nested key": ("controller: {kpp: [1, 2, 3]}\n", r"scenario\.yaml.*unknown key 'controller\.kpp'"),
+    "unknown top-level key": ("obstacle: []\n", r"unknown key 'obstacle'.*obstacles"),
+    "obstacle on the start": ("obstacles:\n  - {center: [0.3, 0.0], radius: 0.5}\n",
+                              r"obstacles\[0\]: the initial formation 'Trapezoid'.*intersects"),
+    "non-finite number": ("obstacles:\n  - {center: [5.0, .nan], radius: 0.5}\n",
+                          r"obstacles\[0\]\.center\[1\]: expected a finite number"),
+    "unknown requested formation": ("operator:\n  formation_requests: [{time: 1.0, formation: Star}]\n",
+                                    r"operator.*Star"),
+    "wrong type": ("obstacles:\n  - {center: [5.0, 1.0], radius: big}\n",
+                   r"scenario\.yaml: 'obstacles\[0\]\.radius': expected a number, got 'big'"),
+    "mapping expected": ("quadrotor: {overrides: 5}\n", r"'quadrotor\.overrides': expected a mapping"),
+    "negative duration": ("transformation_duration: -2.0\n", r"transformation_duration: expected seconds > 0"),
+    "rates off the grid": ("rates: {controller: 0.01}\n",
+                           r"rates\.planning .* must be a whole multiple of rates\.controller"),
+    "one keyframe": ("operator:\n  keyframes: [{time: 0.0, position: [0, 0, 1]}]\n",
+                     r"operator\.keyframes: .* at least 2"),
+    "gravity with Drake's plant": ("plant: drake\nquadrotor: {overrides: {gravity: 9.0}}\n",
+                                   r"quadrotor\.overrides\.gravity"),
+    "YAML syntax": ("obstacles: [{center: [0, 0], radius: 1.0]\n", r"cannot read YAML"),
+}
 
 
-def test_num_quads_must_match_the_formation_file(tmp_path):
-    path = write(tmp_path, "").read_text().replace("num_quads: 5", "num_quads: 7")
-    (tmp_path / "bad.yaml").write_text(path)
-    with pytest.raises(ScenarioError, match=r"bad\.yaml: num_quads: 7 does not match the formation file"):
-        load_scenario(tmp_path / "bad.yaml")
+@pytest.mark.parametrize("text, message", MISTAKES.values(), ids=MISTAKES.keys())
+def test_each_mistake_is_named(tmp_path, text, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(write(tmp_path, text))
 
 
-def test_initial_formation_inside_an_obstacle(tmp_path):
-    path = write(tmp_path, "obstacles:\n  - {center: [0.3, 0.0], radius: 0.5}\n")
-    with pytest.raises(ScenarioError, match=r"obstacles\[0\]: the initial formation 'Trapezoid'.*intersects"):
-        load_scenario(path)
-
-
-def test_non_finite_number_is_named(tmp_path):
-    path = write(tmp_path, "obstacles:\n  - {center: [5.0, .nan], radius: 0.5}\n")
-    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.center\[1\]: expected a finite number"):
-        load_scenario(path)
-
-
-def test_unknown_formation_name(tmp_path):
-    path = write(tmp_path, "").read_text().replace("initial_formation: Trapezoid", "initial_formation: Star")
-    (tmp_path / "bad.yaml").write_text(path)
-    with pytest.raises(ScenarioError, match=r"initial_formation: 'Star' is not in"):
-        load_scenario(tmp_path / "bad.yaml")
-
-
-def test_unknown_formation_in_a_request(tmp_path):
-    path = write(tmp_path, "operator:\n  formation_requests: [{time: 1.0, formation: Star}]\n")
-    with pytest.raises(ScenarioError, match=r"operator.*Star"):
-        load_scenario(path)
-
-
-def test_wrong_type_names_the_key(tmp_path):
-    path = write(tmp_path, "obstacles:\n  - {center: [5.0, 1.0], radius: big}\n")
-    with pytest.raises(ScenarioError, match=r"scenario\.yaml: 'obstacles\[0\]\.radius': expected a number, got 'big'"):
-        load_scenario(path)
+@pytest.mark.parametrize("old, new, message", [
+    ("num_quads: 5", "num_quads: 7", r"bad\.yaml: num_quads: 7 does not match the formation file"),
+    ("initial_formation: Trapezoid", "initial_formation: Star", r"initial_formation: 'Star' is not in"),
+], ids=["N does not match the formation file", "unknown initial formation"])
+def test_inconsistent_values_are_named(tmp_path, old, new, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(write_replacing(tmp_path, old, new))
 
 
 def test_gains_load_and_are_validated(tmp_path):
@@ -113,19 +109,6 @@ def test_reference_page_documents_every_key():
     page = (REPO / "docs" / "scenarios.md").read_text()
     missing = [key for key in scenario_keys(Scenario) if f"`{key}`" not in page]
     assert not missing
-
-
-@pytest.mark.parametrize("text, message", [
-    ("quadrotor: {overrides: 5}\n", r"'quadrotor\.overrides': expected a mapping"),
-    ("transformation_duration: -2.0\n", r"transformation_duration: expected seconds > 0"),
-    ("rates: {controller: 0.01}\n", r"rates\.planning .* must be a whole multiple of rates\.controller"),
-    ("operator:\n  keyframes: [{time: 0.0, position: [0, 0, 1]}]\n", r"operator\.keyframes: .* at least 2"),
-    ("plant: drake\nquadrotor: {overrides: {gravity: 9.0}}\n", r"quadrotor\.overrides\.gravity"),
-    ("obstacles: [{center: [0, 0], radius: 1.0]\n", r"cannot read YAML"),
-])
-def test_more_mistakes_are_named(tmp_path, text, message):
-    with pytest.raises(ScenarioError, match=message):
-        load_scenario(write(tmp_path, text))
 
 
 def test_keyframed_start_is_checked_against_obstacles(tmp_path):
