@@ -10,12 +10,11 @@ Frames: world W (z up), body B (x nose, y left, z up), R = R_WB. Drake state con
 """
 
 import dataclasses
-import functools
 
 import numpy as np
 
 from drake_vrb.flatness import _torque_constants
-from drake_vrb.plant import _NEXT, _PREV, _cross_rows, rotor_wrench_matrix
+from drake_vrb.plant import _NEXT, _PREV, _cross_rows, per_params_constants, rotor_wrench_matrix
 
 
 def _as_gain(name, value):
@@ -147,7 +146,7 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
     return np.concatenate([thrust[None], torque])
 
 
-@functools.lru_cache(maxsize=64)
+@per_params_constants
 def _allocation_inverse(params):
     return np.linalg.inv(rotor_wrench_matrix(params))
 

@@ -19,15 +19,14 @@ directly.
 tests/test_flatness.py). Both are exact to round-off: no finite differences anywhere.
 """
 
-import functools
 import math
 from typing import NamedTuple
 
 import numpy as np
 
 from drake_vrb import jets
-from drake_vrb.plant import (_columns, _stack_last, body_rates_to_euler_rates,
-                             rotor_wrench_matrix)
+from drake_vrb.plant import (_NEXT, _PREV, _columns, _cross_rows, _stack_last,
+                             body_rates_to_euler_rates, per_params_constants, rotor_wrench_matrix)
 
 # Below this mass-normalized thrust (m/s^2) the body z axis is undefined (free fall).
 MIN_SPECIFIC_THRUST = 1e-6
@@ -79,18 +78,9 @@ def _check_flat(flat):
     return flat
 
 
-_NEXT = np.array([1, 2, 0])
-_PREV = np.array([2, 0, 1])
-
-
 def _cross(a, b):
     """Cross product over the last axis of ``(..., 3)`` arrays (5 numpy calls, no stack)."""
     return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
-
-
-def _cross_rows(a, b):
-    """Cross product of component-major ``(3, N)`` arrays."""
-    return a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT]
 
 
 def _vee_skew(A):
@@ -99,7 +89,7 @@ def _vee_skew(A):
                            A[:, 1, 0] - A[:, 0, 1]])
 
 
-@functools.lru_cache(maxsize=64)
+@per_params_constants
 def _torque_constants(params):
     """``(J, gyro)`` for ``tau = J w' + w x J w``: gyro is the ``(3, 1)`` column
     ``[Jz - Jy, Jx - Jz, Jy - Jx]`` for a diagonal inertia (``w x J w`` = gyro * w_j w_k),

@@ -41,6 +41,26 @@ def _stack_last(arrays):
     return np.array(arrays).transpose(1, 2, 0)
 
 
+def per_params_constants(compute):
+    """Decorator: cache ``compute(params)`` by the identity of the (frozen) QuadrotorParams.
+
+    ``functools.lru_cache`` would hash the dataclass on every call (~2 us, more than most
+    numpy calls of the hot loops). The entry keeps a reference to ``params``, so its id
+    cannot be reused while cached.
+    """
+    cache = {}
+
+    @functools.wraps(compute)
+    def constants(params):
+        entry = cache.get(id(params))
+        if entry is None or entry[0] is not params:
+            if len(cache) >= 64:
+                cache.clear()
+            entry = cache[id(params)] = (params, compute(params))
+        return entry[1]
+    return constants
+
+
 def rotor_wrench_matrix(params):
     """``(4, 4)`` matrix A with ``[F, Mx, My, Mz] = A u`` (Drake's "+" layout)."""
     kF, kM, L = params.force_constant, params.moment_constant, params.arm_length
@@ -109,7 +129,7 @@ def rotation_and_body_rate(state):
     return R, w
 
 
-@functools.lru_cache(maxsize=64)
+@per_params_constants
 def _derivative_constants(params):
     """Constants of :func:`_derivative_rows` for a (hashable, frozen) QuadrotorParams.
 

@@ -602,9 +602,23 @@ class VectorFieldSystem(LeafSystem):
         F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
         self._phi, gamma = zoh_discretize(F, G, self.period)
         self._gamma = gamma[:, 0]
-        # Not context state: a pure cache, the field is the same with or without it.
+        # The chain and jet maps act on axis 1 of (N, 5, 3); as (15, 15) maps of the flattened
+        # (N, 15) rows the whole swarm is one matrix product (kron(M, I3) interleaves xyz).
+        self._phi_rows = np.ascontiguousarray(np.kron(self._phi, np.eye(3)).T)
+        self._jet_rows = np.ascontiguousarray(np.kron(self._jet_map, np.eye(3)).T)
+        self._gamma_column = self._gamma[:, None].copy()
+        # Constants of the per-step field evaluation (obstacles are fixed in the world frame).
+        self._obstacle_xy = self.obstacles[None, :, :2].copy()  # (1, K, 2)
+        self._obstacle_radius = self.obstacles[:, 2].copy()
+        self._obstacle_profile = obstacle_profile(self.params)
+        # a quad farther than this from an obstacle's axis gets exactly zero V2 from it
+        self._obstacle_reach_sq = (self._obstacle_radius + self._obstacle_profile.zero_beyond) ** 2
+        self._swarm_profile = swarm_profile(self.params)
+        # Not context state: pure caches, the field is the same with or without them.
         self._neighbours = NeighbourCache(self.params.swarm_cutoff)
         self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff)
+        self._union_of = (None, None)  # the two candidate lists self._union was made from
+        self._union = None
         self._slot_port = self.DeclareVectorInputPort("slot_targets", 15 * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", 30)
         # State (N, 5, 3): axis 1 is [z, e, e', e'', e'''] (not a jet; see _jet_map).
@@ -624,24 +638,58 @@ class VectorFieldSystem(LeafSystem):
         ``slot_positions + e`` (:func:`v3_neighbours` ``r_smoothed``)."""
         r = slot_positions + z
         total = np.zeros_like(r)
-        if self.obstacles.shape[0]:
-            rotation = _rotation(vrb[1, 0])
-            velocity = None
-            if self.params.obstacle_parting:
-                # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only
-                # (a teleoperated VRB is yaw-only; this only picks a side to pass on)
-                local = slot_velocities if slot_velocities is not None else np.zeros_like(r)
-                local = local + vrb[1, 1, 2] * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1)
-                velocity = vrb[0, 1][None, :] + local @ rotation.T
-            total += v2_local(r, vrb[0, 0], rotation, self.obstacles, self.params, velocity)
+        if self.obstacles.shape[0] and self.params.obstacle_gain != 0.0:
+            near = self._obstacle_field(r, vrb, slot_velocities)
+            if near is not None:
+                rows, field = near
+                total[rows] = field
         if self.num_quads > 1 and self.params.swarm_gain > 0:
             pairs = self._neighbours.pairs(r)
             smoothed = None
             if e is not None:
                 smoothed = slot_positions + e
-                pairs = np.unique(np.concatenate([pairs, self._smoothed_neighbours.pairs(smoothed)]), axis=0)
-            total += v3_neighbours(r, pairs, self.params, smoothed)
+                pairs = self._pair_union(pairs, self._smoothed_neighbours.pairs(smoothed))
+            field = _v3_field(r, pairs, self.params, self._swarm_profile, smoothed)
+            if field is not None:
+                total += field
         return total
+
+    def _obstacle_field(self, r, vrb, slot_velocities):
+        """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
+        ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
+        Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
+        rotation = _rotation(vrb[1, 0])
+        p_world = vrb[0, 0] + r @ rotation.T
+        offset = p_world[:, None, :2] - self._obstacle_xy  # (N, K, 2)
+        distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
+        rows = np.flatnonzero((distance_sq < self._obstacle_reach_sq).any(axis=1))
+        if rows.size == 0:
+            return None
+        if rows.size < r.shape[0]:
+            offset, distance_sq, r = offset[rows], distance_sq[rows], r[rows]
+            if slot_velocities is not None:
+                slot_velocities = slot_velocities[rows]
+        velocity = None
+        if self.params.obstacle_parting:
+            # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only
+            # (a teleoperated VRB is yaw-only; this only picks a side to pass on)
+            local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
+            yaw_rate = vrb[1, 1, 2]
+            local[:, 0] -= yaw_rate * r[:, 1]
+            local[:, 1] += yaw_rate * r[:, 0]
+            velocity = vrb[0, 1] + local @ rotation.T
+        world = np.zeros((rows.size, 3))
+        world[:, :2] = _v2_horizontal(offset, np.sqrt(distance_sq), self._obstacle_radius, self.params,
+                                      velocity, self._obstacle_profile)
+        return rows, world @ rotation
+
+    def _pair_union(self, pairs, smoothed_pairs):
+        """Sorted union of the two candidate lists, recomputed only when either was rebuilt
+        (a NeighbourCache returns the same array object until its next build)."""
+        if pairs is not self._union_of[0] or smoothed_pairs is not self._union_of[1]:
+            self._union = np.unique(np.concatenate([pairs, smoothed_pairs]), axis=0)
+            self._union_of = (pairs, smoothed_pairs)
+        return self._union
 
     def step(self, chain, slots, vrb):
         """One exact ZOH step: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
@@ -651,14 +699,19 @@ class VectorFieldSystem(LeafSystem):
         slot_positions = slots[:, 0] if slots.ndim == 3 else slots
         smoothed = chain[:, 1] if self.params.swarm_guard_smoothed else None
         field = self.fields(slot_positions, chain[:, 0], vrb, smoothed, slot_velocities)
-        return np.matmul(self._phi, chain) + self._gamma[None, :, None] * field[:, None, :], field
+        new_chain = (chain.reshape(-1, 3 * SIZE) @ self._phi_rows).reshape(chain.shape)
+        new_chain += self._gamma_column * field[:, None, :]
+        return new_chain, field
 
     def _inputs(self, context):
-        slots = self._slot_port.Eval(context).reshape(self.num_quads, SIZE, 3)
-        vrb = self._vrb_port.Eval(context).reshape(2, SIZE, 3)
-        if not (np.all(np.isfinite(slots)) and np.all(np.isfinite(vrb))):
+        slots = self._slot_port.Eval(context)
+        vrb = self._vrb_port.Eval(context)
+        # Both come from the diagram's own systems: one reduction each (a sum is finite iff
+        # every entry is, unless it overflows -- then the full test decides).
+        if not (math.isfinite(slots.sum()) and math.isfinite(vrb.sum())) and not (
+                np.all(np.isfinite(slots)) and np.all(np.isfinite(vrb))):
             raise RuntimeError("VectorFieldSystem: non-finite value on input 'slot_targets' or 'vrb_jet'")
-        return slots, vrb
+        return slots.reshape(self.num_quads, SIZE, 3), vrb.reshape(2, SIZE, 3)
 
     def _update(self, context, discrete_state):
         slots, vrb = self._inputs(context)
@@ -670,12 +723,13 @@ class VectorFieldSystem(LeafSystem):
 
     def deformation_jet(self, chain):
         """``(N, 5, 3)`` jets of e from the chain state ``(N, 5, 3)``."""
-        return np.matmul(self._jet_map, chain)
+        chain = np.asarray(chain, dtype=float)
+        return (chain.reshape(-1, 3 * SIZE) @ self._jet_rows).reshape(chain.shape)
 
     def _calc_local_reference(self, context, output):
         slots = self._slot_port.Eval(context)
-        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
-        output.SetFromVector(slots + self.deformation_jet(chain).reshape(-1))
+        chain = context.get_discrete_state(self._chain_index).get_value()
+        output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * SIZE) @ self._jet_rows).reshape(-1))
 
 
 def _rotation(euler):
