@@ -100,7 +100,9 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
     quad and component (the per-call overhead, not arithmetic, is the cost at these sizes).
     """
     m, g = params.mass, params.gravity
-    kp, kv, kR, kw = np.array([gains.kp, gains.kv, gains.kR, gains.kw])[:, :, None]
+    kp, kv, kR, kw = _gain_columns(gains)
+    # One contiguous copy: numpy's strided (transposed-view) loops cost several times more.
+    X = np.ascontiguousarray(X)
     sin, cos = np.sin(X[3:6]), np.cos(X[3:6])
     sr, sp, sy = sin[0], sin[1], sin[2]
     cr, cp, cy = cos[0], cos[1], cos[2]
@@ -111,7 +113,10 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
                   [-sp, cp * sr, cp * cr]])
     rd, pd, yd = X[9], X[10], X[11]
     cp_yd = cp * yd
-    w = np.array([rd - sp * yd, cr * pd + sr * cp_yd, cr * cp_yd - sr * pd])
+    wx, wy, wz = rd - sp * yd, cr * pd + sr * cp_yd, cr * cp_yd - sr * pd
+    # w_cyclic[1:4] = [wy, wz, wx], w_cyclic[2:5] = [wz, wx, wy]: cross products by slicing.
+    w_cyclic = np.array([wx, wy, wz, wx, wy])
+    w = w_cyclic[:3]
 
     A = m * (acceleration - kp * (X[0:3] - position) - kv * (X[6:9] - velocity))
     A[2] += m * g
@@ -129,21 +134,39 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
     b1z = -sin_yaw * b3[1] - cos_yaw * b3[0]
     inv_b1 = 1.0 / np.sqrt(b3z * b3z + b1z * b1z)
     b3z_inv = b3z * inv_b1
-    b1 = np.array([cos_yaw * b3z_inv, sin_yaw * b3z_inv, b1z * inv_b1])
-    commanded_axes = np.array([b1, _cross_rows(b3, b1), b3])
+    b1x, b1y = cos_yaw * b3z_inv, sin_yaw * b3z_inv
+    b1 = np.array([b1x, b1y, b1z * inv_b1, b1x, b1y])  # cyclic rows, as w_cyclic
+    b2 = b3[_NEXT] * b1[2:5] - b3[_PREV] * b1[1:4]      # b3 x b1
+    commanded_axes = np.array([b1[:3], b2, b3])
 
     E = np.einsum("jin,ikn->jkn", commanded_axes, R)  # R_c^T R
     e_R = 0.5 * (E[_PREV, _NEXT] - E[_NEXT, _PREV])   # vee(E - E^T) / 2
     # R^T R_c [w_d, w_dot_d] = E^T [w_d, w_dot_d] in one product.
     feed_forward = np.einsum("jkn,mjn->mkn", E, rates)
     w_d_body, w_dot_d_body = feed_forward[0], feed_forward[1]
-    alpha = w_dot_d_body - kR * e_R - kw * (w - w_d_body) - _cross_rows(w, w_d_body)
+    w_cross_w_d = w_cyclic[1:4] * w_d_body[_PREV] - w_cyclic[2:5] * w_d_body[_NEXT]
+    alpha = w_dot_d_body - kR * e_R - kw * (w - w_d_body) - w_cross_w_d
     J, gyro = _torque_constants(params)
     if gyro is None:
         torque = J @ alpha + _cross_rows(w, J @ w)
     else:
-        torque = J * alpha + gyro * (w[_NEXT] * w[_PREV])  # w x J w for principal axes
+        torque = J * alpha + gyro * (w_cyclic[1:4] * w_cyclic[2:5])  # w x J w, principal axes
     return np.concatenate([thrust[None], torque])
+
+
+_GAIN_COLUMNS = {}
+
+
+def _gain_columns(gains):
+    """``(4, 3, 1)`` columns kp, kv, kR, kw, cached by VALUE (ControllerGains is mutable)."""
+    key = (*gains.kp, *gains.kv, *gains.kR, *gains.kw)
+    columns = _GAIN_COLUMNS.get(key)
+    if columns is None:
+        if len(_GAIN_COLUMNS) >= 64:
+            _GAIN_COLUMNS.clear()
+        columns = _GAIN_COLUMNS[key] = np.array(key).reshape(4, 3, 1)
+        columns.flags.writeable = False  # shared between calls
+    return columns
 
 
 @per_params_constants

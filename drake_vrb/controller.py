@@ -5,7 +5,9 @@ C order) and ``state`` (12N: ``(N, 12)`` Drake QuadrotorPlant states, quad-major
 ``rotor_thrusts`` (4N: ``(N, 4)`` Drake rotor inputs, clamped to [0, max_rotor_thrust]).
 
 One step = drake_vrb.flatness.flat_to_reference -> drake_vrb.control.se3_control ->
-drake_vrb.control.allocate_rotors, vectorized over N (:func:`controller_step`).
+drake_vrb.control.allocate_rotors, vectorized over N (:func:`controller_step`, which runs
+their component-major forms ``reference_rows`` -> ``se3_control_rows`` ->
+``allocate_rotors_rows`` end to end: ``(k, N)`` arrays, one numpy call per component block).
 
 Two modes:
 

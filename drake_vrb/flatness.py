@@ -25,8 +25,8 @@ from typing import NamedTuple
 import numpy as np
 
 from drake_vrb import jets
-from drake_vrb.plant import (_NEXT, _PREV, _columns, _cross_rows, _stack_last,
-                             body_rates_to_euler_rates, per_params_constants, rotor_wrench_matrix)
+from drake_vrb.plant import (_NEXT, _PREV, _columns, _cross_rows, body_rates_to_euler_rates,
+                             per_params_constants, rotor_wrench_matrix)
 
 # Below this mass-normalized thrust (m/s^2) the body z axis is undefined (free fall).
 MIN_SPECIFIC_THRUST = 1e-6
@@ -38,7 +38,8 @@ class FlatReference(NamedTuple):
     position, velocity, acceleration: ``(N, 3)``; rotation: ``(N, 3, 3)`` R_WB (columns are
     the body axes in world); body_rate, body_rate_dot: ``(N, 3)`` body frame, rad/s, rad/s^2;
     thrust: ``(N,)`` collective thrust in N; torque: ``(N, 3)`` body frame, N m.
-    position / velocity / acceleration are views into the flat-output array (no copy).
+    position / velocity / acceleration (and the rest) are transposed views of the
+    component-major :class:`ReferenceRows`.
     """
     position: np.ndarray
     velocity: np.ndarray
@@ -53,7 +54,7 @@ class FlatReference(NamedTuple):
 class ReferenceRows(NamedTuple):
     """The feed-forward of :class:`FlatReference`, COMPONENT-MAJOR (last axis = quad).
 
-    flat: ``(20, N)`` view of the flat outputs, row ``4 k + i`` = derivative order k of
+    flat: ``(20, N)`` copy of the flat outputs, row ``4 k + i`` = derivative order k of
     component i of ``[x, y, z, yaw]`` (so position = rows 0..2, velocity 4..6, acceleration
     8..10); axes: ``(3, 3, N)``, ``axes[j, i]`` = component i of body axis j (world), i.e.
     ``R[:, i, j]``; rates: ``(2, 3, N)`` body rate and body angular acceleration (body frame);
@@ -76,6 +77,10 @@ def _check_flat(flat):
         bad = np.unique(np.nonzero(~np.isfinite(flat))[0])
         raise ValueError(f"flat outputs: non-finite values for quads {bad.tolist()}")
     return flat
+
+
+# Rows of the (20, N) component-major flat outputs: acceleration [x, y, z, x, y].
+_ACCELERATION_CYCLIC = np.array([8, 9, 10, 8, 9])
 
 
 def _cross(a, b):
@@ -147,10 +152,12 @@ def reference_rows(flat, params):
     """
     flat = _check_flat(flat)
     N = flat.shape[0]
-    F = flat.reshape(N, 20).T
-    t = F[8:11].copy()
+    F = np.ascontiguousarray(flat.reshape(N, 20).T)  # strided loops cost several times more
+    # Vectors needed in cross products are built as 5 cyclic rows [x, y, z, x, y], so that
+    # [y, z, x] and [z, x, y] are slices (a x b = a[1:4] b[2:5] - a[2:5] b[1:4]).
+    t = F[_ACCELERATION_CYCLIC]
     t[2] += params.gravity
-    c = np.sqrt((t * t).sum(axis=0))
+    c = np.sqrt((t[:3] * t[:3]).sum(axis=0))
     if not c.min() >= MIN_SPECIFIC_THRUST:
         bad = np.nonzero(c < MIN_SPECIFIC_THRUST)[0]
         raise ValueError(f"flat outputs: |a + g e3| ~ 0 (free fall) for quads {bad.tolist()}; "
@@ -160,14 +167,15 @@ def reference_rows(flat, params):
     psi_d, psi_dd = F[7], F[11]
     cos_psi, sin_psi = np.cos(F[3]), np.sin(F[3])
     # v = y_c x z_b with y_c = [-sin yaw, cos yaw, 0], written out (y_c has no z component).
-    v = np.array([cos_psi * z[2], sin_psi * z[2], -sin_psi * z[1] - cos_psi * z[0]])
-    n = np.sqrt((v * v).sum(axis=0))
+    vx, vy, vz = cos_psi * z[2], sin_psi * z[2], -sin_psi * z[1] - cos_psi * z[0]
+    v = np.array([vx, vy, vz, vx, vy])
+    n = np.sqrt((v[:3] * v[:3]).sum(axis=0))
     if not n.min() >= 1e-9:
         bad = np.nonzero(n < 1e-9)[0]
         raise ValueError(f"flat outputs: body z axis is horizontal along the yaw heading for "
                          f"quads {bad.tolist()}; the body x axis is undefined")
     x = v / n
-    axes = np.array([x, _cross_rows(z, x), z])
+    axes = np.array([x[:3], z[1:4] * x[2:5] - z[2:5] * x[1:4], z[:3]])
     # The dot products of the body axes with jerk, snap, x_c and y_c, a few blocks at once.
     xj, yj, zj = (axes * F[12:15]).sum(axis=1)
     xs, ys = (axes[:2] * F[16:19]).sum(axis=1)
@@ -187,7 +195,7 @@ def reference_rows(flat, params):
     if gyro is None:
         torque = J @ w_d + _cross_rows(w, J @ w)
     else:
-        torque = J * w_d + gyro * (w[_NEXT] * w[_PREV])
+        torque = J * w_d + gyro * (w[_NEXT] * w[_PREV])  # w x J w for principal axes
     return ReferenceRows(flat=F, axes=axes, rates=rates, thrust=params.mass * c, torque=torque)
 
 

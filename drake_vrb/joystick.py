@@ -77,20 +77,24 @@ def filter_step(filtered, command, time_constant, period):
     Returns:
         ``(8,)`` the ``filtered_command`` one ``period`` later.
     """
-    decay = np.exp(-period / time_constant)
-    roll, pitch, yaw_rate, throttle = filtered[[0, 2, 5, 6]]
+    decay = float(np.exp(-period / time_constant))
+    return np.array(_filter_step(np.asarray(filtered, dtype=float).tolist(),
+                                 np.asarray(command, dtype=float).tolist(),
+                                 float(time_constant), float(period), decay))
+
+
+def _filter_step(filtered, command, time_constant, period, decay):
+    """:func:`filter_step` on Python floats (lists of 8 and 4; ``decay = exp(-period /
+    time_constant)``) -> list of 8: the same IEEE operations without a numpy call each."""
+    roll, _, pitch, _, yaw, yaw_rate, throttle, _ = filtered
     u_roll, u_pitch, u_rate, u_throttle = command
-    out = np.empty(8)
-    out[0] = u_roll + (roll - u_roll) * decay
-    out[2] = u_pitch + (pitch - u_pitch) * decay
-    out[5] = u_rate + (yaw_rate - u_rate) * decay
-    out[6] = u_throttle + (throttle - u_throttle) * decay
-    out[1] = (u_roll - out[0]) / time_constant
-    out[3] = (u_pitch - out[2]) / time_constant
-    out[7] = (u_throttle - out[6]) / time_constant
-    out[4] = (filtered[4] + u_rate * period
-              + (yaw_rate - u_rate) * time_constant * (1.0 - decay))
-    return out
+    roll = u_roll + (roll - u_roll) * decay
+    pitch = u_pitch + (pitch - u_pitch) * decay
+    new_rate = u_rate + (yaw_rate - u_rate) * decay
+    throttle = u_throttle + (throttle - u_throttle) * decay
+    yaw = yaw + u_rate * period + (yaw_rate - u_rate) * time_constant * (1.0 - decay)
+    return [roll, (u_roll - roll) / time_constant, pitch, (u_pitch - pitch) / time_constant,
+            yaw, new_rate, throttle, (u_throttle - throttle) / time_constant]
 
 
 class JoystickFilter(LeafSystem):
@@ -115,6 +119,7 @@ class JoystickFilter(LeafSystem):
             raise ValueError(f"JoystickFilter initial_yaw: expected a finite angle, got {initial_yaw!r}")
         self.period = float(period)
         self.time_constant = float(time_constant)
+        self._decay = float(np.exp(-self.period / self.time_constant))
         self.on_invalid = on_invalid
         self._command_port = self.DeclareVectorInputPort("operator_command", 4)
         initial = np.zeros(8)
@@ -133,8 +138,12 @@ class JoystickFilter(LeafSystem):
 
     def _update(self, context, discrete_state):
         command = self._command_port.Eval(context)
-        accepted = context.get_discrete_state(self._accepted_index).get_value()
-        problem = check_command(command)
+        values = command.tolist()
+        # Every sample is checked (the operator is an external input); the chained
+        # comparisons are False for NaN, so only a suspect sample takes check_command.
+        problem = None
+        if not all(-1.0 <= value <= 1.0 for value in values):
+            problem = check_command(command)
         if problem is not None:
             kind, message = problem
             if self.on_invalid == "raise":
@@ -142,12 +151,12 @@ class JoystickFilter(LeafSystem):
             rejections = discrete_state.get_mutable_vector(self._rejections_index)
             slot = 0 if kind == "non_finite" else 1
             rejections.SetAtIndex(slot, rejections.GetAtIndex(slot) + 1)
-            command = accepted
+            values = context.get_discrete_state(self._accepted_index).get_value().tolist()
         else:
             discrete_state.get_mutable_vector(self._accepted_index).set_value(command)
-        filtered = context.get_discrete_state(self._filtered_index).get_value()
+        filtered = context.get_discrete_state(self._filtered_index).get_value().tolist()
         discrete_state.get_mutable_vector(self._filtered_index).set_value(
-            filter_step(filtered, command, self.time_constant, self.period))
+            _filter_step(filtered, values, self.time_constant, self.period, self._decay))
 
     def rejection_counts(self, context):
         """``{"non_finite": n, "out_of_range": m}`` rejected samples so far."""

@@ -24,14 +24,15 @@ def obstacle_surface_distances(positions, obstacles):
     return np.linalg.norm(delta, axis=-1) - obstacles[:, 2]
 
 
-def min_pairwise_separation(positions):
+def min_pairwise_separation(positions, tree=None):
     """Minimum centre-to-centre distance of one snapshot ``(N, 3)`` and the pair ``(i, j)``.
 
-    Uses a KD-tree nearest-neighbour query, O(N log N).
+    Uses a KD-tree nearest-neighbour query, O(N log N); pass ``tree`` to reuse one.
     """
     if len(positions) < 2:
         return np.inf, (-1, -1)
-    distances, indices = cKDTree(positions).query(positions, k=2)
+    tree = cKDTree(positions) if tree is None else tree
+    distances, indices = tree.query(positions, k=2)
     i = int(np.argmin(distances[:, 1]))
     return float(distances[i, 1]), (i, int(indices[i, 1]))
 
@@ -66,7 +67,7 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
     quad_collisions = 0
     for k in range(num_samples):
         tree = cKDTree(positions[k])
-        separation_series[k] = min_pairwise_separation(positions[k])[0]
+        separation_series[k] = min_pairwise_separation(positions[k], tree)[0]
         if separation_series[k] < 2 * quad_radius:
             quad_collisions += len(tree.query_pairs(2 * quad_radius))
     return {

@@ -38,6 +38,7 @@ its ``operator.yaml`` feeds every discrete consumer bit-identical values.
 """
 
 
+import bisect
 import logging
 import math
 import os
@@ -213,6 +214,36 @@ def sample_joystick(samples: np.ndarray, times, interpolation: str = "hold") -> 
     return out[0] if scalar else out
 
 
+def _joystick_at(times, rows, t: float, interpolation: str) -> list:
+    """``sample_joystick`` at one finite time ``t`` on Python lists -- ``times`` (K floats),
+    ``rows`` (K lists of 4) -- with the same numbers: ``bisect`` finds the sample where
+    ``searchsorted`` / ``np.interp`` search, and "linear" repeats ``np.interp``'s arithmetic
+    (including its retry from the right end on a NaN), so a per-step call costs no numpy
+    calls (``ScriptedOperator``)."""
+    if not times:
+        return [0.0] * COMMAND_SIZE
+    if interpolation == "hold":
+        return rows[max(bisect.bisect_left(times, t) - 1, 0)]
+    j = bisect.bisect_right(times, t) - 1  # times[j] <= t < times[j + 1]
+    if j < 0:
+        return rows[0]
+    if j >= len(times) - 1:
+        return rows[-1]
+    x0, x1 = times[j], times[j + 1]
+    if t == x0:
+        return rows[j]
+    out = []
+    for y0, y1 in zip(rows[j], rows[j + 1]):
+        slope = (y1 - y0) / (x1 - x0)
+        value = slope * (t - x0) + y0
+        if value != value:
+            value = slope * (t - x1) + y1
+            if value != value and y0 == y1:
+                value = y0
+        out.append(value)
+    return out
+
+
 def formation_request_at(request_times: np.ndarray, request_indices: np.ndarray, t: float):
     """``[request_id, formation_index]`` at time ``t``: request_id = number of requests with
     time < t (a request counts just after its time, like a live button press sampled at a
@@ -351,17 +382,25 @@ class ScriptedOperator(LeafSystem):
         self._request_times = np.array([r.time for r in script.formation_requests], dtype=float)
         self._request_indices = np.array(
             [self._formation_names.index(r.formation) for r in script.formation_requests], dtype=int)
+        # The outputs are evaluated every step: keep the script as Python lists and look the
+        # time up with bisect (the values equal sample_joystick / formation_request_at).
+        self._sample_times = self._samples[:, 0].tolist()
+        self._sample_rows = self._samples[:, 1:].tolist()
+        self._request_time_list = self._request_times.tolist()
+        self._request_index_list = [float(i) for i in self._request_indices]
         self.DeclareVectorOutputPort("operator_command", COMMAND_SIZE, self._calc_command,
                                      prerequisites_of_calc={self.time_ticket()})
         self.DeclareVectorOutputPort("formation_request", 2, self._calc_request,
                                      prerequisites_of_calc={self.time_ticket()})
 
     def _calc_command(self, context, output: BasicVector):
-        output.SetFromVector(sample_joystick(self._samples, context.get_time(), self._interpolation))
+        output.SetFromVector(_joystick_at(self._sample_times, self._sample_rows, context.get_time(),
+                                          self._interpolation))
 
     def _calc_request(self, context, output: BasicVector):
-        output.SetFromVector(formation_request_at(self._request_times, self._request_indices,
-                                                  context.get_time()))
+        # = formation_request_at(self._request_times, self._request_indices, t)
+        count = bisect.bisect_left(self._request_time_list, context.get_time())
+        output.SetFromVector([float(count), self._request_index_list[count - 1] if count else -1.0])
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,7 +15,10 @@ Drake models no rotor limits and no drag; neither does this plant (the controlle
 counts). ``tests/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
 
 One vectorized system is used instead of N Drake plants because a per-quad system costs a
-Python/C++ call chain per quad per step (see DESIGN.md, "Figures measured").
+Python/C++ call chain per quad per step (see DESIGN.md, "Figures measured"). Inside, the
+dynamics run COMPONENT-MAJOR on ``(12, N)`` arrays (``_derivative_rows``): at swarm sizes the
+~1 us overhead of each numpy call, not arithmetic, is the cost, and contiguous rows and
+``(3, N)`` blocks serve all quads and components per call.
 """
 
 import functools
@@ -34,11 +37,6 @@ INPUT_SIZE = 4
 def _columns(columns):
     """``(N, k)`` array from k ``(N,)`` columns (np.stack costs ~5x more per call)."""
     return np.array(columns).T
-
-
-def _stack_last(arrays):
-    """``(N, 3, k)`` array from k ``(N, 3)`` arrays (e.g. the columns of R)."""
-    return np.array(arrays).transpose(1, 2, 0)
 
 
 def per_params_constants(compute):
@@ -160,11 +158,6 @@ def _cross_rows(a, b):
     return a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT]
 
 
-def _cross(a, b):
-    """Row-wise cross product of ``(N, 3)`` arrays (float or object)."""
-    return a[:, _NEXT] * b[:, _PREV] - a[:, _PREV] * b[:, _NEXT]
-
-
 def _derivative_rows(X, held, params):
     """Time derivatives of N quads, COMPONENT-MAJOR (the hot loop of the plant).
 
@@ -199,13 +192,16 @@ def _derivative_rows(X, held, params):
 
     # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
     cr_cp, sr_cp = cr * cp, sr * cp
-    w = np.array([rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd])
+    wx, wy, wz = rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd
     if isinstance(gyro, tuple):
         J, J_inv = gyro
+        w = np.array([wx, wy, wz])
         alpha = held[1:] - J_inv @ _cross_rows(w, J @ w)
     else:
-        # Principal axes (both presets): w x J w is component-wise J-scaled w_j w_k.
-        alpha = held[1:] - gyro * (w[_NEXT] * w[_PREV])
+        # Principal axes (both presets): w x J w is component-wise J-scaled w_j w_k; the
+        # rows [wy, wz, wx] and [wz, wx, wy] are slices of one 5-row array (no fancy index).
+        w_cyclic = np.array([wx, wy, wz, wx, wy])
+        alpha = held[1:] - gyro * (w_cyclic[1:4] * w_cyclic[2:5])
     # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
     rd_pd, sp_pd = rd * pd, sp * pd
     bx = alpha[0] + cp * (pd * yd)
@@ -238,8 +234,8 @@ def quadrotor_derivatives(state, rotor_thrusts, params):
     Float arrays take the vectorized numpy path; numpy object arrays of AutoDiffXd or
     symbolic Expression work through the same code (numpy dispatches sin/cos per element).
     """
-    state, rotor_thrusts = np.asarray(state), np.asarray(rotor_thrusts)
-    return _derivative_rows(state.T, _held_input(rotor_thrusts, params), params).T
+    X = np.ascontiguousarray(np.asarray(state).T)  # strided loops cost several times more
+    return _derivative_rows(X, _held_input(np.asarray(rotor_thrusts), params), params).T
 
 
 def rk4_step(state, rotor_thrusts, params, time_step):

@@ -19,7 +19,7 @@ left, +z up, rotors in the "+" layout on +-x and +-y at ``arm_length``).
 import numpy as np
 
 from pydrake.geometry import Box, Cylinder, Rgba, Sphere
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
 STATE_SIZE = 12
@@ -74,12 +74,13 @@ def add_triad(meshcat, path, length=0.5, radius=0.01, opacity=1.0):
         meshcat.SetTransform(f"{path}/{name}", RigidTransform(0.5 * length * np.array(axis, float)))
 
 
-def rotations_from_euler(euler):
-    """``(N, 3)`` ZYX Euler angles ``[roll, pitch, yaw]`` -> ``(N, 3, 3)`` R = Rz Ry Rx."""
+def rotations_from_euler(euler, out=None):
+    """``(N, 3)`` ZYX Euler angles ``[roll, pitch, yaw]`` -> ``(N, 3, 3)`` R = Rz Ry Rx
+    (written into ``out`` if given, e.g. the rotation block of an ``(N, 3, 4)`` pose array)."""
     euler = np.asarray(euler, dtype=float)
     cr, cp, cy = np.cos(euler).T
     sr, sp, sy = np.sin(euler).T
-    out = np.empty((euler.shape[0], 3, 3))
+    out = np.empty((euler.shape[0], 3, 3)) if out is None else out
     out[:, 0, 0] = cy * cp
     out[:, 0, 1] = cy * sp * sr - sy * cr
     out[:, 0, 2] = cy * sp * cr + sy * sr
@@ -119,6 +120,24 @@ def edge_poses(positions, edges, min_length=1e-6):
     return 0.5 * (a + b), rotations, np.maximum(lengths, min_length)
 
 
+def set_poses(meshcat, paths, poses, time=None, rows=None):
+    """``Meshcat.SetTransform(paths[i], poses[i], time)`` for every i (or every i in ``rows``).
+
+    ``poses`` ``(M, 3, 4)``: ``[R | p]`` per path, R a rotation matrix. They are passed with
+    ``RigidTransform.MakeUnchecked`` (the one copy pydrake needs, no validation: every R
+    here is built from angles or orthonormal axes), which costs less than half of
+    ``RigidTransform(RotationMatrix(R), p)`` -- this loop is most of a frame's cost.
+    """
+    make = RigidTransform.MakeUnchecked
+    set_transform = meshcat.SetTransform
+    if rows is None:
+        for path, pose in zip(paths, poses):
+            set_transform(path, make(pose), time)
+    else:
+        for k in rows.tolist():
+            set_transform(paths[k], make(poses[k]), time)
+
+
 def _cross_rows(a, b):
     """Row-wise cross products of ``(E, 3)`` arrays (np.cross has a large fixed overhead)."""
     return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
@@ -155,9 +174,11 @@ class SwarmVisualizer(LeafSystem):
     Quads whose state is not finite are not moved; ``num_skipped_poses`` counts them.
 
     Cost per publish measured on the 2-core development machine (no browser connected, median):
-    N = 5 with 4 edges about 0.2 ms; N = 200 with 199 edges about 3 ms (2.5 ms recording only,
-    5 ms recording and sending live) -- under 20 % of real time at 32 Hz. A recorded replay
-    grows by about 2 MB per second for N = 200 with edges at 32 frames per second.
+    N = 5 with 4 edges about 0.2 ms; N = 200 with 199 edges about 2.2 ms recording only, 3.3 ms
+    recording and sending live (3.7 / 5.5 ms before the poses went through
+    ``RigidTransform.MakeUnchecked``, :func:`set_poses`), i.e. 7 % of real time at 32 Hz; half
+    of it is ``Meshcat.SetTransform`` itself. A recorded replay grows by about 2 MB per second
+    for N = 200 with edges at 32 frames per second.
     """
 
     def __init__(self, meshcat, num_quads, params, obstacles=None, edges=None, period=1 / 32,
@@ -274,14 +295,19 @@ class SwarmVisualizer(LeafSystem):
         self.num_publishes += 1
         meshcat = self.meshcat
         positions = np.asarray(positions, dtype=float)
-        finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(euler), axis=1)
-        rotations = rotations_from_euler(np.where(finite[:, None], euler, 0.0))
-        if not finite.all():
+        euler = np.asarray(euler, dtype=float)
+        poses = np.empty((self.num_quads, 3, 4))  # [R | p] per quad
+        poses[:, :, 3] = positions
+        # (a sum is finite iff every entry is, unless it overflows: then the exact test decides)
+        if np.isfinite(positions.sum() + euler.sum()):
+            finite = np.ones(self.num_quads, dtype=bool)
+            rotations_from_euler(euler, out=poses[:, :, :3])
+            set_poses(meshcat, self.quad_paths, poses, time)
+        else:
+            finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(euler), axis=1)
             self.num_skipped_poses += int(np.count_nonzero(~finite))
-        for i, path in enumerate(self.quad_paths):
-            if finite[i]:
-                meshcat.SetTransform(path, RigidTransform(RotationMatrix(rotations[i]), positions[i]),
-                                     time)
+            rotations_from_euler(np.where(finite[:, None], euler, 0.0), out=poses[:, :, :3])
+            set_poses(meshcat, self.quad_paths, poses, time, rows=np.flatnonzero(finite))
         if vrb is not None:
             vrb = np.asarray(vrb, dtype=float).reshape(2, 5, 3)
             if np.all(np.isfinite(vrb[:, 0])):
@@ -321,11 +347,9 @@ class SwarmVisualizer(LeafSystem):
             # so the replay's interpolation stays exact.
             sent = self._sent_lengths[:len(edges)]
             resend = drawable & ~(np.abs(lengths - sent) <= EDGE_LENGTH_TOLERANCE)
-            for k in range(len(edges)):
-                if not drawable[k]:
-                    continue
-                meshcat.SetTransform(self._edge_paths[k],
-                                     RigidTransform(RotationMatrix(rotations[k]), midpoints[k]), time)
+            poses = np.concatenate([rotations, midpoints[:, :, None]], axis=2)  # (E, 3, 4)
+            set_poses(meshcat, self._edge_paths, poses, time,
+                      rows=None if drawable.all() else np.flatnonzero(drawable))
             for k in np.nonzero(resend)[0]:
                 if (time is not None and self._previous_time is not None and np.isfinite(sent[k])
                         and self._sent_times[k] < self._previous_time):

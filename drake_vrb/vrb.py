@@ -163,17 +163,20 @@ class VrbComposer(LeafSystem):
         self._operator_key = self._operator = None  # cache, see _calc_flat_reference
 
     def _calc_flat_reference(self, context, output):
-        vrb = self._vrb_port.Eval(context).reshape(2, SIZE, 3)
-        local = self._local_port.Eval(context).reshape(self.num_quads, SIZE, 3)
+        vrb = self._vrb_port.Eval(context)
+        local = self._local_port.Eval(context)
         # The VRB jet changes only at its source's updates, the local reference at every
-        # controller step: keep the Prop. 2 operator of the last VRB attitude jet.
-        if self._operator_key is None or not np.array_equal(vrb[1], self._operator_key):
-            self._operator_key = vrb[1].copy()
-            self._operator = leibniz_operator(euler_zyx_rotation_jet(vrb[1]))
-        out = np.empty((self.num_quads, SIZE, 4))
-        out[:, :, :3] = _compose(vrb, local, self._operator)
-        out[:, :, 3] = vrb[1, :, 2]
-        output.SetFromVector(out.reshape(-1))
+        # controller step: keep the Prop. 2 operator of the last VRB attitude jet (keyed by
+        # its bytes: one comparison, no numpy call).
+        key = vrb[SIZE * 3:].tobytes()
+        if key != self._operator_key:
+            self._operator_key = key
+            self._operator = leibniz_operator(euler_zyx_rotation_jet(vrb[SIZE * 3:].reshape(SIZE, 3)))
+        # Written straight into the output vector: (N, 5, 4) = [p_i jet | the VRB's yaw jet].
+        out = output.get_mutable_value().reshape(self.num_quads, SIZE, 4)
+        out[:, :, :3] = _compose(vrb.reshape(2, SIZE, 3), local.reshape(self.num_quads, SIZE, 3),
+                                 self._operator)
+        out[:, :, 3] = vrb[SIZE * 3 + 2::3]
 
 
 def _as_finite(value, shape, name):

@@ -159,6 +159,10 @@ class VrbTeleopSource(LeafSystem):
         F, G = vrb_chain(self.params.a, self.params.alpha)
         self._phi, gamma = zoh_discretize(F, G, self.period)
         self._gamma = gamma[:, 0]
+        # Flat indices into the (2, 5, 3) jet of the four chains (columns x, y, z, yaw; rows
+        # [p, v, a, j, s]); roll and pitch stay 0.
+        orders = np.arange(SIZE)[:, None]
+        self._chain_entries = np.concatenate([3 * orders + np.arange(3), 3 * (SIZE + orders) + 2], axis=1)
         self._command_port = self.DeclareVectorInputPort("filtered_command", 8)
         initial = np.zeros((2, SIZE, 3))
         initial[0, 0] = initial_position
@@ -171,27 +175,25 @@ class VrbTeleopSource(LeafSystem):
 
     def step(self, jet, filtered):
         """One exact ZOH step: ``jet`` ``(2, 5, 3)``, ``filtered`` ``(8,)`` -> (next jet, V1 (2,))."""
-        yaw = float(jet[1, 0, 2])
+        flat = np.asarray(jet, dtype=float).reshape(-1)
+        yaw = float(flat[3 * SIZE + 2])
         command = stick_velocity_command(filtered, yaw, self.params)
         field = np.zeros(2)
         if self.obstacles.shape[0]:
-            field = v1_field_unchecked(jet[0, 0, :2], command[:2], self.obstacles,
+            field = v1_field_unchecked(flat[:2], command[:2], self.obstacles,
                                        self.params.obstacle_field, (math.cos(yaw), math.sin(yaw)))
             command[:2] += field
-        chains = np.empty((SIZE, 4))  # columns x, y, z, yaw; rows [p, v, a, j, s]
-        chains[:, :3] = jet[0]
-        chains[:, 3] = jet[1, :, 2]
+        chains = flat[self._chain_entries]  # (5, 4): columns x, y, z, yaw; rows [p, v, a, j, s]
         chains = self._phi @ chains + self._gamma[:, None] * command[None, :]
-        out = np.zeros((2, SIZE, 3))
-        out[0] = chains[:, :3]
-        out[1, :, 2] = chains[:, 3]
-        return out, field
+        out = np.zeros(2 * SIZE * 3)
+        out[self._chain_entries] = chains
+        return out.reshape(2, SIZE, 3), field
 
     def _update(self, context, discrete_state):
         filtered = self._command_port.Eval(context)
-        if not np.all(np.isfinite(filtered)):
+        if not math.isfinite(filtered.sum()) and not np.all(np.isfinite(filtered)):  # (sum: one call)
             raise RuntimeError(f"VrbTeleopSource: non-finite value on input 'filtered_command': {filtered.tolist()}")
-        jet = context.get_discrete_state(self._jet_index).get_value().reshape(2, SIZE, 3)
+        jet = context.get_discrete_state(self._jet_index).get_value()
         new_jet, field = self.step(jet, filtered)
         discrete_state.get_mutable_vector(self._jet_index).set_value(new_jet.reshape(-1))
         discrete_state.get_mutable_vector(self._field_index).set_value(field)

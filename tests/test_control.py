@@ -6,9 +6,13 @@ import pytest
 from drake_vrb.control import ControllerGains, allocate_rotors, se3_control
 from drake_vrb.flatness import flat_to_reference, flat_to_state_and_input
 from drake_vrb.params import QuadrotorParams
-from drake_vrb.plant import rotor_wrench
+from drake_vrb.plant import rotation_and_body_rate, rotor_wrench
 
 PARAMS = QuadrotorParams.drake_default()
+FULL_INERTIA = QuadrotorParams(mass=1.3, arm_length=0.21,
+                               inertia=((0.011, 0.0004, -0.0002), (0.0004, 0.013, 0.0003),
+                                        (-0.0002, 0.0003, 0.021)),
+                               force_constant=1.7, moment_constant=0.031, max_rotor_thrust=8.0)
 
 
 def random_flat(n, seed):
@@ -81,3 +85,42 @@ def test_allocation_round_trip_and_clamping():
     assert clamped.tolist() == [i in (3, 7) for i in range(20)]
     assert back.min() >= 0.0 and back.max() <= PARAMS.max_rotor_thrust
     assert np.allclose(back[~clamped], u[~clamped])
+
+
+def matrix_form_se3_control(state, ref, params, gains):
+    """Lee et al.'s law written quad-major with 3x3 matrices, one quad at a time: the
+    reference the component-major se3_control is checked against."""
+    kp, kv, kR, kw = (np.array(getattr(gains, k)) for k in ("kp", "kv", "kR", "kw"))
+    J, m, g = params.inertia_matrix, params.mass, params.gravity
+    Rs, ws = rotation_and_body_rate(state)
+    out = []
+    for i, (R, w) in enumerate(zip(Rs, ws)):
+        A = m * (ref.acceleration[i] - kp * (state[i, :3] - ref.position[i])
+                 - kv * (state[i, 6:9] - ref.velocity[i]) + [0.0, 0.0, g])
+        b3 = A / np.linalg.norm(A)
+        x_ref = ref.rotation[i][:, 0]
+        yaw = np.arctan2(x_ref[1], x_ref[0])
+        b1 = np.cross([-np.sin(yaw), np.cos(yaw), 0.0], b3)
+        b1 /= np.linalg.norm(b1)
+        Rc = np.column_stack([b1, np.cross(b3, b1), b3])
+        E = Rc.T @ R - R.T @ Rc
+        e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+        w_d, w_dot_d = R.T @ Rc @ ref.body_rate[i], R.T @ Rc @ ref.body_rate_dot[i]
+        torque = (J @ (-kR * e_R - kw * (w - w_d)) + np.cross(w, J @ w)
+                  - J @ (np.cross(w, w_d) - w_dot_d))
+        out.append([A @ R[:, 2], *torque])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("params", [PARAMS, QuadrotorParams.crazyflie(), FULL_INERTIA],
+                         ids=["drake_default", "crazyflie", "full_inertia"])
+def test_component_major_control_equals_matrix_form(params):
+    rng = np.random.default_rng(3)
+    flat = random_flat(40, seed=4)
+    state, _ = flat_to_state_and_input(flat, params)
+    state = state + rng.normal(size=state.shape) * np.r_[[0.3] * 3, [0.2] * 3, [0.5] * 3, [1.0] * 3]
+    ref = flat_to_reference(flat, params)
+    ours = se3_control(state, ref, params, ControllerGains())
+    theirs = matrix_form_se3_control(state, ref, params, ControllerGains())
+    assert np.abs(ours[:, 1:]).max() > 1e-3 * np.abs(ours[:, 0]).max()  # real torques
+    assert np.allclose(ours, theirs, rtol=1e-12, atol=1e-12 * np.abs(theirs).max(axis=0))

@@ -8,9 +8,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_vrb.control import ControllerGains, allocate_rotors, se3_control
 from drake_vrb.controller import (DEFAULT_PERIOD, FlatnessController, FlatnessController_,
-                                  FlatTrajectorySource, connect_drake_plants)
-from drake_vrb.flatness import flat_to_state_and_input
+                                  FlatTrajectorySource, connect_drake_plants, controller_step)
+from drake_vrb.flatness import flat_to_reference, flat_to_state_and_input
 from drake_vrb.params import QuadrotorParams
 from drake_vrb.plant import SwarmQuadrotorPlant, hover_state
 
@@ -189,3 +190,20 @@ def test_fast_path_counts_saturation_with_one_evaluation_per_step():
     assert 0 < count < steps
     final = plant.swarm_state(plant.GetMyContextFromRoot(context))
     assert final[0, 2] > 2.0  # it climbed towards z = 4
+
+
+@pytest.mark.parametrize("preset", ["drake_default", "crazyflie"])
+def test_controller_step_equals_the_public_functions(preset):
+    # controller_step stays component-major end to end (its own fast path); it must give the
+    # rotor commands and clamp flags of flat_to_reference -> se3_control -> allocate_rotors.
+    params, gains = QuadrotorParams.preset(preset), ControllerGains(kp=(5.0, 6.0, 14.0))
+    rng = np.random.default_rng(9)
+    flat = rng.normal(size=(50, 5, 4)) * np.array([1.0, 1.0, 2.0, 3.0, 5.0])[None, :, None]
+    state, _ = flat_to_state_and_input(flat, params)
+    state = state + 0.1 * rng.normal(size=state.shape)
+    ours, clamped = controller_step(flat, state, params, gains)
+    theirs, clamped_ref = allocate_rotors(se3_control(state, flat_to_reference(flat, params),
+                                                      params, gains), params)
+    assert 0 < clamped.sum() < len(flat)  # both branches of the clamp are exercised
+    assert np.array_equal(clamped, clamped_ref)
+    assert np.allclose(ours, theirs, rtol=1e-12, atol=1e-12 * params.max_rotor_thrust)

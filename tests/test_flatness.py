@@ -16,6 +16,10 @@ from drake_vrb.plant import quadrotor_derivatives
 
 PRESETS = {"drake_default": QuadrotorParams.drake_default(),
            "crazyflie": QuadrotorParams.crazyflie()}
+FULL_INERTIA = QuadrotorParams(mass=1.3, arm_length=0.21,
+                               inertia=((0.011, 0.0004, -0.0002), (0.0004, 0.013, 0.0003),
+                                        (-0.0002, 0.0003, 0.021)),
+                               force_constant=1.7, moment_constant=0.031, max_rotor_thrust=8.0)
 
 
 class SinusoidTrajectory:
@@ -53,9 +57,10 @@ def peak_acceleration(trajectory, duration, samples=2001):
                for t in np.linspace(0, duration, samples))
 
 
-def test_fast_path_equals_generic_jets():
+@pytest.mark.parametrize("params", [PRESETS["drake_default"], FULL_INERTIA],
+                         ids=["drake_default", "full_inertia"])
+def test_fast_path_equals_generic_jets(params):
     trajectory = aggressive_trajectory(6, seed=1)
-    params = PRESETS["drake_default"]
     for t in (0.0, 0.77, 1.9):
         a = flat_to_reference(trajectory(t), params)
         b = flat_to_reference_jets(trajectory(t), params)

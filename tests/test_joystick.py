@@ -1,5 +1,6 @@
 """JoystickFilter: analytic first-order step response, exact derivatives vs finite differences,
-yaw = integral of the filtered yaw rate, and counted rejection of bad samples."""
+yaw = integral of the filtered yaw rate, and counted rejection of bad samples; plus the
+ScriptedOperator that feeds it (its per-step lookup equals operator.sample_joystick exactly)."""
 
 import numpy as np
 import pytest
@@ -111,3 +112,47 @@ def test_filter_step_is_exact_for_held_input():
     for _ in range(64):
         small = filter_step(small, u, TAU, 1.0 / 640.0)
     np.testing.assert_allclose(small, filter_step(x, u, TAU, 0.1), rtol=0, atol=1e-13)
+
+
+def test_boundary_and_infinite_samples():
+    """Exactly +-1 is accepted; +-inf is counted as non-finite, just above 1 as out of range."""
+    period = 1.0 / 128.0
+    samples = {0.25: [np.inf, 0, 0, 0], 0.5: [0, -np.inf, 0, 0], 0.75: [0, 0, np.nextafter(1.0, 2.0), 0]}
+
+    def fn(t):
+        for start, sample in samples.items():
+            if start <= t < start + 0.005:
+                return np.array(sample, dtype=float)
+        return np.array([1.0, -1.0, 1.0, -1.0])
+    _, out, joystick, context = run(fn, 1.0, period)
+    assert joystick.rejection_counts(context) == {"non_finite": 2, "out_of_range": 1}
+    _, clean, _, _ = run(lambda t: np.array([1.0, -1.0, 1.0, -1.0]), 1.0, period)
+    np.testing.assert_array_equal(out, clean)
+
+
+def test_scripted_operator_equals_sample_joystick_bit_for_bit():
+    """ScriptedOperator evaluates its script per step without numpy (bisect on lists); its
+    outputs must equal sample_joystick / formation_request_at exactly, at the sample times,
+    one ulp either side, between samples and beyond both ends."""
+    from drake_vrb.operator import (FormationRequest, OperatorScript, ScriptedOperator,
+                                    formation_request_at, joystick_samples, sample_joystick)
+    rng = np.random.default_rng(5)
+    times = np.array([0.0, 0.3, 1.0, 1.0 + 1 / 3, 2.5, 4.0])
+    rows = rng.uniform(-1.0, 1.0, (len(times), 4))
+    rows[3] = rows[2]  # a constant segment
+    requests = [FormationRequest(time=0.5, formation="b"), FormationRequest(time=2.0, formation="a")]
+    grid = np.concatenate([np.arange(-0.5, 5.0, 1.0 / 64.0), times, np.nextafter(times, 9.0),
+                           np.nextafter(times, -9.0), [0.5, 2.0, np.nextafter(0.5, 9.0)]])
+    for interpolation in ("hold", "linear"):
+        script = OperatorScript(joystick=np.c_[times, rows].tolist(), interpolation=interpolation,
+                                formation_requests=requests)
+        operator = ScriptedOperator(script, ["a", "b"])
+        context = operator.CreateDefaultContext()
+        expected = sample_joystick(joystick_samples(script), grid, interpolation)
+        for t, command in zip(grid, expected):
+            context.SetTime(float(t))
+            np.testing.assert_array_equal(operator.GetOutputPort("operator_command").Eval(context), command)
+            np.testing.assert_array_equal(operator.GetOutputPort("formation_request").Eval(context),
+                                          formation_request_at([0.5, 2.0], [1, 0], float(t)))
+    empty = ScriptedOperator(OperatorScript(joystick=[], interpolation="linear"), ["a"])
+    np.testing.assert_array_equal(empty.GetOutputPort("operator_command").Eval(empty.CreateDefaultContext()), 0.0)

@@ -11,7 +11,7 @@ from pydrake.systems.primitives import Linearize
 
 from drake_vrb.params import QuadrotorParams
 from drake_vrb.plant import (SwarmQuadrotorPlant, SwarmQuadrotorPlant_, hover_state,
-                             quadrotor_derivatives, rotor_wrench, rotor_wrench_matrix)
+                             quadrotor_derivatives, rk4_step, rotor_wrench, rotor_wrench_matrix)
 
 PRESETS = [QuadrotorParams.drake_default(), QuadrotorParams.crazyflie(),
            QuadrotorParams(mass=1.3, arm_length=0.21, inertia=((0.011, 0.0004, -0.0002),
@@ -166,3 +166,21 @@ def test_rotation_and_body_rate_match_drake():
         assert np.allclose(R[i], rpy.ToRotationMatrix().matrix(), atol=1e-15)
         w_drake = rpy.CalcAngularVelocityInChildFromRpyDt(state[i, 9:12])
         assert np.allclose(w[i], w_drake, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("params", PRESETS, ids=["drake_default", "crazyflie", "full_inertia"])
+def test_rk4_step_equals_textbook_rk4(params):
+    # rk4_step runs its stages component-major with the held wrench shared (its own path).
+    rng = np.random.default_rng(9)
+    state, thrusts = random_states(rng, 30, params)
+    h = 1.0 / 64
+    f = lambda x: quadrotor_derivatives(x, thrusts, params)
+    k1 = f(state)
+    k2 = f(state + 0.5 * h * k1)
+    k3 = f(state + 0.5 * h * k2)
+    k4 = f(state + h * k3)
+    textbook = state + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    ours = rk4_step(state, thrusts, params, h)
+    assert ours.shape == state.shape
+    assert np.abs(ours - state).max() > 0.1
+    assert np.allclose(ours, textbook, rtol=1e-12, atol=1e-12 * np.abs(textbook).max())

@@ -305,3 +305,65 @@ def test_dense_block_keeps_obstacle_clearance_and_separation():
     # parting is what keeps the margin: the one-way swirl with everything else the same
     one_way_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams(**{**DENSE, "obstacle_parting": False}))
     assert one_way_clearance < clearance - 0.4, one_way_clearance  # measured 0.40 m
+
+
+# ---------------------------------------------------------------------------- fast paths
+
+def test_profile_is_exactly_zero_where_callers_skip():
+    """ShiftedGaussian equals shifted_gaussian and is exactly 0 from ``zero_beyond`` on (the
+    system skips quads and pairs beyond it)."""
+    from drake_vrb.vector_fields import ShiftedGaussian
+    for args in ((5.0, 0.3, 0.5, 0.6), (7.0, 1.0, 0.8, 3.0)):
+        profile = ShiftedGaussian(*args)
+        distance = np.linspace(0.0, 2.0 * args[3], 20001)
+        np.testing.assert_array_equal(profile(distance), shifted_gaussian(distance, *args))
+        assert profile(args[3] - 1e-3) > 0.0
+        beyond = profile.zero_beyond + np.geomspace(1e-12, 10.0, 2001)
+        assert np.all(profile(np.concatenate([[profile.zero_beyond], beyond])) == 0.0)
+        assert profile.zero_beyond - args[3] < 1e-5
+
+
+def test_system_fields_equal_the_pure_functions_bit_for_bit():
+    """VectorFieldSystem.fields skips quads out of every obstacle's reach, pairs beyond the
+    cut-off and unchanged neighbour lists; over a deforming dense block partly inside two
+    cylinders' reach (yawed, turning VRB, moving slots) it must give exactly v2_local +
+    v3_neighbours over ALL pairs."""
+    params = VectorFieldParams(**DENSE)
+    xs, ys = np.meshgrid(np.arange(12.0), np.arange(-5.0, 6.0), indexing="ij")
+    slots = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    n = len(slots)
+    obstacles = np.array([[-3.0, 2.0, 1.5], [9.0, -14.0, 2.0]])
+    system = VectorFieldSystem(n, obstacles, params, period=H)
+    rng = np.random.default_rng(7)
+    i, j = np.triu_indices(n, k=1)
+    all_pairs = np.stack([i, j], axis=1)
+    z = rng.uniform(-0.3, 0.3, (n, 3))
+    e = rng.uniform(-0.3, 0.3, (n, 3))
+    slot_velocities = np.tile([0.2, -0.1, 0.0], (n, 1))
+    counts = []
+    for step in range(40):
+        vrb = np.zeros((2, 5, 3))
+        vrb[0, 0] = [-30.0 + 1.0 * step, 0.5, 3.0]  # from out of reach into the block
+        vrb[0, 1] = [1.6, 0.1, 0.0]
+        vrb[1, 0, 2] = 0.3 + 0.01 * step
+        vrb[1, 1, 2] = 0.64
+        z += rng.normal(scale=0.01, size=z.shape)
+        e += rng.normal(scale=0.01, size=e.shape)
+        got = system.fields(slots, z, vrb, e, slot_velocities)
+        rotation = _rotation_zyx(vrb[1, 0])
+        r = slots + z
+        yaw_rate = vrb[1, 1, 2]
+        local = slot_velocities + yaw_rate * np.stack([-r[:, 1], r[:, 0], np.zeros(n)], axis=1)
+        velocity = vrb[0, 1] + local @ rotation.T
+        v2 = v2_local(r, vrb[0, 0], rotation, obstacles, params, velocity)
+        expected = v2 + v3_neighbours(r, all_pairs, params, slots + e)
+        np.testing.assert_array_equal(got, expected)
+        counts.append((np.count_nonzero(np.any(v2 != 0, axis=1)), np.count_nonzero(np.any(expected - v2 != 0, axis=1))))
+    counts = np.array(counts)
+    # the case is non-trivial: some quads inside an obstacle's reach, others not; V3 active
+    assert 0 < counts[:, 0].max() < n and counts[:, 1].max() > 0 and counts[:, 0].min() == 0
+
+
+def _rotation_zyx(euler):
+    from pydrake.math import RollPitchYaw
+    return RollPitchYaw(euler).ToRotationMatrix().matrix()

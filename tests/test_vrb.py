@@ -123,11 +123,19 @@ def test_vrb_composer_matches_pure_function():
     system.GetInputPort("vrb_jet").FixValue(context, vrb_jet.reshape(-1))
     system.GetInputPort("local_reference").FixValue(context, local.reshape(-1))
     out = system.GetOutputPort("flat_reference").Eval(context)
-    np.testing.assert_allclose(out, vrb.flat_outputs(vrb_jet, local).reshape(-1), rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(out, vrb.flat_outputs(vrb_jet, local).reshape(-1))
     # Direct feedthrough from both inputs (a new input changes the output at once).
     system.GetInputPort("vrb_jet").FixValue(context, 2 * vrb_jet.reshape(-1))
     out2 = system.GetOutputPort("flat_reference").Eval(context)
-    np.testing.assert_allclose(out2, vrb.flat_outputs(2 * vrb_jet, local).reshape(-1), atol=1e-13)
+    np.testing.assert_array_equal(out2, vrb.flat_outputs(2 * vrb_jet, local).reshape(-1))
+    # The cached Prop. 2 operator follows the attitude jet: a new position with the same
+    # attitude, then the first jet again.
+    moved = 2 * vrb_jet
+    moved[0] += 1.0
+    for jet in (moved, vrb_jet):
+        system.GetInputPort("vrb_jet").FixValue(context, jet.reshape(-1))
+        np.testing.assert_array_equal(system.GetOutputPort("flat_reference").Eval(context),
+                                      vrb.flat_outputs(jet, local).reshape(-1))
 
 
 @pytest.mark.parametrize("call, name", [
