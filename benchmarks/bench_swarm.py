@@ -4,7 +4,7 @@ Every stage of ``build_swarm_diagram`` runs (scripted operator, joystick filter,
 with V1, formation planner with a formation switch, vector fields, composition, flatness
 controller, vectorized plant, clearance monitor) plus the Meshcat visualizer recording the
 replay, as ``drake-vrb simulate`` runs it. N = 5 and 200 fly the paper's scenarios; N = 50 and
-1000 fly grid <-> circle libraries generated here past the same two cylinders, with the
+1000 fly M -> S letter libraries generated here past the same two cylinders, with the
 200-quad scenario's rates (64 Hz) and fields. "us/step" is wall time per control step of the
 whole diagram.
 
@@ -34,7 +34,7 @@ obstacles:
 operator:
   interpolation: linear
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.8, 0.0, 0.0]]
-  formation_requests: [{{time: 0.5, formation: Circle}}]
+  formation_requests: [{{time: 0.5, formation: S}}]
 duration: 10.0
 vrb_dynamics: {{e1: 6.0}}
 # The 200-quad scenario's rates and fields, so that N = 50, 200, 1000 compare like for like.
@@ -49,8 +49,8 @@ num_quads: {n}
 safety_diameter: 0.6
 transformation_duration: 10.0
 formations:
-  - {{name: Grid, generator: {{kind: grid, spacing: 1.0}}}}
-  - {{name: Circle, generator: {{kind: circle, spacing: 1.0}}}}
+  - {{name: M, generator: {{kind: text, text: M, spacing: 1.0}}}}
+  - {{name: S, generator: {{kind: text, text: S, spacing: 1.0}}}}
 """
 
 

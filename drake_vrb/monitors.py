@@ -114,6 +114,10 @@ class ClearanceMonitor(LeafSystem):
 
     def _count(self, context, discrete_state):
         positions = self._positions(context)
+        if not np.all(np.isfinite(positions)):
+            bad = np.flatnonzero(~np.all(np.isfinite(positions), axis=1))
+            raise RuntimeError(f"ClearanceMonitor: the state of quads {bad[:10].tolist()} is not finite: "
+                               f"the flight diverged (check rotor_saturation_steps and the gains)")
         metrics = clearance_metrics([context.get_time()], positions[None], self._obstacles, self._quad_radius)
         old = context.get_discrete_state(0).get_value()
         discrete_state.get_mutable_vector(0).set_value([

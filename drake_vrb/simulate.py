@@ -66,6 +66,9 @@ def run(args):
     print_summary(summary, out_dir)
     if meshcat is not None and sys.stdin.isatty():
         input("Meshcat is still serving the last frame; press Enter to quit.")
+    if summary["error"]:
+        print(f"error: the simulation stopped early: {summary['error']}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -137,7 +140,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     visualizer = swarm.GetSubsystemByName("visualizer")
 
     bar = _Progress(duration, progress)
-    interrupted = False
+    interrupted, failure = False, None
     visualizer.start_recording(live=live)  # headless: record only, do not also send frames
     simulator.Initialize()
     wall_start = time.perf_counter()
@@ -147,10 +150,13 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             bar.update(context.get_time())
     except KeyboardInterrupt:
         interrupted = True
+    except (RuntimeError, ValueError) as error:
+        # E.g. the flight diverged; stop here and still write what was logged until then.
+        interrupted, failure = True, f"{type(error).__name__} at t = {context.get_time():.4f} s: {error}"
     wall_time = time.perf_counter() - wall_start
     bar.close()
 
-    log = _collect_log(scenario, swarm, loggers, context)
+    log = _finite_prefix(_collect_log(scenario, swarm, loggers, context))
     np.savez_compressed(out_dir / "log.npz", **log)
     visualizer.finish_recording(out_dir / "replay.html")
     summary = summarize(log)
@@ -161,12 +167,23 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         "wall_time": wall_time,
         "real_time_factor": float(context.get_time() / max(wall_time, 1e-9)),
         "interrupted": interrupted,
+        "error": failure,
         **diagnostics(swarm, context),
     })
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
                 edges=[scenario.library[name].edges for name in scenario.library.names])
     return summary
+
+
+def _finite_prefix(log):
+    """The log up to (not including) the first sample where any quad's state is not finite."""
+    bad = ~np.all(np.isfinite(log["positions"]), axis=(1, 2))
+    if not bad.any():
+        return log
+    end = int(np.argmax(bad))
+    return {key: value if key in ("obstacles", "quad_radius") else value[:end]
+            for key, value in log.items()}
 
 
 def _headless_meshcat():

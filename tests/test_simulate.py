@@ -178,3 +178,19 @@ def test_choreographed_vrb_rolls_pitches_and_yaws_the_pyramid(tmp_path):
         rotation = RollPitchYaw(log["vrb_euler"][k]).ToRotationMatrix().matrix()
         expected = log["vrb_position"][k] + pyramid[log["slot_assignment"][k]] @ rotation.T
         assert np.abs(log["positions"][k] - expected).max() < 0.01
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the overflow is the point
+def test_a_diverging_flight_stops_with_a_clear_error_and_keeps_its_log(tmp_path):
+    """Attitude gains far too stiff for the 1/128 s control period (natural frequency 316 rad/s,
+    the sampled loop is unstable) make the flight diverge: the run stops, says so, and still
+    writes the log up to the last finite sample."""
+    from drake_vrb.control import ControllerGains
+
+    scenario = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml")
+    scenario.controller = ControllerGains(kR=[1e5] * 3, kw=[600.0] * 3)
+    summary = run_simulation(scenario, tmp_path, duration=6.0, progress=False)
+    assert summary["interrupted"] and "not finite" in summary["error"]
+    with np.load(tmp_path / "log.npz") as data:
+        assert len(data["t"]) > 0 and np.all(np.isfinite(data["positions"]))
+    assert (tmp_path / "replay.html").exists() and (tmp_path / "top_view.png").exists()
