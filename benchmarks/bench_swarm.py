@@ -64,6 +64,27 @@ def scenario_for(n, folder):
     return load_scenario(path)
 
 
+def profile_simulation(scenario, duration):
+    """cProfile of the simulation loop alone (no output writing), top entries by own time."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_vrb.diagram import build_swarm_diagram, initialize_context
+    from drake_vrb.simulate import _headless_meshcat
+
+    diagram = build_swarm_diagram(scenario, meshcat=_headless_meshcat())
+    simulator = Simulator(diagram)
+    initialize_context(diagram, simulator.get_mutable_context(), scenario)
+    diagram.GetSubsystemByName("visualizer").start_recording(live=False)
+    simulator.Initialize()
+    profiler = cProfile.Profile()
+    profiler.enable()
+    simulator.AdvanceTo(duration)
+    profiler.disable()
+    print(f"\nprofile of the simulation loop, N = {scenario.num_quads}, {duration} s simulated "
+          f"(top 15 by own time):")
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(15)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 50, 200, 1000])
@@ -83,14 +104,7 @@ def main():
                   f"{1e6 * summary['wall_time'] / steps:>8.0f} "
                   f"{summary['collisions']:>10}   (incl. writing outputs: {time.perf_counter() - start:.1f} s)")
         if args.profile:
-            scenario = scenario_for(args.profile, folder)
-            profiler = cProfile.Profile()
-            profiler.enable()
-            run_simulation(scenario, folder / "profile", duration=args.duration, progress=False)
-            profiler.disable()
-            print(f"\nprofile, N = {args.profile} (top 20 by own time):")
-            pstats.Stats(profiler).sort_stats("tottime").print_stats(20)
-
+            profile_simulation(scenario_for(args.profile, folder), args.duration)
 
 if __name__ == "__main__":
     main()

@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_vrb.monitors import obstacle_surface_distances  # noqa: E402
@@ -36,8 +37,11 @@ def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
         distances = obstacle_surface_distances(positions, obstacles)  # (T, N, K)
         colours = plt.cm.tab10(np.arange(len(obstacles)) % 10)
         for k in range(len(obstacles)):
-            ax.plot(t, distances[:, :, k], color=colours[k], lw=0.5, alpha=0.5)
+            # One LineCollection per obstacle: N curves without N Line2D artists.
+            curves = np.stack(np.broadcast_arrays(t[None, :], distances[:, :, k].T), axis=-1)
+            ax.add_collection(LineCollection(curves, colors=[colours[k]], linewidths=0.5, alpha=0.5))
             ax.plot([], [], color=colours[k], label=f"obstacle {k + 1}")
+        ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
         ax.axhline(quad_radius, color="k", lw=2, label="collision line")
         # Show the near range, where collisions would be; far quads leave the top.
         top = max(4 * quad_radius, min(10.0, float(np.percentile(distances.min(axis=2), 25)) * 2))
@@ -92,8 +96,8 @@ def plot_top_view_montage(t, positions, obstacles, quad_radius, path, vrb_positi
         for x, y, r in obstacles:
             ax.add_patch(plt.Circle((x, y), r, color="k", alpha=0.8))
         if edges_at is not None:
-            for i, j in edges_at(k):
-                ax.plot(positions[k, [i, j], 0], positions[k, [i, j], 1], color="m", lw=0.6)
+            edges = np.asarray(edges_at(k), dtype=int).reshape(-1, 2)
+            ax.add_collection(LineCollection(positions[k][edges][:, :, :2], colors="m", linewidths=0.6))
         ax.scatter(positions[k, :, 0], positions[k, :, 1], s=6, c=colours, zorder=3)
         if vrb_position is not None:
             ax.plot(vrb_position[:k + 1, 0], vrb_position[:k + 1, 1], color="tab:orange", lw=1)
