@@ -32,6 +32,7 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 from pydrake.systems.primitives import LogVectorOutput  # noqa: E402
 
+from drake_vrb import live_sources as live  # noqa: E402
 from drake_vrb import operator as op  # noqa: E402
 from drake_vrb.diagram import build_swarm_diagram, initialize_context  # noqa: E402
 from drake_vrb.scenario import load_scenario  # noqa: E402
@@ -41,7 +42,7 @@ SCENARIOS = {5: REPO / "diagrams" / "paper_exp1_five_quads.yaml",
              200: REPO / "diagrams" / "paper_200_msl.yaml"}
 
 
-class StepDevice(op.LiveOperatorSource):
+class StepDevice(live.LiveOperatorSource):
     """Neutral sticks, then ``command`` from ``t_step`` on (None = never)."""
 
     def __init__(self, names, t_step, command, **kwargs):
@@ -53,8 +54,8 @@ class StepDevice(op.LiveOperatorSource):
         if self.t_step is not None and t >= self.t_step:
             if self.accepted_at is None:
                 self.accepted_at = t
-            return op.PollResult(command=self.step_command)
-        return op.PollResult(command=op.NEUTRAL_COMMAND)
+            return live.PollResult(command=self.step_command)
+        return live.PollResult(command=op.NEUTRAL_COMMAND)
 
 
 def live_scenario(path):
@@ -129,7 +130,7 @@ class RotorMonitor(LeafSystem):
             self.changed_wall = time.perf_counter()
 
 
-class StampedMavlink(op.MavlinkManualControlSource):
+class StampedMavlink(live.MavlinkManualControlSource):
     """Records the wall time of the first accepted sample with forward stick."""
 
     accepted_wall = None
@@ -145,7 +146,7 @@ def wall_latency(scenario, settle=1.0, trials=5):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    mavutil = op._import_mavutil()
+    mavutil = live._import_mavutil()
     results = []
     source = StampedMavlink(scenario.library.names, endpoint=f"udpin:127.0.0.1:{port}",
                             period=scenario.rates.planning)

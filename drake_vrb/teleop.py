@@ -5,7 +5,7 @@
                      [--mavlink-endpoint URL] [--stale-timeout S] [--deadzone D]
                      [--duration S] [--out DIR]
 
-Builds the chosen live operator source (``drake_vrb.operator``), plugs it into the swarm diagram
+Builds the chosen live operator source (``drake_vrb.live_sources``), plugs it into the swarm diagram
 in place of the scenario's scripted operator and runs ``simulate.run_simulation`` at real-time
 rate with a Meshcat viewer (the URL is printed).  The formations of the scenario's library are
 bound to device buttons (docs/teleop.md) and shown as Meshcat buttons.  Ctrl-C (or
@@ -65,7 +65,7 @@ def make_source(kind, scenario, *, meshcat=None, joystick_device="0",
     scenario's planning rate, formation buttons from ``scenario.operator.formation_buttons``.
     ``meshcat`` is required for gamepad and keyboard and, when given, also shows one button per
     formation for the other inputs.  Extra ``kwargs`` go to the source's constructor."""
-    from drake_vrb import operator as op
+    from drake_vrb import live_sources as live
 
     names = scenario.library.names
     common = dict(period=scenario.rates.planning, stale_timeout=stale_timeout,
@@ -73,15 +73,15 @@ def make_source(kind, scenario, *, meshcat=None, joystick_device="0",
     if kind in ("gamepad", "keyboard") and meshcat is None:
         raise ValueError(f"--input {kind} needs a Meshcat")
     if kind == "gamepad":
-        return op.MeshcatGamepadSource(meshcat, names, deadzone=deadzone, **common)
+        return live.MeshcatGamepadSource(meshcat, names, deadzone=deadzone, **common)
     if kind == "keyboard":
-        return op.MeshcatKeyboardSource(meshcat, names, **common)
+        return live.MeshcatKeyboardSource(meshcat, names, **common)
     if kind == "joystick":
         device = int(joystick_device) if str(joystick_device).isdigit() else joystick_device
-        return op.PygameJoystickSource(names, device=device, mapping=joystick_mapping,
+        return live.PygameJoystickSource(names, device=device, mapping=joystick_mapping,
                                        deadzone=deadzone, meshcat=meshcat, **common)
     if kind == "mavlink":
-        return op.MavlinkManualControlSource(names, endpoint=mavlink_endpoint, meshcat=meshcat,
+        return live.MavlinkManualControlSource(names, endpoint=mavlink_endpoint, meshcat=meshcat,
                                              **common)
     raise ValueError(f"--input: expected one of {list(INPUTS)}, got {kind!r}")
 
@@ -142,12 +142,12 @@ def run_teleop(scenario, source, out_dir, *, meshcat=None, duration=None, realti
 
 
 def _print_bindings(kind, source):
-    from drake_vrb import operator as op
+    from drake_vrb import live_sources as live
     names = source.formation_names
     if kind == "keyboard":
-        keys = ", ".join(label for label, *_ in op.KEYBOARD_BINDINGS)
-        print(f"  keys (click the Meshcat page first): {keys}, {op.KEYBOARD_NEUTRAL[0]}")
-        print("  formations: " + ", ".join(f"{op._key_label(op.KEYBOARD_FORMATION_KEYCODES[k])} = {n}"
+        keys = ", ".join(label for label, *_ in live.KEYBOARD_BINDINGS)
+        print(f"  keys (click the Meshcat page first): {keys}, {live.KEYBOARD_NEUTRAL[0]}")
+        print("  formations: " + ", ".join(f"{live.key_label(live.KEYBOARD_FORMATION_KEYCODES[k])} = {n}"
                                            for k, n in enumerate(names[:10])))
         return
     if kind == "gamepad":

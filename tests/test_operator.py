@@ -22,16 +22,18 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 from pydrake.systems.primitives import LogVectorOutput  # noqa: E402
 
+from drake_vrb import live_sources as live  # noqa: E402
 from drake_vrb import operator as op  # noqa: E402
+from drake_vrb.live_sources import (  # noqa: E402
+    EXTREME_3D_PRO, LiveOperatorSource, MavlinkManualControlSource, MeshcatGamepadSource,
+    MeshcatKeyboardSource, PollResult, PygameJoystickSource, apply_deadzone,
+    manual_control_to_command, ramp_toward_neutral, rising_edges)
 from drake_vrb.operator import (  # noqa: E402
-    EXTREME_3D_PRO, FormationRequest, LiveOperatorSource, MavlinkManualControlSource,
-    MeshcatGamepadSource, MeshcatKeyboardSource, OperatorScript, OperatorScriptError,
-    PollResult, PygameJoystickSource, ScriptedOperator, VrbKeyframe, apply_deadzone,
-    formation_request_at, manual_control_to_command, ramp_toward_neutral, rising_edges,
-    sample_joystick, validate_operator_script)
+    FormationRequest, OperatorScript, OperatorScriptError, ScriptedOperator, VrbKeyframe,
+    formation_request_at, sample_joystick, validate_operator_script)
 
 FORMATIONS = ["Trapezoid", "Line", "Pentagon", "Pyramid"]
-H = op.DEFAULT_PERIOD
+H = live.DEFAULT_PERIOD
 
 
 # ---------------------------------------------------------------------------- validation
@@ -139,7 +141,7 @@ def test_axis_mappings_follow_the_operator_convention():
     # Extreme 3D Pro: stick right, stick forward (y negative), twist right, slider toward "+".
     np.testing.assert_allclose(EXTREME_3D_PRO.command([0.5, -0.5, 0.5, -1.0]), [0.5, 0.5, -0.5, 1.0])
     # W3C gamepad: left stick up (y negative) = climb, right stick up = forward.
-    np.testing.assert_allclose(op.W3C_STANDARD_GAMEPAD.command([0.0, -1.0, 1.0, -0.5]), [1.0, 0.5, 0.0, 1.0])
+    np.testing.assert_allclose(live.W3C_STANDARD_GAMEPAD.command([0.0, -1.0, 1.0, -0.5]), [1.0, 0.5, 0.0, 1.0])
 
 
 # ---------------------------------------------------------------------------- scripted operator
@@ -195,7 +197,7 @@ def test_stale_input_ramps_to_neutral_once_logged_and_resumes(caplog):
     # AdvanceTo(1.0) ends before the update at t = 1.0: the last poll was at 1 - H.
     assert status[0] == 1 and status[1] == H and status[2] == 0
     source.value = None  # unplugged
-    caplog.set_level(logging.WARNING, logger="drake_vrb.operator")
+    caplog.set_level(logging.WARNING, logger="drake_vrb.live_sources")
     simulator.AdvanceTo(1.5)  # within stale_timeout: holds the last valid sample
     command, _, status = ports(source, context)
     np.testing.assert_array_equal(command, [1.0, -1.0, 0.5, 0.25])
@@ -394,7 +396,7 @@ class VirtualJoystick:
     """A virtual SDL joystick in pygame's own libSDL2 (SDL_JoystickAttachVirtual via ctypes)."""
 
     def __init__(self, axes=4, buttons=12):
-        pygame = op._init_pygame()
+        pygame = live._init_pygame()
         libdir = os.path.join(os.path.dirname(pygame.__file__), "..", "pygame.libs")
         candidates = glob.glob(os.path.join(libdir, "libSDL2-2*")) or ["libSDL2-2.0.so.0"]
         self.sdl = sdl = ctypes.CDLL(candidates[0])
@@ -471,7 +473,7 @@ def free_udp_port():
 
 
 def test_mavlink_manual_control_moves_goes_stale_and_returns_to_neutral():
-    mavutil = op._import_mavutil()
+    mavutil = live._import_mavutil()
     port = free_udp_port()
     source = MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{port}",
                                         heartbeat_period=0.0)

@@ -17,6 +17,7 @@ from pydrake.geometry import Meshcat, MeshcatParams  # noqa: E402
 from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 
+from drake_vrb import live_sources as live  # noqa: E402
 from drake_vrb import operator as op  # noqa: E402
 from drake_vrb import teleop  # noqa: E402
 from drake_vrb.diagram import build_swarm_diagram, initialize_context  # noqa: E402
@@ -120,7 +121,7 @@ def test_meshcat_gamepad_flies_the_vrb_and_switches_formation(scenario):
     params = MeshcatParams()
     params.port = 0
     meshcat = Meshcat(params)
-    source = op.MeshcatGamepadSource(meshcat, scenario.library.names, require_connection=False,
+    source = live.MeshcatGamepadSource(meshcat, scenario.library.names, require_connection=False,
                                      period=scenario.rates.planning)
     buttons = [0.0] * 17
     buttons[2] = 1.0  # X -> formation 2
@@ -139,7 +140,7 @@ class GroundStation(LeafSystem):
 
     def __init__(self, port, stop_time, x=800, buttons_at=None):
         super().__init__()
-        mavutil = op._import_mavutil()
+        mavutil = live._import_mavutil()
         self.connection = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
         self.stop_time, self.x, self.buttons_at = stop_time, x, buttons_at
         self.DeclarePeriodicPublishEvent(H, 0.0, self._send)
@@ -177,18 +178,18 @@ def test_mavlink_stream_moves_the_vrb_and_silence_brakes_it_to_hover(scenario):
     assert acceleration.max() < 2.0  # no jolt at the dropout (m/s^2)
 
 
-class SyntheticStick(op.LiveOperatorSource):
+class SyntheticStick(live.LiveOperatorSource):
     """A live source whose 'device' is a deterministic function of the poll time: sweeps, a
     dropout longer than stale_timeout, and two formation presses."""
 
     def _poll(self, t):
         if 1.0 <= t < 1.8:
-            return op.PollResult()  # device silent
+            return live.PollResult()  # device silent
         k = round(t / self.period)
         pressed = [1] if k == round(0.3 / self.period) else [3] if k == round(2.0 / self.period) else []
         command = np.array([0.5 * math.sin(0.7 * t), 0.6 * math.cos(0.3 * t), 0.3 * math.sin(t),
                             0.2 * math.sin(1.3 * t)])
-        return op.PollResult(command=np.round(command, 3), pressed=pressed)
+        return live.PollResult(command=np.round(command, 3), pressed=pressed)
 
 
 def test_recorded_session_replays_exactly_with_simulate(scenario, tmp_path):
