@@ -104,13 +104,24 @@ def body_rates_to_euler_rates(rpy, body_rate):
     return _columns([wx + sp * yd, cr * wy - sr * wz, yd])
 
 
-def rotation_from_rpy(rpy):
-    """``(N, 3, 3)`` rotation ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)`` from ``(N, 3)`` angles."""
-    sin, cos = np.sin(rpy), np.cos(rpy)
-    sr, sp, sy, cr, cp, cy = sin[:, 0], sin[:, 1], sin[:, 2], cos[:, 0], cos[:, 1], cos[:, 2]
-    return _columns([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-                     sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-                     -sp, cp * sr, cp * cr]).reshape(-1, 3, 3)
+def rotation_from_rpy(rpy, out=None):
+    """``(N, 3, 3)`` rotation ``R = Rz(yaw) Ry(pitch) Rx(roll)`` from ``(N, 3)`` ZYX angles
+    ``[roll, pitch, yaw]`` (float or object arrays); written into ``out`` if given (e.g. the
+    rotation block of an ``(N, 3, 4)`` pose array). The one ZYX rotation of the package."""
+    rpy = np.asarray(rpy)
+    cr, cp, cy = np.cos(rpy).T
+    sr, sp, sy = np.sin(rpy).T
+    out = np.empty((rpy.shape[0], 3, 3), dtype=rpy.dtype) if out is None else out
+    out[:, 0, 0] = cy * cp
+    out[:, 0, 1] = cy * sp * sr - sy * cr
+    out[:, 0, 2] = cy * sp * cr + sy * sr
+    out[:, 1, 0] = sy * cp
+    out[:, 1, 1] = sy * sp * sr + cy * cr
+    out[:, 1, 2] = sy * sp * cr - cy * sr
+    out[:, 2, 0] = -sp
+    out[:, 2, 1] = cp * sr
+    out[:, 2, 2] = cp * cr
+    return out
 
 
 def rotation_and_body_rate(state):

@@ -51,6 +51,8 @@ from scipy.spatial import cKDTree
 
 from pydrake.systems.framework import LeafSystem
 
+from drake_vrb.plant import rotation_from_rpy
+
 SIZE = 5  # jet orders 0..4
 DEFAULT_PERIOD = 1.0 / 128.0  # s, exact binary fraction
 
@@ -670,7 +672,7 @@ class VectorFieldSystem(LeafSystem):
         """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
         ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
         Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
-        rotation = _rotation(vrb[1, 0])
+        rotation = rotation_from_rpy(vrb[1, 0][None])[0]
         p_world = vrb[0, 0] + r @ rotation.T
         offset = p_world[:, None, :2] - self._obstacle_xy  # (N, K, 2)
         distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
@@ -746,14 +748,3 @@ class VectorFieldSystem(LeafSystem):
         slots = self._slot_port.Eval(context)
         chain = context.get_discrete_state(self._chain_index).get_value()
         output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * SIZE) @ self._jet_rows).reshape(-1))
-
-
-def _rotation(euler):
-    """R_v = Rz(yaw) Ry(pitch) Rx(roll) from ``(3,)`` ZYX angles."""
-    roll, pitch, yaw = (float(x) for x in euler)
-    sr, cr = math.sin(roll), math.cos(roll)
-    sp, cp = math.sin(pitch), math.cos(pitch)
-    sy, cy = math.sin(yaw), math.cos(yaw)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])

@@ -22,6 +22,8 @@ from pydrake.geometry import Box, Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import LeafSystem
 
+from drake_vrb.plant import rotation_from_rpy
+
 STATE_SIZE = 12
 VRB_JET_SIZE = 30
 # Formation-edge bars: a length change below this (m) is not re-sent (invisible, and a rigid
@@ -72,25 +74,6 @@ def add_triad(meshcat, path, length=0.5, radius=0.01, opacity=1.0):
         size[np.argmax(axis)] = length
         meshcat.SetObject(f"{path}/{name}", Box(*size), Rgba(*axis, opacity))
         meshcat.SetTransform(f"{path}/{name}", RigidTransform(0.5 * length * np.array(axis, float)))
-
-
-def rotations_from_euler(euler, out=None):
-    """``(N, 3)`` ZYX Euler angles ``[roll, pitch, yaw]`` -> ``(N, 3, 3)`` R = Rz Ry Rx
-    (written into ``out`` if given, e.g. the rotation block of an ``(N, 3, 4)`` pose array)."""
-    euler = np.asarray(euler, dtype=float)
-    cr, cp, cy = np.cos(euler).T
-    sr, sp, sy = np.sin(euler).T
-    out = np.empty((euler.shape[0], 3, 3)) if out is None else out
-    out[:, 0, 0] = cy * cp
-    out[:, 0, 1] = cy * sp * sr - sy * cr
-    out[:, 0, 2] = cy * sp * cr + sy * sr
-    out[:, 1, 0] = sy * cp
-    out[:, 1, 1] = sy * sp * sr + cy * cr
-    out[:, 1, 2] = sy * sp * cr - cy * sr
-    out[:, 2, 0] = -sp
-    out[:, 2, 1] = cp * sr
-    out[:, 2, 2] = cp * cr
-    return out
 
 
 def edge_poses(positions, edges, min_length=1e-6):
@@ -301,12 +284,12 @@ class SwarmVisualizer(LeafSystem):
         # (a sum is finite iff every entry is, unless it overflows: then the exact test decides)
         if np.isfinite(positions.sum() + euler.sum()):
             finite = np.ones(self.num_quads, dtype=bool)
-            rotations_from_euler(euler, out=poses[:, :, :3])
+            rotation_from_rpy(np.asarray(euler, dtype=float), out=poses[:, :, :3])
             set_poses(meshcat, self.quad_paths, poses, time)
         else:
             finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(euler), axis=1)
             self.num_skipped_poses += int(np.count_nonzero(~finite))
-            rotations_from_euler(np.where(finite[:, None], euler, 0.0), out=poses[:, :, :3])
+            rotation_from_rpy(np.where(finite[:, None], euler, 0.0), out=poses[:, :, :3])
             set_poses(meshcat, self.quad_paths, poses, time, rows=np.flatnonzero(finite))
         if vrb is not None:
             vrb = np.asarray(vrb, dtype=float).reshape(2, 5, 3)
