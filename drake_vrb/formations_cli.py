@@ -7,6 +7,7 @@ magenta. ``check`` plans every transformation of the library and prints its dura
 separation (pair and time) and whether it is collision-free; the exit status is 1 if any is not.
 """
 
+import pathlib
 import sys
 
 import numpy as np
@@ -92,9 +93,14 @@ def _show(args, library):
     import matplotlib.pyplot as plt
 
     figure = draw_library(library)
-    if args.output:
-        figure.savefig(args.output, dpi=args.dpi)
-        print(f"wrote {args.output} ({len(library)} formations)")
+    output = args.output
+    if not output and not matplotlib.get_backend().lower().startswith(("qt", "tk", "gtk", "wx", "macosx")):
+        # No screen (a headless machine): plt.show() would show nothing, so write a file instead.
+        output = pathlib.Path(library.source).with_suffix(".png").name
+        print(f"no interactive display; writing the figure to {output} (choose a file with -o)")
+    if output:
+        figure.savefig(output, dpi=args.dpi)
+        print(f"wrote {output} ({len(library)} formations)")
     else:
         plt.show()
     return 0

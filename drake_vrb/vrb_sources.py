@@ -7,7 +7,9 @@ derivatives 0..4.
 Teleoperation (``VrbTeleopSource``)
 -----------------------------------
 The paper maps filtered sticks to the VRB through ``v' = -a v + u1`` with
-``u1 = [e1 theta_J, e1 phi_J, e2 f_J, e3 psi_dot_J]`` and a separate filter
+``u1 = [e1 theta_J, e1 phi_dot_J, e2 f_J, e3 psi_dot_J]`` (its phi_dot_J is, by symmetry with
+theta_J and with u2, most likely a typo for phi_J: here roll moves the VRB sideways at a speed
+proportional to the stick, as pitch does forward) and a separate filter
 ``a_v' = -alpha a_v + u2`` for the acceleration. Those two filters do not agree with each other
 (the filtered acceleration is not the derivative of the filtered velocity), so here ONE linear
 chain per axis produces p, v, a, j, s that are exact derivatives of each other:

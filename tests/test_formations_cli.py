@@ -70,3 +70,10 @@ def test_check_duration_override_and_bad_file(tmp_path, capsys):
     assert main(["formations", "check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.yaml: formation 'A': unknown key(s) ['extra']" in err
+
+
+def test_show_without_a_display_writes_a_file_and_says_so(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["formations", "show", FIVE]) == 0
+    assert "no interactive display" in capsys.readouterr().out
+    assert (tmp_path / "five_quads.png").stat().st_size > 0
