@@ -8,7 +8,8 @@ Outputs in ``--out DIR``:
   ``vrb_yaw`` (T,), ``formation_index`` (T,), ``slot_assignment`` (T, N) (slot of each quad
   in that formation), ``obstacles`` (K, 3) rows [x, y, radius],
   ``quad_radius`` [m];
-* ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface),
+* ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface; null without
+  obstacles),
   ``min_separation`` (m, centre to centre), ``collisions``, ``rms_tracking_error`` (m),
   ``rotor_saturation_steps``, ``real_time_factor`` and more (see ``summarize``);
 * ``obstacle_distances.png`` (the paper's Fig. 7 panel), ``min_separation.png``,
@@ -170,10 +171,22 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         "error": failure,
         **diagnostics(swarm, context),
     })
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
     write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
                 edges=[scenario.library[name].edges for name in scenario.library.names])
     return summary
+
+
+def _json_safe(value):
+    """Strict JSON has no Infinity or NaN: such numbers (e.g. the clearance of a run without
+    obstacles) are written as null."""
+    if isinstance(value, dict):
+        return {key: _json_safe(entry) for key, entry in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(entry) for entry in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def _finite_prefix(log):
