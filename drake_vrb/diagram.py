@@ -18,7 +18,7 @@ so users can add their own systems, log any port, or linearize a sub-diagram.
 
 import numpy as np
 
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from drake_vrb.controller import FlatnessController, connect_drake_plants
 from drake_vrb.flatness import flat_to_state_and_input
@@ -51,41 +51,6 @@ EXPORTED_OUTPUTS = {
 def scenario_obstacles(scenario):
     """``(K, 3)`` rows [x, y, radius] of the scenario's cylinders."""
     return np.array([[*o.center, o.radius] for o in scenario.obstacles], dtype=float).reshape(-1, 3)
-
-
-def quad_edges(slot_edges, slot_of_quad):
-    """Formation edges ``(E, 2)`` between slots -> the same edges between the quads that hold
-    those slots (``slot_of_quad`` ``(N,)``: the planner's ``slot_assignment``)."""
-    quad_of_slot = np.empty(len(slot_of_quad), dtype=int)
-    quad_of_slot[np.asarray(slot_of_quad, dtype=int)] = np.arange(len(slot_of_quad))
-    return quad_of_slot[np.asarray(slot_edges, dtype=int).reshape(-1, 2)]
-
-
-class FormationEdgeSwitcher(LeafSystem):
-    """Shows the neighbour edges of the formation that the planner holds or is moving to.
-
-    Inputs ``formation_index`` (1) and ``slot_assignment`` (N) from the FormationPlanner. On
-    each publish where either changed it hands the edges, mapped from slots to quads, to the
-    SwarmVisualizer (a Meshcat side effect, like the visualizer's own).
-    """
-
-    def __init__(self, visualizer, library, period):
-        super().__init__()
-        self._visualizer, self._library = visualizer, library
-        self._shown = None
-        self._index_port = self.DeclareVectorInputPort("formation_index", 1)
-        self._assignment_port = self.DeclareVectorInputPort("slot_assignment", library.num_quads)
-        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
-        self.DeclareForcedPublishEvent(self._publish)
-
-    def _publish(self, context):
-        index = int(round(self._index_port.Eval(context)[0]))
-        assignment = self._assignment_port.Eval(context).round().astype(int)
-        key = (index, assignment.tobytes())
-        if key != self._shown:
-            edges = self._library[self._library.names[index]].edges
-            self._visualizer.set_edges(quad_edges(edges, assignment))
-            self._shown = key
 
 
 def frame_camera(meshcat, scenario):
@@ -183,16 +148,15 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         frame_camera(meshcat, scenario)
         # Cylinders drawn well above the start altitude (they are infinitely tall in the model).
         height = 2.0 * initial_vrb_pose(scenario)[0][2] + 2.0
+        formation_edges = [library[name].edges for name in library.names] if config.edges else None
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
             meshcat, n, params, obstacles, period=config.period, trails=config.trails,
-            obstacle_height=height))
+            obstacle_height=height, formation_edges=formation_edges))
         builder.Connect(state_port, visualizer.GetInputPort("state"))
         builder.Connect(vrb_source.GetOutputPort("vrb_jet"), visualizer.GetInputPort("vrb_jet"))
         if config.edges:
-            edges = builder.AddNamedSystem("formation_edges", FormationEdgeSwitcher(
-                visualizer, library, config.period))
-            builder.Connect(planner.GetOutputPort("formation_index"), edges.GetInputPort("formation_index"))
-            builder.Connect(planner.GetOutputPort("slot_assignment"), edges.GetInputPort("slot_assignment"))
+            builder.Connect(planner.GetOutputPort("formation_index"), visualizer.GetInputPort("formation_index"))
+            builder.Connect(planner.GetOutputPort("slot_assignment"), visualizer.GetInputPort("slot_assignment"))
 
     for name, (system_name, port_name) in exports.items():
         system = next(s for s in builder.GetSystems() if s.get_name() == system_name)

@@ -278,7 +278,7 @@ def write_plots(log, out_dir, safety_diameter=None, edges=None):
     plots.plot_tracking_error(t, positions, log["reference_positions"], out_dir / "tracking_error.png")
     edges_at = None
     if edges is not None:
-        from drake_vrb.diagram import quad_edges
+        from drake_vrb.visualization import quad_edges
 
         def edges_at(k):
             return quad_edges(edges[int(round(log["formation_index"][k]))], log["slot_assignment"][k])

@@ -128,6 +128,14 @@ def _cross_rows(a, b):
                             a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
 
 
+def quad_edges(slot_edges, slot_of_quad):
+    """Formation edges ``(E, 2)`` between slots -> the same edges between the quads that hold
+    those slots (``slot_of_quad`` ``(N,)``: the FormationPlanner's ``slot_assignment``)."""
+    quad_of_slot = np.empty(len(slot_of_quad), dtype=int)
+    quad_of_slot[np.asarray(slot_of_quad, dtype=int)] = np.arange(len(slot_of_quad))
+    return quad_of_slot[np.asarray(slot_edges, dtype=int).reshape(-1, 2)]
+
+
 class SwarmVisualizer(LeafSystem):
     """Draws N quadrotors (and optionally obstacles, formation edges, the VRB frame) in Meshcat.
 
@@ -139,6 +147,9 @@ class SwarmVisualizer(LeafSystem):
             ``obstacle_height`` tall from z = 0; or None.
         edges: ``(E, 2)`` quad index pairs drawn as magenta bars (the paper's formation
             edges); change them at any time with :meth:`set_edges`.
+        formation_edges: optional list, per formation index, of ``(E, 2)`` SLOT pairs; then the
+            inputs ``formation_index`` (1) and ``slot_assignment`` (N) (the FormationPlanner's
+            outputs) choose the edges drawn in each frame, mapped to quads (:func:`quad_edges`).
         period: publish period (s); an exact binary fraction keeps events aligned.
         show_vrb: declare the ``vrb_jet`` input and draw the VRB frame as a triad.
         prefix: Meshcat path prefix; quad i is at ``{prefix}/quads/{i}``.
@@ -166,7 +177,7 @@ class SwarmVisualizer(LeafSystem):
 
     def __init__(self, meshcat, num_quads, params, obstacles=None, edges=None, period=1 / 32,
                  show_vrb=True, prefix="drake_vrb", edge_width=None, triad_length=0.5,
-                 obstacle_height=3.0, trails=False):
+                 obstacle_height=3.0, trails=False, formation_edges=None):
         super().__init__()
         if int(num_quads) != num_quads or num_quads < 1:
             raise ValueError(f"SwarmVisualizer.num_quads: expected a positive integer, got {num_quads!r}")
@@ -192,6 +203,12 @@ class SwarmVisualizer(LeafSystem):
 
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * self.num_quads)
         self._vrb_port = (self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE) if show_vrb else None)
+        # Edges that follow the FormationPlanner: its formation index and slot assignment.
+        self._formation_edges = None if formation_edges is None else list(formation_edges)
+        self._shown_formation = None
+        if self._formation_edges is not None:
+            self._formation_port = self.DeclareVectorInputPort("formation_index", 1)
+            self._assignment_port = self.DeclareVectorInputPort("slot_assignment", self.num_quads)
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
@@ -260,6 +277,13 @@ class SwarmVisualizer(LeafSystem):
     # ---- publishing -----------------------------------------------------------------------
 
     def _publish(self, context):
+        if self._formation_edges is not None:
+            index = int(round(self._formation_port.Eval(context)[0]))
+            assignment = self._assignment_port.Eval(context).round().astype(int)
+            key = (index, assignment.tobytes())
+            if key != self._shown_formation:  # drawn in this very frame, not the next one
+                self.set_edges(quad_edges(self._formation_edges[index], assignment))
+                self._shown_formation = key
         time = context.get_time() if self._recording else None
         state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
         self.draw(state[:, 0:3], state[:, 3:6], time,

@@ -242,3 +242,22 @@ def test_edge_length_is_keyed_only_when_it_changes_and_replays_exactly(meshcat, 
     # The bar's pose is keyed every frame (it moves with the quads).
     times, positions = tracks["/drake/scale_test/edges/0"][".position"]
     assert len(times) == 8
+
+
+def test_formation_edges_follow_the_planner_ports_in_the_same_frame(meshcat):
+    from drake_vrb.visualization import quad_edges
+
+    slot_edges = [np.array([[0, 1], [1, 2]]), np.array([[0, 2]])]
+    visualizer = SwarmVisualizer(meshcat, 3, PARAMS, prefix="follow_test", show_vrb=False,
+                                 formation_edges=slot_edges)
+    context = visualizer.CreateDefaultContext()
+    visualizer.GetInputPort("state").FixValue(context, random_states(3).reshape(-1))
+    for index, slot_of_quad in ((0, [0, 1, 2]), (0, [2, 0, 1]), (1, [1, 2, 0])):
+        visualizer.GetInputPort("formation_index").FixValue(context, [index])
+        visualizer.GetInputPort("slot_assignment").FixValue(context, slot_of_quad)
+        visualizer.ForcedPublish(context)
+        expected = quad_edges(slot_edges[index], slot_of_quad)
+        np.testing.assert_array_equal(visualizer.edges, expected)
+        # Each drawn edge joins the quads that hold the slots of a formation edge.
+        holder = {slot: quad for quad, slot in enumerate(slot_of_quad)}
+        assert {tuple(e) for e in visualizer.edges} == {(holder[a], holder[b]) for a, b in slot_edges[index]}
