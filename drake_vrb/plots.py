@@ -21,7 +21,7 @@ def _finish(fig, ax, path, title, ylabel, legend=True):
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     if legend:
-        ax.legend(loc="upper right")
+        ax.legend(loc="best", framealpha=0.9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
