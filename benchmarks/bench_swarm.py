@@ -98,6 +98,8 @@ def main():
             scenario = scenario_for(n, folder)
             start = time.perf_counter()
             summary = run_simulation(scenario, folder / f"out_{n}", duration=args.duration, progress=False)
+            if summary["error"]:
+                raise SystemExit(f"N = {n}: the run stopped early: {summary['error']}")
             steps = summary["simulated_time"] / scenario.rates.controller
             print(f"{n:>5} {1 / scenario.rates.controller:>7.0f} {summary['simulated_time']:>6.1f} "
                   f"{summary['wall_time']:>7.2f} {summary['real_time_factor']:>7.2f} "

@@ -194,7 +194,7 @@ def allocate_rotors_rows(wrench, params):
     u = _allocation_inverse(params) @ wrench
     if u.dtype != object:
         high = params.max_rotor_thrust
-        if u.min() >= 0.0 and u.max() <= high:  # the common case: two reductions
+        if u.size == 0 or (u.min() >= 0.0 and u.max() <= high):  # the common case: two reductions
             return u, np.zeros(u.shape[1], dtype=bool)
         clamped = ((u < 0.0) | (u > high)).any(axis=0)
         if clamped.any():

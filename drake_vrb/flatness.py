@@ -158,7 +158,7 @@ def reference_rows(flat, params):
     t = F[_ACCELERATION_CYCLIC]
     t[2] += params.gravity
     c = np.sqrt((t[:3] * t[:3]).sum(axis=0))
-    if not c.min() >= MIN_SPECIFIC_THRUST:
+    if c.size and not c.min() >= MIN_SPECIFIC_THRUST:
         bad = np.nonzero(c < MIN_SPECIFIC_THRUST)[0]
         raise ValueError(f"flat outputs: |a + g e3| ~ 0 (free fall) for quads {bad.tolist()}; "
                          "the body attitude is undefined there")

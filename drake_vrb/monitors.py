@@ -81,6 +81,10 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
     }
 
 
+class FlightDiverged(RuntimeError):
+    """The swarm's state became non-finite: the simulated flight diverged."""
+
+
 class ClearanceMonitor(LeafSystem):
     """Live clearance of the swarm.
 
@@ -116,7 +120,7 @@ class ClearanceMonitor(LeafSystem):
         positions = self._positions(context)
         if not np.all(np.isfinite(positions)):
             bad = np.flatnonzero(~np.all(np.isfinite(positions), axis=1))
-            raise RuntimeError(f"ClearanceMonitor: the state of quads {bad[:10].tolist()} is not finite: "
+            raise FlightDiverged(f"ClearanceMonitor: the state of quads {bad[:10].tolist()} is not finite: "
                                f"the flight diverged (check rotor_saturation_steps and the gains)")
         metrics = clearance_metrics([context.get_time()], positions[None], self._obstacles, self._quad_radius)
         old = context.get_discrete_state(0).get_value()

@@ -107,11 +107,13 @@ def body_rates_to_euler_rates(rpy, body_rate):
 def rotation_from_rpy(rpy, out=None):
     """``(N, 3, 3)`` rotation ``R = Rz(yaw) Ry(pitch) Rx(roll)`` from ``(N, 3)`` ZYX angles
     ``[roll, pitch, yaw]`` (float or object arrays); written into ``out`` if given (e.g. the
-    rotation block of an ``(N, 3, 4)`` pose array). The one ZYX rotation of the package."""
+    rotation block of an ``(N, 3, 4)`` pose array). The package's ZYX rotation for angle arrays;
+    the plant's and the controller's hot paths inline the same products on their trig rows."""
     rpy = np.asarray(rpy)
     cr, cp, cy = np.cos(rpy).T
     sr, sp, sy = np.sin(rpy).T
-    out = np.empty((rpy.shape[0], 3, 3), dtype=rpy.dtype) if out is None else out
+    if out is None:
+        out = np.empty((rpy.shape[0], 3, 3), dtype=object if rpy.dtype == object else float)
     out[:, 0, 0] = cy * cp
     out[:, 0, 1] = cy * sp * sr - sy * cr
     out[:, 0, 2] = cy * sp * cr + sy * sr
@@ -190,7 +192,8 @@ def _derivative_rows(X, held, params):
     sr, sp, sy = sin[0], sin[1], sin[2]
     cr, cp, cy = cos[0], cos[1], cos[2]
     rd, pd, yd = X[9], X[10], X[11]
-    out = np.empty_like(X)
+    # Object (AutoDiffXd / Expression) if either the state or the input is.
+    out = np.empty(X.shape, dtype=np.result_type(X, held))
     out[0:6] = X[6:12]
 
     # Translational: (R e3) F / m - g e3, R e3 = third column of Rz Ry Rx.

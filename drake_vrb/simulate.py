@@ -115,6 +115,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     from pydrake.systems.primitives import LogVectorOutput
 
     from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
+    from drake_vrb.monitors import FlightDiverged
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -151,9 +152,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             bar.update(context.get_time())
     except KeyboardInterrupt:
         interrupted = True
-    except (RuntimeError, ValueError) as error:
-        # E.g. the flight diverged; stop here and still write what was logged until then.
-        interrupted, failure = True, f"{type(error).__name__} at t = {context.get_time():.4f} s: {error}"
+    except FlightDiverged as error:
+        # Stop here and still write what was logged until then; other errors propagate.
+        interrupted, failure = True, f"at t = {context.get_time():.4f} s: {error}"
     wall_time = time.perf_counter() - wall_start
     bar.close()
 

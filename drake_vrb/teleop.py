@@ -204,4 +204,7 @@ def run(args):
               "slower than the wall clock); try fewer quads or slower rates", file=sys.stderr)
     else:
         print(f"  kept real time (measured real-time factor {rate:.2f})")
+    if summary["error"]:
+        print(f"error: the session stopped early: {summary['error']}", file=sys.stderr)
+        return 1
     return 0

@@ -212,9 +212,9 @@ class ShiftedGaussian:
     """:func:`shifted_gaussian` with its constants computed once (the systems evaluate it
     every step); ``profile(distance)`` gives exactly ``shifted_gaussian(distance, ...)``.
 
-    ``zero_beyond`` (m): at and beyond this distance the value is provably exactly 0 (the
-    cut-off plus a margin far above the round-off of the exponent), so callers may skip
-    such distances altogether.
+    ``zero_beyond`` (m): at and beyond this distance the value is 0 up to round-off (the
+    cut-off plus a small margin; tests check exactly 0 for the shipped parameters), so callers
+    may skip such distances altogether.
     """
 
     def __init__(self, gain, sigma, clearance, cutoff):
@@ -223,6 +223,8 @@ class ShiftedGaussian:
         self._floor = np.exp(-x_cut ** 2 / (2.0 * sigma ** 2))
         self._exponent_scale = -0.5 / sigma ** 2
         self._scale = gain / (1.0 - self._floor)
+        # Where the profile is zero to round-off (a hair past the cut-off), so candidates
+        # farther than this can be skipped.
         self.zero_beyond = cutoff + 1e-6 * max(1.0, cutoff)
 
     def __call__(self, distance):
