@@ -131,11 +131,6 @@ class JoystickFilter(LeafSystem):
         self.DeclareStateOutputPort("filtered_command", self._filtered_index)
         self.DeclareStateOutputPort("input_rejections", self._rejections_index)
 
-    @classmethod
-    def from_params(cls, params, period=DEFAULT_PERIOD, **kwargs):
-        """Construct from a JoystickFilterParams."""
-        return cls(period=period, time_constant=params.time_constant, **kwargs)
-
     def _update(self, context, discrete_state):
         command = self._command_port.Eval(context)
         values = command.tolist()

@@ -204,7 +204,6 @@ class LiveOperatorSource(LeafSystem):
         self._stale_announced = False
         self._ever_valid = False
         self._rejected_total = 0
-        self._wall_start = None
         self._realtime_warned = False
         self.realtime_samples: list[tuple[float, float]] = []  # (sim t, wall s) every ~2 s
 
@@ -257,7 +256,6 @@ class LiveOperatorSource(LeafSystem):
         self._stale_announced = False
         self._ever_valid = False
         self._rejected_total = 0
-        self._wall_start = None
         self._realtime_warned = False
         self.realtime_samples.clear()
         x = context.get_discrete_state(self._state_index).get_value().copy()
@@ -353,8 +351,7 @@ class LiveOperatorSource(LeafSystem):
         """Sim time vs wall time every ~2 s; warn once when below 0.9x real time (only matters
         when the simulator runs with a target real-time rate)."""
         now = _time.monotonic()
-        if self._wall_start is None:
-            self._wall_start = (t, now)
+        if not self.realtime_samples:
             self.realtime_samples.append((t, now))
             return
         last_t, last_wall = self.realtime_samples[-1]
@@ -365,14 +362,6 @@ class LiveOperatorSource(LeafSystem):
                 logger.warning("simulation cannot keep real time: %.2fx over the last %.1f s of "
                                "wall time (input is sampled in simulated time)", rate, now - last_wall)
                 self._realtime_warned = True
-
-    def measured_realtime_factor(self) -> float:
-        """Simulated seconds per wall-clock second since the first poll (nan before 2 polls)."""
-        if self._wall_start is None:
-            return math.nan
-        t0, w0 = self._wall_start
-        t1, w1 = self.realtime_samples[-1]
-        return (t1 - t0) / (w1 - w0) if w1 > w0 else math.nan
 
     @property
     def rejected_count(self) -> int:
@@ -537,12 +526,6 @@ def _import_pygame():
     except ImportError as error:
         raise ImportError(PYGAME_MISSING) from error
     return pygame
-
-
-def list_pygame_joysticks():
-    """``[(index, name)]`` of the joysticks SDL sees (initializes pygame's joystick module)."""
-    pygame = _init_pygame()
-    return [(i, pygame.joystick.Joystick(i).get_name()) for i in range(pygame.joystick.get_count())]
 
 
 def _init_pygame():

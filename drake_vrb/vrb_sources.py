@@ -200,13 +200,6 @@ class VrbTeleopSource(LeafSystem):
         discrete_state.get_mutable_vector(self._jet_index).set_value(new_jet.reshape(-1))
         discrete_state.get_mutable_vector(self._field_index).set_value(field)
 
-    def set_vrb_jet(self, context, jet):
-        """Overwrite the VRB state with a ``(2, 5, 3)`` jet (roll/pitch entries must be 0)."""
-        jet = np.asarray(jet, dtype=float).reshape(2, SIZE, 3)
-        if np.any(jet[1, :, :2] != 0):
-            raise ValueError("VrbTeleopSource.set_vrb_jet: a teleoperated VRB is yaw-only (roll = pitch = 0)")
-        context.get_mutable_discrete_state(self._jet_index).set_value(jet.reshape(-1))
-
 
 class VrbKeyframeSource(LeafSystem):
     """Choreographed VRB: min-snap through keyframes, ``vrb_jet`` at the context time.
