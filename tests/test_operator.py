@@ -179,6 +179,13 @@ class FakeDevice(LiveOperatorSource):
                           new_rejects=0 if self.valid else 1, pressed=pressed)
 
 
+def started(source):
+    """A Simulator of the source alone, initialized; and its mutable context."""
+    simulator = Simulator(source)
+    simulator.Initialize()
+    return simulator, simulator.get_mutable_context()
+
+
 def ports(source, context):
     return (source.GetOutputPort("operator_command").Eval(context).copy(),
             source.GetOutputPort("formation_request").Eval(context).copy(),
@@ -187,9 +194,7 @@ def ports(source, context):
 
 def test_stale_input_ramps_to_neutral_once_logged_and_resumes(caplog):
     source = FakeDevice(stale_timeout=0.5, neutral_ramp_time=0.5)
-    simulator = Simulator(source)
-    context = simulator.get_mutable_context()
-    simulator.Initialize()
+    simulator, context = started(source)
     source.value = [1.0, -1.0, 0.5, 0.25]
     simulator.AdvanceTo(1.0)
     command, _, status = ports(source, context)
@@ -222,9 +227,7 @@ def test_stale_input_ramps_to_neutral_once_logged_and_resumes(caplog):
 
 def test_rejected_samples_are_counted_and_never_passed_on():
     source = FakeDevice()
-    simulator = Simulator(source)
-    context = simulator.get_mutable_context()
-    simulator.Initialize()
+    simulator, context = started(source)
     source.value = [0.25, 0, 0, 0]
     simulator.AdvanceTo(0.25)
     source.value, source.valid = [math.nan, 0, 0, 0], False
@@ -244,9 +247,7 @@ def test_rejected_samples_are_counted_and_never_passed_on():
 
 def test_button_presses_become_formation_requests():
     source = FakeDevice()
-    simulator = Simulator(source)
-    context = simulator.get_mutable_context()
-    simulator.Initialize()
+    simulator, context = started(source)
     source.value = [0, 0, 0, 0]
     simulator.AdvanceTo(0.5)
     source.presses = [2]
@@ -324,9 +325,7 @@ def inject_gamepad(meshcat, axes, buttons, index=0):
 def test_meshcat_gamepad_moves_the_command_and_buttons_request_formations(meshcat):
     source = MeshcatGamepadSource(meshcat, FORMATIONS, require_connection=False, deadzone=0.05)
     try:
-        simulator = Simulator(source)
-        context = simulator.get_mutable_context()
-        simulator.Initialize()
+        simulator, context = started(source)
         # Right stick up-right, left stick up: forward + right + climb; no yaw.
         inject_gamepad(meshcat, [0.0, -0.6, 0.5, -0.8], [0.0] * 16)
         simulator.AdvanceTo(0.25)
@@ -366,9 +365,7 @@ def test_meshcat_keyboard_bindings(meshcat):
             meshcat._InjectWebsocketMessage(msgpack.packb({"type": "button", "name": label}))
 
     try:
-        simulator = Simulator(source)
-        context = simulator.get_mutable_context()
-        simulator.Initialize()
+        simulator, context = started(source)
         press("Forward (W)", 2)
         press("Right (D)")
         press("Yaw right (E)")
@@ -428,9 +425,7 @@ def test_pygame_joystick_extreme_3d_pro_mapping_buttons_and_unplug():
     stick = VirtualJoystick()
     try:
         source = PygameJoystickSource(FORMATIONS, device="virtual", mapping="extreme3dpro")
-        simulator = Simulator(source)
-        context = simulator.get_mutable_context()
-        simulator.Initialize()
+        simulator, context = started(source)
         stick.axis(0, 0.5)    # stick right -> roll right
         stick.axis(1, -0.7)   # stick forward -> pitch forward
         stick.axis(2, 0.3)    # twist right -> yaw right (negative yaw rate)
@@ -479,9 +474,7 @@ def test_mavlink_manual_control_moves_goes_stale_and_returns_to_neutral():
                                         heartbeat_period=0.0)
     sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
     try:
-        simulator = Simulator(source)
-        context = simulator.get_mutable_context()
-        simulator.Initialize()
+        simulator, context = started(source)
         t = 0.0
         for k in range(32):  # 0.5 s of a ground station streaming at the tick rate
             buttons = 0b100 if k >= 20 else 0  # bit 2 -> formation 2 ("Pentagon")
