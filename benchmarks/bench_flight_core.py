@@ -17,15 +17,19 @@ import os
 import time
 
 import numpy as np
-
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_vrb.control import ControllerGains
-from drake_vrb.controller import DEFAULT_PERIOD, FlatnessController, FlatTrajectorySource, controller_step
-from drake_vrb.flatness import flat_to_state_and_input
-from drake_vrb.params import QuadrotorParams
-from drake_vrb.plant import SwarmQuadrotorPlant, quadrotor_derivatives, rk4_step
+from drake_vrb.math.layouts import DEFAULT_PERIOD
+from drake_vrb.quadrotor.controller import (
+    FlatnessController,
+    FlatTrajectorySource,
+    controller_step,
+)
+from drake_vrb.quadrotor.flatness import flat_to_state_and_input
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.quadrotor.plant import SwarmQuadrotorPlant, quadrotor_derivatives, rk4_step
+from drake_vrb.quadrotor.se3 import ControllerGains
 
 
 def circle_jets(num_quads, radius=1.0, omega=1.5):

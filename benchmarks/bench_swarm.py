@@ -18,8 +18,9 @@ import pstats
 import tempfile
 import time
 
+from drake_vrb.diagram import build_swarm_diagram, initialize_context
 from drake_vrb.scenario import load_scenario
-from drake_vrb.simulate import run_simulation
+from drake_vrb.simulation import headless_meshcat, run_simulation
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED = {5: REPO / "diagrams" / "paper_exp2_obstacles.yaml", 200: REPO / "diagrams" / "paper_200_msl.yaml"}
@@ -68,10 +69,8 @@ def profile_simulation(scenario, duration):
     """cProfile of the simulation loop alone (no output writing), top entries by own time."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_vrb.diagram import build_swarm_diagram, initialize_context
-    from drake_vrb.simulate import _headless_meshcat
 
-    diagram = build_swarm_diagram(scenario, meshcat=_headless_meshcat())
+    diagram = build_swarm_diagram(scenario, meshcat=headless_meshcat())
     simulator = Simulator(diagram)
     initialize_context(diagram, simulator.get_mutable_context(), scenario)
     diagram.GetSubsystemByName("visualizer").start_recording(live=False)
@@ -100,8 +99,8 @@ def main():
             summary = run_simulation(scenario, folder / f"out_{n}", duration=args.duration, progress=False)
             if summary["error"]:
                 raise SystemExit(f"N = {n}: the run stopped early: {summary['error']}")
-            steps = summary["simulated_time"] / scenario.rates.controller
-            print(f"{n:>5} {1 / scenario.rates.controller:>7.0f} {summary['simulated_time']:>6.1f} "
+            steps = summary["simulated_time"] / scenario.config.rates.controller
+            print(f"{n:>5} {1 / scenario.config.rates.controller:>7.0f} {summary['simulated_time']:>6.1f} "
                   f"{summary['wall_time']:>7.2f} {summary['real_time_factor']:>7.2f} "
                   f"{1e6 * summary['wall_time'] / steps:>8.0f} "
                   f"{summary['collisions']:>10}   (incl. writing outputs: {time.perf_counter() - start:.1f} s)")

@@ -32,9 +32,9 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 from pydrake.systems.primitives import LogVectorOutput  # noqa: E402
 
-from drake_vrb import live_sources as live  # noqa: E402
-from drake_vrb import operator as op  # noqa: E402
+from drake_vrb.operator_input import live_mavlink  # noqa: E402
 from drake_vrb.diagram import build_swarm_diagram, initialize_context  # noqa: E402
+from drake_vrb.operator_input import scripted as op  # noqa: E402
 from drake_vrb.scenario import load_scenario  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -60,7 +60,7 @@ class StepDevice(live.LiveOperatorSource):
 
 def live_scenario(path):
     scenario = load_scenario(path)
-    scenario.operator = op.OperatorScript()  # the live source replaces the script
+    scenario.config.operator = op.OperatorScript()  # the live source replaces the script
     return scenario
 
 
@@ -75,11 +75,11 @@ def build(scenario, source, meshcat=None, extra=()):
 
 
 def simulated_latency(scenario, t_step=1.0, horizon=1.0):
-    controller_period = scenario.rates.controller
+    controller_period = scenario.config.rates.controller
     runs = {}
     for label, step in (("baseline", None), ("step", t_step)):
         source = StepDevice(scenario.library.names, step, [0.0, 1.0, 0.0, 0.0],
-                            period=scenario.rates.planning)
+                            period=scenario.config.rates.planning)
         builder, swarm = build(scenario, source)
         logger = LogVectorOutput(swarm.GetOutputPort("rotor_thrusts"), builder, controller_period)
         diagram = builder.Build()
@@ -100,7 +100,7 @@ def simulated_latency(scenario, t_step=1.0, horizon=1.0):
         "accepted_at": accepted,
         "first_rotor_change_at": t[first],
         "latency_s": latency,
-        "planning_ticks": latency / scenario.rates.planning,
+        "planning_ticks": latency / scenario.config.rates.planning,
         "controller_ticks": latency / controller_period,
         "ten_percent_s": t[tenth] - accepted,
     }
@@ -130,7 +130,7 @@ class RotorMonitor(LeafSystem):
             self.changed_wall = time.perf_counter()
 
 
-class StampedMavlink(live.MavlinkManualControlSource):
+class StampedMavlink(live_mavlink.MavlinkManualControlSource):
     """Records the wall time of the first accepted sample with forward stick."""
 
     accepted_wall = None
@@ -146,11 +146,11 @@ def wall_latency(scenario, settle=1.0, trials=5):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    mavutil = live._import_mavutil()
+    mavutil = live_mavlink.import_mavutil()
     results = []
     source = StampedMavlink(scenario.library.names, endpoint=f"udpin:127.0.0.1:{port}",
-                            period=scenario.rates.planning)
-    monitor = RotorMonitor(4 * scenario.num_quads, scenario.rates.controller)
+                            period=scenario.config.rates.planning)
+    monitor = RotorMonitor(4 * scenario.num_quads, scenario.config.rates.controller)
     builder, swarm = build(scenario, source, extra=[monitor])
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -183,7 +183,7 @@ def wall_latency(scenario, settle=1.0, trials=5):
         state["x"] = 1000
         deadline = context.get_time() + 1.0
         while monitor.changed_wall is None and context.get_time() < deadline:
-            simulator.AdvanceTo(context.get_time() + scenario.rates.controller)
+            simulator.AdvanceTo(context.get_time() + scenario.config.rates.controller)
         monitor.arm = False
         if monitor.changed_wall is not None and state["sent_wall"] is not None:
             results.append((source.accepted_wall - state["sent_wall"],
@@ -206,7 +206,7 @@ def realtime_margin(scenario, duration, with_meshcat):
         params.port = 0
         meshcat = Meshcat(params)
     source = StepDevice(scenario.library.names, 0.5, [0.0, 0.6, 0.2, 0.0],
-                        period=scenario.rates.planning)
+                        period=scenario.config.rates.planning)
     builder, swarm = build(scenario, source, meshcat=meshcat)
     diagram = builder.Build()
     simulator = Simulator(diagram)

@@ -2,24 +2,53 @@
 
 The paper: Zhou, Wang, Schwager, "Agile Coordination and Assistive Collision Avoidance for
 Quadrotor Swarms Using Virtual Structures".
+
+The subpackages follow the diagram, each importing only from the ones before it:
+``math`` (jets, rotations, chains, layouts) -> ``quadrotor`` (params, plant, flatness, SE(3)
+control) -> ``vrb`` (Prop. 1/2, VRB sources, minimum snap) -> ``formations`` (formations,
+transformations, library, planner) -> ``fields`` (V0-V3, the safety layer) -> ``operator``
+(stick filter, scripted and live input) -> ``monitoring`` (clearance, visualizer, plots, logs)
+-> ``scenario`` and ``diagram`` -> ``apps`` (the command line).
+
+The public API is re-exported here; names load on first use, so that ``import drake_vrb``
+stays fast (pydrake's imports take about a second).
 """
 
-from drake_vrb.params import QuadrotorParams
+import importlib
 
-_LAZY = {
-    "SwarmQuadrotorPlant": "drake_vrb.plant",
-    "FlatnessController": "drake_vrb.controller",
-    "ControllerGains": "drake_vrb.control",
+_PUBLIC = {
+    "QuadrotorParams": "drake_vrb.quadrotor.params",
+    "SwarmQuadrotorPlant": "drake_vrb.quadrotor.plant",
+    "ControllerGains": "drake_vrb.quadrotor.se3",
+    "FlatnessController": "drake_vrb.quadrotor.controller",
+    "VrbComposer": "drake_vrb.vrb.kinematics",
+    "VrbTeleopSource": "drake_vrb.vrb.sources",
+    "VrbKeyframeSource": "drake_vrb.vrb.sources",
+    "MinSnapTrajectory": "drake_vrb.vrb.min_snap",
+    "Formation": "drake_vrb.formations.formation",
+    "FormationLibrary": "drake_vrb.formations.library",
+    "plan_transformation": "drake_vrb.formations.transformation",
+    "FormationPlanner": "drake_vrb.formations.planner",
+    "VectorFieldSystem": "drake_vrb.fields.field_system",
+    "JoystickFilter": "drake_vrb.operator_input.stick_filter",
+    "ScriptedOperator": "drake_vrb.operator_input.scripted",
+    "ClearanceMonitor": "drake_vrb.monitoring.clearance",
+    "SwarmVisualizer": "drake_vrb.monitoring.visualizer",
+    "Scenario": "drake_vrb.scenario",
+    "load_scenario": "drake_vrb.scenario",
     "build_swarm_diagram": "drake_vrb.diagram",
+    "initialize_context": "drake_vrb.diagram",
 }
 
 
 def __getattr__(name):
-    # pydrake-heavy names load on first use so that `import drake_vrb` stays fast.
-    if name in _LAZY:
-        import importlib
-        return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
     raise AttributeError(f"module 'drake_vrb' has no attribute {name!r}")
 
 
-__all__ = ["QuadrotorParams", *_LAZY]
+def __dir__():
+    return sorted(list(globals()) + list(_PUBLIC))
+
+
+__all__ = sorted(_PUBLIC)

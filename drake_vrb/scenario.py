@@ -1,25 +1,31 @@
 """Scenario files: one YAML document describes a whole swarm run (see docs/scenarios.md).
 
-Loaded with Drake's ``yaml_load_typed`` into the ``Scenario`` dataclass, as Drake's
-hardware_sim does; every key has a default except ``num_quads`` and ``formations``. Errors name
-the file, the key and what was expected (``ScenarioError``, a ``ValueError``).
+The schema is data: the ``Scenario`` dataclass (and the parameter dataclasses of the stages),
+loaded with Drake's ``yaml_load_typed`` as Drake's hardware_sim does; every key has a default
+except ``num_quads`` and ``formations``. :func:`load_scenario` validates it and resolves it into
+a :class:`LoadedScenario`: the data plus the objects it names (the formation library, the
+quadrotor parameters, the obstacles, the plant kind). Errors name the file, the key and what
+was expected (``ScenarioError``, a ``ValueError``).
 """
 
 import dataclasses
+import enum
 import math
 import pathlib
 import typing
 
 import numpy as np
 from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.systems.analysis import SimulatorConfig
 
-from drake_vrb.control import ControllerGains
-from drake_vrb.joystick import JoystickFilterParams
-from drake_vrb.operator import OperatorScript
-from drake_vrb.params import QuadrotorParams
-from drake_vrb.plant import rotation_from_rpy
-from drake_vrb.vector_fields import VectorFieldParams
-from drake_vrb.vrb_sources import VrbDynamicsParams
+from drake_vrb.fields.fields import VectorFieldParams
+from drake_vrb.formations.library import FormationLibrary
+from drake_vrb.math.rotations import rotation_from_rpy
+from drake_vrb.operator_input.scripted import OperatorScript
+from drake_vrb.operator_input.stick_filter import JoystickFilterParams
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.vrb.sources import VrbDynamicsParams
 
 _PACKAGE = pathlib.Path(__file__).resolve().parent
 
@@ -34,7 +40,20 @@ def shipped_file(relative):
     return _PACKAGE.parent / relative
 
 
-PLANTS = ("swarm_rk4", "swarm", "drake")
+class PlantKind(enum.Enum):
+    """The quadrotor plant of a run (the scenario key ``plant``)."""
+
+    SWARM_RK4 = "swarm_rk4"
+    """One vectorized plant stepped by RK4 every ``rates.controller``, fed by the controller
+    evaluated at each step (the fast path, default)."""
+    SWARM = "swarm"
+    """The vectorized plant with continuous states, fixed-step RK3 at ``rates.controller``
+    under a zero-order-hold controller."""
+    DRAKE = "drake"
+    """N of Drake's own ``QuadrotorPlant``s (a cross-check), integrated like ``SWARM``."""
+
+
+PLANTS = tuple(kind.value for kind in PlantKind)
 
 
 class ScenarioError(ValueError):
@@ -45,7 +64,8 @@ class ScenarioError(ValueError):
 class QuadrotorConfig:
     """``preset`` (``drake_default`` or ``crazyflie``) plus optional overrides of any
     ``QuadrotorParams`` scalar field (``mass``, ``arm_length``, ``force_constant``,
-    ``moment_constant``, ``max_rotor_thrust``) and ``inertia_diagonal`` [Ixx, Iyy, Izz]."""
+    ``moment_constant``, ``max_rotor_thrust``, ``gravity``) and ``inertia_diagonal``
+    [Ixx, Iyy, Izz]."""
 
     preset: str = "drake_default"
     overrides: dict[str, float] = dataclasses.field(default_factory=dict)
@@ -111,8 +131,16 @@ class VisualizationConfig:
 
 
 @dataclasses.dataclass
+class LogConfig:
+    """``period`` (s) of the log (``log.npz``) and of the clearance monitor's running collision
+    counts; a whole multiple of ``rates.planning``."""
+
+    period: float = 1.0 / 32.0
+
+
+@dataclasses.dataclass
 class Scenario:
-    """A swarm run. See docs/scenarios.md for every key."""
+    """A swarm run, as data. See docs/scenarios.md for every key."""
 
     num_quads: int = 0
     formations: str = ""
@@ -123,21 +151,64 @@ class Scenario:
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
     operator: OperatorScript = dataclasses.field(default_factory=OperatorScript)
     duration: float = 10.0
-    # "swarm_rk4": one vectorized plant stepped by RK4 every rates.controller, fed by the
-    #   controller evaluated at each step (the fast path, default);
-    # "swarm": the vectorized plant with continuous states; "drake": N pydrake QuadrotorPlants.
-    #   Both integrate with fixed-step RK3 at rates.controller under a zero-order-hold controller.
-    plant: str = "swarm_rk4"
+    plant: str = PlantKind.SWARM_RK4.value  # a PlantKind value
     rates: Rates = dataclasses.field(default_factory=Rates)
     visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
+    log: LogConfig = dataclasses.field(default_factory=LogConfig)
     joystick: JoystickFilterParams = dataclasses.field(default_factory=JoystickFilterParams)
     vrb_dynamics: VrbDynamicsParams = dataclasses.field(default_factory=VrbDynamicsParams)
     fields: VectorFieldParams = dataclasses.field(default_factory=VectorFieldParams)
     controller: ControllerGains = dataclasses.field(default_factory=ControllerGains)
-    # Set by load_scenario, not YAML keys: the file, its folder and the loaded FormationLibrary.
-    source: typing.ClassVar[str] = "<string>"
-    base_dir: typing.ClassVar[str] = "."
-    library: typing.ClassVar[object] = None
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedScenario:
+    """A validated scenario and the objects it names.
+
+    Attributes:
+        config: the ``Scenario`` data (with ``initial_formation`` filled in).
+        source: the file it was loaded from (``"<string>"`` for YAML text).
+        base_dir: folder that relative file names in it are resolved against.
+        library: the ``FormationLibrary`` of ``config.formations``.
+        params: the ``QuadrotorParams`` of ``config.quadrotor``.
+        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m).
+        plant: the ``PlantKind``.
+    """
+
+    config: Scenario
+    source: str
+    base_dir: pathlib.Path
+    library: FormationLibrary
+    params: QuadrotorParams
+    obstacles: np.ndarray
+    plant: PlantKind
+
+    @property
+    def num_quads(self):
+        return self.config.num_quads
+
+    @property
+    def transformation_duration(self):
+        """s, or None for the formation library's own duration."""
+        return self.config.transformation_duration or None
+
+    def initial_vrb_pose(self):
+        """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
+        choreographed VRB, else ``initial_vrb``."""
+        config = self.config
+        if config.operator.keyframes:
+            frame = config.operator.keyframes[0]
+            return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
+        return (np.asarray(config.initial_vrb.position, dtype=float),
+                np.array([0.0, 0.0, config.initial_vrb.yaw]))
+
+    def simulator_config(self, realtime=False):
+        """Drake ``SimulatorConfig`` of a run: continuous plants integrate with fixed-step RK3 at
+        the control period (discrete plants ignore the integrator); real time or as fast as
+        possible."""
+        return SimulatorConfig(integration_scheme="runge_kutta3",
+                               max_step_size=self.config.rates.controller, use_error_control=False,
+                               target_realtime_rate=1.0 if realtime else 0.0)
 
 
 def _check_keys(data, schema, where, prefix=""):
@@ -200,6 +271,7 @@ def _check_finite(value, where, path=""):
         raise ScenarioError(f"{where}: {path}: expected a finite number, got {value}")
 
 
+
 def resolve_path(scenario_dir, name):
     """A file named in a scenario: relative to the scenario's folder, else one of the project's
     shipped files (``formations/five_quads.yaml``)."""
@@ -210,7 +282,7 @@ def resolve_path(scenario_dir, name):
 
 
 def load_scenario(path=None, *, data=None):
-    """Load and validate a scenario from a YAML file (or a YAML string ``data``).
+    """Load, validate and resolve a scenario from a YAML file (or a YAML string ``data``).
 
     Raises ScenarioError naming the file and the key for: unknown keys, missing or
     inconsistent values (N that does not match the formation file, unknown formation names),
@@ -225,110 +297,102 @@ def load_scenario(path=None, *, data=None):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys at the top level")
     _check_keys(raw, Scenario, where)
     try:
-        scenario = (yaml_load_typed(schema=Scenario, filename=str(path)) if data is None
-                    else yaml_load_typed(schema=Scenario, data=data))
+        config = (yaml_load_typed(schema=Scenario, filename=str(path)) if data is None
+                  else yaml_load_typed(schema=Scenario, data=data))
     except (RuntimeError, ValueError, TypeError) as error:
         raise ScenarioError(f"{where}: {error}") from None
-    scenario.source = where
-    scenario.base_dir = str(pathlib.Path(path).parent) if path is not None else "."
-    validate_scenario(scenario, where)
-    return scenario
+    base_dir = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
+    return resolve_scenario(config, where, base_dir)
 
 
-def initial_vrb_pose(scenario):
-    """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
-    choreographed VRB, else ``initial_vrb``."""
-    if scenario.operator.keyframes:
-        frame = scenario.operator.keyframes[0]
-        return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
-    return (np.asarray(scenario.initial_vrb.position, dtype=float),
-            np.array([0.0, 0.0, scenario.initial_vrb.yaw]))
-
-
-def validate_scenario(scenario, where="<scenario>"):
-    """Semantic checks of a loaded Scenario (see load_scenario)."""
-    from drake_vrb.formations import FormationLibrary
-
-    _check_finite(scenario, where)
-    if scenario.num_quads < 1:
-        raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {scenario.num_quads}")
-    if scenario.plant not in PLANTS:
-        raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {scenario.plant!r}")
-    if scenario.duration <= 0:
+def resolve_scenario(config, source="<scenario>", base_dir="."):
+    """Validate a ``Scenario`` and resolve it into a :class:`LoadedScenario` (see
+    :func:`load_scenario`); ``source`` names it in messages, ``base_dir`` is where its relative
+    file names start."""
+    where = source
+    config = dataclasses.replace(config)
+    _check_finite(config, where)
+    if config.num_quads < 1:
+        raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {config.num_quads}")
+    if config.plant not in PLANTS:
+        raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
+    if config.duration <= 0:
         raise ScenarioError(f"{where}: duration: expected a positive number of seconds")
-    if scenario.transformation_duration < 0:
+    if config.transformation_duration < 0:
         raise ScenarioError(f"{where}: transformation_duration: expected seconds > 0 (or 0 for "
-                            f"the formation library's own), got {scenario.transformation_duration}")
-    for name, period in (("rates.controller", scenario.rates.controller),
-                         ("rates.planning", scenario.rates.planning),
-                         ("visualization.period", scenario.visualization.period)):
+                            f"the formation library's own), got {config.transformation_duration}")
+    for name, period in (("rates.controller", config.rates.controller),
+                         ("rates.planning", config.rates.planning),
+                         ("visualization.period", config.visualization.period),
+                         ("log.period", config.log.period)):
         if period <= 0:
             raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
     for name in ("joystick", "vrb_dynamics", "fields", "controller"):
         try:
-            setattr(scenario, name, revalidated(getattr(scenario, name)))
+            setattr(config, name, revalidated(getattr(config, name)))
         except ValueError as error:
             raise ScenarioError(f"{where}: {name}: {error}") from None
-    # Every periodic event on one time grid: planning, visualization and the log (LOG_PERIOD)
-    # are whole multiples of the control period, the log of the planning period.
-    from drake_vrb.simulate import LOG_PERIOD
+    # Every periodic event on one time grid: planning and visualization are whole multiples of
+    # the control period, the log of the planning period.
     for name, period, base, base_name in (
-            ("rates.planning", scenario.rates.planning, scenario.rates.controller, "rates.controller"),
-            ("visualization.period", scenario.visualization.period, scenario.rates.controller, "rates.controller"),
-            ("the log period", LOG_PERIOD, scenario.rates.planning, "rates.planning")):
+            ("rates.planning", config.rates.planning, config.rates.controller, "rates.controller"),
+            ("visualization.period", config.visualization.period, config.rates.controller, "rates.controller"),
+            ("log.period", config.log.period, config.rates.planning, "rates.planning")):
         ratio = period / base
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ScenarioError(f"{where}: {name} ({period} s) must be a whole multiple of {base_name} "
                                 f"({base} s); binary fractions such as 1/128 s line up")
     try:
-        params = scenario.quadrotor.params()
+        params = config.quadrotor.params()
     except ValueError as error:
         raise ScenarioError(f"{where}: quadrotor: {error}") from None
-    if scenario.plant == "drake" and params.gravity != 9.81:
+    plant = PlantKind(config.plant)
+    if plant is PlantKind.DRAKE and params.gravity != 9.81:
         raise ScenarioError(f"{where}: quadrotor.overrides.gravity: Drake's QuadrotorPlant (plant: drake) "
                             f"has g = 9.81 built in; got {params.gravity}")
-    frames = scenario.operator.keyframes
+    frames = config.operator.keyframes
     if frames and len(frames) < 2:
         raise ScenarioError(f"{where}: operator.keyframes: a choreographed VRB needs at least 2 keyframes")
-    if frames and scenario.operator.joystick:
+    if frames and config.operator.joystick:
         raise ScenarioError(f"{where}: operator: give either joystick samples (teleoperated VRB) or "
                             f"keyframes (choreographed VRB), not both")
-    if len(scenario.initial_vrb.position) != 3:
+    if len(config.initial_vrb.position) != 3:
         raise ScenarioError(f"{where}: initial_vrb.position: expected [x, y, z]")
-    for i, obstacle in enumerate(scenario.obstacles):
+    for i, obstacle in enumerate(config.obstacles):
         if len(obstacle.center) != 2 or obstacle.radius <= 0:
             raise ScenarioError(f"{where}: obstacles[{i}]: expected center [x, y] and a positive radius")
-    if not scenario.formations:
+    obstacles = np.array([[*o.center, o.radius] for o in config.obstacles], dtype=float).reshape(-1, 3)
+    if not config.formations:
         raise ScenarioError(f"{where}: formations: expected the path of a formation library file")
-    library_path = resolve_path(scenario.base_dir, scenario.formations)
+    library_path = resolve_path(base_dir, config.formations)
     try:
         library = FormationLibrary.load(library_path)
     except (OSError, ValueError, RuntimeError) as error:
         raise ScenarioError(f"{where}: formations: {error}") from None
-    scenario.library = library
-    first = library[library.names[0]]
-    if first.num_quads != scenario.num_quads:
+    if library.num_quads != config.num_quads:
         raise ScenarioError(
-            f"{where}: num_quads: {scenario.num_quads} does not match the formation file "
-            f"{library_path} ({first.num_quads} quads per formation)")
-    if scenario.initial_formation == "":
-        scenario.initial_formation = library.names[0]
-    if scenario.initial_formation not in library.names:
-        raise ScenarioError(f"{where}: initial_formation: {scenario.initial_formation!r} is not in "
+            f"{where}: num_quads: {config.num_quads} does not match the formation file "
+            f"{library_path} ({library.num_quads} quads per formation)")
+    if config.initial_formation == "":
+        config.initial_formation = library.names[0]
+    if config.initial_formation not in library.names:
+        raise ScenarioError(f"{where}: initial_formation: {config.initial_formation!r} is not in "
                             f"{library_path}; expected one of {library.names}")
     try:
-        scenario.operator.validate(library.names)
+        config.operator.validate(library.names)
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
+    loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
+                            library=library, params=params, obstacles=obstacles, plant=plant)
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
-    position, euler = initial_vrb_pose(scenario)
-    rotation = rotation_from_rpy(np.asarray(euler)[None])[0]
-    world = position + library[scenario.initial_formation].positions @ rotation.T
-    for k, obstacle in enumerate(scenario.obstacles):
-        clearance = np.linalg.norm(world[:, :2] - obstacle.center, axis=1) - obstacle.radius - params.radius
+    position, euler = loaded.initial_vrb_pose()
+    R_WV = rotation_from_rpy(np.asarray(euler)[None])[0]
+    p_WQ = position + library[config.initial_formation].positions @ R_WV.T
+    for k, (x, y, radius) in enumerate(obstacles):
+        clearance = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius - params.radius
         i = int(np.argmin(clearance))
         if clearance[i] < 0:
             raise ScenarioError(
-                f"{where}: obstacles[{k}]: the initial formation {scenario.initial_formation!r} at "
+                f"{where}: obstacles[{k}]: the initial formation {config.initial_formation!r} at "
                 f"initial_vrb intersects this obstacle (quad {i} is {-clearance[i]:.3f} m inside it)")
-    return scenario
+    return loaded

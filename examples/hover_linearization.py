@@ -10,11 +10,14 @@ import argparse
 
 import numpy as np
 
-from drake_vrb.analysis import (closed_loop_eigenvalues, controllability,
-                                sampled_closed_loop_eigenvalues)
-from drake_vrb.controller import DEFAULT_PERIOD
-from drake_vrb.control import ControllerGains
-from drake_vrb.params import QuadrotorParams
+from drake_vrb.math.layouts import DEFAULT_PERIOD
+from drake_vrb.quadrotor.linearization import (
+    closed_loop_eigenvalues,
+    controllability,
+    sampled_closed_loop_eigenvalues,
+)
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.quadrotor.se3 import ControllerGains
 
 
 def main():

@@ -8,7 +8,7 @@ Same as ``drake-vrb example``; see ``drake_vrb/example_single_quad.py``. Usage::
 import argparse
 import sys
 
-from drake_vrb import example_single_quad
+from drake_vrb.apps import example as example_single_quad
 
 
 def main(argv=None):

@@ -28,7 +28,7 @@ def write(tmp_path, text, name="scenario.yaml"):
 def test_shipped_scenarios_load(path):
     scenario = load_scenario(path)
     assert scenario.num_quads == scenario.library.num_quads
-    assert scenario.initial_formation in scenario.library.names
+    assert scenario.config.initial_formation in scenario.library.names
 
 
 def test_paper_scenarios_are_shipped():
@@ -84,7 +84,7 @@ def test_inconsistent_values_are_named(tmp_path, old, new, message):
 
 def test_gains_load_and_are_validated(tmp_path):
     scenario = load_scenario(write(tmp_path, "controller: {kp: [6.0, 6.0, 14.0]}\nfields: {obstacle_gain: 2.0}\n"))
-    assert scenario.controller.kp == [6.0, 6.0, 14.0] and scenario.fields.obstacle_gain == 2.0
+    assert scenario.config.controller.kp == [6.0, 6.0, 14.0] and scenario.config.fields.obstacle_gain == 2.0
     with pytest.raises(ScenarioError, match=r"controller: ControllerGains\.kv: expected positive"):
         load_scenario(write(tmp_path, "controller: {kv: [4.0, -4.0, 9.0]}\n", "bad.yaml"))
     with pytest.raises(ScenarioError, match=r"fields: VectorFieldParams\.swarm_cutoff"):

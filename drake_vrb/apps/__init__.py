@@ -1,0 +1,1 @@
+"""The ``drake-vrb`` command line: ``cli`` dispatches to one module per command."""

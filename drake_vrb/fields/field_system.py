@@ -1,0 +1,260 @@
+"""``VectorFieldSystem``: the layered fields V0 + V2 + V3 smoothed into a C4 local reference.
+
+The pure fields are in :mod:`drake_vrb.fields.fields`; this module adds the deformation chain
+that integrates them (the paper's field flow) and smooths the result into a reference whose
+derivatives 0..4 are exact.
+"""
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from drake_vrb.fields.fields import (
+    NeighbourCache,
+    VectorFieldParams,
+    obstacle_profile,
+    swarm_profile,
+    v2_horizontal,
+    v3_pair_field,
+)
+from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
+from drake_vrb.math.layouts import (
+    DEFAULT_PERIOD,
+    JET_SIZE,
+    LOCAL_JET_SIZE,
+    VRB_EULER,
+    VRB_JET_SIZE,
+    VRB_POSITION,
+)
+from drake_vrb.math.linear_chains import companion, zoh_discretize
+from drake_vrb.math.rotations import rotation_from_rpy
+
+SIZE = JET_SIZE
+
+
+def reference_chain(formation_gain, smoothing_rate):
+    """Continuous-time deformation chain of one coordinate (see VectorFieldSystem).
+
+    State ``x = [z, e, e', e'', e''']``: ``z' = -A z + u`` (the paper's vector-field flow with
+    V0 = -A z and u = V2 + V3), and ``e`` follows ``z`` through four real poles at
+    ``-lambda``: ``e'''' = lambda^4 (z - e) - 4 lambda^3 e' - 6 lambda^2 e'' - 4 lambda e'''``.
+
+    Returns ``(F (5, 5), G (5, 1), C (5, 5))`` where ``C x`` is the jet ``[e, e', .., e'''']``.
+    """
+    lam = smoothing_rate
+    F = np.zeros((5, 5))
+    F[0, 0] = -formation_gain
+    smoothing = companion([-lam] * 4)  # acts on [e, e', e'', e''']
+    F[1:, 1:] = smoothing
+    F[4, 0] = lam ** 4
+    G = np.zeros((5, 1))
+    G[0, 0] = 1.0
+    C = np.zeros((5, 5))
+    C[:4, 1:] = np.eye(4)
+    C[4, :] = F[4, :]
+    return F, G, C
+
+
+class VectorFieldSystem(LeafSystem):
+    """V0 + V2 + V3 in the VRB frame, smoothed into a C4 local reference for every quad.
+
+    .. pydrake_system::
+
+        name: VectorFieldSystem
+        input_ports:
+        - slot_targets
+        - vrb_jet
+        output_ports:
+        - local_reference
+        - field_magnitude
+
+    ``slot_targets`` (15N): the planner's slot jets r_i^d ``(N, 5, 3)`` (VRB frame, m).
+    ``vrb_jet`` (30): the VRB jet ``(2, 5, 3)``. ``local_reference`` (15N): p_VQ = r_i^d + e_i,
+    jets ``(N, 5, 3)`` (VRB frame, m). ``field_magnitude`` (N): |V2 + V3| per quad (m/s) at the
+    last update.
+
+    Each coordinate of each quad's deformation carries the state ``[z, e, e', e'', e''']``:
+
+        z' = -A z + V2(r^d + z) + V3(r^d + z)     (the paper's field flow, V0 = A (r^d - r))
+        e  = z smoothed by four real poles at -lambda (no overshoot), so e^(0..4) are continuous
+             and e^(5) is bounded -- the local reference r = r^d + e is C4 whatever the fields do.
+
+    With the fields zero (free space) z = e = 0 stays exactly 0 and ``local_reference`` equals
+    ``slot_targets`` bit for bit; near obstacles and neighbours the reference deforms and, once
+    clear, relaxes back at the rate A. The fields are evaluated at the unsmoothed flow r^d + z:
+    the flow is a first-order system, stable for any repulsion stiffness, whereas feeding the
+    smoothed e back through four lags would oscillate for stiff fields. The one exception is
+    ``swarm_guard_smoothed``: V3 also repels pairs whose smoothed references are closer than
+    their flows (one-sided, so it can over-separate briefly but not oscillate into contact).
+    With ``obstacle_parting`` V2 also reads the slot velocities (order 1 of ``slot_targets``).
+
+    The linear part is discretised exactly (zero-order hold on the fields, ``expm`` once at
+    construction); the fields are sampled every ``period``. Obstacle positions in the VRB frame
+    use the VRB pose from ``vrb_jet`` and the quads' REFERENCE positions (not the measured
+    state): there is no feedback from the plant, hence no loop through the controller.
+    ``local_reference`` depends directly only on ``slot_targets`` (plus the state).
+
+    Cost: each update evaluates V2 only for the quads within reach (radius + cut-off) of some
+    obstacle and V3 only for the candidate pairs inside the cut-off -- everything skipped is
+    exactly zero, so the field equals ``v2_local`` + ``v3_neighbours`` over ALL pairs bit for
+    bit (tests/fields/test_field_system.py) -- and the chain is one ``(N, 15) x (15, 15)`` product.
+    Measured on the 2-core development machine with the diagrams/paper_200_msl.yaml fields:
+    about 0.4 ms per update for N = 200 near both cylinders (0.15 ms far from them), 0.8-1 ms
+    for N = 1000 (1.2 / 2.0 ms before these shortcuts).
+    """
+
+    def __init__(self, num_quads, obstacles=None, params=None, period=DEFAULT_PERIOD):
+        super().__init__()
+        self.num_quads = n = check_num_quads(num_quads, "VectorFieldSystem")
+        check_positive(period, "VectorFieldSystem period")
+        self.obstacles = as_obstacles(obstacles)
+        self.params = VectorFieldParams() if params is None else params
+        self.period = float(period)
+        F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
+        self._phi, gamma = zoh_discretize(F, G, self.period)
+        self._gamma = gamma[:, 0]
+        # The chain and jet maps act on axis 1 of (N, 5, 3); as (15, 15) maps of the flattened
+        # (N, 15) rows the whole swarm is one matrix product (kron(M, I3) interleaves xyz).
+        self._phi_rows = np.ascontiguousarray(np.kron(self._phi, np.eye(3)).T)
+        self._jet_rows = np.ascontiguousarray(np.kron(self._jet_map, np.eye(3)).T)
+        self._gamma_column = self._gamma[:, None].copy()
+        # Constants of the per-step field evaluation (obstacles are fixed in the world frame).
+        self._obstacle_xy = self.obstacles[None, :, :2].copy()  # (1, K, 2)
+        self._obstacle_radius = self.obstacles[:, 2].copy()
+        self._obstacle_profile = obstacle_profile(self.params)
+        # a quad farther than this from an obstacle's axis gets exactly zero V2 from it
+        self._obstacle_reach_sq = (self._obstacle_radius + self._obstacle_profile.zero_beyond) ** 2
+        self._swarm_profile = swarm_profile(self.params)
+        # Not context state: pure caches, the field is the same with or without them.
+        self._neighbours = NeighbourCache(self.params.swarm_cutoff)
+        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff)
+        self._union_of = (None, None)  # the two candidate lists self._union was made from
+        self._union = None
+        self._slot_port = self.DeclareVectorInputPort("slot_targets", LOCAL_JET_SIZE * n)
+        self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)
+        # State (N, 5, 3): axis 1 is [z, e, e', e'', e'''] (not a jet; see _jet_map).
+        self._chain_index = self.DeclareDiscreteState(LOCAL_JET_SIZE * n)
+        self._magnitude_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self._local_port = self.DeclareVectorOutputPort(
+            "local_reference", LOCAL_JET_SIZE * n, self._calc_local_reference,
+            prerequisites_of_calc={self._slot_port.ticket(),
+                                   self.discrete_state_ticket(self._chain_index)})
+        self._magnitude_port = self.DeclareStateOutputPort("field_magnitude", self._magnitude_index)
+
+    def get_slot_targets_input_port(self):
+        return self._slot_port
+
+    def get_vrb_jet_input_port(self):
+        return self._vrb_port
+
+    def get_local_reference_output_port(self):
+        return self._local_port
+
+    def get_field_magnitude_output_port(self):
+        return self._magnitude_port
+
+    # -- pure step (also used by benchmarks) --
+    def fields(self, slot_positions, z, vrb, e=None, slot_velocities=None):
+        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``;
+        with the smoothed deformation ``e`` V3 also guards the smoothed references
+        ``slot_positions + e`` (:func:`v3_neighbours` ``r_smoothed``)."""
+        r = slot_positions + z
+        total = np.zeros_like(r)
+        if self.obstacles.shape[0] and self.params.obstacle_gain != 0.0:
+            near = self._obstacle_field(r, vrb, slot_velocities)
+            if near is not None:
+                rows, field = near
+                total[rows] = field
+        if self.num_quads > 1 and self.params.swarm_gain > 0:
+            pairs = self._neighbours.pairs(r)
+            smoothed = None
+            if e is not None:
+                smoothed = slot_positions + e
+                pairs = self._pair_union(pairs, self._smoothed_neighbours.pairs(smoothed))
+            field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed)
+            if field is not None:
+                total += field
+        return total
+
+    def _obstacle_field(self, r, vrb, slot_velocities):
+        """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
+        ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
+        Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
+        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
+        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
+        offset = p_WQ[:, None, :2] - self._obstacle_xy  # (N, K, 2)
+        distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
+        rows = np.flatnonzero((distance_sq < self._obstacle_reach_sq).any(axis=1))
+        if rows.size == 0:
+            return None
+        if rows.size < r.shape[0]:
+            offset, distance_sq, r = offset[rows], distance_sq[rows], r[rows]
+            if slot_velocities is not None:
+                slot_velocities = slot_velocities[rows]
+        velocity = None
+        if self.params.obstacle_parting:
+            # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only
+            # (a teleoperated VRB is yaw-only; this only picks a side to pass on)
+            local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
+            yaw_rate = vrb[VRB_EULER, 1, 2]
+            local[:, 0] -= yaw_rate * r[:, 1]
+            local[:, 1] += yaw_rate * r[:, 0]
+            velocity = vrb[VRB_POSITION, 1] + local @ R_WV.T
+        world = np.zeros((rows.size, 3))
+        world[:, :2] = v2_horizontal(offset, np.sqrt(distance_sq), self._obstacle_radius, self.params,
+                                      velocity, self._obstacle_profile)
+        return rows, world @ R_WV
+
+    def _pair_union(self, pairs, smoothed_pairs):
+        """Union of the two candidate lists sorted by (i, j) (= ``np.unique(.., axis=0)``),
+        recomputed only when either was rebuilt (a NeighbourCache returns the same array
+        object until its next build). Pairs are encoded as ``i N + j`` so that the union is a
+        sort of one integer array."""
+        if pairs is not self._union_of[0] or smoothed_pairs is not self._union_of[1]:
+            n = self.num_quads
+            codes = np.union1d(pairs[:, 0] * n + pairs[:, 1], smoothed_pairs[:, 0] * n + smoothed_pairs[:, 1])
+            self._union = np.stack(np.divmod(codes, n), axis=1).astype(np.intp, copy=False)
+            self._union_of = (pairs, smoothed_pairs)
+        return self._union
+
+    def step(self, chain, slots, vrb):
+        """One exact ZOH step: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
+        ``(N, 3)``), VRB jet ``(2, 5, 3)`` -> (next chain, field ``(N, 3)``)."""
+        slots = np.asarray(slots, dtype=float)
+        slot_velocities = slots[:, 1] if slots.ndim == 3 else None
+        slot_positions = slots[:, 0] if slots.ndim == 3 else slots
+        smoothed = chain[:, 1] if self.params.swarm_guard_smoothed else None
+        field = self.fields(slot_positions, chain[:, 0], vrb, smoothed, slot_velocities)
+        new_chain = (chain.reshape(-1, 3 * SIZE) @ self._phi_rows).reshape(chain.shape)
+        new_chain += self._gamma_column * field[:, None, :]
+        return new_chain, field
+
+    def _inputs(self, context):
+        slots = self._slot_port.Eval(context)
+        vrb = self._vrb_port.Eval(context)
+        # Both come from the diagram's own systems: one reduction each (a sum is finite iff
+        # every entry is, unless it overflows -- then the full test decides).
+        if not (math.isfinite(slots.sum()) and math.isfinite(vrb.sum())) and not (
+                np.all(np.isfinite(slots)) and np.all(np.isfinite(vrb))):
+            raise RuntimeError("VectorFieldSystem: non-finite value on input 'slot_targets' or 'vrb_jet'")
+        return slots.reshape(self.num_quads, SIZE, 3), vrb.reshape(2, SIZE, 3)
+
+    def _update(self, context, discrete_state):
+        slots, vrb = self._inputs(context)
+        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
+        new_chain, field = self.step(chain, slots, vrb)
+        discrete_state.get_mutable_vector(self._chain_index).set_value(new_chain.reshape(-1))
+        discrete_state.get_mutable_vector(self._magnitude_index).set_value(
+            np.sqrt(np.einsum("nd,nd->n", field, field)))
+
+    def deformation_jet(self, chain):
+        """``(N, 5, 3)`` jets of e from the chain state ``(N, 5, 3)``."""
+        chain = np.asarray(chain, dtype=float)
+        return (chain.reshape(-1, 3 * SIZE) @ self._jet_rows).reshape(chain.shape)
+
+    def _calc_local_reference(self, context, output):
+        slots = self._slot_port.Eval(context)
+        chain = context.get_discrete_state(self._chain_index).get_value()
+        output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * SIZE) @ self._jet_rows).reshape(-1))

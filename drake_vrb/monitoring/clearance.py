@@ -1,0 +1,179 @@
+"""Clearance of the swarm: to obstacles (vertical cylinders) and between quads.
+
+Obstacles are rows ``[x, y, radius]`` (world frame, m) of infinitely tall vertical cylinders.
+Clearances are measured from logged or live positions; nothing here assumes the fields work.
+"""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+from scipy.spatial import cKDTree
+
+from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
+from drake_vrb.math.layouts import POSITION, STATE_SIZE
+
+# Entries of ClearanceMonitor's collision_counts output.
+MIN_CLEARANCE, MIN_SEPARATION, OBSTACLE_COLLISIONS, QUAD_COLLISIONS = range(4)
+
+
+def obstacle_surface_distances(positions, obstacles):
+    """Horizontal distance of each quad centre to each cylinder surface.
+
+    Args:
+        positions: (..., N, 3) world positions [m].
+        obstacles: (K, 3) rows [x, y, radius].
+    Returns:
+        (..., N, K) distances [m]; negative inside a cylinder.
+    """
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    delta = positions[..., None, :2] - obstacles[:, :2]
+    return np.linalg.norm(delta, axis=-1) - obstacles[:, 2]
+
+
+def min_pairwise_separation(positions, tree=None):
+    """Minimum centre-to-centre distance of one snapshot ``(N, 3)`` and the pair ``(i, j)``.
+
+    Uses a KD-tree nearest-neighbour query, O(N log N); pass ``tree`` to reuse one.
+    """
+    if len(positions) < 2:
+        return np.inf, (-1, -1)
+    tree = cKDTree(positions) if tree is None else tree
+    distances, indices = tree.query(positions, k=2)
+    i = int(np.argmin(distances[:, 1]))
+    return float(distances[i, 1]), (i, int(indices[i, 1]))
+
+
+def clearance_metrics(t, positions, obstacles, quad_radius):
+    """Summary clearances of a logged run.
+
+    Args:
+        t: (T,) sample times [s].
+        positions: (T, N, 3) actual world positions [m].
+        obstacles: (K, 3) rows [x, y, radius].
+        quad_radius: m, radius of the disc enclosing one airframe.
+    Returns:
+        dict with ``min_obstacle_clearance`` (m, quad body to cylinder surface, i.e. centre
+        distance minus quad_radius; +inf without obstacles), ``min_separation`` (m, centre to
+        centre), ``obstacle_collisions`` (number of (sample, quad, obstacle) triples with
+        clearance < 0), ``quad_collisions`` (number of (sample, pair) with separation <
+        2 quad_radius), ``collisions`` (their sum) and per-sample series ``clearance_series``
+        (T,), ``separation_series`` (T,).
+    """
+    positions = np.asarray(positions, dtype=float)
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    num_samples = positions.shape[0]
+    if len(obstacles):
+        clearance = obstacle_surface_distances(positions, obstacles) - quad_radius
+        clearance_series = clearance.min(axis=(1, 2))
+        obstacle_collisions = int(np.count_nonzero(clearance < 0))
+    else:
+        clearance_series = np.full(num_samples, np.inf)
+        obstacle_collisions = 0
+    separation_series = np.empty(num_samples)
+    quad_collisions = 0
+    for k in range(num_samples):
+        tree = cKDTree(positions[k])
+        separation_series[k] = min_pairwise_separation(positions[k], tree)[0]
+        if separation_series[k] < 2 * quad_radius:
+            quad_collisions += len(tree.query_pairs(2 * quad_radius))
+    return {
+        "min_obstacle_clearance": float(clearance_series.min()) if num_samples else np.inf,
+        "min_separation": float(separation_series.min()) if num_samples else np.inf,
+        "obstacle_collisions": obstacle_collisions,
+        "quad_collisions": quad_collisions,
+        "collisions": obstacle_collisions + quad_collisions,
+        "clearance_series": clearance_series,
+        "separation_series": separation_series,
+    }
+
+
+class FlightDiverged(RuntimeError):
+    """The swarm's state became non-finite: the simulated flight diverged."""
+
+
+class ClearanceMonitor(LeafSystem):
+    """Live clearance of the swarm.
+
+    .. pydrake_system::
+
+        name: ClearanceMonitor
+        input_ports:
+        - state
+        output_ports:
+        - clearance
+        - obstacle_distances
+        - collision_counts (with a period)
+
+    Input port ``state`` (12N, Drake QuadrotorPlant convention, quad-major; world frame, m).
+    Output ports, computed only when evaluated (e.g. by a logger at its own rate), so they cost
+    nothing on steps where nobody reads them:
+
+    * ``clearance`` (2): [min quad-body-to-obstacle-surface clearance (m, +inf without
+      obstacles), min centre-to-centre separation (m)];
+    * ``obstacle_distances`` (N K): every quad centre's distance to every cylinder surface (m),
+      quad-major ``(N, K)`` -- the paper's Fig. 7 panel.
+
+    With a ``period``, a periodic update also keeps running totals, output ``collision_counts``
+    (4): [min clearance so far, min separation so far, (quad, obstacle) samples with clearance
+    < 0, (pair) samples closer than 2 quad_radius], sampled every ``period`` s.
+    """
+
+    def __init__(self, num_quads, obstacles, quad_radius, period=None):
+        super().__init__()
+        self._num_quads = check_num_quads(num_quads, "ClearanceMonitor")
+        self._obstacles = as_obstacles(obstacles)
+        self._quad_radius = check_positive(quad_radius, "ClearanceMonitor quad_radius")
+        self._state = self.DeclareVectorInputPort("state", STATE_SIZE * self._num_quads)
+        self._clearance_port = self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
+        self._distances_port = self.DeclareVectorOutputPort(
+            "obstacle_distances", self._num_quads * len(self._obstacles), self._calc_obstacle_distances)
+        self._counts_port = None
+        if period is not None:
+            totals = self.DeclareDiscreteState(np.array([np.inf, np.inf, 0.0, 0.0]))
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._count)
+            self._counts_port = self.DeclareStateOutputPort("collision_counts", totals)
+
+    def get_state_input_port(self):
+        return self._state
+
+    def get_clearance_output_port(self):
+        return self._clearance_port
+
+    def get_obstacle_distances_output_port(self):
+        return self._distances_port
+
+    def get_collision_counts_output_port(self):
+        return self._counts_port
+
+    def collisions(self, context):
+        """Samples so far with a quad inside an obstacle or two quads touching."""
+        counts = self._counts_port.Eval(context)
+        return int(counts[OBSTACLE_COLLISIONS] + counts[QUAD_COLLISIONS])
+
+    def _count(self, context, discrete_state):
+        positions = self._positions(context)
+        if not np.all(np.isfinite(positions)):
+            bad = np.flatnonzero(~np.all(np.isfinite(positions), axis=1))
+            raise FlightDiverged(f"ClearanceMonitor: the state of quads {bad[:10].tolist()} is not finite: "
+                               f"the flight diverged (check rotor_saturation_steps and the gains)")
+        metrics = clearance_metrics([context.get_time()], positions[None], self._obstacles, self._quad_radius)
+        old = context.get_discrete_state(0).get_value()
+        new = old.copy()
+        new[MIN_CLEARANCE] = min(old[MIN_CLEARANCE], metrics["min_obstacle_clearance"])
+        new[MIN_SEPARATION] = min(old[MIN_SEPARATION], metrics["min_separation"])
+        new[OBSTACLE_COLLISIONS] += metrics["obstacle_collisions"]
+        new[QUAD_COLLISIONS] += metrics["quad_collisions"]
+        discrete_state.get_mutable_vector(0).set_value(new)
+
+    def _positions(self, context):
+        return self._state.Eval(context).reshape(self._num_quads, STATE_SIZE)[:, POSITION]
+
+    def _calc_obstacle_distances(self, context, output):
+        output.SetFromVector(obstacle_surface_distances(self._positions(context), self._obstacles).reshape(-1))
+
+    def _calc_clearance(self, context, output):
+        positions = self._positions(context)
+        clearance = np.inf
+        if len(self._obstacles):
+            clearance = float(obstacle_surface_distances(positions, self._obstacles).min()
+                              - self._quad_radius)
+        output.SetFromVector([clearance, min_pairwise_separation(positions)[0]])

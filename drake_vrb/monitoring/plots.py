@@ -1,0 +1,134 @@
+"""Plots of a logged swarm run (matplotlib figures drawn without pyplot, written as PNG files,
+so no GUI backend is ever involved).
+
+All functions take the arrays of ``log.npz`` (see ``drake_vrb.monitoring.log``): ``t`` (T,),
+``positions`` and ``reference_positions`` (T, N, 3) world [m], ``obstacles`` (K, 3) rows
+[x, y, radius], ``quad_radius`` [m].
+"""
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from drake_vrb.monitoring.clearance import obstacle_surface_distances
+
+
+def new_figure(figsize, rows=1, cols=1, **kwargs):
+    """A pyplot-free matplotlib ``Figure`` and its axes (``Figure.subplots``)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(rows, cols, **kwargs)
+
+
+def _finish(fig, ax, path, title, ylabel, legend=True):
+    """Common axes dressing of the time plots, then write the PNG and close the figure."""
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if legend:
+        ax.legend(loc="best", framealpha=0.9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
+    """The paper's Fig. 7 panel: every quad's centre distance to each obstacle surface over time,
+    with the collision line at ``quad_radius`` (a curve below it is a collision)."""
+    obstacles = np.asarray(obstacles).reshape(-1, 3)
+    fig, ax = new_figure((8, 4))
+    if len(obstacles):
+        distances = obstacle_surface_distances(positions, obstacles)  # (T, N, K)
+        colours = colormaps["tab10"](np.arange(len(obstacles)) % 10)
+        for k in range(len(obstacles)):
+            # One LineCollection per obstacle: N curves without N Line2D artists.
+            curves = np.stack(np.broadcast_arrays(t[None, :], distances[:, :, k].T), axis=-1)
+            ax.add_collection(LineCollection(curves, colors=[colours[k]], linewidths=0.5, alpha=0.5))
+            ax.plot([], [], color=colours[k], label=f"obstacle {k + 1}")
+        ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+        ax.axhline(quad_radius, color="k", lw=2, label="collision line")
+        # Show the near range, where collisions would be; far quads leave the top.
+        top = max(4 * quad_radius, min(10.0, float(np.percentile(distances.min(axis=2), 25)) * 2))
+        ax.set_ylim(min(0.0, float(distances.min()) - 0.1), top)
+    else:
+        ax.text(0.5, 0.5, "no obstacles", transform=ax.transAxes, ha="center")
+    _finish(fig, ax, path, "Distance of every quadrotor to each obstacle",
+            "distance to obstacle surface [m]", legend=len(obstacles) > 0)
+
+
+def plot_min_separation(t, separation_series, quad_radius, path, safety_diameter=None):
+    """Minimum centre-to-centre distance between any two quads over time."""
+    fig, ax = new_figure((8, 3.5))
+    ax.plot(t, separation_series, lw=1.2, label="min separation")
+    ax.axhline(2 * quad_radius, color="k", lw=2, label="collision (2 x quad radius)")
+    if safety_diameter:
+        ax.axhline(safety_diameter, color="tab:orange", ls="--", label="safety diameter")
+    ax.set_ylim(bottom=0)
+    _finish(fig, ax, path, "Minimum separation between quadrotors", "distance [m]")
+
+
+def plot_tracking_error(t, positions, reference_positions, path):
+    """Per-quad position tracking error |p - p_ref| over time: median, max and 95 % band."""
+    error = np.linalg.norm(positions - reference_positions, axis=-1)  # (T, N)
+    fig, ax = new_figure((8, 3.5))
+    ax.fill_between(t, np.percentile(error, 5, axis=1), np.percentile(error, 95, axis=1),
+                    alpha=0.3, label="5-95 % of quads")
+    ax.plot(t, np.median(error, axis=1), lw=1.2, label="median")
+    ax.plot(t, error.max(axis=1), lw=1.0, color="tab:red", label="max")
+    _finish(fig, ax, path, "Position tracking error", "tracking error [m]")
+
+
+def plot_top_view_montage(t, positions, obstacles, quad_radius, path, vrb_position=None,
+                          edges_at=None, num_panels=6):
+    """Top views of the swarm at ``num_panels`` evenly spaced times, with the obstacles.
+
+    ``edges_at(k)`` optionally returns the (E, 2) neighbour edges to draw at log sample k.
+    """
+    obstacles = np.asarray(obstacles).reshape(-1, 3)
+    samples = np.linspace(0, len(t) - 1, num_panels).round().astype(int)
+    xy = positions[..., :2].reshape(-1, 2)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    if len(obstacles):
+        lo = np.minimum(lo, (obstacles[:, :2] - obstacles[:, 2:]).min(axis=0))
+        hi = np.maximum(hi, (obstacles[:, :2] + obstacles[:, 2:]).max(axis=0))
+    pad = 0.05 * max(hi - lo) + quad_radius
+    cols = 3
+    rows = int(np.ceil(num_panels / cols))
+    fig, axes = new_figure((4.2 * cols, 4.0 * rows), rows, cols, squeeze=False)
+    colours = colormaps["turbo"](np.linspace(0, 1, positions.shape[1]))
+    for ax, k in zip(axes.flat, samples):
+        for x, y, r in obstacles:
+            ax.add_patch(Circle((x, y), r, color="k", alpha=0.8))
+        if edges_at is not None:
+            edges = np.asarray(edges_at(k), dtype=int).reshape(-1, 2)
+            ax.add_collection(LineCollection(positions[k][edges][:, :, :2], colors="m", linewidths=0.6))
+        ax.scatter(positions[k, :, 0], positions[k, :, 1], s=6, c=colours, zorder=3)
+        if vrb_position is not None:
+            ax.plot(vrb_position[:k + 1, 0], vrb_position[:k + 1, 1], color="tab:orange", lw=1)
+        ax.set_title(f"t = {t[k]:.1f} s")
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.2)
+    for ax in list(axes.flat)[len(samples):]:
+        ax.axis("off")
+    fig.suptitle("Top view (x east, y north); orange: VRB path")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_single_quad_tracking(t, positions, reference_positions, path):
+    """Reference (dashed) vs actual (solid) x, y, z over time, and |p - p_ref| (m)."""
+    error = np.linalg.norm(positions - reference_positions, axis=1)
+    fig, (ax_pos, ax_err) = new_figure((8, 6), 2, 1, sharex=True,
+                                       gridspec_kw=dict(height_ratios=[2, 1]))
+    for k, (name, color) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"))):
+        ax_pos.plot(t, reference_positions[:, k], "--", color=color, lw=1.2, label=f"{name} reference")
+        ax_pos.plot(t, positions[:, k], "-", color=color, lw=1.0, alpha=0.8, label=f"{name} actual")
+    ax_pos.set_ylabel("position [m]")
+    ax_pos.set_title("Single quad: minimum-snap reference vs flown trajectory")
+    ax_pos.legend(ncol=3, fontsize=8, loc="upper right")
+    ax_pos.grid(alpha=0.3)
+    ax_err.plot(t, 1000.0 * error, color="k", lw=1.0)
+    _finish(fig, ax_err, path, "", "|p - p_ref| [mm]", legend=False)

@@ -1,0 +1,293 @@
+"""N quadrotors as one Drake LeafSystem, with exactly the dynamics of Drake's QuadrotorPlant.
+
+State per quad (12), Drake's ``pydrake.examples.QuadrotorPlant`` convention:
+``[x, y, z, roll, pitch, yaw, xdot, ydot, zdot, rolldot, pitchdot, yawdot]`` -- world frame
+(z up), ZYX Euler angles ``R = Rz(yaw) Ry(pitch) Rx(roll)``, and Euler-angle RATES (not body
+rates) in 9..11. The swarm state is ``(N, 12)`` flattened quad-major to ``12N``.
+
+Input per quad (4): Drake's rotor command ``u`` ("+" layout, rotor 0 on body +x, 1 on +y,
+2 on -x, 3 on -y). From Drake's ``examples/quadrotor/quadrotor_plant.cc``::
+
+    F  = kF (u0 + u1 + u2 + u3)            along body +z
+    Mx = L kF (u1 - u3),  My = L kF (u2 - u0),  Mz = kM (u0 - u1 + u2 - u3)
+
+Drake models no rotor limits and no drag; neither does this plant (the controller clamps and
+counts). ``tests/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
+
+One vectorized system is used instead of N Drake plants because a per-quad system costs a
+Python/C++ call chain per quad per step (200 Drake plants under one Python controller ran at
+0.3x real time on the development machine). Inside, the dynamics run COMPONENT-MAJOR on
+``(12, N)`` arrays (``_derivative_rows``): contiguous rows and ``(3, N)`` blocks serve all
+quads and components per numpy call.
+"""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from drake_vrb.math.checks import check_num_quads
+from drake_vrb.math.layouts import ROTOR_COUNT, STATE_SIZE
+from drake_vrb.math.rotations import columns, cross_rows
+from drake_vrb.quadrotor.params import QuadrotorParams, per_params_constants
+
+
+def rotor_wrench_matrix(params):
+    """``(4, 4)`` matrix A with ``[F, Mx, My, Mz] = A u`` (Drake's "+" layout)."""
+    kF, kM, L = params.force_constant, params.moment_constant, params.arm_length
+    return np.array([[kF, kF, kF, kF],
+                     [0.0, L * kF, 0.0, -L * kF],
+                     [-L * kF, 0.0, L * kF, 0.0],
+                     [kM, -kM, kM, -kM]])
+
+
+def rotor_wrench(rotor_thrusts, params):
+    """Body-frame collective thrust and torques of Drake's "+" rotor layout.
+
+    Args:
+        rotor_thrusts: ``(N, 4)`` rotor inputs ``u``.
+        params: QuadrotorParams.
+    Returns:
+        ``(N, 4)`` ``[F (N), Mx, My, Mz (N m)]`` in the body frame.
+    """
+    u = rotor_thrusts
+    kF, kM, L = params.force_constant, params.moment_constant, params.arm_length
+    u0, u1, u2, u3 = u[:, 0], u[:, 1], u[:, 2], u[:, 3]
+    return columns([kF * (u0 + u1 + u2 + u3), (L * kF) * (u1 - u3), (L * kF) * (u2 - u0),
+                     kM * (u0 - u1 + u2 - u3)])
+
+
+@per_params_constants
+def _derivative_constants(params):
+    """Constants of :func:`_derivative_rows` for a (hashable, frozen) QuadrotorParams.
+
+    Returns ``(input_map, gyro)``: ``input_map`` ``(4, 4)`` maps rotor inputs ``u`` to
+    ``[F / m, J^-1 M]`` (one matmul per held input); ``gyro`` is ``(3, 1)`` Euler coefficients
+    ``[(Jz - Jy)/Jx, (Jx - Jz)/Jy, (Jy - Jx)/Jz]`` for a diagonal (principal-axes) inertia,
+    or ``(J, J^-1)`` for a full one.
+    """
+    J = params.inertia_matrix
+    J_inv = np.linalg.inv(J)
+    A = rotor_wrench_matrix(params)
+    input_map = np.vstack([A[:1] / params.mass, J_inv @ A[1:]])
+    if np.all(J == np.diag(np.diag(J))):
+        jx, jy, jz = np.diag(J)
+        input_map[1:] = A[1:] / np.diag(J)[:, None]  # exact per-axis division, as before
+        gyro = np.array([[(jz - jy) / jx], [(jx - jz) / jy], [(jy - jx) / jz]])
+    else:
+        gyro = (J, J_inv)
+    return input_map, gyro
+
+
+def _derivative_rows(X, held, params):
+    """Time derivatives of N quads, COMPONENT-MAJOR (the hot loop of the plant).
+
+    Args:
+        X: ``(12, N)`` states, row k = Drake state component k of every quad (float or
+            object arrays of AutoDiffXd / Expression).
+        held: ``(4, N)`` = ``_derivative_constants(params)[0] @ u``: rows ``F / m`` and
+            ``J^-1 M`` (body frame) of the rotor input, computed once per held input.
+        params: QuadrotorParams.
+    Returns:
+        ``(12, N)`` state derivatives, equal to Drake's QuadrotorPlant's (to round-off).
+
+    Component-major because every numpy call here costs ~1 us whatever N: rows are
+    contiguous (views, no strided copies) and the angle and gyroscopic terms run as one
+    ``(3, N)`` call each instead of three.
+    """
+    _, gyro = _derivative_constants(params)
+    sin, cos = np.sin(X[3:6]), np.cos(X[3:6])
+    sr, sp, sy = sin[0], sin[1], sin[2]
+    cr, cp, cy = cos[0], cos[1], cos[2]
+    rd, pd, yd = X[9], X[10], X[11]
+    # Object (AutoDiffXd / Expression) if either the state or the input is.
+    out = np.empty(X.shape, dtype=np.result_type(X, held))
+    out[0:6] = X[6:12]
+
+    # Translational: (R e3) F / m - g e3, R e3 = third column of Rz Ry Rx.
+    f = held[0]
+    cr_f, sr_f = cr * f, sr * f
+    sp_cr_f = sp * cr_f
+    out[6] = cy * sp_cr_f + sy * sr_f
+    out[7] = sy * sp_cr_f - cy * sr_f
+    out[8] = cp * cr_f - params.gravity
+
+    # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
+    cr_cp, sr_cp = cr * cp, sr * cp
+    wx, wy, wz = rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd
+    if isinstance(gyro, tuple):
+        J, J_inv = gyro
+        w = np.array([wx, wy, wz])
+        alpha = held[1:] - J_inv @ cross_rows(w, J @ w)
+    else:
+        # Principal axes (both presets): w x J w is component-wise J-scaled w_j w_k; the
+        # rows [wy, wz, wx] and [wz, wx, wy] are slices of one 5-row array (no fancy index).
+        w_cyclic = np.array([wx, wy, wz, wx, wy])
+        alpha = held[1:] - gyro * (w_cyclic[1:4] * w_cyclic[2:5])
+    # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha[0] + cp * (pd * yd)
+    by = alpha[1] + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha[2] + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    out[9] = bx + sp * yaw_dd
+    out[10] = cr * by - sr * bz
+    out[11] = yaw_dd
+    return out
+
+
+def _held_input(rotor_thrusts, params):
+    """``(4, N)`` rows ``[F / m, J^-1 M]`` of ``(N, 4)`` rotor inputs (see _derivative_rows)."""
+    return _derivative_constants(params)[0] @ rotor_thrusts.T
+
+
+def quadrotor_derivatives(state, rotor_thrusts, params):
+    """Time derivatives of N Drake quadrotors.
+
+    Args:
+        state: ``(N, 12)`` Drake QuadrotorPlant states (see module docstring).
+        rotor_thrusts: ``(N, 4)`` rotor inputs ``u``.
+        params: QuadrotorParams.
+    Returns:
+        ``(N, 12)`` state derivatives, equal to ``QuadrotorPlant(m, L, I, kF, kM)``'s (a
+        transposed view of the component-major result; ``reshape(-1)`` gives the flat
+        quad-major vector).
+
+    Float arrays take the vectorized numpy path; numpy object arrays of AutoDiffXd or
+    symbolic Expression work through the same code (numpy dispatches sin/cos per element).
+    """
+    X = np.ascontiguousarray(np.asarray(state).T)  # strided loops cost several times more
+    return _derivative_rows(X, _held_input(np.asarray(rotor_thrusts), params), params).T
+
+
+def rk4_step(state, rotor_thrusts, params, time_step):
+    """One classical Runge-Kutta-4 step of :func:`quadrotor_derivatives` with the input held.
+
+    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``; returns the ``(N, 12)`` state after
+    ``time_step`` s (a transposed view). The four stages share the held input's wrench and
+    run component-major on one contiguous ``(12, N)`` copy of the state.
+    """
+    h = time_step
+    held = _held_input(np.asarray(rotor_thrusts), params)
+    X = np.asarray(state).T.copy()
+    k1 = _derivative_rows(X, held, params)
+    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params)
+    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params)
+    k4 = _derivative_rows(X + h * k3, held, params)
+    return (X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)).T
+
+
+def hover_state(positions, yaws=None):
+    """``(N, 12)`` states at rest at ``positions`` ``(N, 3)`` with ``yaws`` ``(N,)``."""
+    positions = np.atleast_2d(np.asarray(positions, dtype=float))
+    state = np.zeros((positions.shape[0], STATE_SIZE))
+    state[:, :3] = positions
+    if yaws is not None:
+        state[:, 5] = yaws
+    return state
+
+
+@TemplateSystem.define("SwarmQuadrotorPlant_")
+def SwarmQuadrotorPlant_(T):
+
+    class Impl(LeafSystem_[T]):
+        """N Drake quadrotors in one system.
+
+        .. pydrake_system::
+
+            name: SwarmQuadrotorPlant
+            input_ports:
+            - rotor_thrusts
+            output_ports:
+            - state
+
+        ``rotor_thrusts`` (4N): Drake's rotor inputs u, quad-major ``(N, 4)`` ("+" layout,
+        body frame; thrust kF u per rotor, N). ``state`` (12N): quad-major ``(N, 12)`` Drake
+        QuadrotorPlant states (world frame, z up; m, rad, m/s, Euler-angle rates rad/s); a
+        state output port, so no direct feedthrough.
+
+        Args:
+            num_quads: N >= 1.
+            params: QuadrotorParams (default Drake's QuadrotorPlant defaults).
+            time_step: None (default) for 12N continuous states, the exact equivalent of N
+                Drake plants integrated by the Simulator's integrator. A float h makes the
+                plant discrete: one classical RK4 step of period h per update with the rotor
+                input held (zero-order hold) over the step. That costs 4 vectorized
+                derivative evaluations per step and no integrator overhead -- the fast path
+                for large swarms. Pair it with a continuous (``period=None``)
+                FlatnessController: the controller output is then evaluated once per plant
+                step from the current state, i.e. a zero-order-hold controller at rate 1/h
+                with no delay. (With a discrete controller at the same period the plant
+                would apply the command computed one period earlier, because simultaneous
+                discrete updates all read the pre-update state.) With the input held over a
+                step the plant ODE is smooth rigid-body motion: over 0.5 s RK4 agrees with
+                the continuous plant to 3e-8 at h = 1/256 s and 5e-7 at h = 1/128 s
+                (tests/quadrotor/test_plant.py).
+        """
+
+        def _construct(self, num_quads, params=None, time_step=None, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            num_quads = check_num_quads(num_quads, "SwarmQuadrotorPlant")
+            if params is None:
+                params = QuadrotorParams.drake_default()
+            if not isinstance(params, QuadrotorParams):
+                raise TypeError(f"SwarmQuadrotorPlant params: expected QuadrotorParams, got {type(params).__name__}")
+            if time_step is not None and not (np.isfinite(time_step) and time_step > 0):
+                raise ValueError(f"SwarmQuadrotorPlant time_step: expected None or a positive number, got {time_step!r}")
+            self.num_quads = int(num_quads)
+            self.params = params
+            self.time_step = None if time_step is None else float(time_step)
+            n = self.num_quads
+            self._input = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
+            if self.time_step is None:
+                index = self.DeclareContinuousState(STATE_SIZE * n)
+            else:
+                index = self.DeclareDiscreteState(STATE_SIZE * n)
+                self.DeclarePeriodicDiscreteUpdateEvent(self.time_step, 0.0, self._rk4_update)
+            self._state_port = self.DeclareStateOutputPort("state", index)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.num_quads, other.params, other.time_step, converter=converter)
+
+        def _inputs(self, context):
+            return self._input.Eval(context).reshape(self.num_quads, ROTOR_COUNT)
+
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            state = context.get_continuous_state_vector().CopyToVector()
+            xdot = quadrotor_derivatives(state.reshape(self.num_quads, STATE_SIZE),
+                                         self._inputs(context), self.params)
+            derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
+
+        def _rk4_update(self, context, discrete_state):
+            state = context.get_discrete_state_vector().CopyToVector()
+            new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
+                           self.params, self.time_step)
+            discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
+
+        def get_rotor_thrusts_input_port(self):
+            return self._input
+
+        def get_state_output_port(self):
+            return self._state_port
+
+        def set_swarm_state(self, context, state):
+            """Write ``(N, 12)`` states into ``context`` (continuous or discrete)."""
+            state = np.asarray(state)
+            if state.shape != (self.num_quads, STATE_SIZE):
+                raise ValueError(f"SwarmQuadrotorPlant state: expected shape ({self.num_quads}, 12), got {state.shape}")
+            if self.time_step is None:
+                context.SetContinuousState(state.reshape(-1))
+            else:
+                context.SetDiscreteState(state.reshape(-1))
+
+        def swarm_state(self, context):
+            """``(N, 12)`` states from ``context``."""
+            if self.time_step is None:
+                x = context.get_continuous_state_vector().CopyToVector()
+            else:
+                x = context.get_discrete_state_vector().CopyToVector()
+            return x.reshape(self.num_quads, STATE_SIZE)
+
+    return Impl
+
+
+SwarmQuadrotorPlant = SwarmQuadrotorPlant_[None]

@@ -1,0 +1,91 @@
+"""V1, the paper's obstacle field on the Virtual Rigid Body itself (eq. 2-3).
+
+V1 acts on the VRB's commanded horizontal velocity (world frame) so that the operator's swarm
+slows and steers away from obstacles; the quads' own fields (V2, ``drake_vrb.fields``) keep
+them off the cylinders. Obstacles are ``(K, 3)`` rows ``[x, y, radius]`` (world, m) of
+vertical infinite cylinders.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from drake_vrb.math.checks import as_obstacles, check_non_negative, check_positive
+
+
+@dataclasses.dataclass
+class VrbFieldParams:
+    """V1 (eq. 2-3): the VRB's own obstacle field, acting on its commanded velocity.
+
+    Attributes:
+        gain: B (m/s), magnitude at the cylinder surface. Choose it below the VRB's top stick
+            speed so the operator can always overcome it (the VRB is virtual; the quads' own
+            V2 keeps them off the obstacle) -- ``VrbDynamicsParams`` checks this.
+        sigma_along: sigma_1 (m), Gaussian width along the heading v_hat.
+        sigma_across: sigma_2 (m), width across the heading (smaller: passing sideways is
+            repelled less than heading straight at the obstacle, Fig. 6 left).
+        still_speed: m/s. v_hat = normalize(v_cmd + still_speed * heading): the commanded
+            velocity's direction when moving, the VRB's heading (yaw) when (nearly) still,
+            blended continuously in between.
+    """
+
+    gain: float = 0.6
+    sigma_along: float = 1.5
+    sigma_across: float = 0.5
+    still_speed: float = 0.05
+
+    def __post_init__(self):
+        check_non_negative(self.gain, "VrbFieldParams.gain")
+        for name in ("sigma_along", "sigma_across", "still_speed"):
+            check_positive(getattr(self, name), f"VrbFieldParams.{name}")
+
+
+def v1_field(p_xy, velocity_xy, obstacles, params=None, heading_xy=None):
+    """VRB obstacle field, eq. (2)-(3), world frame, horizontal.
+
+    Args:
+        p_xy: ``(2,)`` VRB horizontal position (world, m).
+        velocity_xy: ``(2,)`` the VRB's commanded horizontal velocity (world, m/s); its
+            direction is the heading v_hat of eq. (3).
+        obstacles: ``(K, 3)`` ``[x, y, radius]``.
+        params: VrbFieldParams.
+        heading_xy: ``(2,)`` unit vector used for v_hat when the VRB is (nearly) still
+            (default: +x). v_hat = normalize(velocity + still_speed * heading).
+    Returns:
+        ``(2,)`` repulsion (m/s): ``sum_k B exp(-d_k^T Sigma^-1 d_k) (p - o_k)/|p - o_k|`` with
+        ``d_k`` the vector from the cylinder SURFACE to p (the radial offset shortened by the
+        radius), Sigma^-1 = [v_hat, v_hat_perp] diag(1/2 sigma_1^2, 1/2 sigma_2^2) [..]^T.
+        Zero at an obstacle's axis (direction undefined).
+    """
+    params = VrbFieldParams() if params is None else params
+    obstacles = as_obstacles(obstacles)
+    heading = (1.0, 0.0) if heading_xy is None else heading_xy
+    return v1_field_unchecked(np.asarray(p_xy, dtype=float), velocity_xy, obstacles, params, heading)
+
+
+def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
+    """:func:`v1_field` without argument validation (``obstacles`` already checked)."""
+    if obstacles.shape[0] == 0 or params.gain == 0.0:
+        return np.zeros(2)
+    hx, hy = float(heading_xy[0]), float(heading_xy[1])
+    dx = float(velocity_xy[0]) + params.still_speed * hx
+    dy = float(velocity_xy[1]) + params.still_speed * hy
+    speed = math.hypot(dx, dy)
+    if speed > 1e-12:
+        hx, hy = dx / speed, dy / speed
+    v_hat, v_perp = np.array([hx, hy]), np.array([-hy, hx])
+    offset = p_xy[None, :] - obstacles[:, :2]  # (K, 2)
+    centre_distance = np.hypot(offset[:, 0], offset[:, 1])
+    if centre_distance.min() > 1e-12:
+        unit = offset / centre_distance[:, None]
+    else:  # on an axis the direction is undefined: no push from that obstacle
+        safe = np.where(centre_distance > 1e-12, centre_distance, 1.0)
+        unit = np.where(centre_distance[:, None] > 1e-12, offset / safe[:, None], 0.0)
+    surface = np.maximum(centre_distance - obstacles[:, 2], 0.0)
+    along = surface * (unit @ v_hat)
+    across = surface * (unit @ v_perp)
+    exponent = (along ** 2 / (2.0 * params.sigma_along ** 2)
+                + across ** 2 / (2.0 * params.sigma_across ** 2))
+    magnitude = params.gain * np.exp(-exponent)
+    return magnitude @ unit

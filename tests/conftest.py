@@ -1,0 +1,169 @@
+"""Fixtures shared by the tests: the repository, a loopback Meshcat, the shipped formation
+libraries, a source of any vector signal of time and a harness for live operator sources; the
+``slow`` marker for end-to-end flights."""
+
+import ctypes
+import glob
+import os
+import pathlib
+import socket
+
+# Before anything imports pygame or pymavlink: SDL without a display, pymavlink in MAVLink 2.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+os.environ.setdefault("MAVLINK20", "1")
+
+import msgpack  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from pydrake.geometry import Meshcat, MeshcatParams  # noqa: E402
+from pydrake.systems.analysis import Simulator  # noqa: E402
+from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
+
+from drake_vrb.formations import FormationLibrary  # noqa: E402
+from drake_vrb.operator_input.live_pygame import init_pygame  # noqa: E402
+from drake_vrb.operator_input.scripted import record_session  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: an end-to-end flight (seconds to a minute); "
+                                       "deselect with -m 'not slow'")
+
+
+@pytest.fixture(scope="session")
+def repo():
+    """The repository's root folder (``diagrams/``, ``formations/``, ``docs/``, ...)."""
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def meshcat():
+    """One headless Meshcat for the session, on loopback and a free port."""
+    return Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+
+
+@pytest.fixture(scope="session")
+def five():
+    """The paper's five-quad formation library (Fig. 4)."""
+    return FormationLibrary.load(REPO / "formations" / "five_quads.yaml")
+
+
+@pytest.fixture(scope="session")
+def msl():
+    """The 200-quad letters M, S, L (Fig. 7)."""
+    return FormationLibrary.load(REPO / "formations" / "msl_200.yaml")
+
+
+class TimeFunctionSource(LeafSystem):
+    """Output port ``name`` (``size``) = ``fn(t).ravel()`` at the context time; no state."""
+
+    def __init__(self, name, size, fn):
+        super().__init__()
+        self.DeclareVectorOutputPort(
+            name, size, lambda context, output: output.SetFromVector(np.ravel(fn(context.get_time()))),
+            prerequisites_of_calc={self.time_ticket()})
+
+
+@pytest.fixture(scope="session")
+def time_function_source():
+    """The :class:`TimeFunctionSource` class: ``time_function_source(name, size, fn)``."""
+    return TimeFunctionSource
+
+
+class LiveHarness:
+    """A live operator source in a diagram of its own with its session recorded
+    (``scripted.record_session``), initialized. ``ports()`` evaluates its three outputs."""
+
+    def __init__(self, source, formation_names=None):
+        builder = DiagramBuilder()
+        builder.AddSystem(source)
+        names = source.formation_names if formation_names is None else formation_names
+        self.recording = record_session(builder, source, names, source.formation_buttons)
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.simulator.Initialize()
+        self.source = source
+
+    @property
+    def root(self):
+        return self.simulator.get_context()
+
+    @property
+    def context(self):
+        return self.source.GetMyContextFromRoot(self.root)
+
+    def ports(self):
+        return tuple(self.source.GetOutputPort(name).Eval(self.context).copy()
+                     for name in ("operator_command", "formation_request", "input_status"))
+
+    def commands(self):
+        return self.recording.commands(self.root)
+
+    def requests(self):
+        return self.recording.requests(self.root)
+
+
+@pytest.fixture(scope="session")
+def live_harness():
+    """The :class:`LiveHarness` class: ``live_harness(source)``."""
+    return LiveHarness
+
+
+class VirtualJoystick:
+    """A virtual SDL joystick in pygame's own libSDL2 (SDL_JoystickAttachVirtual via ctypes)."""
+
+    def __init__(self, axes=4, buttons=12):
+        pygame = init_pygame()
+        libdir = os.path.join(os.path.dirname(pygame.__file__), "..", "pygame.libs")
+        candidates = glob.glob(os.path.join(libdir, "libSDL2-2*")) or ["libSDL2-2.0.so.0"]
+        self.sdl = sdl = ctypes.CDLL(candidates[0])
+        sdl.SDL_JoystickAttachVirtual.argtypes = [ctypes.c_int] * 4
+        sdl.SDL_JoystickAttachVirtual.restype = ctypes.c_int
+        sdl.SDL_JoystickOpen.argtypes = [ctypes.c_int]
+        sdl.SDL_JoystickOpen.restype = ctypes.c_void_p
+        sdl.SDL_JoystickSetVirtualAxis.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int16]
+        sdl.SDL_JoystickSetVirtualButton.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
+        sdl.SDL_JoystickDetachVirtual.argtypes = [ctypes.c_int]
+        sdl.SDL_JoystickClose.argtypes = [ctypes.c_void_p]
+        self.index = sdl.SDL_JoystickAttachVirtual(0, axes, buttons, 0)  # SDL_JOYSTICK_TYPE_UNKNOWN
+        assert self.index >= 0
+        self.handle = sdl.SDL_JoystickOpen(self.index)
+        pygame.event.pump()
+
+    def axis(self, axis, value):
+        self.sdl.SDL_JoystickSetVirtualAxis(self.handle, axis, int(value * 32767))
+
+    def button(self, button, down):
+        self.sdl.SDL_JoystickSetVirtualButton(self.handle, button, 1 if down else 0)
+
+    def detach(self):
+        self.sdl.SDL_JoystickClose(self.handle)
+        self.sdl.SDL_JoystickDetachVirtual(self.index)
+
+
+@pytest.fixture(scope="session")
+def virtual_joystick():
+    """The :class:`VirtualJoystick` class (needs pygame)."""
+    return VirtualJoystick
+
+
+@pytest.fixture
+def free_udp_port():
+    """A UDP port on loopback that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _inject_gamepad(meshcat, axes, buttons, index=0):
+    """Send a browser gamepad message to ``meshcat`` as Meshcat's page would."""
+    pad = {} if axes is None else {"index": index, "button_values": list(buttons), "axes": list(axes)}
+    meshcat._InjectWebsocketMessage(msgpack.packb({"type": "gamepad", "name": "", "gamepad": pad}))
+
+
+@pytest.fixture(scope="session")
+def inject_gamepad():
+    """``inject_gamepad(meshcat, axes, buttons, index=0)``: a browser gamepad message."""
+    return _inject_gamepad
