@@ -1,6 +1,6 @@
 """Flight-core timing: controller step, plant derivatives, and closed-loop real-time factor.
 
-Run: /work/venv/bin/python benchmarks/bench_flight_core.py [--quick]
+Run: python benchmarks/bench_flight_core.py [--quick]
 
 Prints microseconds per controller step (flat_to_reference + se3_control + allocate_rotors),
 per plant derivative evaluation and per plant RK4 step (4 derivative evaluations) for

@@ -6,7 +6,7 @@ Prints, on this machine:
     interrupted one (replanned from moving jets mid-transformation: Hermite + sampled check);
   * the same for N = 1000 (letters generated here, not timed with the planning).
 
-Run: /work/venv/bin/python benchmarks/bench_formations.py
+Run: python benchmarks/bench_formations.py
 """
 
 import os

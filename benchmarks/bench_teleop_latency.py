@@ -15,7 +15,7 @@
    headless; with and without the Meshcat visualizer) for N = 5 and N = 200, and the margin
    1 - 1/rtf (the fraction of each real-time second left idle; negative = cannot keep up).
 
-Run: /work/venv/bin/python benchmarks/bench_teleop_latency.py [--quads 5 200] [--duration 4]
+Run: python benchmarks/bench_teleop_latency.py [--quads 5 200] [--duration 4]
 """
 
 import argparse
@@ -32,8 +32,8 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 from pydrake.systems.primitives import LogVectorOutput  # noqa: E402
 
-from drake_vrb.operator_input import live_mavlink  # noqa: E402
 from drake_vrb.diagram import build_swarm_diagram, initialize_context  # noqa: E402
+from drake_vrb.operator_input import live, live_mavlink  # noqa: E402
 from drake_vrb.operator_input import scripted as op  # noqa: E402
 from drake_vrb.scenario import load_scenario  # noqa: E402
 
@@ -240,8 +240,9 @@ def main():
 
 def print_simulated_latency(five):
     sim = simulated_latency(five)
-    print("input-to-setpoint latency (simulated time, N = 5, planning 1/%d s, controller 1/%d s):"
-          % (round(1 / five.rates.planning), round(1 / five.rates.controller)))
+    rates = five.config.rates
+    print(f"input-to-setpoint latency (simulated time, N = 5, planning 1/{round(1 / rates.planning)} s, "
+          f"controller 1/{round(1 / rates.controller)} s):")
     print(f"  sample accepted at t = {sim['accepted_at']:.6f} s, first rotor change at "
           f"t = {sim['first_rotor_change_at']:.6f} s")
     print(f"  latency {1e3 * sim['latency_s']:.2f} ms = {sim['planning_ticks']:.1f} planning ticks = "

@@ -3,7 +3,7 @@
 Closed loop: SwarmQuadrotorPlant(1) + continuous FlatnessController(1) + a constant hover flat
 reference, for both vehicle presets. Open loop: the plant alone with the hover rotor input.
 
-Run: /work/venv/bin/python examples/hover_linearization.py [--yaw 0.5] [--position 0 0 1]
+Run: python examples/hover_linearization.py [--yaw 0.5] [--position 0 0 1]
 """
 
 import argparse

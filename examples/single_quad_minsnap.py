@@ -1,6 +1,6 @@
-"""One quadrotor flies a minimum-snap trajectory through keyframes (issue 2's example).
+"""One quadrotor flies a minimum-snap trajectory through keyframes.
 
-Same as ``drake-vrb example``; see ``drake_vrb/example_single_quad.py``. Usage::
+Same as ``drake-vrb example``; see ``drake_vrb/apps/example.py``. Usage::
 
     python examples/single_quad_minsnap.py [--out out/single_quad] [--meshcat] [--duration 13]
 """

@@ -1,6 +1,6 @@
 # Five-quad formation library: the paper's Fig. 4 set (Trapezoid, Line, Pentagon, Pyramid, Square).
 #
-# Schema (drake_vrb/formations.py module docstring; loaded with pydrake.common.yaml.yaml_load):
+# Schema (drake_vrb/formations/library.py module docstring; loaded with pydrake.common.yaml.yaml_load):
 #   num_quads: N                    every formation has exactly N points
 #   safety_diameter: D              m; no two quads closer than D, in formations and transformations
 #   transformation_duration: T      s; default duration of library.transformation(a, b)

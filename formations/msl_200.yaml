@@ -1,6 +1,6 @@
 # 200-quad formation library: the letters M, S and L of the paper's Fig. 7 simulation.
 #
-# Schema (drake_vrb/formations.py module docstring; loaded with pydrake.common.yaml.yaml_load):
+# Schema (drake_vrb/formations/library.py module docstring; loaded with pydrake.common.yaml.yaml_load):
 #   num_quads: N                    every formation has exactly N points
 #   safety_diameter: D              m; no two quads closer than D, in formations and transformations
 #   transformation_duration: T      s; default duration of library.transformation(a, b)

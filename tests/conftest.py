@@ -27,11 +27,6 @@ from drake_vrb.operator_input.scripted import record_session  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
-def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: an end-to-end flight (seconds to a minute); "
-                                       "deselect with -m 'not slow'")
-
-
 @pytest.fixture(scope="session")
 def repo():
     """The repository's root folder (``diagrams/``, ``formations/``, ``docs/``, ...)."""

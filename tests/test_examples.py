@@ -4,6 +4,8 @@ import pathlib
 import runpy
 import sys
 
+import pytest
+
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -22,6 +24,7 @@ def test_hover_linearization_reports_a_stable_controllable_loop(capsys, monkeypa
     assert "rank 12 of 12" in out
 
 
+@pytest.mark.slow
 def test_swarm_in_python_flies_the_obstacle_experiment(capsys, monkeypatch):
     out = run_example("swarm_in_python.py", capsys, monkeypatch)
     clearance = float(out.split("closest approach to an obstacle: ")[1].split(" m")[0])

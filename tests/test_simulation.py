@@ -20,7 +20,7 @@ OUTPUTS = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
 
 
 def recompute(log):
-    """Summary figures from log.npz by brute force, independent of drake_vrb.monitors."""
+    """Summary figures from log.npz by brute force, independent of drake_vrb.monitoring."""
     positions, radius = log["positions"], float(log["quad_radius"])
     clearance = np.inf
     for x, y, r in log["obstacles"]:
@@ -55,6 +55,7 @@ def exp2(tmp_path_factory):
     return run_simulation(scenario, out, progress=False), out
 
 
+@pytest.mark.slow
 def test_exp2_passes_both_obstacles_without_collision(exp2):
     summary, out = exp2
     summary_file, log = check_outputs(out, 5)
@@ -86,6 +87,7 @@ def test_replay_is_self_contained_and_holds_every_quad(exp2):
     assert replay_quads(html) == set(range(5))
 
 
+@pytest.mark.slow
 def test_exp1_formation_switches(tmp_path):
     scenario = load_scenario(REPO / "diagrams" / "paper_exp1_five_quads.yaml")
     summary = run_simulation(scenario, tmp_path, progress=False)
@@ -106,6 +108,7 @@ def test_exp1_formation_switches(tmp_path):
     assert np.ptp(log["vrb_yaw"]) > 2.0  # it did rotate in place
 
 
+@pytest.mark.slow
 def test_200_quads_fly_m_s_l_past_both_cylinders(tmp_path):
     """The README's main job, in full: 50 s, both cylinders, both formation switches."""
     scenario = load_scenario(REPO / "diagrams" / "paper_200_msl.yaml")
@@ -120,6 +123,7 @@ def test_200_quads_fly_m_s_l_past_both_cylinders(tmp_path):
     assert replay_quads((tmp_path / "replay.html").read_text()) == set(range(200))
 
 
+@pytest.mark.slow
 def test_swarm_plant_and_drake_plants_fly_the_same(tmp_path):
     logs = {}
     for plant in ("swarm", "drake"):
@@ -161,6 +165,7 @@ def test_interrupted_run_still_writes_everything(tmp_path):
     check_outputs(tmp_path, 5)
 
 
+@pytest.mark.slow
 def test_choreographed_vrb_rolls_pitches_and_yaws_the_pyramid(tmp_path):
     from pydrake.math import RollPitchYaw
 

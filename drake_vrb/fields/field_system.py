@@ -30,8 +30,6 @@ from drake_vrb.math.layouts import (
 from drake_vrb.math.linear_chains import companion, zoh_discretize
 from drake_vrb.math.rotations import rotation_from_rpy
 
-SIZE = JET_SIZE
-
 
 def reference_chain(formation_gain, smoothing_rate):
     """Continuous-time deformation chain of one coordinate (see VectorFieldSystem).
@@ -227,7 +225,7 @@ class VectorFieldSystem(LeafSystem):
         slot_positions = slots[:, 0] if slots.ndim == 3 else slots
         smoothed = chain[:, 1] if self.params.swarm_guard_smoothed else None
         field = self.fields(slot_positions, chain[:, 0], vrb, smoothed, slot_velocities)
-        new_chain = (chain.reshape(-1, 3 * SIZE) @ self._phi_rows).reshape(chain.shape)
+        new_chain = (chain.reshape(-1, 3 * JET_SIZE) @ self._phi_rows).reshape(chain.shape)
         new_chain += self._gamma_column * field[:, None, :]
         return new_chain, field
 
@@ -239,11 +237,11 @@ class VectorFieldSystem(LeafSystem):
         if not (math.isfinite(slots.sum()) and math.isfinite(vrb.sum())) and not (
                 np.all(np.isfinite(slots)) and np.all(np.isfinite(vrb))):
             raise RuntimeError("VectorFieldSystem: non-finite value on input 'slot_targets' or 'vrb_jet'")
-        return slots.reshape(self.num_quads, SIZE, 3), vrb.reshape(2, SIZE, 3)
+        return slots.reshape(self.num_quads, JET_SIZE, 3), vrb.reshape(2, JET_SIZE, 3)
 
     def _update(self, context, discrete_state):
         slots, vrb = self._inputs(context)
-        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, SIZE, 3)
+        chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, JET_SIZE, 3)
         new_chain, field = self.step(chain, slots, vrb)
         discrete_state.get_mutable_vector(self._chain_index).set_value(new_chain.reshape(-1))
         discrete_state.get_mutable_vector(self._magnitude_index).set_value(
@@ -252,9 +250,9 @@ class VectorFieldSystem(LeafSystem):
     def deformation_jet(self, chain):
         """``(N, 5, 3)`` jets of e from the chain state ``(N, 5, 3)``."""
         chain = np.asarray(chain, dtype=float)
-        return (chain.reshape(-1, 3 * SIZE) @ self._jet_rows).reshape(chain.shape)
+        return (chain.reshape(-1, 3 * JET_SIZE) @ self._jet_rows).reshape(chain.shape)
 
     def _calc_local_reference(self, context, output):
         slots = self._slot_port.Eval(context)
         chain = context.get_discrete_state(self._chain_index).get_value()
-        output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * SIZE) @ self._jet_rows).reshape(-1))
+        output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * JET_SIZE) @ self._jet_rows).reshape(-1))

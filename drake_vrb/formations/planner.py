@@ -33,8 +33,6 @@ from drake_vrb.math.layouts import (
     REQUESTED_FORMATION,
 )
 
-SIZE = JET_SIZE
-
 
 @dataclasses.dataclass(frozen=True)
 class FailedRequest:
@@ -173,7 +171,7 @@ class FormationPlanner(LeafSystem):
         except TransformationError as error:
             return dataclasses.replace(state, **base, failed=state.failed + (
                 FailedRequest(t, float(request_id), float(index), str(error)),))
-        final = np.zeros((self.num_quads, SIZE, 3))
+        final = np.zeros((self.num_quads, JET_SIZE, 3))
         final[:, 0] = transformation.jet(transformation.duration)[:, 0]
         return dataclasses.replace(state, **base, formation_index=index, transformation=transformation,
                                    start_time=float(t), final_jets=final, accepted=state.accepted + 1,

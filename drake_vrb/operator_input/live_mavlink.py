@@ -66,6 +66,16 @@ def import_mavutil():
 class MavlinkManualControlSource(LiveOperatorSource):
     """MAVLink MANUAL_CONTROL (e.g. QGroundControl's joystick) received with pymavlink.
 
+    .. pydrake_system::
+
+        name: MavlinkManualControlSource
+        output_ports:
+        - operator_command
+        - formation_request
+        - input_status
+
+    Ports as every live source (:class:`drake_vrb.operator_input.live.LiveOperatorSource`).
+
     ``endpoint``: a pymavlink connection string, default ``udpin:0.0.0.0:14550`` (listen; reply
     to whoever sent last).  With QGroundControl on the same machine (it listens on 14550 itself)
     use ``udpout:127.0.0.1:14550``.  Axis mapping: see ``manual_control_to_command`` (x forward

@@ -18,6 +18,16 @@ W3C_STANDARD_GAMEPAD = AxisMapping(roll=(2, 1.0), pitch=(3, -1.0), yaw_rate=(0, 
 class MeshcatGamepadSource(LiveOperatorSource):
     """The browser's Gamepad API through Drake's Meshcat (``Meshcat.GetGamepad()``).
 
+    .. pydrake_system::
+
+        name: MeshcatGamepadSource
+        output_ports:
+        - operator_command
+        - formation_request
+        - input_status
+
+    Ports as every live source (:class:`drake_vrb.operator_input.live.LiveOperatorSource`).
+
     W3C standard mapping, "mode 2" (``W3C_STANDARD_GAMEPAD``): left stick x -> yaw rate (right =
     turn right = negative), left stick y -> throttle (up = climb), right stick x -> roll, right
     stick y -> pitch (up = forward).  ``deadzone`` per axis (default 0.05) with rescaling.
@@ -87,6 +97,16 @@ KEYBOARD_FORMATION_KEYCODES = tuple(f"Digit{k}" for k in range(1, 10)) + ("Digit
 
 class MeshcatKeyboardSource(LiveOperatorSource):
     """Keyboard control through Meshcat buttons with key bindings (``Meshcat.AddButton(name,
+
+    .. pydrake_system::
+
+        name: MeshcatKeyboardSource
+        output_ports:
+        - operator_command
+        - formation_request
+        - input_status
+
+    Ports as every live source (:class:`drake_vrb.operator_input.live.LiveOperatorSource`).
     keycode)`` + ``GetButtonClicks``), for when no stick is plugged in.
 
     The browser reports key presses (clicks), not key holds, so each press steps a latched axis

@@ -61,6 +61,16 @@ def init_pygame():
 class PygameJoystickSource(LiveOperatorSource):
     """A USB joystick or gamepad read with pygame (SDL2).
 
+    .. pydrake_system::
+
+        name: PygameJoystickSource
+        output_ports:
+        - operator_command
+        - formation_request
+        - input_status
+
+    Ports as every live source (:class:`drake_vrb.operator_input.live.LiveOperatorSource`).
+
     ``device``: joystick index (int) or a case-insensitive substring of its name.
     ``mapping``: ``"extreme3dpro"`` (the paper's Logitech Extreme 3D Pro: stick x = roll, stick y
     = pitch, twist = yaw rate, slider = throttle; formations on buttons "3", "4", ... = indices

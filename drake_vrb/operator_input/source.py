@@ -40,7 +40,15 @@ NEUTRAL_COMMAND = np.zeros(COMMAND_SIZE)
 
 class OperatorSource(LeafSystem):
     """Base class of the operator sources: declares the two output ports of the contract (module
-    docstring) and their accessors. Subclasses call :meth:`_declare_operator_ports` once."""
+    docstring) and their accessors. Subclasses call :meth:`_declare_operator_ports` once.
+
+    .. pydrake_system::
+
+        name: OperatorSource
+        output_ports:
+        - operator_command
+        - formation_request
+    """
 
     def _declare_operator_ports(self, calc_command, calc_request, prerequisites_of_calc):
         self._command_port = self.DeclareVectorOutputPort(

@@ -26,8 +26,8 @@ Two modes:
 with 1/256 s and 1/512 s systems); the sampled hover loop
 (drake_vrb.quadrotor.linearization.sampled_closed_loop_eigenvalues, exact ZOH discretization) is stable up
 to 1/32 s and unstable at 1/16 s, and at 1/128 s its slowest mode decays at 2.200 1/s, the
-continuous loop's at 2.209 1/s; the aggressive figure-eight of tests/quadrotor/test_controller.py is
-tracked to 1.1 mm RMS (0.5 mm at 1/256 s, 0.08 mm continuous). Going from 1/256 s to 1/128 s
+continuous loop's at 2.209 1/s; the aggressive figure-eight of tests/quadrotor/test_controller.py
+is tracked to 1.1 mm RMS (0.5 mm at 1/256 s, 0.08 mm continuous). Going from 1/256 s to 1/128 s
 doubles the simulation speed of the whole swarm (benchmarks/bench_flight_core.py). Use
 1/256 s for more margin.
 """
@@ -60,7 +60,7 @@ def controller_step(flat, state, params, gains):
         rotor_thrusts ``(N, 4)`` (clamped; a transposed view), clamped ``(N,)`` bool.
 
     Equal to ``allocate_rotors(se3_control(state, flat_to_reference(flat, params), params,
-    gains), params)`` (tests/test_controller.py), but stays component-major from end to end:
+    gains), params)`` (tests/quadrotor/test_controller.py), but stays component-major from end to end:
     the reference is never converted to the quad-major FlatReference and back.
     """
     ref = reference_rows(flat, params)

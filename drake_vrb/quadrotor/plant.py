@@ -12,7 +12,7 @@ Input per quad (4): Drake's rotor command ``u`` ("+" layout, rotor 0 on body +x,
     Mx = L kF (u1 - u3),  My = L kF (u2 - u0),  Mz = kM (u0 - u1 + u2 - u3)
 
 Drake models no rotor limits and no drag; neither does this plant (the controller clamps and
-counts). ``tests/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
+counts). ``tests/quadrotor/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
 
 One vectorized system is used instead of N Drake plants because a per-quad system costs a
 Python/C++ call chain per quad per step (200 Drake plants under one Python controller ran at
@@ -232,7 +232,8 @@ def SwarmQuadrotorPlant_(T):
             if not isinstance(params, QuadrotorParams):
                 raise TypeError(f"SwarmQuadrotorPlant params: expected QuadrotorParams, got {type(params).__name__}")
             if time_step is not None and not (np.isfinite(time_step) and time_step > 0):
-                raise ValueError(f"SwarmQuadrotorPlant time_step: expected None or a positive number, got {time_step!r}")
+                raise ValueError(
+                    f"SwarmQuadrotorPlant time_step: expected None or a positive number, got {time_step!r}")
             self.num_quads = int(num_quads)
             self.params = params
             self.time_step = None if time_step is None else float(time_step)

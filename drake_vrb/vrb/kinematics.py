@@ -34,11 +34,9 @@ from drake_vrb.math.layouts import (
     VRB_YAW_ENTRIES,
 )
 
-SIZE = JET_SIZE
-
 # LEIBNIZ[k, m, j] = C(k, m) if j == k - m else 0: the coefficient of R^(j) r^(m) in p^(k).
-_LEIBNIZ = np.zeros((SIZE, SIZE, SIZE))
-for _k in range(SIZE):
+_LEIBNIZ = np.zeros((JET_SIZE, JET_SIZE, JET_SIZE))
+for _k in range(JET_SIZE):
     for _m in range(_k + 1):
         _LEIBNIZ[_k, _m, _k - _m] = jets.BINOM[_k, _m]
 
@@ -48,7 +46,7 @@ def vrb_jet(position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0)):
     ``[roll, pitch, yaw]`` (rad); all derivatives 1..4 zero."""
     position = finite_array(position, "position", (3,))
     euler = finite_array(euler, "euler", (3,))
-    out = np.zeros((2, SIZE, 3))
+    out = np.zeros((2, JET_SIZE, 3))
     out[VRB_POSITION, 0] = position
     out[VRB_EULER, 0] = euler
     return out
@@ -64,7 +62,7 @@ def euler_zyx_rotation_jet(euler):
         ``(5, 3, 3)``: R_v and its time derivatives 0..4 (R_v maps VRB-frame vectors to world),
         exact via jet arithmetic (no finite differences).
     """
-    euler = finite_array(euler, "euler", (SIZE, 3))
+    euler = finite_array(euler, "euler", (JET_SIZE, 3))
     scalar = jets.as_scalar_jets(euler)  # (3, 5): roll, pitch, yaw scalar jets
     # sin and cos jets in one Faa di Bruno call (= jets.sin, jets.cos; fewer numpy calls).
     s0, c0 = np.sin(scalar[:, 0]), np.cos(scalar[:, 0])
@@ -76,7 +74,7 @@ def euler_zyx_rotation_jet(euler):
     left = np.stack([cy, cy, sy, cy, sy, sy, sy, cy, sy, cy, cp, cp])
     right = np.stack([cp, sp_sr, cr, sp_cr, sr, cp, sp_sr, cr, sp_cr, sr, sr, cr])
     p = _jet_products(left, right)
-    rotation = np.empty((SIZE, 3, 3))
+    rotation = np.empty((JET_SIZE, 3, 3))
     rotation[:, 0, 0] = p[0]
     rotation[:, 0, 1] = p[1] - p[2]
     rotation[:, 0, 2] = p[3] + p[4]
@@ -102,7 +100,7 @@ def leibniz_operator(rotation_jet):
     component a), columns ``(m, b)`` (order m of local component b), both flattened
     C-order, so that ``(R_v r)^(k) = sum_m C(k, m) R_v^(k-m) r^(m)``.
     """
-    return np.einsum("kmj,jab->kamb", _LEIBNIZ, rotation_jet).reshape(3 * SIZE, 3 * SIZE)
+    return np.einsum("kmj,jab->kamb", _LEIBNIZ, rotation_jet).reshape(3 * JET_SIZE, 3 * JET_SIZE)
 
 
 def compose_world_positions(vrb, local):
@@ -116,7 +114,7 @@ def compose_world_positions(vrb, local):
     Returns:
         ``(N, 5, 3)`` world positions p_i and derivatives 0..4 (m, m/s^k).
     """
-    vrb = finite_array(vrb, "vrb", (2, SIZE, 3))
+    vrb = finite_array(vrb, "vrb", (2, JET_SIZE, 3))
     local = _as_local(local)
     return _compose(vrb, local)
 
@@ -139,15 +137,15 @@ def flat_outputs(vrb, local, yaw=None):
         yaw: ``(N, 5)`` yaw jets of each quad (rad), or None for the VRB's yaw jet for every
             quad (the paper leaves yaw free; following the VRB heading keeps the nose forward).
     """
-    vrb = finite_array(vrb, "vrb", (2, SIZE, 3))
+    vrb = finite_array(vrb, "vrb", (2, JET_SIZE, 3))
     local = _as_local(local)
     n = local.shape[0]
-    out = np.empty((n, SIZE, FLAT_OUTPUTS))
+    out = np.empty((n, JET_SIZE, FLAT_OUTPUTS))
     out[:, :, :3] = _compose(vrb, local)
     if yaw is None:
         out[:, :, 3] = vrb[VRB_EULER, :, 2]
     else:
-        out[:, :, 3] = finite_array(yaw, "yaw", (n, SIZE))
+        out[:, :, 3] = finite_array(yaw, "yaw", (n, JET_SIZE))
     return out
 
 
@@ -186,7 +184,7 @@ class VrbComposer(LeafSystem):
                           calc=self._calc_operator),
             {self._vrb_port.ticket()})
         self._flat_port = self.DeclareVectorOutputPort(
-            "flat_reference", n * SIZE * FLAT_OUTPUTS, self._calc_flat_reference,
+            "flat_reference", n * JET_SIZE * FLAT_OUTPUTS, self._calc_flat_reference,
             {self._operator_cache.ticket(), self._local_port.ticket()})
 
     def get_vrb_jet_input_port(self):
@@ -202,7 +200,7 @@ class VrbComposer(LeafSystem):
         attitude = self._vrb_port.Eval(context)[VRB_EULER_OFFSET:]
         key = attitude.tobytes()
         if key != value.get_value()[0]:
-            operator = leibniz_operator(euler_zyx_rotation_jet(attitude.reshape(SIZE, 3)))
+            operator = leibniz_operator(euler_zyx_rotation_jet(attitude.reshape(JET_SIZE, 3)))
             value.set_value((key, operator))
 
     def _calc_flat_reference(self, context, output):
@@ -210,16 +208,16 @@ class VrbComposer(LeafSystem):
         local = self._local_port.Eval(context)
         operator = self._operator_cache.Eval(context)[1]
         # Written straight into the output vector: (N, 5, 4) = [p_i jet | the VRB's yaw jet].
-        out = output.get_mutable_value().reshape(self.num_quads, SIZE, FLAT_OUTPUTS)
-        out[:, :, :3] = _compose(vrb.reshape(2, SIZE, 3), local.reshape(self.num_quads, SIZE, 3),
+        out = output.get_mutable_value().reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS)
+        out[:, :, :3] = _compose(vrb.reshape(2, JET_SIZE, 3), local.reshape(self.num_quads, JET_SIZE, 3),
                                  operator)
         out[:, :, 3] = vrb[VRB_YAW_ENTRIES]
 
 
 def _as_local(local):
     array = np.asarray(local, dtype=float)
-    if array.ndim != 3 or array.shape[1:] != (SIZE, 3):
-        raise ValueError(f"local: expected shape (N, {SIZE}, 3), got {array.shape}")
+    if array.ndim != 3 or array.shape[1:] != (JET_SIZE, 3):
+        raise ValueError(f"local: expected shape (N, {JET_SIZE}, 3), got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError("local: expected finite values, got NaN or inf")
     return array

@@ -32,7 +32,6 @@ from drake_vrb.math.checks import finite_array
 from drake_vrb.math.layouts import FLAT_OUTPUTS, JET_SIZE
 from drake_vrb.math.polynomials import FALLING
 
-SIZE = JET_SIZE
 DEGREE = 9  # polynomial degree per segment (10 coefficients)
 CONTINUITY = 6  # C6 at interior knots: 0..4 via shared knot jets, 5..6 by constraints
 SNAP = 4
@@ -61,9 +60,9 @@ def _hermite_inverse():
     ``a = H^-1 [start jet; end jet]``. H is a fixed 10 x 10 matrix.
     """
     h = np.zeros((_NUM_COEFFS, _NUM_COEFFS))
-    for r in range(SIZE):
+    for r in range(JET_SIZE):
         h[r, r] = math.factorial(r)
-        h[SIZE + r] = _FALLING[r]
+        h[JET_SIZE + r] = _FALLING[r]
     return np.linalg.inv(h)
 
 
@@ -117,9 +116,9 @@ class MinSnapTrajectory:
         self._coefficients, self.c6 = self._solve(times, durations, positions, fixed)  # (S, 10, d)
         # _jet_coefficients[i, r, k, :]: coefficient of s^k in the r-th TIME derivative on
         # segment i (physical units), so evaluating a jet is one gather + one einsum.
-        seg_scale = durations[:, None] ** -np.arange(SIZE)[None, :]  # (S, 5): T_i^-r
-        jc = np.zeros((durations.size, SIZE, _NUM_COEFFS, dim))
-        for r in range(SIZE):
+        seg_scale = durations[:, None] ** -np.arange(JET_SIZE)[None, :]  # (S, 5): T_i^-r
+        jc = np.zeros((durations.size, JET_SIZE, _NUM_COEFFS, dim))
+        for r in range(JET_SIZE):
             jc[:, r, :_NUM_COEFFS - r, :] = (self._coefficients[:, r:, :]
                                              * _FALLING[r, r:][None, :, None]
                                              * seg_scale[:, r, None, None])
@@ -167,36 +166,36 @@ class MinSnapTrajectory:
         num_segments, dim = durations.size, positions.shape[1]
         num_keys = num_segments + 1
         reference = float(np.median(durations))
-        orders = np.arange(SIZE)
+        orders = np.arange(JET_SIZE)
         # maps[i]: (10, 5 K) from the stacked scaled knot jets to segment i's coefficients.
-        maps = np.zeros((num_segments, _NUM_COEFFS, SIZE * num_keys))
+        maps = np.zeros((num_segments, _NUM_COEFFS, JET_SIZE * num_keys))
         for i, duration in enumerate(durations):
             scale = (duration / reference) ** orders
-            maps[i][:, SIZE * i:SIZE * (i + 1)] = _HERMITE_INVERSE[:, :SIZE] * scale
-            maps[i][:, SIZE * (i + 1):SIZE * (i + 2)] = _HERMITE_INVERSE[:, SIZE:] * scale
+            maps[i][:, JET_SIZE * i:JET_SIZE * (i + 1)] = _HERMITE_INVERSE[:, :JET_SIZE] * scale
+            maps[i][:, JET_SIZE * (i + 1):JET_SIZE * (i + 2)] = _HERMITE_INVERSE[:, JET_SIZE:] * scale
         # Snap cost: segment i contributes T_i^-7 a_i^T Q a_i; the factor T_ref^7 normalises
         # (no effect on the optimum).
         weights = (reference / durations) ** (2 * SNAP - 1)
-        gram = np.zeros((SIZE * num_keys, SIZE * num_keys))
+        gram = np.zeros((JET_SIZE * num_keys, JET_SIZE * num_keys))
         for i in range(num_segments):  # each segment couples only its two knots' jets
-            local = maps[i][:, SIZE * i:SIZE * (i + 2)]
-            gram[SIZE * i:SIZE * (i + 2), SIZE * i:SIZE * (i + 2)] += (
+            local = maps[i][:, JET_SIZE * i:JET_SIZE * (i + 2)]
+            gram[JET_SIZE * i:JET_SIZE * (i + 2), JET_SIZE * i:JET_SIZE * (i + 2)] += (
                 weights[i] * local.T @ _SNAP_HESSIAN @ local)
         # C5, C6 at interior knots: d^r p/dt^r from the left (s = 1 of segment i) equals the
         # right (s = 0 of segment i + 1); rows multiplied through by T_ref^r.
         rows = []
         for i in range(num_segments - 1):
-            for r in range(SIZE, CONTINUITY + 1):
+            for r in range(JET_SIZE, CONTINUITY + 1):
                 left = _FALLING[r] @ maps[i] * (reference / durations[i]) ** r
                 right = math.factorial(r) * maps[i + 1][r] * (reference / durations[i + 1]) ** r
                 rows.append(left - right)
-        rows = np.array(rows).reshape(-1, SIZE * num_keys)
+        rows = np.array(rows).reshape(-1, JET_SIZE * num_keys)
 
         coefficients = np.empty((num_segments, _NUM_COEFFS, dim))
         c6 = np.zeros(dim, dtype=bool)
         for j in range(dim):
-            known = np.zeros((num_keys, SIZE), dtype=bool)
-            values = np.zeros((num_keys, SIZE))
+            known = np.zeros((num_keys, JET_SIZE), dtype=bool)
+            values = np.zeros((num_keys, JET_SIZE))
             known[:, 0] = True
             values[:, 0] = positions[:, j]
             known[:, 1:] = ~np.isnan(fixed[:, :, j])
@@ -358,7 +357,7 @@ class MinSnapVrbTrajectory:
     def jets(self, ts):
         """``(T, 2, 5, 3)`` VRB jets."""
         out = self.trajectory.jets(ts)  # (T, 5, 6)
-        return out.reshape(-1, SIZE, 2, 3).transpose(0, 2, 1, 3)
+        return out.reshape(-1, JET_SIZE, 2, 3).transpose(0, 2, 1, 3)
 
     def jet(self, t):
         """``(2, 5, 3)`` VRB jet at time ``t``."""
@@ -393,21 +392,21 @@ def flat_jet_function(trajectory, yaw_trajectory=None):
             a 4-D ``trajectory``, else yaw = 0.
     """
     sample = np.asarray(trajectory.jet(_start_time(trajectory)), dtype=float)
-    if sample.shape not in ((SIZE, 3), (SIZE, 4)):
+    if sample.shape not in ((JET_SIZE, 3), (JET_SIZE, 4)):
         raise ValueError(f"trajectory: .jet(t) must return shape (5, 3) or (5, 4), got {sample.shape}")
-    if sample.shape == (SIZE, 4) and yaw_trajectory is not None:
+    if sample.shape == (JET_SIZE, 4) and yaw_trajectory is not None:
         raise ValueError("yaw_trajectory: must be None when trajectory already has yaw (5, 4)")
     if yaw_trajectory is not None:
         yaw_sample = np.asarray(yaw_trajectory.jet(_start_time(yaw_trajectory)), dtype=float)
-        if yaw_sample.reshape(-1).shape != (SIZE,):
+        if yaw_sample.reshape(-1).shape != (JET_SIZE,):
             raise ValueError(f"yaw_trajectory: .jet(t) must return shape (5,) or (5, 1), "
                              f"got {yaw_sample.shape}")
 
     def flat(t):
-        out = np.zeros((1, SIZE, FLAT_OUTPUTS))
+        out = np.zeros((1, JET_SIZE, FLAT_OUTPUTS))
         out[0, :, :sample.shape[1]] = trajectory.jet(t)
         if yaw_trajectory is not None:
-            out[0, :, 3] = np.asarray(yaw_trajectory.jet(t), dtype=float).reshape(SIZE)
+            out[0, :, 3] = np.asarray(yaw_trajectory.jet(t), dtype=float).reshape(JET_SIZE)
         return out
 
     return flat

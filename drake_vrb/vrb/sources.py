@@ -66,8 +66,6 @@ from drake_vrb.math.linear_chains import companion, zoh_discretize
 from drake_vrb.vrb.min_snap import min_snap_vrb
 from drake_vrb.vrb.obstacle_field import VrbFieldParams, v1_field_unchecked
 
-SIZE = JET_SIZE
-
 
 @dataclasses.dataclass
 class VrbDynamicsParams:
@@ -176,11 +174,11 @@ class VrbTeleopSource(LeafSystem):
         self._gamma = gamma[:, 0]
         # Flat indices into the (2, 5, 3) jet of the four chains (columns x, y, z, yaw; rows
         # [p, v, a, j, s]); roll and pitch stay 0.
-        orders = np.arange(SIZE)[:, None]
+        orders = np.arange(JET_SIZE)[:, None]
         self._chain_entries = np.concatenate(
             [3 * orders + np.arange(3), VRB_EULER_OFFSET + 3 * orders + EULER_YAW], axis=1)
         self._command_port = self.DeclareVectorInputPort("filtered_command", FILTERED_COMMAND_SIZE)
-        initial = np.zeros((2, SIZE, 3))
+        initial = np.zeros((2, JET_SIZE, 3))
         initial[VRB_POSITION, 0] = initial_position
         initial[VRB_EULER, 0, EULER_YAW] = initial_yaw
         self._jet_index = self.DeclareDiscreteState(initial.reshape(-1))
@@ -212,7 +210,7 @@ class VrbTeleopSource(LeafSystem):
         chains = self._phi @ chains + self._gamma[:, None] * command[None, :]
         out = np.zeros(VRB_JET_SIZE)
         out[self._chain_entries] = chains
-        return out.reshape(2, SIZE, 3), field
+        return out.reshape(2, JET_SIZE, 3), field
 
     def _update(self, context, discrete_state):
         filtered = self._command_port.Eval(context)

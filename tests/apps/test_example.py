@@ -1,4 +1,4 @@
-"""The single-quad example (issue 2) runs end to end and tracks its minimum-snap reference."""
+"""The single-quad example runs end to end and tracks its minimum-snap reference."""
 
 import argparse
 import re

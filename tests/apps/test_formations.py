@@ -1,4 +1,4 @@
-"""Tests for ``drake-vrb formations show|check`` (drake_vrb/formations_cli.py)."""
+"""Tests for ``drake-vrb formations show|check`` (drake_vrb/apps/formations.py)."""
 
 import os
 import re
@@ -66,7 +66,8 @@ def test_check_duration_override_and_bad_file(tmp_path, capsys):
     assert main(["formations", "check", FIVE, "--duration", "2.5"]) == 0
     assert "duration 2.5 s" in capsys.readouterr().out
     bad = tmp_path / "bad.yaml"
-    bad.write_text("num_quads: 5\nsafety_diameter: 0.6\nformations:\n  - {name: A, generator: {kind: line}, extra: 1}\n")
+    bad.write_text("num_quads: 5\nsafety_diameter: 0.6\nformations:\n"
+                   "  - {name: A, generator: {kind: line}, extra: 1}\n")
     assert main(["formations", "check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.yaml: formation 'A': unknown key(s) ['extra']" in err

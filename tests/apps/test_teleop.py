@@ -184,6 +184,7 @@ class SyntheticStick(live.LiveOperatorSource):
         return live.PollResult(command=self.device(t), pressed=pressed)
 
 
+@pytest.mark.slow
 def test_recorded_session_replays_exactly_with_simulate(scenario, tmp_path):
     from drake_vrb.apps import cli
 

@@ -100,8 +100,10 @@ def test_free_space_reference_equals_slot_targets_exactly():
         w = 0.7
         for order in range(5):
             phase = order * np.pi / 2
-            jets[:, order, 0] = base[:, 0] * (w ** order) * np.cos(w * t + phase) if order else base[:, 0] * np.cos(w * t)
-            jets[:, order, 1] = base[:, 0] * (w ** order) * np.sin(w * t + phase) if order else base[:, 0] * np.sin(w * t)
+            jets[:, order, 0] = (base[:, 0] * (w ** order) * np.cos(w * t + phase) if order
+                                 else base[:, 0] * np.cos(w * t))
+            jets[:, order, 1] = (base[:, 0] * (w ** order) * np.sin(w * t + phase) if order
+                                 else base[:, 0] * np.sin(w * t))
         jets[:, 0, 2] = 0.3
         return jets
 

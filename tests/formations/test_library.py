@@ -52,7 +52,8 @@ def test_file_wrong_number_of_points(tmp_path):
 
 
 def test_file_points_too_close(tmp_path):
-    path = write(tmp_path, GOOD_HEAD + "  - {name: Tight, positions: [[-1, 0, 0], [0, 0, 0], [0.3, 0, 0]], recenter: true}\n")
+    path = write(tmp_path, GOOD_HEAD + "  - {name: Tight, positions: [[-1, 0, 0], [0, 0, 0], [0.3, 0, 0]], "
+                                       "recenter: true}\n")
     with pytest.raises(F.FormationError, match=r"lib.yaml: formation 'Tight': points 1 and 2 are 0.3 m apart, "
                                                r"closer than the safety diameter 0.5 m"):
         F.FormationLibrary.load(path)
@@ -112,7 +113,8 @@ def test_points_file_and_defaults(tmp_path):
     library = F.FormationLibrary.load(path)
     assert library.names == ["Tri", "Row"]
     assert library.transformation_duration == F.DEFAULT_TRANSFORMATION_DURATION
-    np.testing.assert_allclose(library["Tri"].positions, np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) - [1 / 3, 1 / 3, 0])
+    np.testing.assert_allclose(library["Tri"].positions,
+                               np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) - [1 / 3, 1 / 3, 0])
     assert library[1] is library["Row"] and library.index("Row") == 1
     yaml_points = tmp_path / "pts.yaml"
     yaml_points.write_text("positions: [[0, 0, 0], [2, 0, 0], [0, 2, 0]]\n")

@@ -1,4 +1,4 @@
-"""drake_vrb.jets against derivatives of the composed functions, computed independently.
+"""drake_vrb.math.jets against derivatives of the composed functions, computed independently.
 
 Every input jet is the exact jet of a sum of sinusoids at t0; every output jet must equal the
 derivatives 0..4 of the composed function of time, obtained here by differentiating a

@@ -1,4 +1,4 @@
-"""Tests of drake_vrb.visualization (headless: Meshcat(port=0) serves without a browser)."""
+"""Tests of drake_vrb.monitoring.visualizer (headless: Meshcat(port=0) serves without a browser)."""
 
 import base64
 import re

@@ -1,4 +1,5 @@
-"""The live-source base class: staleness and the neutral ramp, rejected samples, formation requests, deadzones and axis conventions."""
+"""The live-source base class: staleness and the neutral ramp, rejected samples, formation
+requests, recording, deadzones and axis conventions."""
 
 import logging
 import math

@@ -1,4 +1,5 @@
-"""Scripted operator input: validation names the key, hold and request timing, YAML round trip, exact replay of a recorded session."""
+"""Scripted operator input: validation names the key, hold and request timing, the YAML round
+trip."""
 
 import math
 

@@ -59,18 +59,18 @@ def test_feedback_signs_restore_the_reference():
     state[0, 2] = 1.0
     hover = se3_control(state, ref, PARAMS)
     assert np.allclose(hover, [[PARAMS.mass * PARAMS.gravity, 0, 0, 0]], atol=1e-12)
-    low = state.copy(); low[0, 2] = 0.9                      # below: more thrust
-    assert se3_control(low, ref, PARAMS)[0, 0] > hover[0, 0]
-    rolled = state.copy(); rolled[0, 3] = 0.1                # rolled right: negative roll torque
-    assert se3_control(rolled, ref, PARAMS)[0, 1] < 0
-    yawed = state.copy(); yawed[0, 5] = 0.2                  # yaw error: negative yaw torque
-    assert se3_control(yawed, ref, PARAMS)[0, 3] < 0
-    spinning = state.copy(); spinning[0, 10] = 1.0           # pitch rate: damped
-    assert se3_control(spinning, ref, PARAMS)[0, 2] < 0
+    def perturbed(index, value):
+        out = state.copy()
+        out[0, index] = value
+        return out
+
+    assert se3_control(perturbed(2, 0.9), ref, PARAMS)[0, 0] > hover[0, 0]  # below: more thrust
+    assert se3_control(perturbed(3, 0.1), ref, PARAMS)[0, 1] < 0  # rolled right: negative roll torque
+    assert se3_control(perturbed(5, 0.2), ref, PARAMS)[0, 3] < 0  # yaw error: negative yaw torque
+    assert se3_control(perturbed(10, 1.0), ref, PARAMS)[0, 2] < 0  # pitch rate: damped
     # Offset in +x: command tilts the thrust towards -x (negative pitch torque after the
     # attitude error builds up -- here: pitch about +y with b3 towards -x means My < 0).
-    ahead = state.copy(); ahead[0, 0] = 0.5
-    assert se3_control(ahead, ref, PARAMS)[0, 2] < 0
+    assert se3_control(perturbed(0, 0.5), ref, PARAMS)[0, 2] < 0
 
 
 def test_allocation_round_trip_and_clamping():

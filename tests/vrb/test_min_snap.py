@@ -1,4 +1,4 @@
-"""Tests of drake_vrb.trajectories: minimum-snap trajectories and the flat-reference source."""
+"""Tests of drake_vrb.vrb.min_snap: minimum-snap trajectories and the flat-reference source."""
 
 import math
 
