@@ -201,6 +201,7 @@ def diagnostics(diagram, context):
     out = {
         "monitor_collisions": monitor.collisions(monitor.GetMyContextFromRoot(context)),
         "rotor_saturation_steps": controller.saturation_count(controller.GetMyContextFromRoot(context)),
+        "weak_thrust_references": controller.weak_thrust_count(controller.GetMyContextFromRoot(context)),
         "formation_requests_accepted": int(accepted),
         "formation_requests_ignored": int(ignored),
         "formation_requests_failed": [vars(f) for f in planner.failed_requests(planner_context)],

@@ -30,7 +30,6 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
-from drake_vrb.monitoring.clearance import FlightDiverged
 from drake_vrb.monitoring.log import (
     LOGGED_PORTS,
     finite_prefix,
@@ -41,6 +40,7 @@ from drake_vrb.monitoring.log import (
 )
 from drake_vrb.operator_input.live import LiveOperatorSource
 from drake_vrb.operator_input.scripted import record_session, write_operator_yaml
+from drake_vrb.quadrotor.controller import FlightFault
 
 OUTPUT_FILES = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
                 "min_separation.png", "tracking_error.png", "top_view.png")
@@ -123,7 +123,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             bar.update(context.get_time())
     except KeyboardInterrupt:
         interrupted = True
-    except FlightDiverged as error:
+    except FlightFault as error:
         # Stop here and still write what was logged until then; other errors propagate.
         interrupted, failure = True, f"at t = {context.get_time():.4f} s: {error}"
     wall_time = time.perf_counter() - wall_start

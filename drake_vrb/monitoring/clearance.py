@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 
 from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
 from drake_vrb.math.layouts import POSITION, STATE_SIZE
+from drake_vrb.quadrotor.controller import FlightFault
 
 # Entries of ClearanceMonitor's collision_counts output.
 MIN_CLEARANCE, MIN_SEPARATION, OBSTACLE_COLLISIONS, QUAD_COLLISIONS = range(4)
@@ -86,7 +87,7 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
     }
 
 
-class FlightDiverged(RuntimeError):
+class FlightDiverged(FlightFault):
     """The swarm's state became non-finite: the simulated flight diverged."""
 
 

@@ -44,9 +44,18 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_vrb.math.checks import check_num_quads
 from drake_vrb.math.layouts import FLAT_SIZE, JET_SIZE, ROTOR_COUNT, STATE_SIZE
-from drake_vrb.quadrotor.flatness import reference_rows
+from drake_vrb.quadrotor.flatness import ACCELERATION_ROWS, reference_rows
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains, allocate_rotors_rows, se3_control_rows
+
+
+# A reference whose vertical specific thrust a_z + g falls below this fraction of g nears free
+# fall (the thrust direction, hence the attitude, is ill-defined; below 0 it flips): counted.
+WEAK_THRUST_FRACTION = 0.2
+
+
+class FlightFault(RuntimeError):
+    """The flight cannot go on: a non-finite command or a reference the quads cannot fly."""
 
 
 def controller_step(flat, state, params, gains):
@@ -57,17 +66,32 @@ def controller_step(flat, state, params, gains):
         state: ``(N, 12)`` Drake states (float, or AutoDiffXd object array).
         params: QuadrotorParams; gains: ControllerGains.
     Returns:
-        rotor_thrusts ``(N, 4)`` (clamped; a transposed view), clamped ``(N,)`` bool.
+        rotor_thrusts ``(N, 4)`` (clamped; a transposed view), clamped ``(N,)`` bool, weak
+        ``(N,)`` bool: references with ``a_z + g < WEAK_THRUST_FRACTION g``.
+    Raises:
+        FlightFault: a quad in free fall (attitude undefined) or a non-finite command, naming
+            the quads and the cause.
 
     Equal to ``allocate_rotors(se3_control(state, flat_to_reference(flat, params), params,
     gains), params)`` (tests/quadrotor/test_controller.py), but stays component-major from end to end:
     the reference is never converted to the quad-major FlatReference and back.
     """
-    ref = reference_rows(flat, params)
+    try:
+        ref = reference_rows(flat, params)
+    except ValueError as error:  # free fall or a horizontal body z axis: no attitude to fly
+        raise FlightFault(f"FlatnessController: {error}") from None
+    vertical = ref.flat[ACCELERATION_ROWS][2] + params.gravity
+    weak = vertical < WEAK_THRUST_FRACTION * params.gravity
     wrench = se3_control_rows(np.asarray(state).T, ref.position, ref.velocity, ref.acceleration,
                               ref.axes, ref.rates, params, gains)
     rotor_thrusts, clamped = allocate_rotors_rows(wrench, params)
-    return rotor_thrusts.T, clamped
+    if rotor_thrusts.dtype != object and not np.isfinite(rotor_thrusts.sum()):
+        bad = np.flatnonzero(~np.isfinite(rotor_thrusts).all(axis=0))
+        state_bad = ~np.isfinite(np.asarray(state, dtype=float)[bad]).all(axis=1)
+        cause = ("their state is not finite (the flight diverged)" if state_bad.all()
+                 else "the SE(3) feedback is not finite for a finite state and reference")
+        raise FlightFault(f"FlatnessController: non-finite rotor command for quads {bad[:10].tolist()}: {cause}")
+    return rotor_thrusts.T, clamped, weak
 
 
 def _float_reference(values):
@@ -143,20 +167,22 @@ def FlatnessController_(T):
                 # One cached evaluation serves both the output port and the saturation
                 # sampler, so counting at the plant's step rate costs no second evaluation.
                 self._command_cache = self.DeclareCacheEntry(
-                    "rotor command and clamp flags",
-                    ValueProducer(allocate=lambda: AbstractValue.Make((hover, np.zeros(n, bool))),
-                                  calc=self._calc_command),
+                    "rotor command, clamp and weak-thrust flags",
+                    ValueProducer(allocate=lambda: AbstractValue.Make(
+                        (hover, np.zeros(n, bool), np.zeros(n, bool))), calc=self._calc_command),
                     {self._flat_port.ticket(), self._state_port.ticket()})
                 self._output_port = self.DeclareVectorOutputPort(
                     "rotor_thrusts", ROTOR_COUNT * n, self._calc_output,
                     {self._command_cache.ticket()})
                 if self.saturation_sample_period is not None:
                     self._count_index = self.DeclareDiscreteState(n)
+                    self._weak_index = self.DeclareDiscreteState(n)
                     self.DeclarePeriodicDiscreteUpdateEvent(
                         self.saturation_sample_period, 0.0, self._sample_saturation)
             else:
                 self._command_index = self.DeclareDiscreteState(hover)
                 self._count_index = self.DeclareDiscreteState(n)
+                self._weak_index = self.DeclareDiscreteState(n)
                 self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
                 self._output_port = self.DeclareStateOutputPort("rotor_thrusts", self._command_index)
 
@@ -167,28 +193,33 @@ def FlatnessController_(T):
         def _step(self, context):
             flat = _float_reference(self._flat_port.Eval(context)).reshape(self.num_quads, JET_SIZE, 4)
             state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
-            return controller_step(flat, state, self.params, self.gains)
+            try:
+                return controller_step(flat, state, self.params, self.gains)
+            except FlightFault as fault:
+                raise FlightFault(f"at t = {context.get_time():.4f} s: {fault}") from None
 
         def _calc_command(self, context, value):
-            rotor_thrusts, clamped = self._step(context)
-            value.set_value((rotor_thrusts.reshape(-1), clamped))
+            rotor_thrusts, clamped, weak = self._step(context)
+            value.set_value((rotor_thrusts.reshape(-1), clamped, weak))
 
         def _calc_output(self, context, output):
             output.SetFromVector(self._command_cache.Eval(context)[0])
 
         def _update(self, context, discrete_state):
-            rotor_thrusts, clamped = self._step(context)
+            rotor_thrusts, clamped, weak = self._step(context)
             discrete_state.get_mutable_vector(self._command_index).SetFromVector(
                 rotor_thrusts.reshape(-1))
-            self._add_counts(context, discrete_state, clamped)
+            self._add_counts(context, discrete_state, clamped, weak)
 
         def _sample_saturation(self, context, discrete_state):
-            _, clamped = self._command_cache.Eval(context)
-            self._add_counts(context, discrete_state, clamped)
+            _, clamped, weak = self._command_cache.Eval(context)
+            self._add_counts(context, discrete_state, clamped, weak)
 
-        def _add_counts(self, context, discrete_state, clamped):
-            counts = context.get_discrete_state(self._count_index).value()
-            discrete_state.get_mutable_vector(self._count_index).SetFromVector(counts + clamped.astype(float))
+        def _add_counts(self, context, discrete_state, clamped, weak):
+            for index, flags in ((self._count_index, clamped), (self._weak_index, weak)):
+                if flags.any():
+                    counts = context.get_discrete_state(index).value()
+                    discrete_state.get_mutable_vector(index).SetFromVector(counts + flags)
 
         def get_flat_reference_input_port(self):
             return self._flat_port
@@ -209,6 +240,12 @@ def FlatnessController_(T):
         def saturation_count(self, context):
             """Total (quad, update) samples with clamped rotors."""
             return int(self.clamped_steps(context).sum())
+
+        def weak_thrust_count(self, context):
+            """Total (quad, update) samples whose reference neared free fall (``a_z + g`` below
+            ``WEAK_THRUST_FRACTION g``; the safety layer keeps references away from it)."""
+            self.clamped_steps(context)  # raises where nothing is counted
+            return int(np.asarray(context.get_discrete_state(self._weak_index).value()).sum())
 
     return Impl
 

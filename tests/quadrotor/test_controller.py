@@ -10,6 +10,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_vrb.math.layouts import DEFAULT_PERIOD
 from drake_vrb.quadrotor.controller import (
     FlatnessController,
+    FlightFault,
     FlatnessController_,
     FlatTrajectorySource,
     connect_drake_plants,
@@ -206,9 +207,41 @@ def test_controller_step_equals_the_public_functions(preset):
     flat = rng.normal(size=(50, 5, 4)) * np.array([1.0, 1.0, 2.0, 3.0, 5.0])[None, :, None]
     state, _ = flat_to_state_and_input(flat, params)
     state = state + 0.1 * rng.normal(size=state.shape)
-    ours, clamped = controller_step(flat, state, params, gains)
+    ours, clamped, _ = controller_step(flat, state, params, gains)
     theirs, clamped_ref = allocate_rotors(se3_control(state, flat_to_reference(flat, params),
                                                       params, gains), params)
     assert 0 < clamped.sum() < len(flat)  # both branches of the clamp are exercised
     assert np.array_equal(clamped, clamped_ref)
     assert np.allclose(ours, theirs, rtol=1e-12, atol=1e-12 * params.max_rotor_thrust)
+
+
+def test_flight_core_refuses_free_fall_and_non_finite_commands_and_counts_weak_thrust():
+    params = QuadrotorParams.drake_default()
+    gains = ControllerGains()
+    state = hover_state(np.zeros((3, 3)) + [0.0, 0.0, 1.0])
+    flat = np.zeros((3, 5, 4))
+    flat[:, 0, 2] = 1.0
+    flat[1, 2, 2] = -0.9 * params.gravity  # nearly free fall: a_z + g = 0.1 g
+    _, _, weak = controller_step(flat, state, params, gains)
+    assert weak.tolist() == [False, True, False]
+    flat[2, 2, 2] = -params.gravity  # free fall: no attitude to fly
+    with pytest.raises(FlightFault, match=r"free fall\) for quads \[2\]"):
+        controller_step(flat, state, params, gains)
+    flat[2, 2, 2] = 0.0
+    state[0, 4] = np.nan
+    with pytest.raises(FlightFault, match=r"non-finite rotor command for quads \[0\]: their state is not finite"):
+        controller_step(flat, state, params, gains)
+
+
+def test_weak_thrust_references_are_counted_in_the_context():
+    params = QuadrotorParams.drake_default()
+    flat = np.zeros((2, 5, 4))
+    flat[:, 0, 2] = 1.0
+    flat[0, 2, 2] = -0.85 * params.gravity
+    controller = FlatnessController(2, params, period=DEFAULT_PERIOD)
+    context = controller.CreateDefaultContext()
+    controller.get_flat_reference_input_port().FixValue(context, flat.reshape(-1))
+    controller.get_state_input_port().FixValue(context, hover_state([[0, 0, 1.0], [0, 0, 1.0]]).reshape(-1))
+    simulator = Simulator(controller, context)
+    simulator.AdvanceTo(10 * DEFAULT_PERIOD - 1e-9)  # updates at 0, h, ..., 9 h
+    assert controller.weak_thrust_count(simulator.get_context()) == 10
