@@ -56,7 +56,8 @@ def v1_field(p_xy, velocity_xy, obstacles, params=None, heading_xy=None):
         ``(2,)`` repulsion (m/s): ``sum_k B exp(-d_k^T Sigma^-1 d_k) (p - o_k)/|p - o_k|`` with
         ``d_k`` the vector from the cylinder SURFACE to p (the radial offset shortened by the
         radius), Sigma^-1 = [v_hat, v_hat_perp] diag(1/2 sigma_1^2, 1/2 sigma_2^2) [..]^T.
-        Zero at an obstacle's axis (direction undefined).
+        Zero at an obstacle's axis (direction undefined). The sum's magnitude is limited to
+        B, so that it stays below the operator's top speed for any layout of obstacles.
     """
     params = VrbFieldParams() if params is None else params
     obstacles = as_obstacles(obstacles)
@@ -88,4 +89,9 @@ def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
     exponent = (along ** 2 / (2.0 * params.sigma_along ** 2)
                 + across ** 2 / (2.0 * params.sigma_across ** 2))
     magnitude = params.gain * np.exp(-exponent)
-    return magnitude @ unit
+    field = magnitude @ unit
+    # Eq. (2) sums the obstacles' pushes: two close posts add up to nearly 2 B. The sum is
+    # limited to B, which stays below the top stick speed, so the operator can always push
+    # through (the paper's requirement on B_k, made to hold for the sum).
+    total = math.hypot(field[0], field[1])
+    return field * (params.gain / total) if total > params.gain else field

@@ -125,6 +125,21 @@ def test_v1_slows_heading_at_obstacle_more_than_passing_sideways():
     np.testing.assert_allclose(v1_field([-1.5, 0.0], [0.0, 0.0], obstacle, VrbFieldParams()), ahead)
 
 
+def test_two_close_posts_cannot_stop_the_operator():
+    """V1 summed over obstacles stays below the top stick speed: full stick between posts whose
+    pushes add up (three at the default B = 0.6 m/s sum to more than the 1 m/s top speed) still
+    flies through."""
+    params = VrbDynamicsParams()
+    posts = np.array([[6.0, 0.55, 0.5], [6.0, -0.55, 0.5], [6.4, 0.0, 0.3]])
+    for p_xy in ([5.5, 0.0], [5.2, 0.05], [6.0, 0.0]):
+        field = v1_field(p_xy, [1.0, 0.0], posts, params.obstacle_field)
+        assert np.linalg.norm(field) <= params.obstacle_field.gain + 1e-12
+    t, jet = run_teleop(lambda t: filtered(pitch=1.0), 20.0, params=params, obstacles=posts)
+    velocity = jet[:, 0, 1, 0]
+    assert velocity[t > 3.0].min() > 0.3  # B below the top speed, for the sum too
+    assert jet[-1, 0, 0, 0] > 8.0  # through and past the posts
+
+
 def test_field_gain_must_stay_below_top_speed():
     with pytest.raises(ValueError, match="obstacle_field.gain"):
         VrbTeleopSource(params=VrbDynamicsParams(obstacle_field=VrbFieldParams(gain=1.5)))
