@@ -28,16 +28,5 @@ operator:
     - {time: 30.0, formation: L}
 duration: 50.0
 vrb_dynamics: {e1: 6.0, a: 3.0, alpha: 3.0}   # top speed e1 / a = 2 m/s
-# Dense letters (1 m spacing, strokes four quads thick) flown through a cylinder at 1.6 m/s:
-# the quads in front of a cylinder must part round it and squeeze into their neighbours. With
-# the default (paper-like) fields they were bulldozed ahead of it and through it (248
-# collisions, clearance -1.43 m). Here: V2 parts the crowd round each quad's own side
-# (obstacle_parting) at 7 m/s; V3 is stronger inside its short range (0.5-0.6 m, so it still
-# vanishes at the formations' spacing) and also guards the smoothed references against the
-# smoothing chain's lag (swarm_guard_smoothed), which runs 4 / smoothing_rate = 0.33 s behind
-# the field flow (0.5 s at the default 8 /s let references meet at 0.35 m). Measured (full
-# run): 0 collisions, min obstacle clearance 0.93 m, min separation 0.52 m (> 0.45 m contact).
-fields: {obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
-         swarm_clearance: 0.5, swarm_guard_smoothed: true}
 visualization: {edges: false, period: 0.0625}   # letters read without edges; 16 fps keeps the replay ~20 MB
 rates: {controller: 0.015625, planning: 0.015625}   # 64 Hz: 6x faster than 128 Hz, stable (docs)

@@ -2,11 +2,11 @@
 
 ::
 
-    operator ─> joystick_filter ─> vrb_source ──────────────┐ vrb_jet
-    (scripted or live)               (or keyframes)          v
-       └─ formation_request ─> formation_planner ─> vector_fields ─> composer ─> controller ─> plant
-                                 slot_targets       local_reference  flat_reference   rotor_thrusts  │
-                                                                                       state <───────┘
+    operator ─> joystick_filter ─> vrb_source ───────────────┐ vrb_jet
+    (scripted or live)               ^ (or keyframes)         v
+       └─ formation_request ─> formation_planner ─> vector_fields ─> composer ─> safety ─> controller ─> plant
+                                 slot_targets    local_reference    nominal │  flat_reference  rotor_thrusts │
+                                                     speed_scale <──────────┘                 state <────────┘
     plant.state ─> clearance, visualizer (Meshcat)
 
 Every box is one LeafSystem for the whole swarm. ``build_swarm_diagram`` names the subsystems
@@ -18,6 +18,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_vrb.fields.field_system import VectorFieldSystem
+from drake_vrb.fields.safety import STATUS, SafetyFilter
 from drake_vrb.formations.planner import FormationPlanner
 from drake_vrb.monitoring.clearance import ClearanceMonitor
 from drake_vrb.monitoring.visualizer import SwarmVisualizer
@@ -35,7 +36,9 @@ EXPORTED_OUTPUTS = {
     "operator_command": ("operator", "operator_command"),
     "formation_request": ("operator", "formation_request"),
     "state": ("plant", "state"),
-    "flat_reference": ("composer", "flat_reference"),
+    "nominal_reference": ("composer", "flat_reference"),
+    "flat_reference": ("safety", "flat_reference"),
+    "safety_status": ("safety", "safety_status"),
     "vrb_jet": ("vrb_source", "vrb_jet"),
     "local_reference": ("vector_fields", "local_reference"),
     "slot_targets": ("formation_planner", "slot_targets"),
@@ -127,19 +130,28 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         controller = FlatnessController(n, params, config.controller, period=period)
         plant = SwarmQuadrotorPlant(n, params) if scenario.plant is PlantKind.SWARM else None
     builder.AddNamedSystem("controller", controller)
-    builder.Connect(composer.get_flat_reference_output_port(),
-                    controller.get_flat_reference_input_port())
+    reference_port = composer.get_flat_reference_output_port()
+    exports = dict(EXPORTED_OUTPUTS)
+    if config.safety.enabled:
+        safety = builder.AddNamedSystem("safety", SafetyFilter(n, scenario.safety_constants(), obstacles))
+        builder.Connect(reference_port, safety.get_nominal_reference_input_port())
+        reference_port = safety.get_flat_reference_output_port()
+        if not config.operator.keyframes:  # a keyframed VRB keeps its schedule
+            builder.Connect(safety.get_speed_scale_output_port(), vrb_source.get_speed_scale_input_port())
+    else:
+        exports["flat_reference"] = exports["nominal_reference"]
+        del exports["safety_status"]
+    builder.Connect(reference_port, controller.get_flat_reference_input_port())
     if plant is None:
         state_port, _ = connect_drake_plants(builder, controller, n, params)
         # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
         state_port.get_system().set_name("plant")
-        exports = dict(EXPORTED_OUTPUTS, state=("plant", state_port.get_name()))
+        exports["state"] = ("plant", state_port.get_name())
     else:
         builder.AddNamedSystem("plant", plant)
         builder.Connect(controller.get_rotor_thrusts_output_port(), plant.get_rotor_thrusts_input_port())
         builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
         state_port = plant.get_state_output_port()
-        exports = EXPORTED_OUTPUTS
 
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
         n, obstacles, params.radius, period=config.log.period))
@@ -209,4 +221,29 @@ def diagnostics(diagram, context):
     if diagram.HasSubsystemNamed("joystick_filter"):
         joystick = diagram.GetSubsystemByName("joystick_filter")
         out["rejected_operator_samples"] = joystick.rejection_counts(joystick.GetMyContextFromRoot(context))
+    if diagram.HasSubsystemNamed("safety"):
+        out["safety"] = safety_summary(diagram.GetSubsystemByName("safety"), context)
     return out
+
+
+def safety_summary(safety, root_context):
+    """The safety layer's activity: how often and how long it intervened, the largest
+    correction, its constants and the smallest certificates (never negative)."""
+    status = safety.get_safety_status_output_port().Eval(safety.GetMyContextFromRoot(root_context))
+    c = safety.constants
+    ticks = max(status[STATUS["ticks"]], 1.0)
+    return {
+        "separation": c.separation,
+        "margin": c.margin,
+        "downwash_ratio": float(1.0 / c.metric[2]),
+        "acceleration_box": [c.accel_horizontal, c.accel_up, c.accel_down],
+        "intervening_time": float(status[STATUS["intervening_ticks"]] * c.period),
+        "intervening_share": float(status[STATUS["intervening_ticks"]] / ticks),
+        "slide_quad_ticks": int(status[STATUS["slide_quad_ticks"]]),
+        "brake_quad_ticks": int(status[STATUS["brake_quad_ticks"]]),
+        "acceleration_brakes": int(status[STATUS["acceleration_brakes"]]),
+        "largest_correction": float(status[STATUS["largest_deviation"]]),
+        "min_obstacle_certificate": float(status[STATUS["min_obstacle_certificate"]]),
+        "min_pair_certificate": float(status[STATUS["min_pair_certificate"]]),
+        "violations": int(status[STATUS["violations"]]),
+    }

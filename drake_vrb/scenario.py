@@ -19,6 +19,8 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from drake_vrb.fields.fields import VectorFieldParams
+from drake_vrb.fields.safety import SafetyParams, safety_constants
+from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.operator_input.scripted import OperatorScript
@@ -158,6 +160,7 @@ class Scenario:
     joystick: JoystickFilterParams = dataclasses.field(default_factory=JoystickFilterParams)
     vrb_dynamics: VrbDynamicsParams = dataclasses.field(default_factory=VrbDynamicsParams)
     fields: VectorFieldParams = dataclasses.field(default_factory=VectorFieldParams)
+    safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
     controller: ControllerGains = dataclasses.field(default_factory=ControllerGains)
 
 
@@ -173,6 +176,8 @@ class LoadedScenario:
         params: the ``QuadrotorParams`` of ``config.quadrotor``.
         obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m).
         plant: the ``PlantKind``.
+        start_clearance: m, the smallest distance from a quad of the initial formation to a
+            cylinder surface (inf without cylinders).
     """
 
     config: Scenario
@@ -182,6 +187,7 @@ class LoadedScenario:
     params: QuadrotorParams
     obstacles: np.ndarray
     plant: PlantKind
+    start_clearance: float = math.inf
 
     @property
     def num_quads(self):
@@ -201,6 +207,20 @@ class LoadedScenario:
             return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
         return (np.asarray(config.initial_vrb.position, dtype=float),
                 np.array([0.0, 0.0, config.initial_vrb.yaw]))
+
+    @property
+    def safety_margin(self):
+        """m kept between a reference and a cylinder surface: the quad's body radius plus
+        ``safety.obstacle_margin``, or less when the initial formation starts closer (then the
+        margin is the start's clearance, and the summary says so)."""
+        return min(self.params.radius + self.config.safety.obstacle_margin, self.start_clearance)
+
+    def safety_constants(self):
+        """The safety layer's constants for this scenario (``fields.safety.safety_constants``):
+        the separation is the smallest safety diameter of the library's formations."""
+        separation = min(formation.safety_diameter for formation in self.library)
+        return safety_constants(self.config.safety, self.params, separation, self.config.rates.planning,
+                                margin=self.safety_margin)
 
     def simulator_config(self, realtime=False):
         """Drake ``SimulatorConfig`` of a run: continuous plants integrate with fixed-step RK3 at
@@ -327,7 +347,7 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
                          ("log.period", config.log.period)):
         if period <= 0:
             raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
-    for name in ("joystick", "vrb_dynamics", "fields", "controller"):
+    for name in ("joystick", "vrb_dynamics", "fields", "controller", "safety"):
         try:
             setattr(config, name, revalidated(getattr(config, name)))
         except ValueError as error:
@@ -382,17 +402,34 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         config.operator.validate(library.names)
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
+    try:
+        config.safety.acceleration_box(params)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: safety: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
                             library=library, params=params, obstacles=obstacles, plant=plant)
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
     position, euler = loaded.initial_vrb_pose()
     R_WV = rotation_from_rpy(np.asarray(euler)[None])[0]
-    p_WQ = position + library[config.initial_formation].positions @ R_WV.T
+    initial = library[config.initial_formation]
+    p_WQ = position + initial.positions @ R_WV.T
+    start_clearance = math.inf
     for k, (x, y, radius) in enumerate(obstacles):
-        clearance = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius - params.radius
-        i = int(np.argmin(clearance))
-        if clearance[i] < 0:
+        surface = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius
+        i = int(np.argmin(surface))
+        if surface[i] < params.radius:
             raise ScenarioError(
                 f"{where}: obstacles[{k}]: the initial formation {config.initial_formation!r} at "
-                f"initial_vrb intersects this obstacle (quad {i} is {-clearance[i]:.3f} m inside it)")
-    return loaded
+                f"initial_vrb intersects this obstacle (quad {i} is {params.radius - surface[i]:.3f} m inside it)")
+        start_clearance = min(start_clearance, float(surface[i]))
+    gamma = config.safety.downwash_ratio
+    if config.safety.enabled and gamma > 1.0 and initial.num_quads > 1:
+        scaled = initial.positions * [1.0, 1.0, 1.0 / gamma]
+        distance, i, j = min_pairwise_distance(scaled)
+        separation = min(formation.safety_diameter for formation in library)
+        if distance < separation:
+            raise ScenarioError(
+                f"{where}: safety.downwash_ratio: in the initial formation {config.initial_formation!r} "
+                f"quads {i} and {j} are {distance:.3f} m apart in the downwash metric (z / {gamma:g}); "
+                f"the safety layer needs {separation:g} m: space the layers or lower the ratio")
+    return dataclasses.replace(loaded, start_clearance=start_clearance)

@@ -80,12 +80,14 @@ class VectorFieldSystem(LeafSystem):
 
     With the fields zero (free space) z = e = 0 stays exactly 0 and ``local_reference`` equals
     ``slot_targets`` bit for bit; near obstacles and neighbours the reference deforms and, once
-    clear, relaxes back at the rate A. The fields are evaluated at the unsmoothed flow r^d + z:
-    the flow is a first-order system, stable for any repulsion stiffness, whereas feeding the
-    smoothed e back through four lags would oscillate for stiff fields. The one exception is
-    ``swarm_guard_smoothed``: V3 also repels pairs whose smoothed references are closer than
-    their flows (one-sided, so it can over-separate briefly but not oscillate into contact).
-    With ``obstacle_parting`` V2 also reads the slot velocities (order 1 of ``slot_targets``).
+    clear, relaxes back at the rate A. The fields are evaluated at the unsmoothed flow r^d + z
+(a first-order system, stable for any repulsion stiffness, whereas feeding the smoothed e back
+through four lags would oscillate for stiff fields) -- except where the smoothed reference
+r^d + e, which the quad flies and which lags the flow, is nearer to a cylinder or to a
+neighbour's reference: then that entry's magnitude is taken at the reference's distance (the
+direction stays the flow's; one-sided, so it can over-separate briefly but not oscillate into
+contact). V2 also reads the slot velocities
+(order 1 of ``slot_targets``) to pick the side each quad passes a cylinder on.
 
     The linear part is discretised exactly (zero-order hold on the fields, ``expm`` once at
     construction); the fields are sampled every ``period``. Obstacle positions in the VRB frame
@@ -155,28 +157,27 @@ class VectorFieldSystem(LeafSystem):
 
     # -- pure step (also used by benchmarks) --
     def fields(self, slot_positions, z, vrb, e=None, slot_velocities=None):
-        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``;
-        with the smoothed deformation ``e`` V3 also guards the smoothed references
-        ``slot_positions + e`` (:func:`v3_neighbours` ``r_smoothed``)."""
+        """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``, or
+        where the smoothed references ``slot_positions + e`` are nearer (e None: the flow
+        only)."""
         r = slot_positions + z
+        smoothed = None if e is None else slot_positions + e
         total = np.zeros_like(r)
         if self.obstacles.shape[0] and self.params.obstacle_gain != 0.0:
-            near = self._obstacle_field(r, vrb, slot_velocities)
+            near = self._obstacle_field(r, smoothed, vrb, slot_velocities)
             if near is not None:
                 rows, field = near
                 total[rows] = field
         if self.num_quads > 1 and self.params.swarm_gain > 0:
             pairs = self._neighbours.pairs(r)
-            smoothed = None
-            if e is not None:
-                smoothed = slot_positions + e
+            if smoothed is not None:
                 pairs = self._pair_union(pairs, self._smoothed_neighbours.pairs(smoothed))
             field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed)
             if field is not None:
                 total += field
         return total
 
-    def _obstacle_field(self, r, vrb, slot_velocities):
+    def _obstacle_field(self, r, smoothed, vrb, slot_velocities):
         """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
         ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
         Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
@@ -184,25 +185,28 @@ class VectorFieldSystem(LeafSystem):
         p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
         offset = p_WQ[:, None, :2] - self._obstacle_xy  # (N, K, 2)
         distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
-        rows = np.flatnonzero((distance_sq < self._obstacle_reach_sq).any(axis=1))
+        nearest_sq = distance_sq
+        if smoothed is not None:
+            lagged = (vrb[VRB_POSITION, 0] + smoothed @ R_WV.T)[:, None, :2] - self._obstacle_xy
+            nearest_sq = np.minimum(distance_sq, np.einsum("nkd,nkd->nk", lagged, lagged))
+        rows = np.flatnonzero((nearest_sq < self._obstacle_reach_sq).any(axis=1))
         if rows.size == 0:
             return None
         if rows.size < r.shape[0]:
-            offset, distance_sq, r = offset[rows], distance_sq[rows], r[rows]
+            offset, distance_sq, nearest_sq, r = offset[rows], distance_sq[rows], nearest_sq[rows], r[rows]
             if slot_velocities is not None:
                 slot_velocities = slot_velocities[rows]
-        velocity = None
-        if self.params.obstacle_parting:
-            # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only
-            # (a teleoperated VRB is yaw-only; this only picks a side to pass on)
-            local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
-            yaw_rate = vrb[VRB_EULER, 1, 2]
-            local[:, 0] -= yaw_rate * r[:, 1]
-            local[:, 1] += yaw_rate * r[:, 0]
-            velocity = vrb[VRB_POSITION, 1] + local @ R_WV.T
+        # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only (a
+        # teleoperated VRB is yaw-only; this only picks a side to pass on)
+        local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
+        yaw_rate = vrb[VRB_EULER, 1, 2]
+        local[:, 0] -= yaw_rate * r[:, 1]
+        local[:, 1] += yaw_rate * r[:, 0]
+        velocity = vrb[VRB_POSITION, 1] + local @ R_WV.T
         world = np.zeros((rows.size, 3))
         world[:, :2] = v2_horizontal(offset, np.sqrt(distance_sq), self._obstacle_radius, self.params,
-                                      velocity, self._obstacle_profile)
+                                      velocity, self._obstacle_profile,
+                                      surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
 
     def _pair_union(self, pairs, smoothed_pairs):
@@ -223,8 +227,7 @@ class VectorFieldSystem(LeafSystem):
         slots = np.asarray(slots, dtype=float)
         slot_velocities = slots[:, 1] if slots.ndim == 3 else None
         slot_positions = slots[:, 0] if slots.ndim == 3 else slots
-        smoothed = chain[:, 1] if self.params.swarm_guard_smoothed else None
-        field = self.fields(slot_positions, chain[:, 0], vrb, smoothed, slot_velocities)
+        field = self.fields(slot_positions, chain[:, 0], vrb, chain[:, 1], slot_velocities)
         new_chain = (chain.reshape(-1, 3 * JET_SIZE) @ self._phi_rows).reshape(chain.shape)
         new_chain += self._gamma_column * field[:, None, :]
         return new_chain, field

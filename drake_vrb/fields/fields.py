@@ -20,16 +20,17 @@ Magnitudes (a deliberate refinement of eq. 2, 4 and V3, documented here once):
   (no obstacle within ``obstacle_cutoff``, no neighbour closer than ``swarm_cutoff``) the fields
   vanish and the local reference EQUALS the planned slot target. ``swarm_cutoff`` must
   therefore be below the formations' slot spacing (the formation's safety diameter).
-* V2 gets a tangential part (``obstacle_swirl`` x the radial one, counter-clockwise about +z):
-  with the paper's purely radial field a quad whose slot path runs through a cylinder's axis is
-  only pushed backwards, stalls in front of it and is finally dragged through it by V0
-  (measured: clearance -0.5 m, i.e. through the axis); the swirl slides it round. Set 0 for
-  the paper's field. For dense formations ``obstacle_parting`` turns each quad round its own
-  side instead (the crowd parts like a stream round a post).
-* Dense formations (the 200-quad letters, 1 m spacing, strokes 4 quads thick) also need
-  ``swarm_guard_smoothed`` (V3 acting on the smoothed references too, against the smoothing
-  chain's lag); see VectorFieldParams. Both are off by default (the paper's fields);
-  diagrams/paper_200_msl.yaml turns them on and records the measured clearances.
+* V2 gets a tangential part (``obstacle_swirl`` x the radial one) round the side each quad is
+  already on, seen along its slot's velocity (:func:`parting_direction`): with the paper's
+  purely radial field a quad whose slot path runs through a cylinder's axis is only pushed
+  backwards, stalls in front of it and is finally dragged through it by V0, and with a one-way
+  swirl a dense formation's crowd is bulldozed round one side; parting lets it flow round a
+  post like a stream. Set ``obstacle_swirl`` 0 for the paper's field.
+* The fields are evaluated where the quads will be: the smoothed reference (what a quad flies)
+  lags the field flow by about 4 / smoothing_rate, so each (quad, cylinder) entry and each pair
+  takes its magnitude at the nearer of its flow and reference distances (the direction stays
+  the flow's, so the field stays continuous and the reference smooth). One-sided: it only
+  repels more while the reference lags, so it cannot make the flow oscillate.
 * Vertical components are zero for obstacles (cylinders); V3 is 3-D in the VRB frame by
   default (``swarm_planar=False``) because 3-D formations such as the Pyramid may stack quads
   vertically, where a planar field would not push at all.
@@ -68,36 +69,21 @@ class VectorFieldParams:
         obstacle_sigma: m, Gaussian width of V2 beyond the shell.
         obstacle_clearance: m, shell around each cylinder surface with full-strength V2.
         obstacle_cutoff: m from the cylinder SURFACE beyond which V2 is exactly 0.
-        obstacle_swirl: ratio of a tangential (counter-clockwise about +z) component added to
-            the radial V2 (0 = the paper's purely radial field). A quad heading straight at a
-            cylinder axis is otherwise only pushed backwards and stalls in front of it.
-        obstacle_parting: turn the tangential part round the side each quad is already on
-            (seen along its slot's world velocity; :func:`parting_direction`) instead of always
-            counter-clockwise. A dense formation then parts round a cylinder like a stream
-            round a post; with the one-way swirl every quad in front of the cylinder is sent
-            round the same side and that side's crowd is bulldozed (without any swirl the
-            quads in front are pushed straight ahead into the quads before them). Measured on
-            a 5 x 13 block at 1 m spacing flown at 1.6 m/s through a 1.5 m cylinder with the
-            diagrams/paper_200_msl.yaml fields: body clearance 1.13 m with parting, 0.40 m
-            with the one-way swirl (tests/fields/test_fields.py).
+        obstacle_swirl: ratio of the tangential part of V2 to the radial one (0 = the paper's
+            purely radial field); it turns round the side each quad is on
+            (:func:`parting_direction`). Measured on a 5 x 13 block at 1 m spacing flown at
+            1.6 m/s through a 1.5 m cylinder: body clearance 1.13 m with parting, 0.40 m with a
+            one-way swirl (tests/fields/test_fields.py).
         obstacle_parting_width: m, lateral offset over which the parting sense blends
             smoothly from one side to the other (a tanh, so V2 stays continuous).
         swarm_gain: D (m/s), V3 magnitude for neighbours inside ``swarm_clearance``.
         swarm_sigma: m, Gaussian width of V3.
         swarm_clearance: m, centre-to-centre distance with full-strength V3.
-        swarm_cutoff: m, centre-to-centre neighbour radius (cKDTree); V3 is exactly 0 beyond.
-            Keep it at or below the formation library's safety diameter (0.6 m in
-            formations/*.yaml): then formations and collision-checked transformations are
-            undisturbed and V3 acts only when two references come closer than planned.
+        swarm_cutoff: m, centre-to-centre neighbour radius; V3 is exactly 0 beyond. Above the
+            formation library's safety diameter (0.6 m in formations/*.yaml), so V3 pushes
+            references apart before the safety layer has to, and below the formations' slot
+            spacing (1 m and more), so formations at rest are undisturbed.
         swarm_planar: zero the VRB-frame z component of V3.
-        swarm_guard_smoothed: V3 also acts on pairs whose SMOOTHED references (what the quads
-            fly, ``r_d + e``) are closer than their flow positions ``r_d + z``. The smoothing
-            chain lags the flow by ~4 / smoothing_rate (0.5 s at 8 /s), so two quads deformed
-            towards each other at ~1 m/s keep approaching for that long after V3 has stopped
-            their flows: in the 200-quad letters the flows held 0.6 m while the references
-            met at 0.35 m. With the guard V3 keeps pushing the flows apart (along the smoothed
-            offset) until the references follow. In free space z = e = 0, so it changes
-            nothing there; it is a feedback through the lag, but one-sided (repulsive only).
     """
 
     formation_gain: float = 1.0
@@ -109,12 +95,10 @@ class VectorFieldParams:
     obstacle_swirl: float = 0.5
     swarm_gain: float = 2.0
     swarm_sigma: float = 0.3
-    swarm_clearance: float = 0.4
-    swarm_cutoff: float = 0.6
-    obstacle_parting: bool = False
+    swarm_clearance: float = 0.7
+    swarm_cutoff: float = 0.9
     obstacle_parting_width: float = 0.5
     swarm_planar: bool = False
-    swarm_guard_smoothed: bool = False
 
     def __post_init__(self):
         for name in ("formation_gain", "smoothing_rate", "obstacle_sigma", "obstacle_cutoff",
@@ -185,22 +169,24 @@ def v0(r, r_d, A):
 
 # ---- V2 --------------------------------------------------------------------------------------
 
-def v2_obstacles(p_world, obstacles, params=None, velocity_world=None):
+def v2_obstacles(p_world, obstacles, params=None, velocity_world=None, p_reference=None):
     """Per-quad obstacle repulsion, eq. (4), world frame.
 
     Args:
-        p_world: ``(N, 3)`` quad reference positions (world, m).
+        p_world: ``(N, 3)`` the quads' field-flow positions (world, m).
         obstacles: ``(K, 3)`` ``[x, y, radius]``.
         params: VectorFieldParams (obstacle_gain, obstacle_sigma, obstacle_clearance,
-            obstacle_cutoff, obstacle_swirl, obstacle_parting).
-        velocity_world: ``(N, 3)`` the quads' slot velocities (world, m/s); used only with
-            ``params.obstacle_parting`` (None = at rest).
+            obstacle_cutoff, obstacle_swirl, obstacle_parting_width).
+        velocity_world: ``(N, 3)`` the quads' slot velocities (world, m/s), which pick the
+            side each quad passes on (None = at rest: counter-clockwise).
+        p_reference: ``(N, 3)`` the smoothed reference positions (world, m), or None; each
+            (quad, cylinder) entry's magnitude then uses the nearer of the two surface
+            distances (the direction stays the flow's, so the field stays continuous).
     Returns:
         ``(N, 3)`` m/s, horizontal (z = 0): the radial part points from each cylinder axis to
         the quad, with the magnitude :func:`shifted_gaussian` of the distance to the cylinder
-        SURFACE (zero on an axis); plus ``obstacle_swirl`` times it tangentially, either
-        always counter-clockwise or, with ``obstacle_parting``, round the side the quad is on
-        as seen along its own velocity (see VectorFieldParams).
+        SURFACE (zero on an axis); plus ``obstacle_swirl`` times it tangentially round the
+        side the quad is on as seen along its own velocity (see VectorFieldParams).
     """
     params = VectorFieldParams() if params is None else params
     p_world = np.asarray(p_world, dtype=float)
@@ -210,7 +196,11 @@ def v2_obstacles(p_world, obstacles, params=None, velocity_world=None):
         return out
     offset = p_world[:, None, :2] - obstacles[None, :, :2]  # (N, K, 2)
     centre_distance = np.sqrt(np.einsum("nkd,nkd->nk", offset, offset))
-    out[:, :2] = v2_horizontal(offset, centre_distance, obstacles[:, 2], params, velocity_world)
+    surface = None
+    if p_reference is not None:
+        lagged = np.asarray(p_reference, dtype=float)[:, None, :2] - obstacles[None, :, :2]
+        surface = np.minimum(centre_distance, np.sqrt(np.einsum("nkd,nkd->nk", lagged, lagged))) - obstacles[:, 2]
+    out[:, :2] = v2_horizontal(offset, centre_distance, obstacles[:, 2], params, velocity_world, surface=surface)
     return out
 
 
@@ -220,28 +210,26 @@ def obstacle_profile(params):
                            params.obstacle_cutoff)
 
 
-def v2_horizontal(offset, centre_distance, radii, params, velocity_world=None, profile=None):
+def v2_horizontal(offset, centre_distance, radii, params, velocity_world=None, profile=None, surface=None):
     """Eq. (4) from the quad-obstacle geometry (the body of :func:`v2_obstacles`).
 
     ``offset`` ``(N, K, 2)`` quad minus obstacle axis and ``centre_distance`` ``(N, K)`` its
     norm (world, m); ``radii`` ``(K,)``; ``velocity_world`` ``(N, 2 or 3)`` or None;
-    ``profile`` :func:`obstacle_profile` (built if None). Returns ``(N, 2)`` world m/s. Each
-    row depends only on its own quad, so a subset of quads gives exactly those rows.
+    ``profile`` :func:`obstacle_profile` (built if None); ``surface`` ``(N, K)`` the distances
+    the magnitude is taken at (default: ``centre_distance - radii``). Returns ``(N, 2)`` world
+    m/s. Each row depends only on its own quad, so a subset of quads gives exactly those rows.
     """
     profile = obstacle_profile(params) if profile is None else profile
-    magnitude = profile(centre_distance - radii)
+    magnitude = profile(centre_distance - radii if surface is None else surface)
     # (on an axis the offset is 0, so the floor only avoids 0/0 and the field is 0 there)
     scaled = (magnitude / np.maximum(centre_distance, 1e-12))[..., None] * offset  # (N, K, 2)
     out = scaled.sum(axis=1)
     if params.obstacle_swirl:
         # Tangential part: breaks the head-on symmetry in which a purely radial field only
-        # pushes a quad backwards (a potential-field deadlock). Counter-clockwise about +z, or
-        # with parting +1 = counter-clockwise / -1 = clockwise per (quad, obstacle) so that each
-        # quad passes on its own side, like a stream parting round a post.
-        if params.obstacle_parting and velocity_world is not None:
-            tangential = params.obstacle_swirl * parting_direction(offset, velocity_world, params)[..., None] * scaled
-        else:
-            tangential = params.obstacle_swirl * scaled
+        # pushes a quad backwards (a potential-field deadlock); +1 = counter-clockwise,
+        # -1 = clockwise per (quad, obstacle), so that each quad passes on its own side.
+        turn = parting_direction(offset, velocity_world, params)
+        tangential = params.obstacle_swirl * turn[..., None] * scaled
         out[:, 0] -= tangential[..., 1].sum(axis=1)
         out[:, 1] += tangential[..., 0].sum(axis=1)
     return out
@@ -272,15 +260,18 @@ def parting_direction(offset, velocity_world, params):
     return turn
 
 
-def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None, velocity_world=None):
+def v2_local(r_local, vrb_position, vrb_rotation, obstacles, params=None, velocity_world=None,
+             r_reference=None):
     """Eq. (5): V2 at the quads' local positions, expressed in the VRB frame.
 
     ``r_local`` ``(N, 3)`` VRB frame; ``vrb_position`` ``(3,)`` and ``vrb_rotation`` ``(3, 3)``
-    (R_v, VRB -> world); ``velocity_world`` as in :func:`v2_obstacles`. Returns ``(N, 3)`` =
-    R_v^T V2(p_v + R_v r) in the VRB frame (m/s).
+    (R_v, VRB -> world); ``velocity_world`` and the smoothed local reference ``r_reference``
+    ``(N, 3)`` as in :func:`v2_obstacles`. Returns ``(N, 3)`` = R_v^T V2(p_v + R_v r) in the
+    VRB frame (m/s).
     """
     p_world = vrb_position[None, :] + r_local @ vrb_rotation.T
-    return v2_obstacles(p_world, obstacles, params, velocity_world) @ vrb_rotation
+    p_reference = None if r_reference is None else vrb_position[None, :] + r_reference @ vrb_rotation.T
+    return v2_obstacles(p_world, obstacles, params, velocity_world, p_reference) @ vrb_rotation
 
 
 # ---- V3 --------------------------------------------------------------------------------------
@@ -335,11 +326,10 @@ def v3_neighbours(r, pairs, params=None, r_smoothed=None):
         params: VectorFieldParams (swarm_gain, swarm_sigma, swarm_clearance, swarm_cutoff,
             swarm_planar).
         r_smoothed: optional ``(N, 3)`` positions the quads will actually fly (the smoothed
-            local reference, which lags ``r``). Each pair then uses whichever offset is
-            shorter, ``r_i - r_j`` or ``s_i - s_j`` (magnitude and direction), so a pair whose
-            smoothed references are closer than their flow positions is pushed apart -- in the
-            direction that separates the references -- until they follow
-            (``VectorFieldParams.swarm_guard_smoothed``). ``pairs`` must then also contain
+            local reference, which lags ``r``). Each pair's magnitude is then taken at the
+            shorter of ``|r_i - r_j|`` and ``|s_i - s_j|`` (direction ``r_i - r_j``), so a pair
+            whose smoothed references are closer than their flow positions is pushed apart
+            until they follow (the field system always passes it). ``pairs`` must then also contain
             the pairs closer than the cut-off in ``r_smoothed``. Equal to ``r`` in free space.
     Returns:
         ``(N, 3)`` m/s: ``V3_i = sum_{j in N_i} D g(|r_i - r_j|) (r_i - r_j)/|r_i - r_j|``.
@@ -375,20 +365,19 @@ def v3_pair_field(r, pairs, params, profile, r_smoothed=None):
     if params.swarm_planar:
         offset[:, 2] = 0.0
     gap = np.sqrt(np.einsum("md,md->m", offset, offset))
+    reach = gap
     if r_smoothed is not None:
         lagged = r_smoothed[i] - r_smoothed[j]
         if params.swarm_planar:
             lagged[:, 2] = 0.0
-        lagged_distance = np.sqrt(np.einsum("md,md->m", lagged, lagged))
-        np.copyto(offset, lagged, where=(lagged_distance < gap)[:, None])
-        gap = np.minimum(gap, lagged_distance)
+        reach = np.minimum(gap, np.sqrt(np.einsum("md,md->m", lagged, lagged)))
     # Candidates beyond the cut-off contribute exactly 0: drop them before the arithmetic.
-    active = np.flatnonzero(gap < profile.zero_beyond)
+    active = np.flatnonzero(reach < profile.zero_beyond)
     if active.size == 0:
         return None
     if active.size < gap.size:
-        i, j, offset, gap = i[active], j[active], offset[active], gap[active]
-    magnitude = profile(gap)
+        i, j, offset, gap, reach = i[active], j[active], offset[active], gap[active], reach[active]
+    magnitude = profile(reach)
     force = offset * (magnitude / np.maximum(gap, 1e-12))[:, None]
     coincident = gap <= 1e-12
     if coincident.any():

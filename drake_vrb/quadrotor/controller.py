@@ -48,7 +48,6 @@ from drake_vrb.quadrotor.flatness import ACCELERATION_ROWS, reference_rows
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains, allocate_rotors_rows, se3_control_rows
 
-
 # A reference whose vertical specific thrust a_z + g falls below this fraction of g nears free
 # fall (the thrust direction, hence the attitude, is ill-defined; below 0 it flips): counted.
 WEAK_THRUST_FRACTION = 0.2

@@ -138,6 +138,7 @@ class VrbTeleopSource(LeafSystem):
         name: VrbTeleopSource
         input_ports:
         - filtered_command
+        - speed_scale (optional)
         output_ports:
         - vrb_jet
         - obstacle_field
@@ -145,7 +146,9 @@ class VrbTeleopSource(LeafSystem):
     ``filtered_command`` (8) from the JoystickFilter (its layout). ``vrb_jet`` (30): the
     ``(2, 5, 3)`` jet of p_WV (m) and of the ZYX angles of R_WV (rad; roll = pitch = 0), the
     state itself (no direct feedthrough). ``obstacle_field`` (2): V1 (world xy, m/s) added
-    to the commanded velocity at the last update.
+    to the commanded velocity at the last update. ``speed_scale`` (1, optional: full speed when
+    unconnected): the safety layer's factor in [0, 1] on the stick commands, which slows the
+    VRB when the swarm cannot follow.
 
     Args:
         period: s (default 1/128).
@@ -178,6 +181,8 @@ class VrbTeleopSource(LeafSystem):
         self._chain_entries = np.concatenate(
             [3 * orders + np.arange(3), VRB_EULER_OFFSET + 3 * orders + EULER_YAW], axis=1)
         self._command_port = self.DeclareVectorInputPort("filtered_command", FILTERED_COMMAND_SIZE)
+        # Optional: the safety layer's slow-down; unconnected means full speed.
+        self._scale_port = self.DeclareVectorInputPort("speed_scale", 1)
         initial = np.zeros((2, JET_SIZE, 3))
         initial[VRB_POSITION, 0] = initial_position
         initial[VRB_EULER, 0, EULER_YAW] = initial_yaw
@@ -190,17 +195,23 @@ class VrbTeleopSource(LeafSystem):
     def get_filtered_command_input_port(self):
         return self._command_port
 
+    def get_speed_scale_input_port(self):
+        return self._scale_port
+
     def get_vrb_jet_output_port(self):
         return self._vrb_port
 
     def get_obstacle_field_output_port(self):
         return self._field_port
 
-    def step(self, jet, filtered):
-        """One exact ZOH step: ``jet`` ``(2, 5, 3)``, ``filtered`` ``(8,)`` -> (next jet, V1 (2,))."""
+    def step(self, jet, filtered, speed_scale=1.0):
+        """One exact ZOH step: ``jet`` ``(2, 5, 3)``, ``filtered`` ``(8,)``, the safety layer's
+        ``speed_scale`` in [0, 1] (on the stick commands) -> (next jet, V1 (2,))."""
         flat = np.asarray(jet, dtype=float).reshape(-1)
         yaw = float(flat[VRB_EULER_OFFSET + EULER_YAW])
         command = stick_velocity_command(filtered, yaw, self.params)
+        if speed_scale != 1.0:
+            command *= speed_scale
         field = np.zeros(2)
         if self.obstacles.shape[0]:
             field = v1_field_unchecked(flat[:2], command[:2], self.obstacles,
@@ -217,7 +228,8 @@ class VrbTeleopSource(LeafSystem):
         if not math.isfinite(filtered.sum()) and not np.all(np.isfinite(filtered)):  # (sum: one call)
             raise RuntimeError(f"VrbTeleopSource: non-finite value on input 'filtered_command': {filtered.tolist()}")
         jet = context.get_discrete_state(self._jet_index).get_value()
-        new_jet, field = self.step(jet, filtered)
+        scale = float(self._scale_port.Eval(context)[0]) if self._scale_port.HasValue(context) else 1.0
+        new_jet, field = self.step(jet, filtered, scale)
         discrete_state.get_mutable_vector(self._jet_index).set_value(new_jet.reshape(-1))
         discrete_state.get_mutable_vector(self._field_index).set_value(field)
 

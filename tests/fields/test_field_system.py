@@ -19,8 +19,7 @@ from drake_vrb.quadrotor.params import QuadrotorParams
 H = 1.0 / 64.0
 QUAD_RADIUS = QuadrotorParams.drake_default().radius  # 0.225 m
 # The `fields` of diagrams/paper_200_msl.yaml (dense letters, 1 m spacing).
-DENSE = dict(obstacle_gain=7.0, obstacle_parting=True, smoothing_rate=12.0, swarm_gain=5.0,
-             swarm_clearance=0.5, swarm_guard_smoothed=True)
+DENSE = dict(obstacle_gain=7.0, smoothing_rate=12.0, swarm_gain=5.0)
 
 
 class JetFunctionSource(LeafSystem):
@@ -181,20 +180,18 @@ def test_v3_keeps_forced_close_slots_apart():
 
 
 def test_parting_sends_each_quad_round_its_own_side():
-    params = VectorFieldParams(obstacle_parting=True)
+    params = VectorFieldParams()
     obstacle = np.array([[0.0, 0.0, 0.5]])
     velocity = np.array([[1.0, 0.0, 0.0]] * 3)  # flying +x at the obstacle
     p = np.array([[-1.5, 0.3, 0.0], [-1.5, -0.3, 0.0], [-1.5, 0.0, 0.0]])
     parted = v2_obstacles(p, obstacle, params, velocity)
     assert parted[0, 1] > 0.3 and parted[1, 1] < -0.3  # each goes further out on its own side
     assert parted[2, 1] > 0.3  # exactly head-on: a definite side (clockwise), no stall
-    one_way = v2_obstacles(p, obstacle, VectorFieldParams(), velocity)
-    assert one_way[0, 1] < 0 and one_way[1, 1] < 0  # the default swirl sends both the same way
-    # no velocity (or parting off): the counter-clockwise default, bit for bit
-    np.testing.assert_array_equal(v2_obstacles(p, obstacle, params), one_way)
+    at_rest = v2_obstacles(p, obstacle, params)
+    assert at_rest[0, 1] < 0 and at_rest[1, 1] < 0  # at rest: counter-clockwise, both the same way
     # same radial part; the side turns smoothly (continuous in the lateral offset)
     np.testing.assert_allclose(np.einsum("nd,nd->n", parted[:, :2], p[:, :2]),
-                               np.einsum("nd,nd->n", one_way[:, :2], p[:, :2]), rtol=1e-12)
+                               np.einsum("nd,nd->n", at_rest[:, :2], p[:, :2]), rtol=1e-12)
     lateral = np.linspace(-1.0, 1.0, 2001)
     sweep = np.stack([np.full_like(lateral, -1.5), lateral, np.zeros_like(lateral)], axis=1)
     field = v2_obstacles(sweep, obstacle, params, np.tile([1.0, 0.0, 0.0], (len(lateral), 1)))
@@ -202,6 +199,17 @@ def test_parting_sends_each_quad_round_its_own_side():
     # the sense follows the quad's own velocity: flying -x flips it
     turn = parting_direction((p[:, None, :2] - obstacle[None, :, :2]), -velocity, params)
     assert turn[0, 0] > 0 and turn[1, 0] < 0
+
+
+def test_v2_uses_the_nearer_of_flow_and_reference():
+    params = VectorFieldParams()
+    obstacle = np.array([[0.0, 0.0, 0.5]])
+    flow = np.array([[-4.0, 0.0, 0.0]])           # beyond the cut-off: no field from the flow
+    assert np.all(v2_obstacles(flow, obstacle, params) == 0.0)
+    lagging = np.array([[-1.0, 0.0, 0.0]])        # the reference still inside the shell
+    field = v2_obstacles(flow, obstacle, params, p_reference=lagging)
+    np.testing.assert_allclose(field[0, 0], -params.obstacle_gain)  # pushed off, along the reference's offset
+    np.testing.assert_array_equal(v2_obstacles(lagging, obstacle, params, p_reference=flow), field)
 
 
 def test_guard_repels_pairs_whose_smoothed_references_are_close():
@@ -212,12 +220,12 @@ def test_guard_repels_pairs_whose_smoothed_references_are_close():
     np.testing.assert_array_equal(v3_neighbours(r, pairs, params, r_smoothed=r), 0.0)
     lagging = np.array([[0.0, 0.0, 0.0], [0.0, 0.45, 0.0]])  # the references are about to touch
     field = v3_neighbours(r, pairs, params, r_smoothed=lagging)
-    np.testing.assert_allclose(field[0], [0.0, -params.swarm_gain, 0.0], atol=1e-12)
-    np.testing.assert_allclose(field[1], -field[0])  # along the smoothed offset, action = reaction
+    np.testing.assert_allclose(field[0], [-params.swarm_gain, 0.0, 0.0], atol=1e-12)  # along the flows' offset
+    np.testing.assert_allclose(field[1], -field[0])  # action = reaction
 
 
 def test_free_space_exact_with_dense_options():
-    """Parting and the guard act only near obstacles / close references: a formation at 1 m
+    """Parting and the reference guard act only near obstacles / close references: a formation at 1 m
     spacing flown past a distant obstacle gives the slot targets bit for bit."""
     slots = np.array([[x, y, 0.0] for x in range(3) for y in range(3)], float)
     obstacles = np.array([[40.0, 40.0, 1.0]])
@@ -234,7 +242,7 @@ def dense_block_through_obstacle(params):
     slots = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
     obstacle = np.array([[-6.0, -0.2, 1.5]])
     t, ref, slot, vrbs = simulate_fields(static_slots(slots), vrb_straight_line([-20, 0, 1.5], [1.6, 0, 0], 0.0),
-                                         len(slots), obstacle, params, 16.0)
+                                         len(slots), obstacle, params, 24.0)
     world = world_positions(ref, vrbs)
     clearance = np.hypot(world[..., 0] - obstacle[0, 0], world[..., 1] - obstacle[0, 1]) - obstacle[0, 2] - QUAD_RADIUS
     separation = min(pdist(world[k]).min() for k in range(len(t)))
@@ -242,17 +250,16 @@ def dense_block_through_obstacle(params):
 
 
 def test_dense_block_keeps_obstacle_clearance_and_separation():
-    """The dense options keep a real margin to the cylinder AND between quads; the default
-    (one-way swirl, V3 on the flows only) bulldozes quads through the cylinder."""
-    clearance, separation, final = dense_block_through_obstacle(VectorFieldParams(**DENSE))
-    assert clearance > 0.8, clearance            # measured 1.13 m
-    assert separation > 2 * QUAD_RADIUS + 0.07, separation  # measured 0.547 m
-    assert final < 0.05, final                   # relaxed back to the slots
-    default_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams())
-    assert default_clearance < 0.0, default_clearance  # measured -1.6 m
-    # parting is what keeps the margin: the one-way swirl with everything else the same
-    one_way_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams(**{**DENSE, "obstacle_parting": False}))
-    assert one_way_clearance < clearance - 0.4, one_way_clearance  # measured 0.40 m
+    """Parting keeps a real margin to the cylinder, and the block relaxes back; the stiffer
+    DENSE fields also keep the references apart (the fields alone are no guarantee: the
+    safety layer is); the paper's purely radial V2 bulldozes quads through the cylinder."""
+    for params in (VectorFieldParams(), VectorFieldParams(**DENSE)):
+        clearance, separation, final = dense_block_through_obstacle(params)
+        assert clearance > 0.6, clearance                       # measured 0.71 m (defaults), 0.90 m
+        assert final < 0.05, final                              # relaxed back to the slots
+    assert separation > 2 * QUAD_RADIUS + 0.1, separation       # measured 0.65 m
+    radial_clearance, _, _ = dense_block_through_obstacle(VectorFieldParams(obstacle_swirl=0.0))
+    assert radial_clearance < 0.0, radial_clearance             # measured -0.31 m
 
 
 def test_system_fields_equal_the_pure_functions_bit_for_bit():
@@ -287,7 +294,7 @@ def test_system_fields_equal_the_pure_functions_bit_for_bit():
         yaw_rate = vrb[1, 1, 2]
         local = slot_velocities + yaw_rate * np.stack([-r[:, 1], r[:, 0], np.zeros(n)], axis=1)
         velocity = vrb[0, 1] + local @ rotation.T
-        v2 = v2_local(r, vrb[0, 0], rotation, obstacles, params, velocity)
+        v2 = v2_local(r, vrb[0, 0], rotation, obstacles, params, velocity, slots + e)
         expected = v2 + v3_neighbours(r, all_pairs, params, slots + e)
         np.testing.assert_array_equal(got, expected)
         counts.append((np.count_nonzero(np.any(v2 != 0, axis=1)), np.count_nonzero(np.any(expected - v2 != 0, axis=1))))

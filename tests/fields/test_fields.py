@@ -17,8 +17,7 @@ from drake_vrb.quadrotor.params import QuadrotorParams
 H = 1.0 / 64.0
 QUAD_RADIUS = QuadrotorParams.drake_default().radius  # 0.225 m
 # The `fields` of diagrams/paper_200_msl.yaml (dense letters, 1 m spacing).
-DENSE = dict(obstacle_gain=7.0, obstacle_parting=True, smoothing_rate=12.0, swarm_gain=5.0,
-             swarm_clearance=0.5, swarm_guard_smoothed=True)
+DENSE = dict(obstacle_gain=7.0, smoothing_rate=12.0, swarm_gain=5.0)
 
 
 # ---------------------------------------------------------------------------- pure functions

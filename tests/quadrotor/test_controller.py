@@ -10,9 +10,9 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_vrb.math.layouts import DEFAULT_PERIOD
 from drake_vrb.quadrotor.controller import (
     FlatnessController,
-    FlightFault,
     FlatnessController_,
     FlatTrajectorySource,
+    FlightFault,
     connect_drake_plants,
     controller_step,
 )

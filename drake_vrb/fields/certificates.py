@@ -1,0 +1,152 @@
+"""Braking certificates of the safety layer: numbers that are >= 0 exactly when braking keeps a
+reference safe forever.
+
+For a unit direction n, the certificate of a (quad, cylinder) entry is
+``g = n . (p_xy - o_k) - r_k - margin - W(n . x_xy)`` (n horizontal) and of a pair of quads
+``g = n . S (p_i - p_j) - D - W(n . S (x_i - x_j))`` (S = diag(1, 1, 1/gamma): a separation
+ellipsoid taller than wide when gamma > 1, against downwash), with W the exact worst future
+dip of the braked component (:func:`drake_vrb.fields.braking.brake_dip`). g >= 0 means the
+braked reference stays in a half-space that lies outside the cylinder (inflated by the margin)
+or outside the pair's separation ellipsoid, forever; g does not decrease along a brake. The
+acceleration certificate says the same of the acceleration box the quads can fly.
+"""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from drake_vrb.fields.braking import brake_accel_range, brake_dip
+from drake_vrb.fields.kernels import accel_kernel, certificate_kernel, sweep_pairs
+from drake_vrb.math import compiled
+
+
+def unit_rows(v, fallback):
+    n = np.sqrt(np.einsum("...d,...d->...", v, v))
+    ok = n > 1e-12
+    out = np.where(ok[..., None], v / np.where(ok, n, 1.0)[..., None], fallback)
+    return out, n
+
+
+def certificate_value(pos, z, c):
+    """pos - W(z) with the exact dip W computed only where the cheap bound
+    (:meth:`BrakeDesign.dip_bound`) does not already decide the sign; the result is a certified
+    lower bound of pos - W that is exact wherever it is negative and otherwise >= 0 (enough
+    for the filter). Runs the compiled kernel when kernels are enabled."""
+    brake = c.brake
+    if compiled.ENABLED:
+        g = np.empty(pos.shape[0])
+        certificate_kernel(np.ascontiguousarray(pos), np.ascontiguousarray(z), brake.P, brake.nu,
+                           brake.disp_gain, brake.omega, g)
+        return g
+    g = pos - brake.dip_bound(z)  # a lower bound: decides only where it is >= 0
+    need = (g < 0) & (pos >= 0)
+    if need.any():
+        g[need] = pos[need] - brake_dip(z[need], brake.omega)
+    return g
+
+
+def _better(g, radial, alt, has_alt):
+    """The better of the radial direction (rows 0..M-1 of g) and the alternative directions
+    ``alt[has_alt]`` (the remaining rows of g): ``(g (M,), n (M, d))``."""
+    M = radial.shape[0]
+    if has_alt is None or not has_alt.any():
+        return g[:M], radial
+    g_best, n_best = g[:M].copy(), radial.copy()
+    rows = np.flatnonzero(has_alt)
+    wins = g[M:] > g_best[rows]
+    g_best[rows[wins]] = g[M:][wins]
+    n_best[rows[wins]] = alt[rows[wins]]
+    return g_best, n_best
+
+
+def obstacle_certificate(x, obstacles, c, alt=None, has_alt=None):
+    """``(g (M,), n (M, 2))``: the directional obstacle certificate of M (quad, cylinder)
+    entries -- jets x ``(M, 5, 3)``, cylinders ``(M, 3)`` -- along the radial direction or, where
+    ``has_alt`` (M,) is set and it does better, along the horizontal unit ``alt`` ``(M, 2)``."""
+    off = x[:, 0, :2] - obstacles[:, :2]
+    radial, _ = unit_rows(off, np.array([1.0, 0.0]))
+    rows = np.flatnonzero(has_alt) if has_alt is not None else np.zeros(0, np.intp)
+    n = np.concatenate([radial, alt[rows]]) if rows.size else radial
+    every = np.concatenate([np.arange(len(off)), rows])
+    pos = np.einsum("md,md->m", n, off[every]) - obstacles[every, 2] - c.margin
+    z = np.einsum("mkd,md->mk", x[every, 1:, :2], n)
+    return _better(certificate_value(pos, z, c), radial, alt, has_alt)
+
+
+def pair_certificate(dx, c, alt=None, has_alt=None):
+    """``(g (M,), n (M, 3))``: the directional pair certificate of the jet differences
+    ``dx = x_i - x_j`` ``(M, 5, 3)`` along the radial direction or, where ``has_alt`` is set and
+    it does better, along ``alt`` ``(M, 3)`` (unit directions in the separation metric's space)."""
+    s = c.metric
+    dp = dx[:, 0] * s
+    radial, _ = unit_rows(dp, np.array([1.0, 0.0, 0.0]))
+    rows = np.flatnonzero(has_alt) if has_alt is not None else np.zeros(0, np.intp)
+    n = np.concatenate([radial, alt[rows]]) if rows.size else radial
+    every = np.concatenate([np.arange(len(dp)), rows])
+    pos = np.einsum("md,md->m", n, dp[every]) - c.separation
+    z = np.einsum("mkd,md->mk", dx[every, 1:], n * s)
+    return _better(certificate_value(pos, z, c), radial, alt, has_alt)
+
+
+def candidate_pairs(points, radii, D, quantile=0.9):
+    """All pairs (i<j) with |points_i - points_j| < D + radii_i + radii_j (M,2). Compiled: a
+    sort and sweep along x; numpy: one KD-tree query_pairs at the common radius D + 2 r_q
+    (r_q = quantile of radii) plus per-point queries for the points with radius above r_q."""
+    n = len(points)
+    if n < 2:
+        return np.zeros((0, 2), np.intp)
+    if compiled.ENABLED:
+        return sweep_pairs(points, radii, D).astype(np.intp, copy=False)
+    if n <= 64:  # brute force costs fewer numpy calls than a tree at small N
+        i, j = np.triu_indices(n, 1)
+        dp = points[i] - points[j]
+        keep = np.einsum("md,md->m", dp, dp) < (D + radii[i] + radii[j]) ** 2
+        return np.stack([i[keep], j[keep]], 1).astype(np.intp)
+    tree = cKDTree(points)
+    if n > 20:
+        kq = int(quantile * (n - 1))
+        rq = float(np.partition(radii, kq)[kq])
+    else:
+        rq = float(radii.max())
+    pairs = tree.query_pairs(D + 2 * rq, output_type="ndarray")
+    big = np.flatnonzero(radii > rq)
+    if big.size:
+        hits = tree.query_ball_point(points[big], D + radii[big] + radii.max())
+        lens = np.fromiter((len(h) for h in hits), np.intp, big.size)
+        if lens.sum():
+            j = np.concatenate([np.asarray(h, np.intp) for h in hits])
+            i = np.repeat(big, lens)
+            extra = np.stack([np.minimum(i, j), np.maximum(i, j)], 1)
+            extra = extra[extra[:, 0] != extra[:, 1]]
+            pairs = np.concatenate([pairs.reshape(-1, 2), extra])
+            codes = np.unique(pairs[:, 0] * n + pairs[:, 1])
+            pairs = np.stack(np.divmod(codes, n), 1)
+    if pairs.size:  # exact filter on the bound (the tree radius is only an envelope)
+        dp = points[pairs[:, 0]] - points[pairs[:, 1]]
+        keep = np.einsum("md,md->m", dp, dp) < (D + radii[pairs[:, 0]] + radii[pairs[:, 1]]) ** 2
+        pairs = pairs[keep]
+    return pairs.reshape(-1, 2).astype(np.intp)
+
+
+def accel_certificate(x, c):
+    """g (N,) >= 0 iff braking from jets x (N,5,3) keeps the acceleration in the box
+    |a_xy| <= accel_horizontal, -accel_down <= a_z <= accel_up for all future t (per-axis exact
+    extremes; the horizontal norm is bounded by the norm of the per-axis peaks).  It is
+    non-decreasing along a full brake (the future of a brake is part of the brake)."""
+    if compiled.ENABLED:
+        g = np.empty(x.shape[0])
+        accel_kernel(np.ascontiguousarray(x), c.brake.acc_gain, c.brake.omega, c.accel_horizontal,
+                     c.accel_up, c.accel_down, g)
+        return g
+    y = np.swapaxes(x[:, 1:], 1, 2).reshape(-1, 4)                     # (N*3, 4)
+    bound = np.abs(y) @ c.brake.acc_gain                                   # sup |a| <= bound
+    hi, lo = bound.copy(), -bound
+    bh = bound.reshape(-1, 3)
+    easy = ((bh[:, 0] ** 2 + bh[:, 1] ** 2 <= c.accel_horizontal ** 2)
+            & (bh[:, 2] <= min(c.accel_up, c.accel_down)))
+    need = np.repeat(~easy, 3)
+    if need.any():
+        hi[need], lo[need] = brake_accel_range(y[need], c.brake.omega)
+    hi, lo = hi.reshape(-1, 3), lo.reshape(-1, 3)
+    peak = np.maximum(np.abs(hi), np.abs(lo))
+    gh = c.accel_horizontal - np.sqrt(peak[:, 0] ** 2 + peak[:, 1] ** 2)
+    return np.minimum(gh, np.minimum(c.accel_up - hi[:, 2], c.accel_down + lo[:, 2]))

@@ -1,0 +1,191 @@
+"""Compiled twins of the braking certificates (see drake_vrb.math.compiled).
+
+A tick of the safety layer evaluates a few hundred certificates in a dozen small batches; in
+numpy each batch costs a hundred array operations whatever its size, most of them in the cubic
+of :func:`drake_vrb.fields.braking.brake_dip`. These kernels do one pass per batch, row by row,
+with the same bounds and the same closed forms as their numpy originals
+(:func:`drake_vrb.fields.certificates.certificate_value` and
+:func:`~drake_vrb.fields.certificates.accel_certificate`); tests/fields/test_kernels.py compares
+them.
+"""
+
+import math
+
+import numpy as np
+from numba import types
+
+from drake_vrb.math.compiled import F8, IN1, IN2, IN3, OUT1, kernel
+
+
+@kernel()
+def _cubic_roots(c3, c2, c1, c0, roots):
+    """Real roots of c3 t^3 + c2 t^2 + c1 t + c0 into ``roots`` (3,), NaN for missing ones, as
+    :func:`drake_vrb.fields.braking.real_cubic_roots`."""
+    roots[0] = roots[1] = roots[2] = np.nan
+    scale = max(max(abs(c3), abs(c2)), max(abs(c1), abs(c0))) + 1e-300
+    if abs(c3) > 1e-9 * scale:
+        a, b, c = c2 / c3, c1 / c3, c0 / c3
+        p = b - a * a / 3.0
+        q = 2.0 * a ** 3 / 27.0 - a * b / 3.0 + c
+        disc = 0.25 * q * q + p ** 3 / 27.0
+        if disc > 0:
+            sq = math.sqrt(disc)
+            roots[0] = np.cbrt(-0.5 * q + sq) + np.cbrt(-0.5 * q - sq) - a / 3.0
+        else:
+            pn = min(p, -1e-300)
+            r = 2.0 * math.sqrt(-pn / 3.0)
+            phi = math.acos(min(max(1.5 * q / pn * math.sqrt(-3.0 / pn), -1.0), 1.0)) / 3.0
+            for k in range(3):
+                roots[k] = r * math.cos(phi - 2.0 * math.pi * k / 3.0) - a / 3.0
+    elif abs(c2) > 1e-9 * scale:
+        disc = c1 * c1 - 4 * c2 * c0
+        if disc >= 0:
+            qq = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
+            roots[0] = qq / c2
+            if qq != 0:
+                roots[1] = c0 / qq
+    elif abs(c1) > 1e-9 * scale:
+        roots[0] = -c0 / c1
+    for k in range(3):                                      # Newton polish
+        t = roots[k]
+        for _ in range(2):
+            f = ((c3 * t + c2) * t + c1) * t + c0
+            df = (3 * c3 * t + 2 * c2) * t + c1
+            if abs(df) > 1e-300:
+                t = t - f / df
+        roots[k] = t
+
+
+@kernel()
+def _brake_coefficients(v, a, j, s, omega):
+    b0 = v
+    b1 = a / omega + b0
+    b2 = 0.5 * (j / omega ** 2 + 2.0 * b1 - b0)
+    b3 = (s / omega ** 3 + 6.0 * b2 - 3.0 * b1 + b0) / 6.0
+    return b0, b1, b2, b3
+
+
+@kernel()
+def _displacement(b0, b1, b2, b3, tau, omega):
+    """omega-scaled displacement of the brake after tau (braking.brake_dip's disp)."""
+    e = math.exp(-tau)
+    total = b0 * (1.0 - e)
+    term = tau
+    partial = 1.0 + term
+    total += b1 * (1.0 - e * partial)
+    term = term * tau / 2.0
+    partial += term
+    total += b2 * 2.0 * (1.0 - e * partial)
+    term = term * tau / 3.0
+    partial += term
+    total += b3 * 6.0 * (1.0 - e * partial)
+    return total / omega
+
+
+@kernel(types.void(IN1, IN2, IN2, F8, IN1, F8, OUT1))
+def certificate_kernel(pos, z, P, nu, disp_gain, omega, out):
+    """``certificate_value``: ``pos`` ``(M,)``, braked components ``z`` ``(M, 4)``, the brake's
+    ``P`` ``(4, 4)``, ``nu``, ``disp_gain`` ``(4,)``, ``omega``; writes g ``(M,)``."""
+    roots = np.empty(3)
+    for m in range(pos.shape[0]):
+        quad = 0.0
+        linear = 0.0
+        for r in range(4):
+            row = 0.0
+            for k in range(4):
+                row += z[m, k] * P[k, r]
+            quad += row * z[m, r]
+            linear += abs(z[m, r]) * disp_gain[r]
+        bound = min(math.sqrt(max(quad, 0.0)) / nu, linear)
+        b0, b1, b2, b3 = _brake_coefficients(z[m, 0], z[m, 1], z[m, 2], z[m, 3], omega)
+        s1 = b0 + b1
+        s2 = s1 + 2.0 * b2
+        s3 = s2 + 6.0 * b3
+        bound = min(bound, -min(min(0.0, b0), min(min(s1, s2), s3)) / omega)
+        g = pos[m] - bound
+        if g < 0 and pos[m] >= 0:
+            low = min(0.0, s3 / omega)
+            _cubic_roots(b3, b2, b1, b0, roots)
+            for k in range(3):
+                t = roots[k]
+                if math.isfinite(t) and t > 0:
+                    low = min(low, _displacement(b0, b1, b2, b3, t, omega))
+            g = pos[m] + low
+        out[m] = g
+
+
+@kernel(types.void(IN3, IN1, F8, F8, F8, F8, OUT1))
+def accel_kernel(x, acc_gain, omega, horizontal, up, down, out):
+    """``accel_certificate``: jets ``x`` ``(N, 5, 3)``, the brake's ``acc_gain`` ``(4,)`` and
+    ``omega``, the box ``horizontal, up, down`` (m/s^2); writes g ``(N,)``."""
+    roots = np.empty(3)
+    hi = np.empty(3)
+    lo = np.empty(3)
+    for n in range(x.shape[0]):
+        for d in range(3):
+            bound = 0.0
+            for k in range(4):
+                bound += abs(x[n, 1 + k, d]) * acc_gain[k]
+            hi[d], lo[d] = bound, -bound
+        easy = hi[0] ** 2 + hi[1] ** 2 <= horizontal ** 2 and hi[2] <= min(up, down)
+        if not easy:
+            for d in range(3):
+                b0, b1, b2, b3 = _brake_coefficients(x[n, 1, d], x[n, 2, d], x[n, 3, d], x[n, 4, d], omega)
+                q0, q1, q2, q3 = b1 - b0, 2 * b2 - b1, 3 * b3 - b2, -b3
+                _cubic_roots(b3, b2 - 6 * b3, b1 - 4 * b2 + 6 * b3, b0 - 2 * b1 + 2 * b2, roots)
+                top = max(x[n, 2, d], 0.0)
+                bottom = min(x[n, 2, d], 0.0)
+                for k in range(3):
+                    t = roots[k]
+                    if not (math.isfinite(t) and t > 0):
+                        t = 0.0
+                    value = omega * math.exp(-t) * (((q3 * t + q2) * t + q1) * t + q0)
+                    top = max(top, value)
+                    bottom = min(bottom, value)
+                hi[d], lo[d] = top, bottom
+        peak_x = max(abs(hi[0]), abs(lo[0]))
+        peak_y = max(abs(hi[1]), abs(lo[1]))
+        g = horizontal - math.sqrt(peak_x ** 2 + peak_y ** 2)
+        out[n] = min(g, min(up - hi[2], down + lo[2]))
+
+
+@kernel()
+def _sweep(points, radii, D, order, axis, out):
+    """Sweep along ``axis`` over ``order`` (points sorted along it); fills ``out`` when given,
+    and returns the number of pairs (i < j) with |p_i - p_j| < D + r_i + r_j."""
+    n = points.shape[0]
+    r_max = 0.0
+    for i in range(n):
+        r_max = max(r_max, radii[i])
+    count = 0
+    for a in range(n):
+        i = order[a]
+        reach = D + radii[i] + r_max
+        for b in range(a + 1, n):
+            j = order[b]
+            if points[j, axis] - points[i, axis] >= reach:
+                break
+            dx = points[j, 0] - points[i, 0]
+            dy = points[j, 1] - points[i, 1]
+            dz = points[j, 2] - points[i, 2]
+            limit = D + radii[i] + radii[j]
+            if dx * dx + dy * dy + dz * dz < limit * limit:
+                if out.shape[0]:
+                    out[count, 0] = min(i, j)
+                    out[count, 1] = max(i, j)
+                count += 1
+    return count
+
+
+def sweep_pairs(points, radii, D):
+    """``candidate_pairs`` by sort and sweep along the axis of widest spread: ``(M, 2)`` pairs
+    (i < j) of ``points`` ``(N, 3)`` with ``|p_i - p_j| < D + radii_i + radii_j``, in sweep
+    order. Cost N log N plus the pairs within D + 2 max(radii) along that axis."""
+    points = np.ascontiguousarray(points, float)
+    radii = np.ascontiguousarray(radii, float)
+    axis = int(np.argmax(np.ptp(points, axis=0)))
+    order = np.argsort(points[:, axis], kind="stable")
+    count = _sweep(points, radii, float(D), order, axis, np.zeros((0, 2), np.int64))
+    out = np.empty((count, 2), np.int64)
+    _sweep(points, radii, float(D), order, axis, out)
+    return out
