@@ -76,7 +76,7 @@ class _Progress:
 
 
 def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=None,
-                   operator_source=None, progress=True, chunk=0.25):
+                   operator_source=None, progress=True, chunk=0.25, replay=True, plots=True):
     """Simulate ``scenario`` (a ``LoadedScenario``) and write every output into ``out_dir``;
     returns the summary dict.
 
@@ -84,6 +84,10 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     ``LiveOperatorSource`` is recorded into ``operator.yaml`` and its input counters go into the
     summary. ``meshcat``: a live Meshcat to draw into; without one a private headless Meshcat
     is created so that the replay can be recorded.
+
+    ``replay=False`` records no ``replay.html`` (without a live ``meshcat`` the diagram then has
+    no visualizer and no Meshcat at all); ``plots=False`` writes no PNGs. Neither changes the
+    simulated flight (the visualizer only publishes), so studies of many runs skip both.
     """
     config = scenario.config
     out_dir = pathlib.Path(out_dir)
@@ -92,7 +96,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     if not duration > 0:
         raise ValueError(f"run_simulation duration: expected a positive number of seconds, got {duration}")
     live = meshcat is not None
-    if meshcat is None:
+    if meshcat is None and replay:
         meshcat = headless_meshcat()
 
     builder = DiagramBuilder()
@@ -110,11 +114,12 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     ApplySimulatorConfig(scenario.simulator_config(realtime), simulator)
     context = simulator.get_mutable_context()
     initialize_context(swarm, context, scenario)
-    visualizer = swarm.GetSubsystemByName("visualizer")
+    visualizer = swarm.GetSubsystemByName("visualizer") if replay else None
 
     bar = _Progress(duration, progress)
     interrupted, failure = False, None
-    visualizer.start_recording(live=live)  # headless: record only, do not also send frames
+    if replay:
+        visualizer.start_recording(live=live)  # headless: record only, do not also send frames
     simulator.Initialize()
     wall_start = time.perf_counter()
     try:
@@ -132,7 +137,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     logs = {name: logger.FindLog(context) for name, logger in loggers.items()}
     log = finite_prefix(log_arrays(logs, scenario.obstacles, scenario.params.radius))
     np.savez_compressed(out_dir / "log.npz", **log)
-    visualizer.finish_recording(out_dir / "replay.html")
+    if replay:
+        visualizer.finish_recording(out_dir / "replay.html")
     summary = summarize(log)
     summary.update({
         "scenario": str(scenario.source),
@@ -156,8 +162,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             "formation_requests_sent": len(script.formation_requests),
         })
     (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
-    write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
-                edges=[scenario.library[name].edges for name in scenario.library.names])
+    if plots:
+        write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
+                    edges=[scenario.library[name].edges for name in scenario.library.names])
     return summary
 
 

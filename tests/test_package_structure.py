@@ -19,8 +19,9 @@ PACKAGE = pathlib.Path(drake_vrb.__file__).parent
 STAGES = ["math", "mavlink", "quadrotor", "vrb", "formations", "fields", "operator_input",
           "monitoring", "vehicles", "scenario", "diagram", "simulation", "studies", "apps"]
 # Imports allowed inside functions: optional dependencies or ones whose import has a side effect
-# that must wait (pymavlink reads MAVLINK20, pyplot picks a backend).
-LAZY_IMPORTS = {"pygame", "pymavlink", "msgpack", "matplotlib.pyplot", "matplotlib"}
+# that must wait (pymavlink reads MAVLINK20, pyplot picks a backend, ray reads whether it may
+# listen beyond loopback).
+LAZY_IMPORTS = {"pygame", "pymavlink", "msgpack", "matplotlib.pyplot", "matplotlib", "ray"}
 MAX_LINES = 450
 
 

@@ -9,6 +9,7 @@ COMMANDS = {
     "simulate": ("drake_vrb.apps.simulate", "simulate a scenario headless or in Meshcat; writes replay, log and plots"),
     "teleop": ("drake_vrb.apps.teleop", "fly a scenario live from a gamepad, joystick, keyboard or MAVLink"),
     "formations": ("drake_vrb.apps.formations", "show or check a formation library"),
+    "sweep": ("drake_vrb.apps.sweep", "run a sweep file's runs on Ray (local or a cluster); writes a table and plots"),
     "example": ("drake_vrb.apps.example", "fly one quad along a minimum-snap trajectory"),
 }
 
