@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 
+from drake_vrb.scenario import shipped_file
 from drake_vrb.studies.plan import expand
 from drake_vrb.studies.results import (
     FAILED,
@@ -66,6 +67,8 @@ def stop_requests():
 
 def run(args):
     path = pathlib.Path(args.sweep)
+    if not path.exists() and shipped_file(args.sweep).exists():  # e.g. diagrams/sweeps/... when installed
+        path = shipped_file(args.sweep)
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number of runs at once, got {args.workers}", file=sys.stderr)
         return 2
@@ -79,6 +82,11 @@ def run(args):
     except KeyboardInterrupt:
         print("\ninterrupted while preparing the runs; nothing was run", file=sys.stderr)
         return 130
+    minimum = {family.name: family.sessions.num_cylinders[0] for family in sweep.families}
+    short = sum(run.seed is not None and run.session["cylinders"] < minimum[run.family] for run in runs)
+    if short:
+        print(f"note: {short} random sessions got fewer cylinders than their sessions.num_cylinders minimum "
+              f"(no room left on the flown path); the table's session.cylinders says how many", file=sys.stderr)
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / path.stem
     store = ResultStore(out_dir)
     if store.has_results() and not args.resume:

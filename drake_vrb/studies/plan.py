@@ -4,8 +4,9 @@ scenario ``drake-vrb simulate`` would run, before anything is launched.
 A grid point sets its values in the base scenario's data (as a scenario file with those values
 would), random sessions are drawn on that point's scenario (so the cylinders sit on the path it
 flies), and every run's scenario is resolved with ``resolve_scenario``; a value the scenario
-rejects raises :class:`~drake_vrb.studies.sweep_file.SweepError` naming the sweep file, the
-family and the grid point. Each run is keyed by a hash of its resolved scenario
+rejects (or that a system of its diagram rejects: each grid point's diagram is built once)
+raises :class:`~drake_vrb.studies.sweep_file.SweepError` naming the sweep file, the family and
+the grid point. Each run is keyed by a hash of its resolved scenario
 (:func:`scenario_key`).
 """
 
@@ -16,6 +17,7 @@ import typing
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
+from drake_vrb.diagram import build_swarm_diagram
 from drake_vrb.scenario import Scenario, ScenarioError, resolve_path, resolve_scenario
 from drake_vrb.studies.sessions import random_session
 from drake_vrb.studies.sweep_file import SweepError, scenario_data
@@ -86,9 +88,14 @@ def point_scenario(family, params, where):
         set_value(data, axis.steps, params[axis.path])
     config = yaml_load_typed(schema=Scenario, data=yaml_dump(data))
     try:
-        return resolve_scenario(config, where, family.base.base_dir)
+        loaded = resolve_scenario(config, where, family.base.base_dir)
     except ScenarioError as error:
         raise SweepError(str(error)) from None
+    try:  # the systems check their parameters too (e.g. V1 must stay below the top speed)
+        build_swarm_diagram(loaded)
+    except (ValueError, RuntimeError) as error:
+        raise SweepError(f"{where}: {error}") from None
+    return loaded
 
 
 def expand(sweep, progress=None):
@@ -107,11 +114,13 @@ def expand(sweep, progress=None):
             session_params = family.sessions.params()
             variants = []
             for seed in family.sessions.seeds:
-                config = random_session(loaded, seed, session_params)
                 try:
+                    config = random_session(loaded, seed, session_params)
                     scenario = resolve_scenario(config, f"{where}, seed {seed}", loaded.base_dir)
                 except ScenarioError as error:
                     raise SweepError(str(error)) from None
+                except ValueError as error:
+                    raise SweepError(f"{where}, seed {seed}: {error}") from None
                 counts = {"cylinders": len(config.obstacles),
                           "formation_requests": len(config.operator.formation_requests)}
                 variants.append((seed, scenario, counts))
