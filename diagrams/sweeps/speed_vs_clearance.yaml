@@ -1,9 +1,9 @@
 # Clearance and collisions against the VRB's top speed: the operator holds the stick fully
 # forward, straight at 2 to 4 cylinders placed on the path (random seeds), while the top speed
-# e1 / a sweeps 0.7 to 3 m/s (vrb_dynamics.a = 3 /s; the slowest stays above the 0.6 m/s of
-# the default V1 field, which the operator must be able to overcome). Five quads with the obstacle experiment's
-# fields (paper_exp2_obstacles.yaml) and 50 quads with the default fields; no formation
-# changes, so speed is the only thing that varies.
+# e1 / a sweeps 0.7 to 3 m/s (vrb_dynamics.a = 3 /s; the slowest stays above the default V1
+# field's 0.6 m/s, which the operator must be able to overcome). Five quads with the obstacle
+# experiment's fields (paper_exp2_obstacles.yaml) and 50 quads with the default fields; no
+# formation changes, so speed is the only thing that varies.
 #
 #   drake-vrb sweep diagrams/sweeps/speed_vs_clearance.yaml
 #

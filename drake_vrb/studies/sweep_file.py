@@ -214,20 +214,28 @@ def scenario_data(config):
 
 
 def check_keys(data, schema, where, prefix=""):
-    """Unknown keys and non-mapping sections of the sweep file, named with their full key."""
+    """Unknown keys and values of the wrong type in the sweep file, named with their full key
+    (the grid's values are checked against the scenario's schema later)."""
     if not isinstance(data, dict):
         raise SweepError(f"{where}: '{prefix.rstrip('.') or 'sweep'}': expected a mapping, got {data!r}")
     hints = typing.get_type_hints(schema)
     for key, value in data.items():
         if key not in hints:
             raise SweepError(f"{where}: unknown key '{prefix}{key}'; expected one of {sorted(hints)}")
-        if dataclasses.is_dataclass(hints[key]):
-            check_keys(value, hints[key], where, f"{prefix}{key}.")
-        elif typing.get_origin(hints[key]) is list and dataclasses.is_dataclass(typing.get_args(hints[key])[0]):
+        hint, name = hints[key], f"{prefix}{key}"
+        if dataclasses.is_dataclass(hint):
+            check_keys(value, hint, where, f"{name}.")
+        elif typing.get_origin(hint) is list:
             if not isinstance(value, list):
-                raise SweepError(f"{where}: '{prefix}{key}': expected a list, got {value!r}")
+                raise SweepError(f"{where}: '{name}': expected a list, got {value!r}")
+            item = typing.get_args(hint)[0]
             for i, entry in enumerate(value):
-                check_keys(entry, typing.get_args(hints[key])[0], where, f"{prefix}{key}[{i}].")
+                if dataclasses.is_dataclass(item):
+                    check_keys(entry, item, where, f"{name}[{i}].")
+                else:
+                    convert_value(entry, item, f"{where}: '{name}[{i}]'")
+        elif hint in (float, int, bool, str) and value is not None:
+            convert_value(value, hint, f"{where}: '{name}'")
 
 
 def check_grid(grid, where):
