@@ -197,7 +197,11 @@ def plot_against(rows, axis, figures, path):
             varying.append((name, y))
     columns = min(4, max(1, len(varying)))
     panel_rows = max(1, math.ceil(len(varying) / columns))
-    figure = Figure(figsize=(3.4 * columns, 2.6 * panel_rows + 0.9), layout="constrained")
+    # Margins by hand: constrained layout would draw every panel twice (half the time).
+    height = 2.6 * panel_rows + 1.3
+    figure = Figure(figsize=(3.4 * columns, height))
+    figure.subplots_adjust(left=0.35 / columns, right=0.98, top=1 - 0.75 / height, bottom=1.0 / height,
+                           wspace=0.35, hspace=0.6)
     figure.suptitle(f"{len(rows)} runs against {axis} ({int(failed.sum())} not ok, red)")
     for k, (name, y) in enumerate(varying):
         ax = figure.add_subplot(panel_rows, columns, k + 1)
@@ -217,7 +221,7 @@ def plot_against(rows, axis, figures, path):
         ax.grid(alpha=0.3)
     if constant:
         text = "constant over all runs: " + ", ".join(f"{name} = {value:g}" for name, value in constant)
-        figure.supxlabel(textwrap.fill(text, 40 * columns), fontsize=7)
+        figure.text(0.01, 0.01, textwrap.fill(text, 40 * columns), fontsize=7, va="bottom")
     figure.savefig(path, dpi=90)
     return path
 

@@ -135,7 +135,7 @@ def duration_text(seconds):
 class SweepProgress:
     """Progress on stderr: runs done, failed (anything not ``ok``), runs per minute and the
     time left at that rate; a live bar on a terminal, a line at most every 5 s otherwise. Runs
-    that did not go well are also reported each on a line of its own."""
+    that did not go well are reported each on a line of its own (also without the bar)."""
 
     def __init__(self, total, enabled=True, stream=None):
         self.total, self.enabled, self.stream = total, enabled, stream or sys.stderr
@@ -148,7 +148,7 @@ class SweepProgress:
         self.done += 1
         if result["status"] != OK:
             self.failed += 1
-            self.write(f"{describe(run)} {result['status']}: {result.get('error')}", newline=True)
+            self.write(f"{describe(run)} {result['status']}: {result.get('error')}", newline=True, always=True)
         now = time.perf_counter()
         if self.tty or now - self.last_line >= 5.0 or self.done == self.total:
             self.last_line = now
@@ -163,10 +163,10 @@ class SweepProgress:
         return (f"[{bar:<30}] {self.done}/{self.total} runs, {self.failed} failed, "
                 f"{60 * rate:.1f} runs/min, {eta} left")
 
-    def write(self, text, newline):
-        if not self.enabled:
+    def write(self, text, newline, always=False):
+        if not (self.enabled or always):
             return
-        if self.tty:
+        if self.tty and self.enabled:
             self.stream.write("\r\033[K" + text + ("\n" if newline else ""))
         else:
             self.stream.write(text + "\n")
