@@ -120,6 +120,9 @@ def flatten(value, prefix=""):
 def table_rows(runs, store):
     """``(rows, figures)``: one dict per run that has a result (columns in the module
     docstring), and the names of the numeric figure columns (summary figures and wall time)."""
+    leading = ["run", "family", "repetition", "seed", *dict.fromkeys(p for run in runs for p in run.params),
+               *dict.fromkeys(f"session.{name}" for run in runs for name in run.session),
+               "scenario", "status", "error", "run_wall_time"]
     rows, figures = [], {}
     for run in runs:
         result = store.result(run.key)
@@ -133,15 +136,12 @@ def table_rows(runs, store):
         for name, value in flatten(result.get("summary") or {}).items():
             if name in ("scenario", "error"):  # the row's own columns say these
                 continue
-            column = f"summary.{name}" if name in row else name
+            column = f"summary.{name}" if name in leading else name
             row[column] = value
             if isinstance(value, (int, float)) and not isinstance(value, bool):
                 figures[column] = None
         rows.append(row)
     # Every row has every column, parameters first (a family may lack another's axes).
-    leading = ["run", "family", "repetition", "seed", *dict.fromkeys(p for run in runs for p in run.params),
-               *dict.fromkeys(f"session.{name}" for run in runs for name in run.session),
-               "scenario", "status", "error", "run_wall_time"]
     names = list(dict.fromkeys([*leading, *(name for row in rows for name in row)]))
     return [{name: row.get(name) for name in names} for row in rows], [*figures, "run_wall_time"]
 
