@@ -76,7 +76,7 @@ def scenario_key(scenario, repetition=0):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def describe(params):
+def describe_point(params):
     return ", ".join(f"{path} = {value!r}" for path, value in params.items()) or "base scenario"
 
 
@@ -107,7 +107,7 @@ def expand(sweep, progress=None):
               for family in sweep.families
               for values in itertools.product(*[axis.values for axis in family.axes])]
     for done, (family, params) in enumerate(points, start=1):
-        where = f"{sweep.source}: family '{family.name}', grid point {describe(params)}"
+        where = f"{sweep.source}: family '{family.name}', grid point {describe_point(params)}"
         loaded = point_scenario(family, params, where)
         variants = [(None, loaded, {})]
         if family.sessions.count:

@@ -188,19 +188,24 @@ def run_sweep(runs, store, outputs, *, capacity, stop, progress=True):
     queue, pending = collections.deque(runs), {}
     bar = SweepProgress(len(runs), progress)
     counts = collections.Counter()
+
+    def record_finished(timeout):
+        ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=timeout)
+        for ref in ready:
+            run, result = pending.pop(ref), collect(ray, ref)
+            if result["status"] != INTERRUPTED:
+                store.save_result(run.key, result)
+                counts[result["status"]] += 1
+                bar.update(run, result)
+
     try:
         while (queue or pending) and not stop.is_set():
             while queue and len(pending) < 2 * capacity:
                 run = queue.popleft()
                 pending[task.remote(store.save_scenario(run), outputs)] = run
-            ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0.25)
-            for ref in ready:
-                run, result = pending.pop(ref), collect(ray, ref)
-                if result["status"] == INTERRUPTED:
-                    continue
-                store.save_result(run.key, result)
-                counts[result["status"]] += 1
-                bar.update(run, result)
+            record_finished(timeout=0.25)
+        if pending:  # stopped: keep what has finished meanwhile
+            record_finished(timeout=0)
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)

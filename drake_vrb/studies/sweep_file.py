@@ -97,16 +97,11 @@ class FamilyConfig:
 
 
 @dataclasses.dataclass
-class SweepConfig:
+class SweepConfig(FamilyConfig):
     """A sweep file: the keys of :class:`FamilyConfig` (one study), optional ``families`` (each
     the top level with its own keys merged over it: mappings key by key, other values
-    replaced) and ``outputs``."""
+    replaced, null removes a key) and ``outputs``."""
 
-    name: str = ""
-    scenario: str = ""
-    grid: dict[str, list[AxisValue]] = dataclasses.field(default_factory=dict)
-    sessions: SessionsConfig = dataclasses.field(default_factory=SessionsConfig)
-    repetitions: int = 1
     families: list[FamilyConfig] = dataclasses.field(default_factory=list)
     outputs: OutputsConfig = dataclasses.field(default_factory=OutputsConfig)
 
@@ -139,10 +134,6 @@ class Sweep:
     source: pathlib.Path
     families: tuple
     outputs: OutputsConfig
-
-    @property
-    def name(self):
-        return self.source.stem
 
 
 _STEP = re.compile(r"([A-Za-z_]\w*)((?:\[\d+\])*)$")
