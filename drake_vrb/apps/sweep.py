@@ -19,6 +19,7 @@ from drake_vrb.studies.results import (
     LOST,
     ResultStore,
     plot_axes,
+    require_pyarrow,
     table_rows,
     write_summary_plots,
     write_table,
@@ -72,11 +73,12 @@ def run(args):
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number of runs at once, got {args.workers}", file=sys.stderr)
         return 2
+    start = time.perf_counter()
     try:
+        require_pyarrow()
         sweep = load_sweep(path)
-        start = time.perf_counter()
-        runs = expand(sweep, progress=None if args.no_progress else preparing)
-    except SweepError as error:
+        runs = expand(sweep) if args.no_progress else expand(sweep, preparing)
+    except (SweepError, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -101,7 +103,7 @@ def run(args):
         try:
             with ray_session(args.address, args.workers) as capacity, stop_requests() as stop:
                 run_sweep(todo, store, sweep.outputs, capacity=capacity, stop=stop, progress=not args.no_progress)
-        except RuntimeError as error:
+        except (RuntimeError, ConnectionError) as error:  # no Ray, or no cluster at --address
             print(f"error: {error}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
@@ -124,5 +126,5 @@ def run(args):
 
 def preparing(done, total):
     if total > 1 and sys.stderr.isatty():
-        sys.stderr.write(f"\rpreparing the runs: {done}/{total} grid points" + ("\n" if done == total else ""))
+        sys.stderr.write(f"\rpreparing the runs: {done}/{total}" + ("\n" if done == total else ""))
         sys.stderr.flush()

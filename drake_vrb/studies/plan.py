@@ -98,39 +98,38 @@ def point_scenario(family, params, where):
     return loaded
 
 
-def expand(sweep, progress=None):
+def session_scenario(point, seed, sessions, where):
+    """The resolved scenario of the random session ``seed`` at a grid point (``point``, its
+    resolved scenario) and what the session drew."""
+    try:
+        config = random_session(point, seed, sessions.params())
+        scenario = resolve_scenario(config, f"{where}, seed {seed}", point.base_dir)
+    except ScenarioError as error:
+        raise SweepError(str(error)) from None
+    except ValueError as error:
+        raise SweepError(f"{where}, seed {seed}: {error}") from None
+    return scenario, {"cylinders": len(config.obstacles), "formation_requests": len(config.operator.formation_requests)}
+
+
+def expand(sweep, progress=lambda done, total: None):
     """Every :class:`Run` of ``sweep`` (a ``sweep_file.Sweep``), in order: family, grid point
     (the last axis fastest), seed, repetition. Runs with equal keys are listed once.
-    ``progress(done, total)`` is called after each grid point's sessions are drawn."""
+    ``progress(done, total)`` is called after each scenario (grid point or session) is made."""
     runs, seen = [], set()
     points = [(family, dict(zip([a.path for a in family.axes], values)))
               for family in sweep.families
               for values in itertools.product(*[axis.values for axis in family.axes])]
-    for done, (family, params) in enumerate(points, start=1):
+    total, done = sum(max(1, family.sessions.count) for family, _ in points), 0
+    for family, params in points:
         where = f"{sweep.source}: family '{family.name}', grid point {describe_point(params)}"
-        loaded = point_scenario(family, params, where)
-        variants = [(None, loaded, {})]
-        if family.sessions.count:
-            session_params = family.sessions.params()
-            variants = []
-            for seed in family.sessions.seeds:
-                try:
-                    config = random_session(loaded, seed, session_params)
-                    scenario = resolve_scenario(config, f"{where}, seed {seed}", loaded.base_dir)
-                except ScenarioError as error:
-                    raise SweepError(str(error)) from None
-                except ValueError as error:
-                    raise SweepError(f"{where}, seed {seed}: {error}") from None
-                counts = {"cylinders": len(config.obstacles),
-                          "formation_requests": len(config.operator.formation_requests)}
-                variants.append((seed, scenario, counts))
-        for seed, scenario, counts in variants:
+        point = point_scenario(family, params, where)
+        for seed in family.sessions.seeds or [None]:
+            scenario, drawn = (point, {}) if seed is None else session_scenario(point, seed, family.sessions, where)
             for repetition in range(family.repetitions):
                 key = scenario_key(scenario, repetition)
                 if key not in seen:
                     seen.add(key)
-                    runs.append(Run(key, family.name, dict(params), seed, repetition, scenario, counts))
-        if progress is not None:
-            progress(done, len(points))
+                    runs.append(Run(key, family.name, dict(params), seed, repetition, scenario, drawn))
+            done += 1
+            progress(done, total)
     return runs
-

@@ -146,10 +146,14 @@ def table_rows(runs, store):
     return [{name: row.get(name) for name in names} for row in rows], [*figures, "run_wall_time"]
 
 
-def arrow_table(rows):
-    """A pyarrow Table of ``rows``; a column of mixed types is written as text."""
+def require_pyarrow():
     if pyarrow is None:
         raise RuntimeError("writing the results table needs pyarrow: pip install 'drake-vrb[sweep]'")
+
+
+def arrow_table(rows):
+    """A pyarrow Table of ``rows``; a column of mixed types is written as text."""
+    require_pyarrow()
     arrays = {}
     for name in rows[0] if rows else []:
         values = [row.get(name) for row in rows]
