@@ -188,7 +188,7 @@ def plot_against(rows, axis, figures, path):
     if not rows:
         return None
     values = [row[axis] for row in rows]
-    categories = None if all(numeric(v) for v in values) else sorted({str(v) for v in values})
+    categories = None if all(numeric(v) for v in values) else list(dict.fromkeys(str(v) for v in values))
     x = np.array([categories.index(str(v)) if categories else v for v in values], dtype=float)
     failed = np.array([row["status"] != OK for row in rows])
     varying, constant = [], []
@@ -202,11 +202,12 @@ def plot_against(rows, axis, figures, path):
     columns = min(4, max(1, len(varying)))
     panel_rows = max(1, math.ceil(len(varying) / columns))
     # Margins by hand: constrained layout would draw every panel twice (half the time).
-    height = 2.6 * panel_rows + 1.3
+    label_room = 1.2 if categories else 0.3  # inches under each row for its tick labels
+    height = (2.3 + label_room) * panel_rows + 1.0
     figure = Figure(figsize=(3.4 * columns, height))
-    figure.subplots_adjust(left=0.35 / columns, right=0.98, top=1 - 0.75 / height, bottom=1.0 / height,
-                           wspace=0.35, hspace=0.6)
-    figure.suptitle(f"{len(rows)} runs against {axis} ({int(failed.sum())} not ok, red)")
+    figure.subplots_adjust(left=0.35 / columns, right=0.98, top=1 - 0.75 / height,
+                           bottom=(0.5 + label_room) / height, wspace=0.35, hspace=label_room / 2.3 + 0.25)
+    figure.suptitle(f"{len(rows)} runs: every figure against {axis} ({int(failed.sum())} not ok, in red)")
     for k, (name, y) in enumerate(varying):
         ax = figure.add_subplot(panel_rows, columns, k + 1)
         ax.scatter(x[~failed], y[~failed], s=12, alpha=0.7)
@@ -218,7 +219,6 @@ def plot_against(rows, axis, figures, path):
         else:
             ax.plot(slots, means, color="black", lw=0.8)
         ax.set_title(name, fontsize=9)
-        ax.set_xlabel(axis, fontsize=8)
         ax.tick_params(labelsize=7)
         if categories:
             ax.set_xticks(range(len(categories)), categories, rotation=30, ha="right")
