@@ -7,9 +7,13 @@ only."""
 import ipaddress
 import json
 import os
+import pathlib
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -230,3 +234,33 @@ def test_a_killed_worker_loses_only_its_run_and_sigterm_stops_cleanly(tmp_path, 
     assert completed.returncode == 0, completed.stderr
     assert f"{len(table) - 1} done before, {5 - len(table)} to run" in completed.stderr
     assert [row["status"] for row in read_table(tmp_path).values()] == ["ok"] * 4
+
+
+def test_address_runs_the_sweep_on_an_existing_cluster(tmp_path, repo):
+    """A one-node cluster on loopback (`ray start --head`, as docs/sweeps.md shows for a real
+    one); the runs go to its workers."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # a loopback head and driver
+    ray_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit
+    ray = pathlib.Path(sys.executable).parent / "ray"
+    head = subprocess.Popen([ray, "start", "--head", "--block", "--port", str(port), "--node-ip-address", "127.0.0.1",
+                             "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats",
+                             "--temp-dir", ray_dir], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        write_files(tmp_path, repo, 3.0, "scenario: base.yaml\ngrid: {vrb_dynamics.e1: [3.0, 6.0]}\n")
+        completed = subprocess.run(sweep_command("sweep.yaml", "--out", "out", "--address", f"127.0.0.1:{port}",
+                                                 "--no-progress"), cwd=tmp_path, env=env, capture_output=True,
+                                   text=True, timeout=300)
+        assert completed.returncode == 0, completed.stderr
+        results = [json.loads(p.read_text()) for p in (tmp_path / "out" / "runs").glob("*/result.json")]
+        assert [r["status"] for r in results] == ["ok", "ok"]
+        # The cluster's workers ran them: its session logs have one file per worker process.
+        logs = {path.name for path in pathlib.Path(ray_dir).glob("session_*/logs/python-core-worker-*.log")}
+        assert all(any(name.endswith(f"_{r['pid']}.log") for name in logs) for r in results), (results, logs)
+    finally:
+        os.killpg(head.pid, signal.SIGKILL)  # the head and everything it started (it would drain 30 s)
+        head.wait(timeout=60)
+        shutil.rmtree(ray_dir, ignore_errors=True)
