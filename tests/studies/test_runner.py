@@ -1,8 +1,8 @@
 """`drake-vrb sweep` end to end on a local Ray with 2 workers: the table's rows are the runs'
 summaries, a diverging run is recorded and the sweep goes on, a resumed sweep recomputes only
 what has no result, a row's saved scenario replays with `drake-vrb simulate` to the same
-figures, a killed worker loses only its run, SIGTERM stops cleanly, and Ray listens on loopback
-only."""
+figures, a killed worker loses only its run, SIGTERM stops cleanly, Ray listens on loopback
+only, and --address runs the sweep on an existing cluster."""
 
 import ipaddress
 import json
