@@ -45,6 +45,7 @@ SCENARIO_FILE = "scenario.yaml"
 LOG_FILES = ("log.npz",)
 PLOT_FILES = ("obstacle_distances.png", "min_separation.png", "tracking_error.png", "top_view.png")
 REPLAY_FILES = ("replay.html",)
+FAMILY_COLORS = ("C0", "C1", "C2", "C4", "C5", "C6", "C7", "C8", "C9")  # matplotlib's, without red (C3)
 
 
 def write_atomically(path, data):
@@ -182,8 +183,9 @@ def numeric(value):
 
 def plot_against(rows, axis, figures, path):
     """One PNG: every figure in ``figures`` against the column ``axis`` (numbers on a numeric
-    axis, else one slot per value); failed runs in red, figures constant over all runs listed
-    below the panels instead of plotted. Returns the path, or None if no row has the axis."""
+    axis, else one slot per value), a colour and a mean per family (unless ``axis`` is the
+    family), runs not ok in red; figures constant over all runs are listed below the panels
+    instead of plotted. Returns the path, or None if no row has the axis."""
     rows = [row for row in rows if row.get(axis) is not None]
     if not rows:
         return None
@@ -191,6 +193,7 @@ def plot_against(rows, axis, figures, path):
     categories = None if all(numeric(v) for v in values) else list(dict.fromkeys(str(v) for v in values))
     x = np.array([categories.index(str(v)) if categories else v for v in values], dtype=float)
     failed = np.array([row["status"] != OK for row in rows])
+    family = np.array(["" if axis == "family" else str(row.get("family")) for row in rows])
     varying, constant = [], []
     for name in figures:
         y = np.array([row.get(name) if numeric(row.get(name)) else np.nan for row in rows], dtype=float)
@@ -210,14 +213,18 @@ def plot_against(rows, axis, figures, path):
     figure.suptitle(f"{len(rows)} runs: every figure against {axis} ({int(failed.sum())} not ok, in red)")
     for k, (name, y) in enumerate(varying):
         ax = figure.add_subplot(panel_rows, columns, k + 1)
-        ax.scatter(x[~failed], y[~failed], s=12, alpha=0.7)
+        for i, group in enumerate(dict.fromkeys(family)):
+            ok, color = (family == group) & ~failed, FAMILY_COLORS[i % len(FAMILY_COLORS)]
+            ax.scatter(x[ok], y[ok], s=12, alpha=0.7, color=color, label=group or None)
+            slots = np.unique(x[family == group])
+            means = [np.nanmean(y[(x == s) & (family == group)]) for s in slots]
+            if categories:  # the mean of each value
+                ax.scatter(slots, means, marker="_", s=300, color="black", lw=1.0)
+            else:
+                ax.plot(slots, means, color=color, lw=0.9)
         ax.scatter(x[failed], y[failed], s=16, color="tab:red", marker="x")
-        slots = np.unique(x)
-        means = [np.nanmean(y[x == s]) if np.isfinite(y[x == s]).any() else np.nan for s in slots]
-        if categories:  # the mean of each value
-            ax.scatter(slots, means, marker="_", s=300, color="black", lw=1.0)
-        else:
-            ax.plot(slots, means, color="black", lw=0.8)
+        if k == 0 and len(set(family)) > 1:
+            ax.legend(fontsize=6)
         ax.set_title(name, fontsize=9)
         ax.tick_params(labelsize=7)
         if categories:

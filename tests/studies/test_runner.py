@@ -22,6 +22,7 @@ import pyarrow.parquet
 import pytest
 
 from drake_vrb.apps import cli
+from drake_vrb.monitoring.log import summarize
 from drake_vrb.scenario import load_scenario
 from drake_vrb.studies.results import flatten
 from drake_vrb.studies.sessions import SessionParams, random_session
@@ -40,6 +41,7 @@ UNSTABLE = "controller: {kR: [1.0e+6, 1.0e+6, 1.0e+6], kw: [1.0e+4, 1.0e+4, 1.0e
 SWEEP = """
 scenario: base.yaml
 grid: {vrb_dynamics.e1: [3.0, 6.0]}
+outputs: {logs: true}
 families:
   - {name: grid}
   - {name: sessions, sessions: {count: 2, first_seed: 7, duration: 4.0, num_cylinders: [1, 2]}}
@@ -98,6 +100,10 @@ def test_every_run_has_a_row_with_its_summary_and_parameters(swept, repo):
             if name not in ("scenario", "error"):
                 assert row[name] == value, (key, name)
         assert summary["scenario"] == f"out/runs/{key}/scenario.yaml"
+        log = dict(np.load(run.parent / "log.npz"))  # kept (outputs.logs): the figures follow from it
+        figures = summarize(log)
+        assert figures == {name: summary[name] for name in figures}
+        assert not (run.parent / "replay.html").exists() and not (run.parent / "top_view.png").exists()
         saved = load_scenario(run).config
         assert saved.vrb_dynamics.e1 == row["vrb_dynamics.e1"]
         assert row["scenario"] == f"runs/{key}/scenario.yaml" and run.parent.name == key
