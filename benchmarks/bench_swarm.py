@@ -38,11 +38,10 @@ operator:
   formation_requests: [{{time: 0.5, formation: S}}]
 duration: 10.0
 vrb_dynamics: {{e1: 6.0}}
-# The 200-quad scenario's rates and fields, so that N = 50, 200, 1000 compare like for like.
+# The 200-quad scenario's rates (and, as it, the default fields), so that N = 50, 200, 1000
+# compare like for like.
 rates: {{controller: 0.015625, planning: 0.015625}}
 visualization: {{edges: false, period: 0.0625}}
-fields: {{obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
-         swarm_clearance: 0.5, swarm_guard_smoothed: true}}
 """
 
 LIBRARY = """
