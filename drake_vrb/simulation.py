@@ -139,7 +139,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     np.savez_compressed(out_dir / "log.npz", **log)
     if replay:
         visualizer.finish_recording(out_dir / "replay.html")
-    summary = summarize(log)
+    summary = summarize(log, scenario.safety_constants().metric if config.safety.enabled else (1.0, 1.0, 1.0))
     summary.update({
         "scenario": str(scenario.source),
         "num_quads": int(scenario.num_quads),

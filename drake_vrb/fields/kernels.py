@@ -82,36 +82,41 @@ def _displacement(b0, b1, b2, b3, tau, omega):
     return total / omega
 
 
+@kernel()
+def _certificate(pos, z0, z1, z2, z3, P, nu, disp_gain, omega, roots):
+    """One row of ``certificate_value``: pos - W(z) where the bounds do not decide."""
+    quad = 0.0
+    linear = 0.0
+    for r in range(4):
+        zr = z0 if r == 0 else z1 if r == 1 else z2 if r == 2 else z3
+        row = z0 * P[0, r] + z1 * P[1, r] + z2 * P[2, r] + z3 * P[3, r]
+        quad += row * zr
+        linear += abs(zr) * disp_gain[r]
+    bound = min(math.sqrt(max(quad, 0.0)) / nu, linear)
+    b0, b1, b2, b3 = _brake_coefficients(z0, z1, z2, z3, omega)
+    s1 = b0 + b1
+    s2 = s1 + 2.0 * b2
+    s3 = s2 + 6.0 * b3
+    bound = min(bound, -min(min(0.0, b0), min(min(s1, s2), s3)) / omega)
+    g = pos - bound
+    if g < 0 and pos >= 0:
+        low = min(0.0, s3 / omega)
+        _cubic_roots(b3, b2, b1, b0, roots)
+        for k in range(3):
+            t = roots[k]
+            if math.isfinite(t) and t > 0:
+                low = min(low, _displacement(b0, b1, b2, b3, t, omega))
+        g = pos + low
+    return g
+
+
 @kernel(types.void(IN1, IN2, IN2, F8, IN1, F8, OUT1))
 def certificate_kernel(pos, z, P, nu, disp_gain, omega, out):
     """``certificate_value``: ``pos`` ``(M,)``, braked components ``z`` ``(M, 4)``, the brake's
     ``P`` ``(4, 4)``, ``nu``, ``disp_gain`` ``(4,)``, ``omega``; writes g ``(M,)``."""
     roots = np.empty(3)
     for m in range(pos.shape[0]):
-        quad = 0.0
-        linear = 0.0
-        for r in range(4):
-            row = 0.0
-            for k in range(4):
-                row += z[m, k] * P[k, r]
-            quad += row * z[m, r]
-            linear += abs(z[m, r]) * disp_gain[r]
-        bound = min(math.sqrt(max(quad, 0.0)) / nu, linear)
-        b0, b1, b2, b3 = _brake_coefficients(z[m, 0], z[m, 1], z[m, 2], z[m, 3], omega)
-        s1 = b0 + b1
-        s2 = s1 + 2.0 * b2
-        s3 = s2 + 6.0 * b3
-        bound = min(bound, -min(min(0.0, b0), min(min(s1, s2), s3)) / omega)
-        g = pos[m] - bound
-        if g < 0 and pos[m] >= 0:
-            low = min(0.0, s3 / omega)
-            _cubic_roots(b3, b2, b1, b0, roots)
-            for k in range(3):
-                t = roots[k]
-                if math.isfinite(t) and t > 0:
-                    low = min(low, _displacement(b0, b1, b2, b3, t, omega))
-            g = pos[m] + low
-        out[m] = g
+        out[m] = _certificate(pos[m], z[m, 0], z[m, 1], z[m, 2], z[m, 3], P, nu, disp_gain, omega, roots)
 
 
 @kernel(types.void(IN3, IN1, F8, F8, F8, F8, OUT1))
@@ -189,3 +194,92 @@ def sweep_pairs(points, radii, D):
     out = np.empty((count, 2), np.int64)
     _sweep(points, radii, float(D), order, axis, out)
     return out
+
+
+@kernel()
+def _path_bound(x, i, P, nu, axes, offset, scale):
+    """The braking path bound of quad i's components ``(x[i, 1:, d] - offset[:, d]) scale[d]``
+    summed over the first ``axes`` axes (``BrakeDesign.path_bound``)."""
+    quad = 0.0
+    for d in range(axes):
+        for r in range(4):
+            row = 0.0
+            for k in range(4):
+                row += (x[i, 1 + k, d] - offset[k, d]) * scale[d] * P[k, r]
+            quad += row * (x[i, 1 + r, d] - offset[r, d]) * scale[d]
+    return math.sqrt(max(quad, 0.0)) / nu
+
+
+@kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1))
+def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, metric, ybar, out):
+    """The obstacle and pair tests of ``safety_step._free_step`` in one pass: jets ``x``
+    ``(N, 5, 3)``, cylinders ``(K, 3)``, the brake's ``P, nu, disp_gain, omega``, the margin
+    and separation D (m), the metric ``(3,)`` and the reference velocity jet ``ybar`` ``(4, 3)``.
+    Writes ``out`` (5,): [every certificate holds (1/0), (quad, cylinder) entries checked,
+    pairs checked, smallest obstacle certificate, smallest pair certificate]."""
+    n_quads, n_obstacles = x.shape[0], obstacles.shape[0]
+    roots = np.empty(3)
+    zero = np.zeros((4, 3))
+    unit = np.ones(3)
+    ok, entries, pairs = 1.0, 0, 0
+    min_obstacle, min_pair = np.inf, np.inf
+    for i in range(n_quads):
+        reach = margin + _path_bound(x, i, P, nu, 2, zero, unit)
+        for k in range(n_obstacles):
+            ox, oy = x[i, 0, 0] - obstacles[k, 0], x[i, 0, 1] - obstacles[k, 1]
+            distance = math.sqrt(ox * ox + oy * oy)
+            if distance - obstacles[k, 2] < reach:
+                entries += 1
+                nx, ny = (ox / distance, oy / distance) if distance > 1e-12 else (1.0, 0.0)
+                g = _certificate(nx * ox + ny * oy - obstacles[k, 2] - margin,
+                                 nx * x[i, 1, 0] + ny * x[i, 1, 1], nx * x[i, 2, 0] + ny * x[i, 2, 1],
+                                 nx * x[i, 3, 0] + ny * x[i, 3, 1], nx * x[i, 4, 0] + ny * x[i, 4, 1],
+                                 P, nu, disp_gain, omega, roots)
+                min_obstacle = min(min_obstacle, g)
+                if g < 0:
+                    ok = 0.0
+    if n_quads > 1:
+        points = np.empty((n_quads, 3))
+        radii = np.empty(n_quads)
+        for i in range(n_quads):
+            for d in range(3):
+                points[i, d] = x[i, 0, d] * metric[d]
+            radii[i] = _path_bound(x, i, P, nu, 3, ybar, metric)
+        axis, spread = 0, -1.0
+        for d in range(3):
+            extent = points[:, d].max() - points[:, d].min()
+            if extent > spread:
+                axis, spread = d, extent
+        order = np.argsort(points[:, axis], kind="mergesort")
+        r_max = radii.max()
+        dz = np.empty(4)
+        for a in range(n_quads):
+            i = order[a]
+            reach = D + radii[i] + r_max
+            for b in range(a + 1, n_quads):
+                j = order[b]
+                if points[j, axis] - points[i, axis] >= reach:
+                    break
+                lo, hi = min(i, j), max(i, j)
+                dpx = points[lo, 0] - points[hi, 0]
+                dpy = points[lo, 1] - points[hi, 1]
+                dpz = points[lo, 2] - points[hi, 2]
+                limit = D + radii[i] + radii[j]
+                distance = math.sqrt(dpx * dpx + dpy * dpy + dpz * dpz)
+                if distance * distance >= limit * limit:
+                    continue
+                pairs += 1
+                if distance > 1e-12:
+                    nx, ny, nz = dpx / distance, dpy / distance, dpz / distance
+                else:
+                    nx, ny, nz = 1.0, 0.0, 0.0
+                for k in range(4):
+                    dz[k] = ((x[lo, 1 + k, 0] - x[hi, 1 + k, 0]) * nx * metric[0]
+                             + (x[lo, 1 + k, 1] - x[hi, 1 + k, 1]) * ny * metric[1]
+                             + (x[lo, 1 + k, 2] - x[hi, 1 + k, 2]) * nz * metric[2])
+                g = _certificate(nx * dpx + ny * dpy + nz * dpz - D, dz[0], dz[1], dz[2], dz[3],
+                                 P, nu, disp_gain, omega, roots)
+                min_pair = min(min_pair, g)
+                if g < 0:
+                    ok = 0.0
+    out[0], out[1], out[2], out[3], out[4] = ok, entries, pairs, min_obstacle, min_pair

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from drake_vrb.fields.braking import brake_design
 from drake_vrb.fields.safety_step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
@@ -123,10 +123,11 @@ def safety_constants(settings, params, separation, period, margin=None):
 
 @dataclasses.dataclass(frozen=True)
 class FilterState:
-    """The filter's abstract state: the last output ``x`` and nominal ``nominal`` jets
-    ``(N, 5, 3)``, the nominal yaw jets ``(N, 5)``, the step's memory and the running
-    ``status`` (STATUS_NAMES). Replaced, never mutated, so sharing it is safe."""
+    """The filter's abstract state: the output ``x`` and nominal ``nominal`` jets
+    ``(N, 5, 3)`` of the tick at ``time`` (s), the nominal yaw jets ``(N, 5)``, the step's memory
+    and the running ``status`` (STATUS_NAMES). Replaced, never mutated, so sharing it is safe."""
 
+    time: float
     x: np.ndarray
     nominal: np.ndarray
     yaw: np.ndarray
@@ -165,10 +166,13 @@ class SafetyFilter(LeafSystem):
     intervention, slide and brake quad-ticks, acceleration brakes, the largest deviation so
     far (m), the smallest obstacle and pair certificates (m, >= 0), violations (0) and ticks.
 
-    One unrestricted update per ``period``: the step is computed from the nominal of the tick
-    and stored, and the output is that state, so the discrete updates of the same tick (the
-    plant's) already see it -- no delay, no algebraic loop. At initialization the filter
-    starts on the nominal (the swarm is at rest in its initial formation).
+    One step per ``period`` (:func:`~drake_vrb.fields.safety_step.filter_step`), computed in a
+    cache entry from the stored state of the last tick and the nominal of this one, and stored
+    by an unrestricted update at the tick. The outputs give the stored state until the next tick
+    and that tick's step from its time on, so whoever reads them at a tick -- the controller's
+    and the plant's updates, the loggers and the visualizer, which publish before that tick's
+    updates -- sees the same reference, aligned with the plant's state. At initialization the
+    filter starts on the nominal (the swarm is at rest in its initial formation).
     """
 
     def __init__(self, num_quads, constants, obstacles=None):
@@ -179,10 +183,14 @@ class SafetyFilter(LeafSystem):
         self._nominal_port = self.DeclareVectorInputPort("nominal_reference", FLAT_SIZE * n)
         zeros = np.zeros((n, JET_SIZE, 3))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(
-            FilterState(zeros, zeros, np.zeros((n, JET_SIZE)), None, _initial_status())))
+            FilterState(0.0, zeros, zeros, np.zeros((n, JET_SIZE)), None, _initial_status())))
+        state_ticket = self.abstract_state_ticket(self._state_index)
+        self._step_cache = self.DeclareCacheEntry(
+            "the next tick's step", ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_step),
+            {state_ticket, self._nominal_port.ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(constants.period, 0.0, self._update)
-        ticket = {self.abstract_state_ticket(self._state_index)}
+        ticket = {state_ticket, self._nominal_port.ticket(), self.time_ticket()}
         self._flat_port = self.DeclareVectorOutputPort(
             "flat_reference", FLAT_SIZE * n, self._calc_flat_reference, prerequisites_of_calc=ticket)
         self._scale_port = self.DeclareVectorOutputPort(
@@ -203,7 +211,12 @@ class SafetyFilter(LeafSystem):
         return self._status_port
 
     def filter_state(self, context):
-        return context.get_abstract_state(self._state_index).get_value()
+        """The FilterState of the tick at the context's time (computing it if that tick's
+        update has not run yet)."""
+        stored = context.get_abstract_state(self._state_index).get_value()
+        if context.get_time() < stored.time + 0.5 * self.constants.period:
+            return stored
+        return self._step_cache.Eval(context)
 
     def _nominal(self, context):
         flat = self._nominal_port.Eval(context).reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS)
@@ -212,11 +225,11 @@ class SafetyFilter(LeafSystem):
     def _initialize(self, context, state):
         nominal, yaw = self._nominal(context)
         state.get_mutable_abstract_state(self._state_index).set_value(
-            FilterState(nominal.copy(), nominal.copy(), yaw.copy(), None, _initial_status()))
+            FilterState(context.get_time(), nominal.copy(), nominal.copy(), yaw.copy(), None, _initial_status()))
         return EventStatus.Succeeded()
 
-    def _update(self, context, state):
-        old = self.filter_state(context)
+    def _calc_step(self, context, value):
+        old = context.get_abstract_state(self._state_index).get_value()
         nominal, yaw = self._nominal(context)
         x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.obstacles, self.constants,
                                              old.memory)
@@ -228,15 +241,16 @@ class SafetyFilter(LeafSystem):
         status[STATUS["intervening_ticks"]] += sliding + braking > 0
         status[STATUS["slide_quad_ticks"]] += sliding
         status[STATUS["brake_quad_ticks"]] += braking
-        status[STATUS["acceleration_brakes"]] += stats.get("accel_brakes", 0)
+        status[STATUS["acceleration_brakes"]] += stats["accel_brakes"]
         status[STATUS["largest_deviation"]] = max(status[STATUS["largest_deviation"]], stats["max_deviation"])
         for name in ("min_obstacle_certificate", "min_pair_certificate"):
             status[STATUS[name]] = min(status[STATUS[name]], stats[name])
-        status[STATUS["violations"]] += (stats["entry_violations"] + stats["unresolved"]
-                                         + stats.get("accel_unresolved", 0))
+        status[STATUS["violations"]] += stats["entry_violations"] + stats["unresolved"] + stats["accel_unresolved"]
         status[STATUS["ticks"]] += 1
-        state.get_mutable_abstract_state(self._state_index).set_value(
-            FilterState(x, nominal.copy(), yaw.copy(), memory, status))
+        value.set_value(FilterState(old.time + self.constants.period, x, nominal.copy(), yaw.copy(), memory, status))
+
+    def _update(self, context, state):
+        state.get_mutable_abstract_state(self._state_index).set_value(self.filter_state(context))
         return EventStatus.Succeeded()
 
     def _calc_flat_reference(self, context, output):

@@ -30,7 +30,9 @@ import numpy as np
 
 from drake_vrb.fields.braking import BrakeDesign
 from drake_vrb.fields.certificates import accel_certificate, candidate_pairs, obstacle_certificate, pair_certificate
+from drake_vrb.fields.kernels import free_certificates_kernel
 from drake_vrb.fields.rejoin import free_candidate
+from drake_vrb.math import compiled
 
 MODE_FREE, MODE_SLIDE, MODE_BRAKE = 0, 1, 2  # Pi = 0, 0 < rank Pi < 3, Pi = I
 
@@ -134,33 +136,47 @@ def _free_step(x_free, q, nom, obstacles, c):
     constraint) or its radial certificate at x_free, and the acceleration certificate holds.
     Then nothing is braked and the output is x_free (the nominal, when nothing deviated).
     Returns the step's result, or None when something must be braked."""
-    brake, N = c.brake, x_free.shape[0]
     if (accel_certificate(x_free, c) < 0).any():
         return None
-    g_o = g_p = np.zeros(0)
-    if obstacles.shape[0]:
-        off = x_free[:, None, 0, :2] - obstacles[None, :, :2]
-        surface = np.sqrt(np.einsum("nkd,nkd->nk", off, off)) - obstacles[None, :, 2]
-        row, col = np.nonzero(surface < (c.margin + brake.path_bound(x_free[:, 1:, :2]))[:, None])
-        if row.size:
-            g_o, _ = obstacle_certificate(x_free[row], obstacles[col], c)
-            if (g_o < 0).any():
-                return None
-    if N > 1:
-        ybar = np.median(x_free[:, 1:], axis=0)
-        radius = brake.path_bound((x_free[:, 1:] - ybar) * c.metric)
-        pairs = candidate_pairs(x_free[:, 0] * c.metric, radius, c.separation)
-        if pairs.size:
-            g_p, _ = pair_certificate(x_free[pairs[:, 0]] - x_free[pairs[:, 1]], c)
-            if (g_p < 0).any():
-                return None
+    certified, entries, num_pairs, min_obstacle, min_pair = free_certificates(x_free, obstacles, c)
+    if not certified:
+        return None
+    N = x_free.shape[0]
     memory = initial_memory(N)
     memory["q"] = q
-    stats = _stats(x_free, nom, np.full(N, MODE_FREE), c, num_pairs=int(g_p.size),
-                   num_obstacle_entries=int(g_o.size),
-                   min_obstacle_certificate=float(g_o.min()) if g_o.size else np.inf,
-                   min_pair_certificate=float(g_p.min()) if g_p.size else np.inf)
-    return x_free, np.full(N, MODE_FREE), stats, memory
+    mode = np.full(N, MODE_FREE)
+    stats = _stats(x_free, nom, mode, c, num_pairs=num_pairs, num_obstacle_entries=entries,
+                   min_obstacle_certificate=min_obstacle, min_pair_certificate=min_pair)
+    return x_free, mode, stats, memory
+
+
+def free_certificates(x, obstacles, c):
+    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, cylinder) entry and
+    every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
+    smallest obstacle certificate, smallest pair certificate)``. Compiled
+    (``kernels.free_certificates_kernel``) when kernels are enabled."""
+    brake = c.brake
+    ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
+    if compiled.ENABLED:
+        figures = np.empty(5)
+        free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
+                                 brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures)
+        return bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4])
+    g_o = g_p = np.zeros(0)
+    if obstacles.shape[0]:
+        off = x[:, None, 0, :2] - obstacles[None, :, :2]
+        surface = np.sqrt(np.einsum("nkd,nkd->nk", off, off)) - obstacles[None, :, 2]
+        row, col = np.nonzero(surface < (c.margin + brake.path_bound(x[:, 1:, :2]))[:, None])
+        if row.size:
+            g_o, _ = obstacle_certificate(x[row], obstacles[col], c)
+    if x.shape[0] > 1:
+        radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
+        pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
+        if pairs.size:
+            g_p, _ = pair_certificate(x[pairs[:, 0]] - x[pairs[:, 1]], c)
+    certified = not ((g_o < 0).any() or (g_p < 0).any())
+    return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
+            float(g_p.min()) if g_p.size else np.inf)
 
 
 def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):

@@ -60,10 +60,15 @@ def log_arrays(logs, obstacles, quad_radius):
     }
 
 
-def summarize(log):
+def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
     """Summary figures of a run, computed from the arrays of ``log.npz`` only (so that anyone
-    can recompute them from the file)."""
+    can recompute them from the file). The references' figures are the safety layer's
+    guarantee, measured: ``reference_min_separation`` (m, centre to centre in the separation
+    metric ``diag(separation_metric)``) and ``reference_min_obstacle_distance`` (m, centre to
+    cylinder surface)."""
     metrics = clearance_metrics(log["t"], log["positions"], log["obstacles"], float(log["quad_radius"]))
+    references = clearance_metrics(log["t"], log["reference_positions"] * np.asarray(separation_metric),
+                                   log["obstacles"], 0.0)
     error = np.linalg.norm(log["positions"] - log["reference_positions"], axis=-1)
     return {
         "min_obstacle_clearance": metrics["min_obstacle_clearance"],
@@ -71,6 +76,8 @@ def summarize(log):
         "collisions": metrics["collisions"],
         "obstacle_collisions": metrics["obstacle_collisions"],
         "quad_collisions": metrics["quad_collisions"],
+        "reference_min_separation": references["min_separation"],
+        "reference_min_obstacle_distance": references["min_obstacle_clearance"],
         "rms_tracking_error": float(np.sqrt(np.mean(error ** 2))) if error.size else 0.0,
         "max_tracking_error": float(error.max()) if error.size else 0.0,
         "log_samples": int(len(log["t"])),

@@ -5,6 +5,7 @@ import pytest
 
 from drake_vrb.fields.certificates import accel_certificate, certificate_value
 from drake_vrb.fields.safety import SafetyParams, safety_constants
+from drake_vrb.fields.safety_step import free_certificates
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
 
@@ -46,3 +47,23 @@ def test_accel_kernel_matches_numpy(constants):
         fast = accel_certificate(x, constants)
     assert (reference < 0).sum() > 100 and (reference >= 0).sum() > 100
     np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)
+
+
+def test_free_certificates_kernel_matches_numpy(constants):
+    """The free step's one-pass kernel finds the same entries and pairs and the same smallest
+    certificates as the numpy path (KD-tree candidates, batched certificates)."""
+    rng = np.random.default_rng(5)
+    xs, ys = np.meshgrid(np.arange(12) * 0.9, np.arange(12) * 0.9, indexing="ij")
+    obstacles = np.array([[11.5, 4.0, 0.8], [-1.5, 6.0, 0.5], [5.0, 11.3, 0.6]])  # just off the grid
+    decided = set()
+    for trial in range(40):
+        x = _jets(rng, 144, np.array([0.0, 1.5, 3.0, 20.0, 100.0])[None, :, None] * (0.01 * 1.15 ** trial))
+        x[:, 0] = np.stack([xs.ravel(), ys.ravel(), np.full(144, 2.0)], 1) + rng.normal(scale=0.04, size=(144, 3))
+        with compiled.use_kernels(False):
+            reference = free_certificates(x, obstacles, constants)
+        with compiled.use_kernels(True):
+            fast = free_certificates(x, obstacles, constants)
+        assert fast[:3] == reference[:3]
+        np.testing.assert_allclose(fast[3:], reference[3:], rtol=0, atol=1e-12)
+        decided.add(reference[0])
+    assert decided == {True, False}

@@ -1,0 +1,151 @@
+"""The randomized safety battery: seeded random operator sessions over 5, 50 and 200 quads at
+default settings (``diagrams/sweeps/safety_battery.yaml``: random sticks or full stick straight
+at a cylinder, random formation requests, cylinders placed on the path flown in a dry run), run
+on a local Ray like ``drake-vrb sweep``; prints one row per family:
+
+    cases, collisions, the worst REFERENCE margins (what the safety layer guarantees: pair
+    separation minus the safety diameter, distance to a cylinder surface minus the margin), the
+    worst FLOWN figures (body to cylinder surface, centre to centre), how often the layer
+    intervened, its largest correction, and the real-time factor.
+
+    python benchmarks/bench_safety.py                 # all 60 sessions (several minutes)
+    python benchmarks/bench_safety.py --per-family 1  # one session per family
+    python benchmarks/bench_safety.py --out DIR --resume
+    python benchmarks/bench_safety.py --step-cost     # the filter's step alone, N = 200 .. 5000
+
+Needs the [sweep] extra (Ray, pyarrow). Exit status 1 if any session collided or the references
+broke the guarantee.
+"""
+
+import argparse
+import math
+import pathlib
+import sys
+import threading
+import time
+
+import numpy as np
+
+from drake_vrb.fields.safety import SafetyParams, safety_constants
+from drake_vrb.fields.safety_step import filter_step
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.studies.plan import expand
+from drake_vrb.studies.results import ResultStore, table_rows
+from drake_vrb.studies.runner import ray_session, run_sweep
+from drake_vrb.studies.sweep_file import load_sweep
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+BATTERY = REPO / "diagrams" / "sweeps" / "safety_battery.yaml"
+TOLERANCE = 1e-6  # m, round-off in the logged references
+
+
+def family_figures(rows):
+    """Aggregate figures of one family's rows (dicts of results.table_rows)."""
+    def worst(name, pick=min):
+        values = [row[name] for row in rows if isinstance(row.get(name), (int, float))]
+        return pick(values) if values else math.nan
+
+    def mean(name):
+        values = [row[name] for row in rows if isinstance(row.get(name), (int, float))]
+        return sum(values) / len(values) if values else math.nan
+
+    return {
+        "cases": len(rows),
+        "not ok": sum(row["status"] != "ok" for row in rows),
+        "collisions": sum(int(row.get("collisions") or 0) for row in rows),
+        "ref sep - D": min(row["reference_min_separation"] - row["safety.separation"] for row in rows),
+        "ref obst - margin": min((row["reference_min_obstacle_distance"] or math.inf) - row["safety.margin"]
+                                 for row in rows),
+        "flown clearance": worst("min_obstacle_clearance"),
+        "flown sep": worst("min_separation"),
+        "intervening": mean("safety.intervening_share"),
+        "largest corr": worst("safety.largest_correction", max),
+        "violations": sum(int(row.get("safety.violations") or 0) for row in rows),
+        "RTF": mean("real_time_factor"),
+    }
+
+
+COLUMNS = (("cases", "d"), ("not ok", "d"), ("collisions", "d"), ("ref sep - D", ".3f"),
+           ("ref obst - margin", ".3f"), ("flown clearance", ".3f"), ("flown sep", ".3f"),
+           ("intervening", ".1%"), ("largest corr", ".2f"), ("violations", "d"), ("RTF", ".2f"))
+
+
+def print_table(table):
+    width = max(len(name) for name in table)
+    print(f"{'family':<{width}}  " + "  ".join(name for name, _ in COLUMNS))
+    for family, figures in table.items():
+        cells = [f"{figures[name]:>{len(name)}{fmt}}" for name, fmt in COLUMNS]
+        print(f"{family:<{width}}  " + "  ".join(cells))
+
+
+def step_costs(sizes=(200, 1000, 5000), seconds=4.0, period=1.0 / 64.0):
+    """Microseconds per tick of ``filter_step`` for a square grid of N quads at 1.2 m spacing
+    flying at 2 m/s into a row of cylinders it must part round (the nominal goes straight
+    through them): the first second is free flight, then the filter intervenes."""
+    c = safety_constants(SafetyParams(), QuadrotorParams.drake_default(), 0.6, period)
+    print(f"{'N':>6}  {'free us/tick':>12}  {'intervening us/tick':>19}  {'quads braked (peak)':>19}")
+    for n in sizes:
+        side = int(math.ceil(math.sqrt(n)))
+        xs, ys = np.meshgrid(np.arange(side) * 1.2, np.arange(side) * 1.2, indexing="ij")
+        start = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 2.0)], 1)[:n]
+        width = side * 1.2
+        front = start[:, 0].max() + 3.0
+        obstacles = np.array([[front, y, 0.8] for y in np.arange(1.0, width, 4.0)])
+        x = np.zeros((n, 5, 3))
+        x[:, 0] = start
+        nominal, memory = x.copy(), None
+        free, busy, peak = [], [], 0
+        for k in range(1, int(seconds / period) + 1):
+            t, previous = k * period, nominal
+            nominal = np.zeros_like(previous)           # 2 m/s^2 along +x for 1 s, then 2 m/s
+            nominal[:, 0] = start
+            nominal[:, 0, 0] += t * t if t <= 1.0 else 2.0 * t - 1.0
+            nominal[:, 1, 0] = 2.0 * min(t, 1.0)
+            nominal[:, 2, 0] = 2.0 if t <= 1.0 else 0.0
+            tick = time.perf_counter()
+            x, mode, stats, memory = filter_step(x, previous, nominal, obstacles, c, memory)
+            cost = 1e6 * (time.perf_counter() - tick)
+            (busy if mode.any() else free).append(cost)
+            peak = max(peak, int(mode.astype(bool).sum()))
+        print(f"{n:>6}  {np.median(free) if free else math.nan:>12.0f}  "
+              f"{np.median(busy) if busy else math.nan:>19.0f}  {peak:>19}")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--per-family", type=int, default=None, help="run only the first K sessions of each family")
+    parser.add_argument("--workers", type=int, default=None, help="runs at once (default: one per core)")
+    parser.add_argument("--out", default="out/bench_safety", help="output directory (runs and table)")
+    parser.add_argument("--resume", action="store_true", help="keep the results already in --out")
+    parser.add_argument("--step-cost", action="store_true", help="time the filter's step alone and exit")
+    args = parser.parse_args(argv)
+    if args.step_cost:
+        step_costs()
+        return 0
+
+    sweep = load_sweep(BATTERY)
+    runs = expand(sweep)
+    if args.per_family is not None:
+        runs = [run for family in sweep.families
+                for run in [r for r in runs if r.family == family.name][:args.per_family]]
+    store = ResultStore(pathlib.Path(args.out))
+    if store.has_results() and not args.resume:
+        print(f"error: {args.out} holds results; pass --resume or another --out", file=sys.stderr)
+        return 2
+    todo = [run for run in runs if not store.is_done(run.key)]
+    if todo:
+        with ray_session(None, args.workers) as capacity:
+            run_sweep(todo, store, sweep.outputs, capacity=capacity, stop=threading.Event(), progress=True)
+    rows, _ = table_rows(runs, store)
+    families = dict.fromkeys(run.family for run in runs)
+    table = {name: family_figures([row for row in rows if row["family"] == name]) for name in families}
+    table["all"] = family_figures(rows)
+    print_table(table)
+    total = table["all"]
+    broken = (total["collisions"] or total["not ok"] or total["violations"]
+              or total["ref sep - D"] < -TOLERANCE or total["ref obst - margin"] < -TOLERANCE)
+    return 1 if broken else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
