@@ -1,26 +1,39 @@
-"""Real-time factor of the full swarm pipeline, headless, for several swarm sizes.
+"""Real-time factor of the full swarm pipeline, headless, for several swarm sizes, with the
+time per stage.
 
 Every stage of ``build_swarm_diagram`` runs (scripted operator, joystick filter, VRB dynamics
 with V1, formation planner with a formation switch, vector fields, composition, flatness
-controller, vectorized plant, clearance monitor) plus the Meshcat visualizer recording the
-replay, as ``drake-vrb simulate`` runs it. N = 5 and 200 fly the paper's scenarios; N = 50 and
-1000 fly M -> S letter libraries generated here past the same two cylinders, with the
-200-quad scenario's rates (64 Hz) and fields. "us/step" is wall time per control step of the
-whole diagram.
+controller, vectorized plant, clearance monitor, the Meshcat visualizer recording the replay,
+the log) exactly as ``drake-vrb simulate`` runs it (``run_simulation``, outputs written).
+N = 5 and 200 fly the paper's scenarios; the other sizes fly M -> S letter libraries generated
+here (text 'lattice' above 500 quads), with the 200-quad scenario's rates (64 Hz) and fields,
+past two cylinders placed for each size: the letters of N quads 1 m apart span about
+1.7 sqrt(N) m (110 m at N = 5000), so the cylinders sit just ahead of the letter's leading
+edge, sized with it, and the front of the swarm parts round them during the run.
 
-Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000] [--duration 10] [--profile 200]
+Each size runs in a fresh process so that its peak memory (max RSS) is its own. Per stage:
+microseconds of CPU time per control step spent in that stage's own Python callbacks
+(exclusive of the stages it evaluates upstream; CPU time, not wall time, so that other load on
+the machine does not count); "framework" is the rest of the loop's CPU time (Drake's event
+dispatch and port copies). "RTF cpu" is the real-time factor by the loop's CPU time: what an
+otherwise idle machine would give. "plan" is the one-off transformation planning of
+the formation switch (its cost is the planner's, excluded from "RTF w/o plan").
+
+Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000 5000 10000] [--duration 10]
+                                       [--no-switch] [--scenario FILE] [--profile N]
 """
 
 import argparse
 import cProfile
+import functools
+import json
 import pathlib
 import pstats
+import resource
+import subprocess
+import sys
 import tempfile
 import time
-
-from drake_vrb.diagram import build_swarm_diagram, initialize_context
-from drake_vrb.scenario import load_scenario
-from drake_vrb.simulation import headless_meshcat, run_simulation
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED = {5: REPO / "diagrams" / "paper_exp2_obstacles.yaml", 200: REPO / "diagrams" / "paper_200_msl.yaml"}
@@ -28,17 +41,17 @@ SHIPPED = {5: REPO / "diagrams" / "paper_exp2_obstacles.yaml", 200: REPO / "diag
 GENERATED = """
 num_quads: {n}
 formations: {library}
-initial_vrb: {{position: [-30.0, 0.0, 3.0], yaw: 0.0}}
+initial_vrb: {{position: [0.0, 0.0, 3.0], yaw: 0.0}}
 obstacles:
-  - {{center: [-6.0, 5.0], radius: 1.5}}
-  - {{center: [14.0, -4.0], radius: 2.0}}
+  - {{center: [{x1:.3f}, {y1:.3f}], radius: {r1:.3f}}}
+  - {{center: [{x2:.3f}, {y2:.3f}], radius: {r2:.3f}}}
 operator:
   interpolation: linear
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.8, 0.0, 0.0]]
-  formation_requests: [{{time: 0.5, formation: S}}]
+  formation_requests: [{requests}]
 duration: 10.0
 vrb_dynamics: {{e1: 6.0}}
-# The 200-quad scenario's rates and fields, so that N = 50, 200, 1000 compare like for like.
+# The 200-quad scenario's rates and fields, so that the sizes compare like for like.
 rates: {{controller: 0.015625, planning: 0.015625}}
 visualization: {{edges: false, period: 0.0625}}
 fields: {{obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
@@ -54,22 +67,168 @@ formations:
   - {{name: S, generator: {{kind: text, text: S, spacing: 1.0}}}}
 """
 
+# Stage -> (module, class, callbacks). Each callback is timed exclusive of the callbacks it
+# triggers upstream through port evaluation.
+STAGES = {
+    "operator": ("drake_vrb.operator_input.scripted", "ScriptedOperator", ("_calc_command", "_calc_request")),
+    "joystick": ("drake_vrb.operator_input.stick_filter", "JoystickFilter", ("_update",)),
+    "vrb_source": ("drake_vrb.vrb.sources", "VrbTeleopSource", ("_update",)),
+    "planner": ("drake_vrb.formations.planner", "FormationPlanner",
+                ("_update", "_calc_slot_targets", "_calc_formation_index", "_calc_slot_assignment",
+                 "_calc_status")),
+    "fields": ("drake_vrb.fields.field_system", "VectorFieldSystem", ("_update", "_calc_local_reference")),
+    "composer": ("drake_vrb.vrb.kinematics", "VrbComposer", ("_calc_operator", "_calc_flat_reference")),
+    "controller": ("drake_vrb.quadrotor.controller", "FlatnessController",
+                   ("_calc_command", "_calc_output", "_sample_saturation", "_update")),
+    "plant": ("drake_vrb.quadrotor.plant", "SwarmQuadrotorPlant", ("_rk4_update", "DoCalcTimeDerivatives")),
+    "clearance": ("drake_vrb.monitoring.clearance", "ClearanceMonitor",
+                  ("_count", "_calc_clearance", "_calc_obstacle_distances")),
+    "visualizer": ("drake_vrb.monitoring.visualizer", "SwarmVisualizer", ("_publish",)),
+    "log": ("drake_vrb.monitoring.log", "SwarmLogger", ("_record",)),
+}
 
-def scenario_for(n, folder):
-    if n in SHIPPED:
-        return load_scenario(SHIPPED[n])
-    library = folder / f"library_{n}.yaml"
-    library.write_text(LIBRARY.format(n=n))
+
+class StageTimers:
+    """Exclusive wall time per stage from wrapped LeafSystem callbacks (installed on the classes
+    before the diagram is built: Drake binds the callbacks at declaration)."""
+
+    def __init__(self):
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.plan_seconds = 0.0
+        self.plans = 0
+        self.first_step = None  # perf_counter / process_time at the plant's first and last steps
+        self.last_step = None
+        self._stack = []
+
+    def install(self):
+        import importlib
+
+        for stage, (module_name, class_name, methods) in STAGES.items():
+            module = importlib.import_module(module_name)
+            cls = getattr(module, class_name, None)
+            for name in methods:
+                if cls is not None and name in vars(cls):
+                    setattr(cls, name, self._wrap(stage, getattr(cls, name)))
+        planner = importlib.import_module("drake_vrb.formations.planner")
+        plan = planner.plan_transformation
+
+        @functools.wraps(plan)
+        def timed_plan(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return plan(*args, **kwargs)
+            finally:
+                self.plan_seconds += time.perf_counter() - start
+                self.plans += 1
+        planner.plan_transformation = timed_plan
+
+    def _wrap(self, stage, function):
+        stack, seconds = self._stack, self.seconds
+
+        @functools.wraps(function)
+        def timed(*args, **kwargs):
+            if stage == "plant":
+                now = (time.perf_counter(), time.process_time())
+                self.first_step = self.first_step or now
+                self.last_step = now
+            stack.append(0.0)
+            start = time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                elapsed = time.process_time() - start
+                children = stack.pop()
+                seconds[stage] += elapsed - children
+                if stack:
+                    stack[-1] += elapsed
+        return timed
+
+
+def generated_scenario(n, folder, switch=True):
+    """The letters scenario of ``n`` quads (files written into ``folder``); obstacles sized and
+    placed from the generated M."""
+    from drake_vrb.formations.library import FormationLibrary
+
+    library_path = folder / f"library_{n}.yaml"
+    library_path.write_text(LIBRARY.format(n=n))
+    letter = FormationLibrary.load(library_path)["M"].positions
+    lo, hi = letter.min(axis=0), letter.max(axis=0)
+    height = hi[1] - lo[1]
+    r1, r2 = 0.06 * height, 0.08 * height
+    # Cylinder 1 one field cut-off (3 m) ahead of the leading edge, in the upper half; cylinder 2
+    # farther on, in the lower half (met by the swarm's front only in longer runs).
+    x1, y1 = hi[0] + 3.0 + r1, lo[1] + 0.7 * height
+    x2, y2 = hi[0] + 0.5 * (hi[0] - lo[0]) + r2, lo[1] + 0.3 * height
     path = folder / f"scenario_{n}.yaml"
-    path.write_text(GENERATED.format(n=n, library=library))
-    return load_scenario(path)
+    path.write_text(GENERATED.format(n=n, library=library_path, x1=x1, y1=y1, r1=r1, x2=x2, y2=y2, r2=r2,
+                                     requests="{time: 0.5, formation: S}" if switch else ""))
+    return path
 
 
-def profile_simulation(scenario, duration):
+def scenario_path(n, folder, switch):
+    if n in SHIPPED:
+        return SHIPPED[n]
+    return generated_scenario(n, folder, switch)
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure(path, duration, out):
+    """One run of ``path`` in this process: figures as a dict (see ``main``)."""
+    timers = StageTimers()
+    timers.install()
+    from drake_vrb.scenario import load_scenario
+    from drake_vrb.simulation import run_simulation
+
+    start = time.perf_counter()
+    scenario = load_scenario(path)
+    loaded = time.perf_counter()
+    summary = run_simulation(scenario, out, duration=duration, progress=False)
+    done = time.perf_counter()
+    if summary["error"]:
+        raise SystemExit(f"{path}: the run stopped early: {summary['error']}")
+    steps = summary["simulated_time"] / scenario.config.rates.controller
+    wall = summary["wall_time"]
+    cpu = timers.last_step[1] - timers.first_step[1]
+    stage_us = {stage: 1e6 * seconds / steps for stage, seconds in timers.seconds.items()}
+    stage_us["planner"] -= 1e6 * timers.plan_seconds / steps
+    stage_us["framework"] = 1e6 * cpu / steps - sum(stage_us.values()) - 1e6 * timers.plan_seconds / steps
+    out = pathlib.Path(out)
+    return {
+        "n": scenario.num_quads,
+        "rate": 1.0 / scenario.config.rates.controller,
+        "sim": summary["simulated_time"],
+        "wall": wall,
+        "rtf": summary["real_time_factor"],
+        "rtf_no_plan": summary["simulated_time"] / max(wall - timers.plan_seconds, 1e-9),
+        "rtf_cpu": summary["simulated_time"] / max(cpu - timers.plan_seconds, 1e-9),
+        "us_step": 1e6 * (wall - timers.plan_seconds) / steps,
+        "plan_s": timers.plan_seconds,
+        "plans": timers.plans,
+        "load_s": loaded - start,
+        "first_step_s": timers.first_step[0] - start,
+        "outputs_s": done - timers.last_step[0],
+        "collisions": summary["collisions"],
+        "min_clearance": summary["min_obstacle_clearance"],
+        "min_separation": summary["min_separation"],
+        "peak_mb": peak_rss_mb(),
+        "log_mb": (out / "log.npz").stat().st_size / 1e6,
+        "replay_mb": (out / "replay.html").stat().st_size / 1e6,
+        "stages": stage_us,
+    }
+
+
+def profile_simulation(path, duration):
     """cProfile of the simulation loop alone (no output writing), top entries by own time."""
     from pydrake.systems.analysis import Simulator
 
+    from drake_vrb.diagram import build_swarm_diagram, initialize_context
+    from drake_vrb.scenario import load_scenario
+    from drake_vrb.simulation import headless_meshcat
 
+    scenario = load_scenario(path)
     diagram = build_swarm_diagram(scenario, meshcat=headless_meshcat())
     simulator = Simulator(diagram)
     initialize_context(diagram, simulator.get_mutable_context(), scenario)
@@ -80,32 +239,64 @@ def profile_simulation(scenario, duration):
     simulator.AdvanceTo(duration)
     profiler.disable()
     print(f"\nprofile of the simulation loop, N = {scenario.num_quads}, {duration} s simulated "
-          f"(top 15 by own time):")
-    pstats.Stats(profiler).sort_stats("tottime").print_stats(15)
+          f"(top 25 by own time):")
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
+
+
+def run_child(path, duration):
+    """``measure`` in a fresh interpreter (own peak memory); returns its dict."""
+    with tempfile.TemporaryDirectory() as tmp:
+        result = subprocess.run([sys.executable, __file__, "--child", str(path), "--duration", str(duration),
+                                 "--out", tmp], capture_output=True, text=True)
+    if result.returncode:
+        raise SystemExit(f"{path}: benchmark child failed:\n{result.stderr[-3000:]}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def print_table(rows):
+    print(f"{'N':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} {'RTF cpu':>7} "
+          f"{'us/step':>8} {'plan s':>7} {'start s':>7} {'peak MB':>7} {'log MB':>6} {'replay MB':>9} "
+          f"{'collisions':>10}")
+    for r in rows:
+        print(f"{r['n']:>6} {r['rate']:>4.0f} {r['sim']:>5.1f} {r['wall']:>7.2f} {r['rtf']:>6.2f} "
+              f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
+              f"{r['first_step_s']:>7.2f} {r['peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
+              f"{r['collisions']:>10}")
+    names = list(rows[0]["stages"])
+    print("\nCPU time per control step by stage (us, exclusive):")
+    print(f"{'N':>6} " + " ".join(f"{name:>10}" for name in names))
+    for r in rows:
+        print(f"{r['n']:>6} " + " ".join(f"{r['stages'][name]:>10.0f}" for name in names))
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", type=int, nargs="+", default=[5, 50, 200, 1000])
+    parser.add_argument("--sizes", type=int, nargs="*", default=[5, 50, 200, 1000, 5000, 10000])
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per size")
-    parser.add_argument("--profile", type=int, default=None, help="also print the profile of this size")
+    parser.add_argument("--no-switch", action="store_true",
+                        help="generated scenarios without the formation switch (no transformation)")
+    parser.add_argument("--scenario", type=pathlib.Path, nargs="*", default=[],
+                        help="also run these scenario files")
+    parser.add_argument("--profile", type=int, default=None, help="also print the cProfile of this size")
+    parser.add_argument("--child", type=pathlib.Path, help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    print(f"{'N':>5} {'rate Hz':>7} {'sim s':>6} {'wall s':>7} {'RTF':>7} {'us/step':>8} {'collisions':>10}")
+    if args.child:
+        print(json.dumps(measure(args.child, args.duration, args.out)))
+        return
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
         for n in args.sizes:
-            scenario = scenario_for(n, folder)
-            start = time.perf_counter()
-            summary = run_simulation(scenario, folder / f"out_{n}", duration=args.duration, progress=False)
-            if summary["error"]:
-                raise SystemExit(f"N = {n}: the run stopped early: {summary['error']}")
-            steps = summary["simulated_time"] / scenario.config.rates.controller
-            print(f"{n:>5} {1 / scenario.config.rates.controller:>7.0f} {summary['simulated_time']:>6.1f} "
-                  f"{summary['wall_time']:>7.2f} {summary['real_time_factor']:>7.2f} "
-                  f"{1e6 * summary['wall_time'] / steps:>8.0f} "
-                  f"{summary['collisions']:>10}   (incl. writing outputs: {time.perf_counter() - start:.1f} s)")
+            rows.append(run_child(scenario_path(n, folder, not args.no_switch), args.duration))
+            print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
+        for path in args.scenario:
+            rows.append(run_child(path.resolve(), args.duration))
+        if rows:
+            print_table(rows)
         if args.profile:
-            profile_simulation(scenario_for(args.profile, folder), args.duration)
+            profile_simulation(scenario_path(args.profile, folder, not args.no_switch), args.duration)
+
 
 if __name__ == "__main__":
     main()

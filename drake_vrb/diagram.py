@@ -142,7 +142,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         exports = EXPORTED_OUTPUTS
 
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
-        n, obstacles, params.radius, period=config.log.period))
+        n, obstacles, params.radius, period=scenario.monitor_period))
     builder.Connect(state_port, clearance.get_state_input_port())
     if meshcat is not None:
         visualization = config.visualization

@@ -21,6 +21,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.math.rotations import rotation_from_rpy
+from drake_vrb.monitoring.log import BASE_LOG_PERIOD, automatic_log_period
 from drake_vrb.operator_input.scripted import OperatorScript
 from drake_vrb.operator_input.stick_filter import JoystickFilterParams
 from drake_vrb.quadrotor.params import QuadrotorParams
@@ -132,10 +133,12 @@ class VisualizationConfig:
 
 @dataclasses.dataclass
 class LogConfig:
-    """``period`` (s) of the log (``log.npz``) and of the clearance monitor's running collision
-    counts; a whole multiple of ``rates.planning``."""
+    """``period`` (s) of the log (``log.npz``), a whole multiple of ``rates.planning``; 0 (the
+    default) chooses it by swarm size (``monitoring.log.automatic_log_period``: 1/32 s up to
+    about 1100 quads, then longer so that the log stays within 3 MB per simulated second). The
+    clearance monitor's running collision counts sample every ``min(period, 1/32 s)``."""
 
-    period: float = 1.0 / 32.0
+    period: float = 0.0
 
 
 @dataclasses.dataclass
@@ -173,6 +176,8 @@ class LoadedScenario:
         params: the ``QuadrotorParams`` of ``config.quadrotor``.
         obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m).
         plant: the ``PlantKind``.
+        log_period_note: when ``log.period`` was chosen automatically longer than 1/32 s, a
+            line saying so (printed by ``run_simulation``), else "".
     """
 
     config: Scenario
@@ -182,10 +187,18 @@ class LoadedScenario:
     params: QuadrotorParams
     obstacles: np.ndarray
     plant: PlantKind
+    log_period_note: str = ""
 
     @property
     def num_quads(self):
         return self.config.num_quads
+
+    @property
+    def monitor_period(self):
+        """s, sample period of the clearance monitor's running counts: ``log.period``, at most
+        1/32 s (or ``rates.planning`` if that is longer), so that a decimated log does not
+        thin out the collision checks."""
+        return min(self.config.log.period, max(BASE_LOG_PERIOD, self.config.rates.planning))
 
     @property
     def transformation_duration(self):
@@ -323,10 +336,18 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
                             f"the formation library's own), got {config.transformation_duration}")
     for name, period in (("rates.controller", config.rates.controller),
                          ("rates.planning", config.rates.planning),
-                         ("visualization.period", config.visualization.period),
-                         ("log.period", config.log.period)):
+                         ("visualization.period", config.visualization.period)):
         if period <= 0:
             raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
+    if config.log.period < 0:
+        raise ScenarioError(f"{where}: log.period: expected a positive period in seconds (or 0: automatic)")
+    log_period_note = ""
+    if config.log.period == 0:
+        config.log = dataclasses.replace(config.log, period=automatic_log_period(
+            config.num_quads, config.rates.planning))
+        if config.log.period > BASE_LOG_PERIOD:
+            log_period_note = (f"log: one sample every {config.log.period:g} s (log.period chosen for "
+                               f"{config.num_quads} quads; set log.period to override)")
     for name in ("joystick", "vrb_dynamics", "fields", "controller"):
         try:
             setattr(config, name, revalidated(getattr(config, name)))
@@ -383,7 +404,8 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
-                            library=library, params=params, obstacles=obstacles, plant=plant)
+                            library=library, params=params, obstacles=obstacles, plant=plant,
+                            log_period_note=log_period_note)
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
     position, euler = loaded.initial_vrb_pose()
     R_WV = rotation_from_rpy(np.asarray(euler)[None])[0]

@@ -27,15 +27,15 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
+from threadpoolctl import threadpool_limits
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
 from drake_vrb.monitoring.clearance import FlightDiverged
 from drake_vrb.monitoring.log import (
     LOGGED_PORTS,
+    SwarmLogger,
     finite_prefix,
     json_safe,
-    log_arrays,
     summarize,
     write_plots,
 )
@@ -84,7 +84,16 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     ``LiveOperatorSource`` is recorded into ``operator.yaml`` and its input counters go into the
     summary. ``meshcat``: a live Meshcat to draw into; without one a private headless Meshcat
     is created so that the replay can be recorded.
+
+    numpy's BLAS runs single-threaded meanwhile: the swarm's matrix products are small
+    (``(N, 15) x (15, 15)``), and BLAS threads waking for each of them made such a product 30x
+    slower on the busy 2-core development machine (9 ms instead of 0.3 ms at N = 5000).
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_simulation(scenario, out_dir, meshcat, realtime, duration, operator_source, progress, chunk)
+
+
+def _run_simulation(scenario, out_dir, meshcat, realtime, duration, operator_source, progress, chunk):
     config = scenario.config
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -98,8 +107,11 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     builder = DiagramBuilder()
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
         scenario, meshcat=meshcat, operator_source=operator_source))
-    loggers = {name: LogVectorOutput(swarm.GetOutputPort(name), builder, config.log.period)
-               for name in LOGGED_PORTS}
+    logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
+    for name in LOGGED_PORTS:
+        builder.Connect(swarm.GetOutputPort(name), logger.GetInputPort(name))
+    if progress and scenario.log_period_note:
+        print(f"  {scenario.log_period_note}", file=sys.stderr)
     recording = None
     if isinstance(operator_source, LiveOperatorSource):
         recording = record_session(
@@ -129,8 +141,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     wall_time = time.perf_counter() - wall_start
     bar.close()
 
-    logs = {name: logger.FindLog(context) for name, logger in loggers.items()}
-    log = finite_prefix(log_arrays(logs, scenario.obstacles, scenario.params.radius))
+    log = finite_prefix(logger.arrays(logger.GetMyContextFromRoot(context), scenario.obstacles,
+                                      scenario.params.radius))
     np.savez_compressed(out_dir / "log.npz", **log)
     visualizer.finish_recording(out_dir / "replay.html")
     summary = summarize(log)

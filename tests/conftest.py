@@ -1,6 +1,6 @@
-"""Fixtures shared by the tests: the repository, a loopback Meshcat, the shipped formation
-libraries, a source of any vector signal of time and a harness for live operator sources; the
-``slow`` marker for end-to-end flights."""
+"""Fixtures shared by the tests: the repository, a loopback Meshcat, the kernels switch, the
+shipped formation libraries, a source of any vector signal of time and a harness for live
+operator sources; the ``slow`` marker for end-to-end flights."""
 
 import ctypes
 import glob
@@ -21,6 +21,7 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 
 from drake_vrb.formations import FormationLibrary  # noqa: E402
+from drake_vrb.math import compiled  # noqa: E402
 from drake_vrb.operator_input.live_pygame import init_pygame  # noqa: E402
 from drake_vrb.operator_input.scripted import record_session  # noqa: E402
 
@@ -37,6 +38,14 @@ def repo():
 def meshcat():
     """One headless Meshcat for the session, on loopback and a free port."""
     return Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+
+
+@pytest.fixture(params=[False, True], ids=["numpy", "numba"])
+def kernels(request):
+    """Runs the test twice: with the pure-numpy paths and with the compiled (numba) kernels
+    (``drake_vrb.math.compiled``); the value is True for the kernels."""
+    with compiled.use_kernels(request.param):
+        yield request.param
 
 
 @pytest.fixture(scope="session")

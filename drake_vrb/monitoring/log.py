@@ -4,13 +4,23 @@ from it alone (so anyone can recompute a summary from the file).
 ``log.npz`` arrays: ``t`` (T,) s; ``positions`` (T, N, 3) flown and ``reference_positions``
 (T, N, 3) world, m; ``euler`` (T, N, 3) and ``yaw`` (T, N) rad; ``reference_yaw`` (T, N);
 ``vrb_position`` (T, 3), ``vrb_velocity`` (T, 3), ``vrb_euler`` (T, 3), ``vrb_yaw`` (T,);
-``formation_index`` (T,); ``slot_assignment`` (T, N) (slot of each quad in that formation);
-``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m.
+``formation_index`` (T,); ``slot_assignment`` (T, N) int32 (slot of each quad in that
+formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m.
+
+Every float is float64, as simulated: float32 would halve the file but round the positions of
+a 100 m wide show to a few micrometres, coarser than the summary figures are compared at.
+Large swarms keep the file bounded by sampling less often instead (``log.period``, chosen by
+swarm size unless set: :func:`automatic_log_period`). A sample holds 10 floats and one int32
+per quad (84 bytes), so memory and file grow linearly with N x samples (``log.npz`` is
+compressed on top).
 """
 
+import math
 import pathlib
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from drake_vrb.math.layouts import (
     EULER_YAW,
@@ -24,40 +34,124 @@ from drake_vrb.math.layouts import (
     VRB_POSITION,
     YAW,
 )
+from drake_vrb.math.ports import vector_view
 from drake_vrb.monitoring import plots
 from drake_vrb.monitoring.clearance import clearance_metrics
 from drake_vrb.monitoring.visualizer import quad_edges
 
 # Arrays of the log that are not time series.
 CONSTANT_ENTRIES = ("obstacles", "quad_radius")
-# Exported ports of the swarm diagram that the log is made of.
+# Exported ports of the swarm diagram that the log is made of (SwarmLogger's inputs).
 LOGGED_PORTS = ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")
+# Bytes of one log sample per quad (SwarmLogger: 10 float64 + 1 int32).
+LOG_BYTES_PER_QUAD = 84
+# The automatic log period keeps the log at most this large per simulated second.
+LOG_BYTES_PER_SECOND = 3e6
+BASE_LOG_PERIOD = 1.0 / 32.0
 
 
-def log_arrays(logs, obstacles, quad_radius):
-    """The ``log.npz`` arrays from Drake ``VectorLog``s of :data:`LOGGED_PORTS` (a dict name ->
-    log), the ``(K, 3)`` obstacles and the quad radius (m)."""
-    t = logs["state"].sample_times()
-    state = logs["state"].data().T.reshape(len(t), -1, STATE_SIZE)
-    n = state.shape[1]
-    flat = logs["flat_reference"].data().T.reshape(len(t), n, JET_SIZE, FLAT_OUTPUTS)
-    vrb = logs["vrb_jet"].data().T.reshape(len(t), 2, JET_SIZE, 3)
-    return {
-        "t": t,
-        "positions": state[:, :, POSITION],
-        "euler": state[:, :, RPY],
-        "yaw": state[:, :, YAW],
-        "reference_positions": flat[:, :, 0, :3],
-        "reference_yaw": flat[:, :, 0, FLAT_YAW],
-        "vrb_position": vrb[:, VRB_POSITION, 0],
-        "vrb_velocity": vrb[:, VRB_POSITION, 1],
-        "vrb_euler": vrb[:, VRB_EULER, 0],
-        "vrb_yaw": vrb[:, VRB_EULER, 0, EULER_YAW],
-        "formation_index": logs["formation_index"].data()[0],
-        "slot_assignment": logs["slot_assignment"].data().T.round().astype(int),
-        "obstacles": np.asarray(obstacles, dtype=float).reshape(-1, 3),
-        "quad_radius": np.float64(quad_radius),
-    }
+def automatic_log_period(num_quads, planning_period, budget=LOG_BYTES_PER_SECOND):
+    """The default ``log.period`` (s): ``BASE_LOG_PERIOD`` doubled until a log of ``num_quads``
+    quads stays within ``budget`` bytes per simulated second (1/32 s up to 1100 quads, 1/4 s
+    for 5000, 1/2 s for 10000: 100 MB for a minute of 5000 quads before compression), never
+    below ``planning_period``. Powers of two keep it a whole multiple of the binary-fraction
+    planning periods."""
+    period = BASE_LOG_PERIOD
+    while num_quads * LOG_BYTES_PER_QUAD / period > budget:
+        period *= 2.0
+    return max(period, planning_period * math.ceil(period / planning_period - 1e-9))
+
+
+class SwarmLogger(LeafSystem):
+    """Records the swarm's log (the arrays of ``log.npz``, module docstring) every ``period``.
+
+    .. pydrake_system::
+
+        name: SwarmLogger
+        input_ports:
+        - state
+        - flat_reference
+        - vrb_jet
+        - formation_index
+        - slot_assignment
+
+    ``state`` (12N), ``flat_reference`` (20N), ``vrb_jet`` (30), ``formation_index`` (1) and
+    ``slot_assignment`` (N) are the swarm diagram's exported ports of the same names
+    (:data:`LOGGED_PORTS`). A periodic publish (offset 0, as Drake's ``LogVectorOutput``) copies
+    only what the log keeps (positions, Euler angles, reference positions and yaws, the VRB
+    pose and velocity, the formation and the slot assignment: 84 bytes per quad) into a log
+    held, as Drake's log sinks hold theirs, in a cache entry of the context. :meth:`arrays`
+    gives the ``log.npz`` arrays.
+    """
+
+    def __init__(self, num_quads, period):
+        super().__init__()
+        self.num_quads = n = int(num_quads)
+        self.period = float(period)
+        self._ports = {
+            "state": self.DeclareVectorInputPort("state", STATE_SIZE * n),
+            "flat_reference": self.DeclareVectorInputPort("flat_reference", JET_SIZE * FLAT_OUTPUTS * n),
+            "vrb_jet": self.DeclareVectorInputPort("vrb_jet", 2 * JET_SIZE * 3),
+            "formation_index": self.DeclareVectorInputPort("formation_index", 1),
+            "slot_assignment": self.DeclareVectorInputPort("slot_assignment", n),
+        }
+        self._log = self.DeclareCacheEntry(
+            "log samples", ValueProducer(allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
+            {self.nothing_ticket()})
+        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
+
+    def get_state_input_port(self):
+        return self._ports["state"]
+
+    def get_flat_reference_input_port(self):
+        return self._ports["flat_reference"]
+
+    def get_vrb_jet_input_port(self):
+        return self._ports["vrb_jet"]
+
+    def get_formation_index_input_port(self):
+        return self._ports["formation_index"]
+
+    def get_slot_assignment_input_port(self):
+        return self._ports["slot_assignment"]
+
+    def _samples(self, context):
+        return self._log.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+
+    def _record(self, context):
+        n = self.num_quads
+        state = vector_view(self._ports["state"], context).reshape(n, STATE_SIZE)
+        flat = vector_view(self._ports["flat_reference"], context).reshape(n, JET_SIZE * FLAT_OUTPUTS)
+        self._samples(context).append((
+            context.get_time(), state[:, :6].copy(), flat[:, :FLAT_OUTPUTS].copy(),
+            self._ports["vrb_jet"].Eval(context), self._ports["formation_index"].Eval(context)[0],
+            vector_view(self._ports["slot_assignment"], context).round().astype(np.int32)))
+
+    def arrays(self, context, obstacles, quad_radius):
+        """The ``log.npz`` arrays recorded in ``context`` so far, with the ``(K, 3)`` obstacles
+        and the quad radius (m)."""
+        samples = self._samples(context)
+        n = self.num_quads
+        t = np.array([s[0] for s in samples])
+        pose = np.array([s[1] for s in samples]).reshape(len(t), n, 6)
+        reference = np.array([s[2] for s in samples]).reshape(len(t), n, FLAT_OUTPUTS)
+        vrb = np.array([s[3] for s in samples]).reshape(len(t), 2, JET_SIZE, 3)
+        return {
+            "t": t,
+            "positions": pose[:, :, POSITION],
+            "euler": pose[:, :, RPY],
+            "yaw": pose[:, :, YAW],
+            "reference_positions": reference[:, :, :3],
+            "reference_yaw": reference[:, :, FLAT_YAW],
+            "vrb_position": vrb[:, VRB_POSITION, 0],
+            "vrb_velocity": vrb[:, VRB_POSITION, 1],
+            "vrb_euler": vrb[:, VRB_EULER, 0],
+            "vrb_yaw": vrb[:, VRB_EULER, 0, EULER_YAW],
+            "formation_index": np.array([s[4] for s in samples]),
+            "slot_assignment": np.array([s[5] for s in samples], dtype=np.int32).reshape(len(t), n),
+            "obstacles": np.asarray(obstacles, dtype=float).reshape(-1, 3),
+            "quad_radius": np.float64(quad_radius),
+        }
 
 
 def summarize(log):

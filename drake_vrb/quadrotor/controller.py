@@ -33,6 +33,7 @@ doubles the simulation speed of the whole swarm (benchmarks/bench_flight_core.py
 """
 
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
@@ -42,11 +43,20 @@ from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.primitives import Demultiplexer, Multiplexer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads
 from drake_vrb.math.layouts import FLAT_SIZE, JET_SIZE, ROTOR_COUNT, STATE_SIZE
-from drake_vrb.quadrotor.flatness import reference_rows
-from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.quadrotor.se3 import ControllerGains, allocate_rotors_rows, se3_control_rows
+from drake_vrb.math.ports import vector_view
+from drake_vrb.quadrotor import kernels
+from drake_vrb.quadrotor.flatness import MIN_SPECIFIC_THRUST, reference_rows
+from drake_vrb.quadrotor.params import QuadrotorParams, torque_constants
+from drake_vrb.quadrotor.se3 import (
+    ControllerGains,
+    allocate_rotors_rows,
+    allocation_inverse,
+    gain_columns,
+    se3_control_rows,
+)
 
 
 def controller_step(flat, state, params, gains):
@@ -68,6 +78,30 @@ def controller_step(flat, state, params, gains):
                               ref.axes, ref.rates, params, gains)
     rotor_thrusts, clamped = allocate_rotors_rows(wrench, params)
     return rotor_thrusts.T, clamped
+
+
+def controller_step_compiled(flat, state, params, gains):
+    """:func:`controller_step` by the compiled kernel (``quadrotor.kernels.controller_kernel``)
+    when the kernels are enabled (``drake_vrb.math.compiled``) and the inertia is diagonal, else
+    by :func:`controller_step`. ``flat`` ``(N, 5, 4)`` or ``(N, 20)``, ``state`` ``(N, 12)``,
+    floats. Returns ``(rotor_thrusts (N, 4), clamped (N,))``; raises as controller_step does."""
+    inertia, gyro = torque_constants(params)
+    n = state.shape[0]
+    if not compiled.ENABLED or gyro is None:
+        return controller_step(np.reshape(flat, (n, JET_SIZE, 4)), state, params, gains)
+    flat = np.ascontiguousarray(np.reshape(flat, (n, FLAT_SIZE)), dtype=float)
+    state = np.ascontiguousarray(state, dtype=float)
+    if not math.isfinite(flat.sum()):  # the numpy path names the quads
+        return controller_step(flat.reshape(n, JET_SIZE, 4), state, params, gains)
+    kp, kv, kR, kw = gain_columns(gains)[..., 0]
+    rotor_thrusts = np.empty((n, ROTOR_COUNT))
+    clamped = np.empty(n, dtype=bool)
+    status, _ = kernels.controller_kernel(
+        flat, state, float(params.mass), float(params.gravity), inertia[:, 0], gyro[:, 0], kp, kv, kR, kw,
+        allocation_inverse(params), float(params.max_rotor_thrust), MIN_SPECIFIC_THRUST, rotor_thrusts, clamped)
+    if status != kernels.OK:  # free fall or an undefined attitude: the numpy path raises, naming the quads
+        return controller_step(flat.reshape(n, JET_SIZE, 4), state, params, gains)
+    return rotor_thrusts, clamped
 
 
 def _float_reference(values):
@@ -165,9 +199,11 @@ def FlatnessController_(T):
                             other.saturation_sample_period, converter=converter)
 
         def _step(self, context):
-            flat = _float_reference(self._flat_port.Eval(context)).reshape(self.num_quads, JET_SIZE, 4)
-            state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
-            return controller_step(flat, state, self.params, self.gains)
+            flat = _float_reference(vector_view(self._flat_port, context))
+            state = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
+            if state.dtype == object:
+                return controller_step(flat.reshape(self.num_quads, JET_SIZE, 4), state, self.params, self.gains)
+            return controller_step_compiled(flat, state, self.params, self.gains)
 
         def _calc_command(self, context, value):
             rotor_thrusts, clamped = self._step(context)

@@ -25,9 +25,12 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads
 from drake_vrb.math.layouts import ROTOR_COUNT, STATE_SIZE
+from drake_vrb.math.ports import vector_view
 from drake_vrb.math.rotations import columns, cross_rows
+from drake_vrb.quadrotor.kernels import rk4_kernel
 from drake_vrb.quadrotor.params import QuadrotorParams, per_params_constants
 
 
@@ -176,6 +179,24 @@ def rk4_step(state, rotor_thrusts, params, time_step):
     return (X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)).T
 
 
+def rk4_step_compiled(state, rotor_thrusts, params, time_step, out=None):
+    """:func:`rk4_step` by the compiled kernel (``quadrotor.kernels.rk4_kernel``) when the
+    kernels are enabled (``drake_vrb.math.compiled``) and the inertia is diagonal, else by
+    :func:`rk4_step` itself. ``state`` ``(N, 12)`` and ``rotor_thrusts`` ``(N, 4)`` float
+    arrays; returns the ``(N, 12)`` next state (written into ``out`` if given)."""
+    input_map, gyro = _derivative_constants(params)
+    if not compiled.ENABLED or isinstance(gyro, tuple):
+        new = rk4_step(state, rotor_thrusts, params, time_step)
+        if out is None:
+            return new
+        out[...] = new
+        return out
+    out = np.empty(state.shape) if out is None else out
+    rk4_kernel(np.ascontiguousarray(state, dtype=float), np.ascontiguousarray(rotor_thrusts, dtype=float),
+               input_map, gyro[:, 0], float(params.gravity), float(time_step), out)
+    return out
+
+
 def hover_state(positions, yaws=None):
     """``(N, 12)`` states at rest at ``positions`` ``(N, 3)`` with ``yaws`` ``(N,)``."""
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
@@ -250,7 +271,7 @@ def SwarmQuadrotorPlant_(T):
             Impl._construct(self, other.num_quads, other.params, other.time_step, converter=converter)
 
         def _inputs(self, context):
-            return self._input.Eval(context).reshape(self.num_quads, ROTOR_COUNT)
+            return vector_view(self._input, context).reshape(self.num_quads, ROTOR_COUNT)
 
         def DoCalcTimeDerivatives(self, context, derivatives):
             state = context.get_continuous_state_vector().CopyToVector()
@@ -259,10 +280,16 @@ def SwarmQuadrotorPlant_(T):
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
 
         def _rk4_update(self, context, discrete_state):
-            state = context.get_discrete_state_vector().CopyToVector()
-            new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
-                           self.params, self.time_step)
-            discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
+            if T is not float:
+                state = context.get_discrete_state_vector().CopyToVector()
+                new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
+                               self.params, self.time_step)
+                discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
+                return
+            state = context.get_discrete_state_vector().get_value().reshape(self.num_quads, STATE_SIZE)
+            # Written straight into the new state's storage (a writable view): no copies.
+            new = discrete_state.get_mutable_vector().get_mutable_value().reshape(self.num_quads, STATE_SIZE)
+            rk4_step_compiled(state, self._inputs(context), self.params, self.time_step, out=new)
 
         def get_rotor_thrusts_input_port(self):
             return self._input

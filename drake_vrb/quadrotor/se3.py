@@ -101,7 +101,7 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
     quad and component (the per-call overhead, not arithmetic, is the cost at these sizes).
     """
     m, g = params.mass, params.gravity
-    kp, kv, kR, kw = _gain_columns(gains)
+    kp, kv, kR, kw = gain_columns(gains)
     # One contiguous copy: numpy's strided (transposed-view) loops cost several times more.
     X = np.ascontiguousarray(X)
     sin, cos = np.sin(X[3:6]), np.cos(X[3:6])
@@ -158,7 +158,7 @@ def se3_control_rows(X, position, velocity, acceleration, axes, rates, params, g
 _GAIN_COLUMNS = {}
 
 
-def _gain_columns(gains):
+def gain_columns(gains):
     """``(4, 3, 1)`` columns kp, kv, kR, kw, cached by VALUE (ControllerGains is mutable)."""
     key = (*gains.kp, *gains.kv, *gains.kR, *gains.kw)
     columns = _GAIN_COLUMNS.get(key)
@@ -171,7 +171,8 @@ def _gain_columns(gains):
 
 
 @per_params_constants
-def _allocation_inverse(params):
+def allocation_inverse(params):
+    """``(4, 4)`` inverse of Drake's "+" rotor map: ``u = allocation_inverse(params) @ [F, Mx, My, Mz]``."""
     return np.linalg.inv(rotor_wrench_matrix(params))
 
 
@@ -192,7 +193,7 @@ def allocate_rotors(wrench, params):
 
 def allocate_rotors_rows(wrench, params):
     """:func:`allocate_rotors` component-major: ``(4, N)`` wrench rows -> ``(4, N)`` u, ``(N,)``."""
-    u = _allocation_inverse(params) @ wrench
+    u = allocation_inverse(params) @ wrench
     if u.dtype != object:
         high = params.max_rotor_thrust
         if u.size == 0 or (u.min() >= 0.0 and u.max() <= high):  # the common case: two reductions

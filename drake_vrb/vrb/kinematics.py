@@ -18,10 +18,11 @@ Layouts (drake_vrb.math.layouts):
 """
 
 import numpy as np
+from numba import types
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from drake_vrb.math import jets
+from drake_vrb.math import compiled, jets
 from drake_vrb.math.checks import check_num_quads, finite_array
 from drake_vrb.math.layouts import (
     FLAT_OUTPUTS,
@@ -33,6 +34,7 @@ from drake_vrb.math.layouts import (
     VRB_POSITION,
     VRB_YAW_ENTRIES,
 )
+from drake_vrb.math.ports import vector_view
 
 # LEIBNIZ[k, m, j] = C(k, m) if j == k - m else 0: the coefficient of R^(j) r^(m) in p^(k).
 _LEIBNIZ = np.zeros((JET_SIZE, JET_SIZE, JET_SIZE))
@@ -128,6 +130,22 @@ def _compose(vrb, local, operator=None):
     return world.reshape(local.shape)
 
 
+@compiled.kernel(types.void(compiled.IN2, compiled.IN2, compiled.IN1, compiled.IN1, compiled.OUT3))
+def _compose_kernel(local, operator, vrb_position, yaw, out):
+    """:func:`_compose` into ``out`` ``(N, 5, 4)`` with the VRB ``yaw`` jet ``(5,)`` as the 4th
+    column (the composer's output). ``local`` ``(N, 15)``; only the blocks of order m <= k of the
+    Prop. 2 ``operator`` are summed (the others are zero)."""
+    for i in range(local.shape[0]):
+        for k in range(JET_SIZE):
+            for a in range(3):
+                row = 3 * k + a
+                total = 0.0
+                for column in range(3 * (k + 1)):
+                    total += operator[row, column] * local[i, column]
+                out[i, k, a] = total + vrb_position[row]
+            out[i, k, 3] = yaw[k]
+
+
 def flat_outputs(vrb, local, yaw=None):
     """Flat outputs ``(N, 5, 4)`` = ``[x, y, z, yaw]`` jets of every quad.
 
@@ -205,10 +223,14 @@ class VrbComposer(LeafSystem):
 
     def _calc_flat_reference(self, context, output):
         vrb = self._vrb_port.Eval(context)
-        local = self._local_port.Eval(context)
+        local = vector_view(self._local_port, context)
         operator = self._operator_cache.Eval(context)[1]
         # Written straight into the output vector: (N, 5, 4) = [p_i jet | the VRB's yaw jet].
         out = output.get_mutable_value().reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS)
+        if compiled.ENABLED:
+            _compose_kernel(local.reshape(self.num_quads, LOCAL_JET_SIZE), operator, vrb[:LOCAL_JET_SIZE],
+                            vrb[VRB_YAW_ENTRIES].copy(), out)
+            return
         out[:, :, :3] = _compose(vrb.reshape(2, JET_SIZE, 3), local.reshape(self.num_quads, JET_SIZE, 3),
                                  operator)
         out[:, :, 3] = vrb[VRB_YAW_ENTRIES]

@@ -2,7 +2,13 @@
 
 import numpy as np
 
-from drake_vrb.monitoring.clearance import ClearanceMonitor, clearance_metrics, min_pairwise_separation
+from drake_vrb.monitoring.clearance import (
+    ClearanceMonitor,
+    SeparationCache,
+    clearance_metrics,
+    min_pairwise_separation,
+    rigid_fit_residual,
+)
 
 
 def brute_force(positions, obstacles, quad_radius):
@@ -70,3 +76,41 @@ def test_running_counts_match_the_samples():
     np.testing.assert_allclose(counts, [metrics["min_obstacle_clearance"], metrics["min_separation"],
                                         4 * metrics["obstacle_collisions"], 4 * metrics["quad_collisions"]])
     assert metrics["collisions"] > 0
+
+
+def rotation_z(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_rigid_fit_residual_ignores_rigid_motion():
+    rng = np.random.default_rng(6)
+    anchor = rng.uniform(-20, 20, size=(300, 3))
+    moved = anchor @ rotation_z(0.7).T + [40.0, -3.0, 2.0]
+    assert rigid_fit_residual(anchor, moved) < 1e-9
+    moved[17] += [0.0, 0.3, 0.4]
+    assert 0.3 < rigid_fit_residual(anchor, moved) <= 0.5 + 1e-12
+
+
+def test_separation_cache_equals_a_fresh_search_every_sample():
+    """A lattice formation flying, turning, breathing and with two quads meeting: the cached
+    minimum, pair and contact count equal a KD-tree search per sample, and the tree is
+    rebuilt only a few times."""
+    rng = np.random.default_rng(7)
+    grid = np.stack(np.meshgrid(np.arange(20.0), np.arange(15.0), [0.0], indexing="ij"), -1).reshape(-1, 3)
+    grid += rng.normal(scale=0.05, size=grid.shape)
+    cache = SeparationCache(contact=0.45)
+    rebuilt = 0
+    for k in range(200):
+        t = k / 32
+        points = grid * (1.0 + 0.02 * np.sin(t)) @ rotation_z(0.4 * t).T + [2.0 * t, 0.0, 3.0]
+        points[5] += (points[6] - points[5]) * min(0.8, t / 5.0)  # quad 5 flies into quad 6
+        builds = cache.builds
+        separation, pair, contacts = cache.update(points)
+        rebuilt += cache.builds - builds
+        expected, expected_pair = min_pairwise_separation(points)
+        assert np.isclose(separation, expected, rtol=1e-14, atol=1e-14)
+        assert sorted(pair) == sorted(expected_pair)
+        metrics = clearance_metrics([t], points[None], np.zeros((0, 3)), 0.225)
+        assert contacts == metrics["quad_collisions"]
+    assert metrics["quad_collisions"] >= 1 and rebuilt < 40

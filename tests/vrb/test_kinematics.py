@@ -110,7 +110,14 @@ def test_vrb_jet_helper():
     assert not world[:, 1:].any()
 
 
-def test_vrb_composer_matches_pure_function():
+def test_vrb_composer_matches_pure_function(kernels):
+    # numpy path: bit for bit; the compiled kernel sums the Leibniz products in another order.
+    def assert_same(actual, desired):
+        if kernels:
+            np.testing.assert_allclose(actual, desired, rtol=1e-13, atol=1e-13)
+        else:
+            np.testing.assert_array_equal(actual, desired)
+
     n = 7
     rng = np.random.default_rng(3)
     vrb_jet, local = rng.normal(size=(2, 5, 3)), rng.normal(size=(n, 5, 3))
@@ -122,18 +129,18 @@ def test_vrb_composer_matches_pure_function():
     system.GetInputPort("vrb_jet").FixValue(context, vrb_jet.reshape(-1))
     system.GetInputPort("local_reference").FixValue(context, local.reshape(-1))
     out = system.GetOutputPort("flat_reference").Eval(context)
-    np.testing.assert_array_equal(out, vrb.flat_outputs(vrb_jet, local).reshape(-1))
+    assert_same(out, vrb.flat_outputs(vrb_jet, local).reshape(-1))
     # Direct feedthrough from both inputs (a new input changes the output at once).
     system.GetInputPort("vrb_jet").FixValue(context, 2 * vrb_jet.reshape(-1))
     out2 = system.GetOutputPort("flat_reference").Eval(context)
-    np.testing.assert_array_equal(out2, vrb.flat_outputs(2 * vrb_jet, local).reshape(-1))
+    assert_same(out2, vrb.flat_outputs(2 * vrb_jet, local).reshape(-1))
     # The cached Prop. 2 operator follows the attitude jet: a new position with the same
     # attitude, then the first jet again.
     moved = 2 * vrb_jet
     moved[0] += 1.0
     for jet in (moved, vrb_jet):
         system.GetInputPort("vrb_jet").FixValue(context, jet.reshape(-1))
-        np.testing.assert_array_equal(system.GetOutputPort("flat_reference").Eval(context),
+        assert_same(system.GetOutputPort("flat_reference").Eval(context),
                                       vrb.flat_outputs(jet, local).reshape(-1))
 
 
