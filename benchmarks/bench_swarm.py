@@ -223,6 +223,7 @@ def measure(path, duration, out):
 def profile_simulation(path, duration):
     """cProfile of the simulation loop alone (no output writing), top entries by own time."""
     from pydrake.systems.analysis import Simulator
+    from threadpoolctl import threadpool_limits
 
     from drake_vrb.diagram import build_swarm_diagram, initialize_context
     from drake_vrb.scenario import load_scenario
@@ -235,9 +236,10 @@ def profile_simulation(path, duration):
     diagram.GetSubsystemByName("visualizer").start_recording(live=False)
     simulator.Initialize()
     profiler = cProfile.Profile()
-    profiler.enable()
-    simulator.AdvanceTo(duration)
-    profiler.disable()
+    with threadpool_limits(limits=1, user_api="blas"):  # as run_simulation
+        profiler.enable()
+        simulator.AdvanceTo(duration)
+        profiler.disable()
     print(f"\nprofile of the simulation loop, N = {scenario.num_quads}, {duration} s simulated "
           f"(top 25 by own time):")
     pstats.Stats(profiler).sort_stats("tottime").print_stats(25)

@@ -48,10 +48,9 @@ def _edges_for(positions):
     _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     scale = max(sv[0], 1e-12)
     rank = int(np.sum(sv > 1e-9 * scale))
-    candidates = set()
     if rank <= 1:
         order = np.argsort(centred @ vt[0])
-        candidates = {tuple(sorted((int(a), int(b)))) for a, b in zip(order[:-1], order[1:])}
+        simplices = np.stack([order[:-1], order[1:]], axis=1)
     else:
         coords = centred @ vt[:rank].T
         try:
@@ -59,10 +58,12 @@ def _edges_for(positions):
         except Exception:  # degenerate input for qhull: fall back to 3 nearest neighbours
             _, idx = cKDTree(positions).query(positions, k=min(4, n))
             simplices = idx
-        for simplex in simplices:
-            for a, b in itertools.combinations(simplex, 2):
-                candidates.add((int(min(a, b)), int(max(a, b))))
-    edges = np.array(sorted(candidates), dtype=int).reshape(-1, 2)
+    # Every pair of corners of every simplex, once, sorted (i < j): as codes i n + j.
+    simplices = np.asarray(simplices, dtype=np.int64)
+    a, b = np.array(list(itertools.combinations(range(simplices.shape[1]), 2))).T
+    lo, hi = np.minimum(simplices[:, a], simplices[:, b]), np.maximum(simplices[:, a], simplices[:, b])
+    codes = np.unique((lo * n + hi)[lo != hi])
+    edges = np.stack(np.divmod(codes, n), axis=1).astype(int).reshape(-1, 2)
     nearest = cKDTree(positions).query(positions, k=2)[0][:, 1]
     length = np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
     keep = length <= 1.35 * np.maximum(nearest[edges[:, 0]], nearest[edges[:, 1]])

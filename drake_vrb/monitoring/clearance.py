@@ -7,9 +7,11 @@ Clearances are measured from logged or live positions; nothing here assumes the 
 import math
 
 import numpy as np
+from numba import types
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
 from drake_vrb.math.layouts import POSITION, STATE_SIZE
 from drake_vrb.math.ports import vector_view
@@ -93,33 +95,97 @@ def rigid_fit_residual(anchor, points):
     """Largest distance ``max_i |points_i - (R anchor_i + c)|`` after the best rigid motion
     (R, c) of ``anchor`` onto ``points`` (both ``(N, 3)``; Kabsch's least-squares fit). Pair
     distances are invariant under rigid motions, so no pair distance changed by more than twice
-    this since ``anchor``."""
-    anchor_mean, points_mean = anchor.mean(axis=0), points.mean(axis=0)
-    a, b = anchor - anchor_mean, points - points_mean
-    u, _, vt = np.linalg.svd(a.T @ b)
+    this since ``anchor``. (With the kernels enabled, the two passes over the points are
+    compiled; the 3 x 3 SVD stays numpy's.)"""
+    if compiled.ENABLED:
+        anchor_mean, points_mean, covariance = _centred_covariance(anchor, points)
+    else:
+        anchor_mean, points_mean = anchor.mean(axis=0), points.mean(axis=0)
+        covariance = (anchor - anchor_mean).T @ (points - points_mean)
+    u, _, vt = np.linalg.svd(covariance)
     d = np.sign(np.linalg.det(u @ vt)) or 1.0  # a proper rotation, not a reflection
-    rotation = (u * [1.0, 1.0, d]) @ vt          # a @ rotation fits b
-    residual = b - a @ rotation
+    rotation = (u * [1.0, 1.0, d]) @ vt          # (anchor - mean) @ rotation fits points - mean
+    if compiled.ENABLED:
+        return _max_residual(anchor, points, anchor_mean, points_mean, rotation)
+    residual = (points - points_mean) - (anchor - anchor_mean) @ rotation
     return float(np.sqrt(np.einsum("nd,nd->n", residual, residual).max()))
+
+
+@compiled.kernel(types.Tuple((compiled.OUT1, compiled.OUT1, compiled.OUT2))(compiled.IN2_STRIDED,
+                                                                          compiled.IN2_STRIDED))
+def _centred_covariance(anchor, points):
+    n = anchor.shape[0]
+    anchor_mean, points_mean = np.zeros(3), np.zeros(3)
+    for i in range(n):
+        for c in range(3):
+            anchor_mean[c] += anchor[i, c]
+            points_mean[c] += points[i, c]
+    anchor_mean /= n
+    points_mean /= n
+    covariance = np.zeros((3, 3))
+    for i in range(n):
+        for r in range(3):
+            a = anchor[i, r] - anchor_mean[r]
+            for c in range(3):
+                covariance[r, c] += a * (points[i, c] - points_mean[c])
+    return anchor_mean, points_mean, covariance
+
+
+@compiled.kernel(compiled.F8(compiled.IN2_STRIDED, compiled.IN2_STRIDED, compiled.IN1, compiled.IN1, compiled.IN2))
+def _max_residual(anchor, points, anchor_mean, points_mean, rotation):
+    largest = 0.0
+    for i in range(anchor.shape[0]):
+        a0, a1, a2 = anchor[i, 0] - anchor_mean[0], anchor[i, 1] - anchor_mean[1], anchor[i, 2] - anchor_mean[2]
+        total = 0.0
+        for c in range(3):
+            r = (points[i, c] - points_mean[c]) - (a0 * rotation[0, c] + a1 * rotation[1, c] + a2 * rotation[2, c])
+            total += r * r
+        largest = max(largest, total)
+    return math.sqrt(largest)
+
+
+@compiled.kernel(types.Tuple((types.int64, compiled.F8, types.int64))(compiled.IN2_STRIDED, compiled.INDEX2,
+                                                                     compiled.F8))
+def _closest_listed_pair(points, pairs, contact):
+    """(index of the closest pair, its distance, pairs at most ``contact`` apart when the
+    closest is below ``contact``, else 0) of the listed ``pairs``."""
+    best, best_distance = -1, np.inf
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        d0, d1, d2 = points[i, 0] - points[j, 0], points[i, 1] - points[j, 1], points[i, 2] - points[j, 2]
+        distance = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if distance < best_distance:
+            best, best_distance = k, distance
+    contacts = 0
+    if best_distance < contact:
+        for k in range(pairs.shape[0]):
+            i, j = pairs[k, 0], pairs[k, 1]
+            d0, d1, d2 = points[i, 0] - points[j, 0], points[i, 1] - points[j, 1], points[i, 2] - points[j, 2]
+            if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= contact:
+                contacts += 1
+    return best, best_distance, contacts
 
 
 class SeparationCache:
     """Exact minimum centre-to-centre separation of a moving point set, and its pairs closer
-    than ``contact`` (m), from a Verlet list: the pairs within ``R = max(minimum, contact) +
-    skin`` of one ``cKDTree``, reused while they provably contain the answer.
+    than ``contact`` (m), from a Verlet list: the pairs within ``R`` (the last minimum, at
+    least ``contact``, plus ``skin``) of one ``cKDTree``, reused while they provably contain
+    the answer.
 
-    Since the build, rigid motion aside (:func:`rigid_fit_residual`, so a flying, turning
-    formation keeps its list), no point moved more than delta, so a pair outside the list is at
-    least ``R - 2 delta`` apart: while the list's minimum is below that, it is the minimum of
-    all pairs, and while ``contact <= R - 2 delta`` the list holds every contact. Otherwise the
-    tree is rebuilt. Same values as a fresh KD-tree search every sample, for a few list
-    distances per quad (a swarm flying in formation rebuilds rarely).
+    All pairs within R are listed at a build, so the list's minimum is then the minimum of all
+    pairs. Since the build, rigid motion aside (:func:`rigid_fit_residual`, so a flying,
+    turning formation keeps its list), no point moved more than delta, so a pair outside the
+    list is at least ``R - 2 delta`` apart: while the list's minimum is below that, it is the
+    minimum of all pairs, and while ``contact <= R - 2 delta`` the list holds every contact.
+    Otherwise the list is rebuilt. Same values as a fresh KD-tree search every sample, for a few
+    list distances per quad (a swarm flying in formation rebuilds rarely).
     """
 
     def __init__(self, contact, skin=0.5):
         self.contact, self.skin = float(contact), float(skin)
         self._anchor = self._pairs = None
         self._radius = 0.0
+        self._last = None  # last minimum separation: the next build's guess
         self.builds = 0
 
     def update(self, points):
@@ -133,17 +199,30 @@ class SeparationCache:
             reach = self._radius - 2.0 * rigid_fit_residual(self._anchor, points)
             result = self._from_list(points)
             if result[0] < reach and self.contact <= reach:
+                self._last = result[0]
                 return result
-        separation, _ = min_pairwise_separation(points, tree := cKDTree(points))
-        self._radius = max(separation, self.contact) + self.skin
-        self._pairs = tree.query_pairs(self._radius, output_type="ndarray")
+        tree = cKDTree(points)
+        result = None
+        if self._last is not None:  # the minimum moves little between samples: try the last one
+            self._radius = max(self._last, self.contact) + self.skin
+            self._pairs = tree.query_pairs(self._radius, output_type="ndarray")
+            if len(self._pairs):  # (every pair within R is listed: its minimum is the minimum)
+                result = self._from_list(points)
+        if result is None:
+            self._radius = max(min_pairwise_separation(points, tree)[0], self.contact) + self.skin
+            self._pairs = tree.query_pairs(self._radius, output_type="ndarray")
+            result = self._from_list(points)
         self._anchor = points.copy()
+        self._last = result[0]
         self.builds += 1
-        return self._from_list(points)
+        return result
 
     def _from_list(self, points):
         if len(self._pairs) == 0:
             return np.inf, (-1, -1), 0
+        if compiled.ENABLED:
+            k, distance, contacts = _closest_listed_pair(points, self._pairs, self.contact)
+            return float(distance), (int(self._pairs[k, 0]), int(self._pairs[k, 1])), int(contacts)
         offset = points[self._pairs[:, 0]] - points[self._pairs[:, 1]]
         distance = np.sqrt(np.einsum("md,md->m", offset, offset))
         k = int(np.argmin(distance))

@@ -83,7 +83,7 @@ def rotation_z(angle):
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def test_rigid_fit_residual_ignores_rigid_motion():
+def test_rigid_fit_residual_ignores_rigid_motion(kernels):
     rng = np.random.default_rng(6)
     anchor = rng.uniform(-20, 20, size=(300, 3))
     moved = anchor @ rotation_z(0.7).T + [40.0, -3.0, 2.0]
@@ -92,7 +92,7 @@ def test_rigid_fit_residual_ignores_rigid_motion():
     assert 0.3 < rigid_fit_residual(anchor, moved) <= 0.5 + 1e-12
 
 
-def test_separation_cache_equals_a_fresh_search_every_sample():
+def test_separation_cache_equals_a_fresh_search_every_sample(kernels):
     """A lattice formation flying, turning, breathing and with two quads meeting: the cached
     minimum, pair and contact count equal a KD-tree search per sample, and the tree is
     rebuilt only a few times."""
