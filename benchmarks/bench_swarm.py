@@ -11,7 +11,9 @@ past two cylinders placed for each size: the letters of N quads 1 m apart span a
 1.7 sqrt(N) m (110 m at N = 5000), so the cylinders sit just ahead of the letter's leading
 edge, sized with it, and the front of the swarm parts round them during the run.
 
-Each size runs in a fresh process so that its peak memory (max RSS) is its own. Per stage:
+Each size runs in a fresh process so that its peak memory (max RSS) is its own; "start s" is
+the time from that process's start to the first simulated step (imports, scenario load with
+the formation generation, diagram build with the Meshcat scene). Per stage:
 microseconds of CPU time per control step spent in that stage's own Python callbacks
 (exclusive of the stages it evaluates upstream; CPU time, not wall time, so that other load on
 the machine does not count); "framework" is the rest of the loop's CPU time (Drake's event
@@ -35,6 +37,7 @@ import sys
 import tempfile
 import time
 
+PROCESS_START = time.perf_counter()  # "start s" counts from here: imports, load, build, first step
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED = {5: REPO / "diagrams" / "paper_exp2_obstacles.yaml", 200: REPO / "diagrams" / "paper_200_msl.yaml"}
 
@@ -208,7 +211,7 @@ def measure(path, duration, out):
         "plan_s": timers.plan_seconds,
         "plans": timers.plans,
         "load_s": loaded - start,
-        "first_step_s": timers.first_step[0] - start,
+        "first_step_s": timers.first_step[0] - PROCESS_START,
         "outputs_s": done - timers.last_step[0],
         "collisions": summary["collisions"],
         "min_clearance": summary["min_obstacle_clearance"],

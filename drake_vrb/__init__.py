@@ -34,6 +34,7 @@ _PUBLIC = {
     "ScriptedOperator": "drake_vrb.operator_input.scripted",
     "ClearanceMonitor": "drake_vrb.monitoring.clearance",
     "SwarmVisualizer": "drake_vrb.monitoring.visualizer",
+    "SwarmLogger": "drake_vrb.monitoring.log",
     "Scenario": "drake_vrb.scenario",
     "load_scenario": "drake_vrb.scenario",
     "build_swarm_diagram": "drake_vrb.diagram",

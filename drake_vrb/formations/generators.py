@@ -14,9 +14,9 @@ from matplotlib.textpath import TextPath
 from numba import types
 from scipy.spatial import cKDTree
 
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import RTOL as _SPACING_RTOL
 from drake_vrb.math.checks import check_positive
-from drake_vrb.math.compiled import IN2, kernel
 
 
 def _check_count(num_quads, minimum=1):
@@ -221,14 +221,28 @@ def inside_polygons(points, polygons):
     return inside
 
 
-@kernel(types.int64[::1](IN2, types.int64, types.int64))
-def _farthest_point_sample(candidates, count, start_index):
-    """Indices of ``count`` rows of ``candidates`` ``(M, d)`` picked greedily, each the farthest
-    from those picked before (ties: the lowest index), starting at ``start_index``.
+def farthest_point_sample(candidates, count, start_index):
+    """Indices ``(count,)`` of rows of ``candidates`` ``(M, d)`` picked greedily, each the
+    farthest from those picked before (ties: the lowest index), starting at ``start_index``.
 
-    Compiled (drake_vrb.math.compiled): the greedy loop is O(count x M), 25 million distances
-    for 5000 quads (1.2 s as numpy calls, 0.05 s compiled); the same arithmetic as numpy's, so
-    the points are the same bit for bit."""
+    The greedy loop is O(count x M): 25 million distances for 5000 quads, 1.2 s as numpy calls,
+    0.05 s as the compiled kernel (drake_vrb.math.compiled), which does the same arithmetic, so
+    both give the same indices."""
+    candidates = np.ascontiguousarray(candidates, dtype=float)
+    if compiled.ENABLED:
+        return _farthest_point_kernel(candidates, int(count), int(start_index))
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = start_index
+    squared = ((candidates - candidates[start_index]) ** 2).sum(axis=1)
+    for k in range(1, count):
+        chosen[k] = int(np.argmax(squared))
+        delta = candidates - candidates[chosen[k]]
+        np.minimum(squared, np.einsum("ij,ij->i", delta, delta), out=squared)
+    return chosen
+
+
+@compiled.kernel(types.int64[::1](compiled.IN2, types.int64, types.int64))
+def _farthest_point_kernel(candidates, count, start_index):
     m, d = candidates.shape
     chosen = np.empty(count, dtype=np.int64)
     chosen[0] = start_index
@@ -358,7 +372,7 @@ def text_points(text, num_quads, spacing, height=None, plane="xy", family="DejaV
             best = max(best, len(lattice))
             if len(lattice) < n:
                 continue
-            xy = lattice[_farthest_point_sample(lattice, n, int(np.argmin(lattice.sum(axis=1))))]
+            xy = lattice[farthest_point_sample(lattice, n, int(np.argmin(lattice.sum(axis=1))))]
         else:
             cell = spacing / grid_per_spacing
             gx, gy = np.meshgrid(np.arange(lo[0] * scale, hi[0] * scale + cell, cell),
@@ -367,7 +381,7 @@ def text_points(text, num_quads, spacing, height=None, plane="xy", family="DejaV
             grid = grid[inside_polygons(grid / scale, unit_polygons)]
             if len(grid) < n:
                 continue
-            seeds = grid[_farthest_point_sample(grid, n, int(np.argmin(grid.sum(axis=1))))]
+            seeds = grid[farthest_point_sample(grid, n, int(np.argmin(grid.sum(axis=1))))]
             xy = _lloyd(grid, seeds, iterations)
             dmin = min_pairwise_distance(xy)[0]
             best = max(best, dmin)

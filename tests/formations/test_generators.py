@@ -8,6 +8,7 @@ from scipy.spatial.distance import pdist
 
 from drake_vrb import formations as F
 from drake_vrb.formations import generators as gen
+from drake_vrb.math import compiled
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FIVE = os.path.join(REPO, "formations", "five_quads.yaml")
@@ -94,3 +95,18 @@ def test_text_is_readable_points_fill_the_glyphs(method):
 def test_text_in_vertical_plane():
     formation = F.from_text("A", 40, 0.8, plane="xz")
     assert np.all(formation.positions[:, 1] == 0) and np.ptp(formation.positions[:, 2]) > 2
+
+
+def test_farthest_point_sample_kernel_equals_numpy():
+    rng = np.random.default_rng(8)
+    candidates = np.round(rng.uniform(0, 30, size=(900, 2)), 1)  # rounded: ties occur
+    picked = {}
+    for enabled in (False, True):
+        with compiled.use_kernels(enabled):
+            picked[enabled] = gen.farthest_point_sample(candidates, 300, 17)
+    np.testing.assert_array_equal(picked[True], picked[False])
+    assert picked[True][0] == 17 and len(set(picked[True].tolist())) == 300
+    # greedy: each pick is the farthest from the ones before
+    chosen = candidates[picked[True]]
+    gaps = [np.min(np.linalg.norm(chosen[:k] - chosen[k], axis=1)) for k in range(1, 300)]
+    assert np.all(np.diff(gaps) <= 1e-12)
