@@ -75,6 +75,7 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=None,
                    operator_source=None, progress=True, chunk=0.25):
     """Simulate ``scenario`` (a ``LoadedScenario``) and write every output into ``out_dir``;
@@ -89,11 +90,6 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     (``(N, 15) x (15, 15)``), and BLAS threads waking for each of them made such a product 30x
     slower on the busy 2-core development machine (9 ms instead of 0.3 ms at N = 5000).
     """
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _run_simulation(scenario, out_dir, meshcat, realtime, duration, operator_source, progress, chunk)
-
-
-def _run_simulation(scenario, out_dir, meshcat, realtime, duration, operator_source, progress, chunk):
     config = scenario.config
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
