@@ -59,3 +59,18 @@ def test_swarm_logger_records_what_drake_log_sinks_record(time_function_source):
         np.testing.assert_array_equal(log[name], value, err_msg=name)
     assert log["slot_assignment"].dtype == np.int32 and len(np.unique(log["slot_assignment"][:, 0])) > 1
     np.testing.assert_array_equal(log["obstacles"], [[1.0, 2.0, 0.5]])
+
+
+def test_large_swarms_log_less_often_and_say_so(tmp_path):
+    (tmp_path / "grid.yaml").write_text(
+        "num_quads: 1600\nsafety_diameter: 0.6\nformations:\n  - {name: G, generator: {kind: grid, spacing: 1.0}}\n")
+    text = "num_quads: 1600\nformations: grid.yaml\nrates: {controller: 0.015625, planning: 0.015625}\n"
+    (tmp_path / "auto.yaml").write_text(text)
+    scenario = load_scenario(tmp_path / "auto.yaml")
+    assert scenario.config.log.period == 1 / 16  # 1600 x 84 bytes x 32 / s > 3 MB/s
+    assert "every 0.0625 s" in scenario.log_period_note and "1600 quads" in scenario.log_period_note
+    assert scenario.monitor_period == 1 / 32  # the collision counts keep their rate
+    (tmp_path / "set.yaml").write_text(text + "log: {period: 0.5}\n")
+    scenario = load_scenario(tmp_path / "set.yaml")
+    assert scenario.config.log.period == 0.5 and scenario.log_period_note == ""
+    assert scenario.monitor_period == 1 / 32
