@@ -13,7 +13,8 @@ edge, sized with it, and the front of the swarm parts round them during the run.
 
 Each size runs in a fresh process so that its peak memory (max RSS) is its own; "start s" is
 the time from that process's start to the first simulated step (imports, scenario load with
-the formation generation, diagram build with the Meshcat scene). Per stage:
+the formation generation, diagram build with the Meshcat scene), "start cpu" the CPU time
+the process used until then (wall times on a loaded machine include waiting for the CPU). Per stage:
 microseconds of CPU time per control step spent in that stage's own Python callbacks
 (exclusive of the stages it evaluates upstream; CPU time, not wall time, so that other load on
 the machine does not count); "framework" is the rest of the loop's CPU time (Drake's event
@@ -97,7 +98,8 @@ class StageTimers:
 
     def __init__(self):
         self.seconds = dict.fromkeys(STAGES, 0.0)
-        self.plan_seconds = 0.0
+        self.plan_seconds = 0.0  # wall
+        self.plan_cpu = 0.0
         self.plans = 0
         self.first_step = None  # perf_counter / process_time at the plant's first and last steps
         self.last_step = None
@@ -117,11 +119,12 @@ class StageTimers:
 
         @functools.wraps(plan)
         def timed_plan(*args, **kwargs):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             try:
                 return plan(*args, **kwargs)
             finally:
                 self.plan_seconds += time.perf_counter() - start
+                self.plan_cpu += time.process_time() - start_cpu
                 self.plans += 1
         planner.plan_transformation = timed_plan
 
@@ -196,8 +199,8 @@ def measure(path, duration, out):
     wall = summary["wall_time"]
     cpu = timers.last_step[1] - timers.first_step[1]
     stage_us = {stage: 1e6 * seconds / steps for stage, seconds in timers.seconds.items()}
-    stage_us["planner"] -= 1e6 * timers.plan_seconds / steps
-    stage_us["framework"] = 1e6 * cpu / steps - sum(stage_us.values()) - 1e6 * timers.plan_seconds / steps
+    stage_us["planner"] -= 1e6 * timers.plan_cpu / steps
+    stage_us["framework"] = 1e6 * (cpu - timers.plan_cpu) / steps - sum(stage_us.values())
     out = pathlib.Path(out)
     return {
         "n": scenario.num_quads,
@@ -206,12 +209,14 @@ def measure(path, duration, out):
         "wall": wall,
         "rtf": summary["real_time_factor"],
         "rtf_no_plan": summary["simulated_time"] / max(wall - timers.plan_seconds, 1e-9),
-        "rtf_cpu": summary["simulated_time"] / max(cpu - timers.plan_seconds, 1e-9),
+        "rtf_cpu": summary["simulated_time"] / max(cpu - timers.plan_cpu, 1e-9),
         "us_step": 1e6 * (wall - timers.plan_seconds) / steps,
         "plan_s": timers.plan_seconds,
+        "plan_cpu_s": timers.plan_cpu,
         "plans": timers.plans,
         "load_s": loaded - start,
         "first_step_s": timers.first_step[0] - PROCESS_START,
+        "first_step_cpu_s": timers.first_step[1],  # process CPU time since its start
         "outputs_s": done - timers.last_step[0],
         "collisions": summary["collisions"],
         "min_clearance": summary["min_obstacle_clearance"],
@@ -260,13 +265,13 @@ def run_child(path, duration):
 
 def print_table(rows):
     print(f"{'N':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} {'RTF cpu':>7} "
-          f"{'us/step':>8} {'plan s':>7} {'start s':>7} {'peak MB':>7} {'log MB':>6} {'replay MB':>9} "
-          f"{'collisions':>10}")
+          f"{'us/step':>8} {'plan s':>7} {'plan cpu':>8} {'start s':>7} {'start cpu':>9} {'peak MB':>7} "
+          f"{'log MB':>6} {'replay MB':>9} {'collisions':>10}")
     for r in rows:
         print(f"{r['n']:>6} {r['rate']:>4.0f} {r['sim']:>5.1f} {r['wall']:>7.2f} {r['rtf']:>6.2f} "
               f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
-              f"{r['first_step_s']:>7.2f} {r['peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
-              f"{r['collisions']:>10}")
+              f"{r['plan_cpu_s']:>8.2f} {r['first_step_s']:>7.2f} {r['first_step_cpu_s']:>9.2f} "
+              f"{r['peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} {r['collisions']:>10}")
     names = list(rows[0]["stages"])
     print("\nCPU time per control step by stage (us, exclusive):")
     print(f"{'N':>6} " + " ".join(f"{name:>10}" for name in names))
