@@ -11,7 +11,8 @@ past two cylinders placed for each size: the letters of N quads 1 m apart span a
 1.7 sqrt(N) m (110 m at N = 5000), so the cylinders sit just ahead of the letter's leading
 edge, sized with it, and the front of the swarm parts round them during the run.
 
-Each size runs in a fresh process so that its peak memory (max RSS) is its own; "start s" is
+Each size runs in a fresh process so that its peak memory (max RSS) is its own ("peak MB"; "loop
+MB" is the peak before the outputs are written, i.e. without the replay's HTML); "start s" is
 the time from that process's start to the first simulated step (imports, scenario load with
 the formation generation, diagram build with the Meshcat scene), "start cpu" the CPU time
 the process used until then (wall times on a loaded machine include waiting for the CPU). Per stage:
@@ -57,7 +58,7 @@ duration: 10.0
 vrb_dynamics: {{e1: 6.0}}
 # The 200-quad scenario's rates and fields, so that the sizes compare like for like.
 rates: {{controller: 0.015625, planning: 0.015625}}
-visualization: {{edges: false, period: 0.0625}}
+visualization: {{edges: false, period: {frame_period}}}
 fields: {{obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
          swarm_clearance: 0.5, swarm_guard_smoothed: true}}
 """
@@ -102,6 +103,7 @@ class StageTimers:
         self.plan_cpu = 0.0
         self.plans = 0
         self.first_step = None  # perf_counter / process_time at the plant's first and last steps
+        self.loop_peak_mb = 0.0
         self.last_step = None
         self._stack = []
 
@@ -137,6 +139,7 @@ class StageTimers:
                 now = (time.perf_counter(), time.process_time())
                 self.first_step = self.first_step or now
                 self.last_step = now
+                self.loop_peak_mb = peak_rss_mb()  # before any output is written
             stack.append(0.0)
             start = time.process_time()
             try:
@@ -150,7 +153,7 @@ class StageTimers:
         return timed
 
 
-def generated_scenario(n, folder, switch=True):
+def generated_scenario(n, folder, switch=True, frame_period=0.0625):
     """The letters scenario of ``n`` quads (files written into ``folder``); obstacles sized and
     placed from the generated M."""
     from drake_vrb.formations.library import FormationLibrary
@@ -167,14 +170,15 @@ def generated_scenario(n, folder, switch=True):
     x2, y2 = hi[0] + 0.5 * (hi[0] - lo[0]) + r2, lo[1] + 0.3 * height
     path = folder / f"scenario_{n}.yaml"
     path.write_text(GENERATED.format(n=n, library=library_path, x1=x1, y1=y1, r1=r1, x2=x2, y2=y2, r2=r2,
-                                     requests="{time: 0.5, formation: S}" if switch else ""))
+                                     requests="{time: 0.5, formation: S}" if switch else "",
+                                     frame_period=frame_period))
     return path
 
 
-def scenario_path(n, folder, switch):
+def scenario_path(n, folder, switch, frame_period=0.0625):
     if n in SHIPPED:
         return SHIPPED[n]
-    return generated_scenario(n, folder, switch)
+    return generated_scenario(n, folder, switch, frame_period)
 
 
 def peak_rss_mb():
@@ -222,6 +226,7 @@ def measure(path, duration, out):
         "min_clearance": summary["min_obstacle_clearance"],
         "min_separation": summary["min_separation"],
         "peak_mb": peak_rss_mb(),
+        "loop_peak_mb": timers.loop_peak_mb,
         "log_mb": (out / "log.npz").stat().st_size / 1e6,
         "replay_mb": (out / "replay.html").stat().st_size / 1e6,
         "stages": stage_us,
@@ -266,12 +271,13 @@ def run_child(path, duration):
 def print_table(rows):
     print(f"{'N':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} {'RTF cpu':>7} "
           f"{'us/step':>8} {'plan s':>7} {'plan cpu':>8} {'start s':>7} {'start cpu':>9} {'peak MB':>7} "
-          f"{'log MB':>6} {'replay MB':>9} {'collisions':>10}")
+          f"{'loop MB':>7} {'log MB':>6} {'replay MB':>9} {'collisions':>10}")
     for r in rows:
         print(f"{r['n']:>6} {r['rate']:>4.0f} {r['sim']:>5.1f} {r['wall']:>7.2f} {r['rtf']:>6.2f} "
               f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
               f"{r['plan_cpu_s']:>8.2f} {r['first_step_s']:>7.2f} {r['first_step_cpu_s']:>9.2f} "
-              f"{r['peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} {r['collisions']:>10}")
+              f"{r['peak_mb']:>7.0f} {r['loop_peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
+              f"{r['collisions']:>10}")
     names = list(rows[0]["stages"])
     print("\nCPU time per control step by stage (us, exclusive):")
     print(f"{'N':>6} " + " ".join(f"{name:>10}" for name in names))
@@ -285,6 +291,8 @@ def main():
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per size")
     parser.add_argument("--no-switch", action="store_true",
                         help="generated scenarios without the formation switch (no transformation)")
+    parser.add_argument("--frame-period", type=float, default=0.0625,
+                        help="visualization.period of the generated scenarios (s; replay frames)")
     parser.add_argument("--scenario", type=pathlib.Path, nargs="*", default=[],
                         help="also run these scenario files")
     parser.add_argument("--profile", type=int, default=None, help="also print the cProfile of this size")
@@ -298,7 +306,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
         for n in args.sizes:
-            rows.append(run_child(scenario_path(n, folder, not args.no_switch), args.duration))
+            rows.append(run_child(scenario_path(n, folder, not args.no_switch, args.frame_period), args.duration))
             print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
         for path in args.scenario:
             rows.append(run_child(path.resolve(), args.duration))
