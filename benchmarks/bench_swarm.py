@@ -11,20 +11,24 @@ past two cylinders placed for each size: the letters of N quads 1 m apart span a
 1.7 sqrt(N) m (110 m at N = 5000), so the cylinders sit just ahead of the letter's leading
 edge, sized with it, and the front of the swarm parts round them during the run.
 
-Each size runs in a fresh process so that its peak memory (max RSS) is its own ("peak MB"; "loop
-MB" is the peak before the outputs are written, i.e. without the replay's HTML); "start s" is
-the time from that process's start to the first simulated step (imports, scenario load with
-the formation generation, diagram build with the Meshcat scene), "start cpu" the CPU time
-the process used until then (wall times on a loaded machine include waiting for the CPU). Per stage:
-microseconds of CPU time per control step spent in that stage's own Python callbacks
-(exclusive of the stages it evaluates upstream; CPU time, not wall time, so that other load on
-the machine does not count); "framework" is the rest of the loop's CPU time (Drake's event
-dispatch and port copies). "RTF cpu" is the real-time factor by the loop's CPU time: what an
-otherwise idle machine would give. "plan" is the one-off transformation planning of
-the formation switch (its cost is the planner's, excluded from "RTF w/o plan").
+Each size runs in a fresh process so that its peak memory (max RSS) is its own ("peak MB";
+"loop MB" is the peak before the outputs are written, i.e. without the replay's HTML).
+"start s" is the time from that process's start to the first simulated step (imports, scenario
+load with the formation generation, diagram build with the Meshcat scene), "start cpu" the CPU
+time the process used until then. Wall times on a loaded machine include waiting for the CPU,
+so the per-stage figures are CPU time: microseconds per control step spent in that stage's own
+Python callbacks (exclusive of the stages it evaluates upstream); "framework" is the rest of the
+loop's CPU time (Drake's event dispatch and port copies). "RTF cpu" is the real-time factor by
+the loop's CPU time, what an otherwise idle machine would give. "plan" is the one-off planning
+of the formation switch (the planner's cost, excluded from "RTF w/o plan" and "RTF cpu").
+Sizes above --switch-up-to (default 5000) fly without the switch, marked so in the table: the
+dense assignment's cost matrices alone are 3 GB at N = 10000 (set it higher once the planner
+scales).
 
-Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000 5000 10000] [--duration 10]
-                                       [--no-switch] [--scenario FILE] [--profile N]
+Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000 5000 10000] [--duration 10] [--no-switch]
+                                       [--switch-up-to N] [--frame-period S] [--scenario FILE ...]
+                                       [--profile N]
+e.g.  python benchmarks/bench_swarm.py --sizes --scenario diagrams/show_5000.yaml --duration 60
 """
 
 import argparse
@@ -218,6 +222,7 @@ def measure(path, duration, out):
         "plan_s": timers.plan_seconds,
         "plan_cpu_s": timers.plan_cpu,
         "plans": timers.plans,
+        "switch": bool(scenario.config.operator.formation_requests),
         "load_s": loaded - start,
         "first_step_s": timers.first_step[0] - PROCESS_START,
         "first_step_cpu_s": timers.first_step[1],  # process CPU time since its start
@@ -269,11 +274,13 @@ def run_child(path, duration):
 
 
 def print_table(rows):
-    print(f"{'N':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} {'RTF cpu':>7} "
+    print(f"{'N':>6} {'switch':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} "
+          f"{'RTF cpu':>7} "
           f"{'us/step':>8} {'plan s':>7} {'plan cpu':>8} {'start s':>7} {'start cpu':>9} {'peak MB':>7} "
           f"{'loop MB':>7} {'log MB':>6} {'replay MB':>9} {'collisions':>10}")
     for r in rows:
-        print(f"{r['n']:>6} {r['rate']:>4.0f} {r['sim']:>5.1f} {r['wall']:>7.2f} {r['rtf']:>6.2f} "
+        print(f"{r['n']:>6} {'yes' if r['switch'] else 'no':>6} {r['rate']:>4.0f} {r['sim']:>5.1f} "
+              f"{r['wall']:>7.2f} {r['rtf']:>6.2f} "
               f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
               f"{r['plan_cpu_s']:>8.2f} {r['first_step_s']:>7.2f} {r['first_step_cpu_s']:>9.2f} "
               f"{r['peak_mb']:>7.0f} {r['loop_peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
@@ -291,6 +298,8 @@ def main():
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per size")
     parser.add_argument("--no-switch", action="store_true",
                         help="generated scenarios without the formation switch (no transformation)")
+    parser.add_argument("--switch-up-to", type=int, default=5000,
+                        help="generated scenarios above this size fly without the formation switch")
     parser.add_argument("--frame-period", type=float, default=0.0625,
                         help="visualization.period of the generated scenarios (s; replay frames)")
     parser.add_argument("--scenario", type=pathlib.Path, nargs="*", default=[],
@@ -306,14 +315,16 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
         for n in args.sizes:
-            rows.append(run_child(scenario_path(n, folder, not args.no_switch, args.frame_period), args.duration))
+            switch = not args.no_switch and (n in SHIPPED or n <= args.switch_up_to)
+            rows.append(run_child(scenario_path(n, folder, switch, args.frame_period), args.duration))
             print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
         for path in args.scenario:
             rows.append(run_child(path.resolve(), args.duration))
         if rows:
             print_table(rows)
         if args.profile:
-            profile_simulation(scenario_path(args.profile, folder, not args.no_switch), args.duration)
+            profile_simulation(scenario_path(args.profile, folder, not args.no_switch, args.frame_period),
+                               args.duration)
 
 
 if __name__ == "__main__":
