@@ -260,7 +260,8 @@ class ClearanceMonitor(LeafSystem):
     (4): [min clearance so far, min separation so far, (quad, obstacle) samples with clearance
     < 0, (pair) samples closer than 2 quad_radius], sampled every ``period`` s. The separation
     comes from a :class:`SeparationCache` (the same values as a KD-tree search per sample, at a
-    fraction of its cost for thousands of quads: 0.3 instead of 10 ms at N = 5000).
+    fraction of its cost for thousands of quads: about 0.13 ms per sample between rebuilds
+    instead of 4-10 ms for a KD-tree search at N = 5000).
     """
 
     def __init__(self, num_quads, obstacles, quad_radius, period=None):
