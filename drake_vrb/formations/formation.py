@@ -25,11 +25,11 @@ import itertools
 import os
 
 import numpy as np
-from pydrake.common.yaml import yaml_load
 from scipy.spatial import Delaunay, cKDTree
 
 import drake_vrb.formations.generators as gen
 from drake_vrb.formations.generators import min_pairwise_distance
+from drake_vrb.math.bounded_yaml import InputFileError, load_yaml, read_text
 from drake_vrb.math.checks import RTOL
 
 
@@ -226,13 +226,19 @@ def from_text(text, num_quads, spacing, safety_diameter=None, name=None, height=
 def load_points(path):
     """Read a point list ``(N, 3)``: CSV (x,y,z per row; '#' comments; optional header) or YAML."""
     path = os.fspath(path)
-    if path.lower().endswith((".yaml", ".yml")):
-        data = yaml_load(filename=path)
+    try:
+        if path.lower().endswith((".yaml", ".yml")):
+            data = load_yaml(path, what="point file")
+            text = None
+        else:
+            text = read_text(path, what="point file")
+    except InputFileError as e:
+        raise FormationError(str(e)) from None
+    if text is None:
         if isinstance(data, dict) and "positions" in data:
             data = data["positions"]
     else:
-        with open(path) as f:
-            rows = [line.split("#")[0].strip() for line in f]
+        rows = [line.split("#")[0].strip() for line in text.splitlines()]
         rows = [r for r in rows if r]
         if rows and not _is_number(rows[0].replace(";", ",").split(",")[0]):
             rows = rows[1:]  # header

@@ -6,7 +6,8 @@ starts from formation ``a`` at rest with quad k at slot k of ``a``; after it, qu
 slot ``assignment[k]`` of ``b``. A caller that tracks the real swarm (whose quads are permuted
 after each transformation) should plan from the current local jets instead.
 
-YAML schema (one library per file; loaded with Drake's ``pydrake.common.yaml.yaml_load``)::
+YAML schema (one library per file; parsed as Drake's ``pydrake.common.yaml.yaml_load`` does, with
+bounded cost: ``drake_vrb.math.bounded_yaml``)::
 
     num_quads: 5                 # N, every formation must have exactly N points
     safety_diameter: 0.6         # m, minimum distance between any two quads
@@ -22,16 +23,14 @@ YAML schema (one library per file; loaded with Drake's ``pydrake.common.yaml.yam
 
 ``points_file`` is a CSV (x,y,z per line; '#' comments; an optional header line) or a YAML list
 of [x, y, z], relative to the library file. Unknown keys, wrong N, points closer than the safety
-diameter, non-finite values and duplicate names raise ``FormationError`` naming the file, the
-formation and the problem.
+diameter, non-finite values, coordinates beyond +-1e4 m, duplicate names and duplicate keys raise
+``FormationError`` naming the file, the formation and the problem.
 """
 
 import inspect
 import os
 
 import numpy as np
-import yaml
-from pydrake.common.yaml import yaml_load
 
 from drake_vrb.formations.formation import (
     Formation,
@@ -46,6 +45,8 @@ from drake_vrb.formations.formation import (
     sphere,
 )
 from drake_vrb.formations.transformation import plan_transformation
+from drake_vrb.math.bounded_yaml import InputFileError, load_yaml
+from drake_vrb.math.checks import COORDINATE_LIMIT, TIME_LIMIT, check_coordinates
 
 DEFAULT_TRANSFORMATION_DURATION = 5.0  # s, when a library file does not set one
 
@@ -151,9 +152,9 @@ class FormationLibrary:
         """Load a library file (schema in the module docstring); raises FormationError."""
         path = os.fspath(path)
         try:
-            data = yaml_load(filename=path)
-        except (RuntimeError, yaml.YAMLError) as e:
-            raise FormationError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
+            data = load_yaml(path, what="formation library file")
+        except InputFileError as e:
+            raise FormationError(str(e)) from None
         return cls.from_dict(data, source=path)
 
     @classmethod
@@ -170,9 +171,9 @@ class FormationLibrary:
         num_quads = data["num_quads"]
         if isinstance(num_quads, bool) or not isinstance(num_quads, int) or num_quads < 1:
             raise FormationError(f"{source}: num_quads must be a positive integer, got {num_quads!r}")
-        safety = _number(data["safety_diameter"], f"{source}: safety_diameter")
+        safety = _number(data["safety_diameter"], f"{source}: safety_diameter", COORDINATE_LIMIT)
         duration = _number(data.get("transformation_duration", DEFAULT_TRANSFORMATION_DURATION),
-                           f"{source}: transformation_duration")
+                           f"{source}: transformation_duration", TIME_LIMIT)
         entries = data["formations"]
         if not isinstance(entries, list) or not entries:
             raise FormationError(f"{source}: formations must be a non-empty list")
@@ -215,15 +216,20 @@ class FormationLibrary:
             if len(positions) != num_quads:
                 raise FormationError(f"{where}: has {len(positions)} points, but num_quads is {num_quads}")
             try:
+                check_coordinates(positions, "positions")
+            except ValueError as e:
+                raise FormationError(f"{where}: {e}") from None
+            try:
                 formations.append(Formation(name, positions, safety, edges=entry.get("edges"), recenter=recenter))
             except FormationError as e:
                 raise FormationError(f"{source}: {e}") from None
         return cls(formations, duration, source)
 
 
-def _number(value, where):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-        raise FormationError(f"{where}: expected a positive finite number, got {value!r}")
+def _number(value, where, limit):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
+            or not 0 < value <= limit:
+        raise FormationError(f"{where}: expected a positive number up to {limit:g}, got {value!r}")
     return float(value)
 
 

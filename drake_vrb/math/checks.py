@@ -59,3 +59,20 @@ def as_obstacles(obstacles, name="obstacles"):
     if np.any(arr[:, 2] <= 0):
         raise ValueError(f"{name}: expected positive radii (column 2), got {arr[:, 2].tolist()}")
     return arr
+
+
+# Sanity bounds of input numbers (docs/scenarios.md): beyond them a value is a mistake, and
+# numbers such as 1e300 overflow squared distances (KD-trees, assignment costs).
+COORDINATE_LIMIT = 1.0e4  # m, any position or length
+ANGLE_LIMIT = 1.0e3  # rad, any angle (keyframed yaw may wind up over many turns)
+TIME_LIMIT = 1.0e6  # s, any duration or time (11.6 days)
+
+
+def check_coordinates(values, name, limit=COORDINATE_LIMIT):
+    """ValueError naming ``name`` if an entry of ``values`` is beyond +-``limit`` (m), infinite
+    ones included; NaN is left to the caller's own finiteness check."""
+    array = np.abs(np.asarray(values, dtype=float))
+    beyond = array > limit
+    if np.any(beyond):
+        raise ValueError(f"{name}: coordinates within +-{limit:g} m expected, got {np.max(array[beyond]):g}")
+    return values
