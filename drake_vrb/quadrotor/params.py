@@ -40,7 +40,8 @@ class QuadrotorParams:
         if inertia.shape != (3, 3):
             raise ValueError(f"QuadrotorParams.inertia: expected a 3x3 matrix, got shape {inertia.shape}")
         object.__setattr__(self, "inertia", tuple(tuple(float(x) for x in row) for row in inertia))
-        for name in ("mass", "arm_length", "force_constant", "moment_constant", "max_rotor_thrust"):
+        check_inertia(inertia)
+        for name in ("mass", "arm_length", "force_constant", "moment_constant", "max_rotor_thrust", "gravity"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"QuadrotorParams.{name}: expected a positive finite number, got {value!r}")
@@ -98,6 +99,25 @@ class QuadrotorParams:
         if name not in presets:
             raise ValueError(f"unknown quadrotor preset {name!r}; expected one of {sorted(presets)}")
         return presets[name]()
+
+
+def check_inertia(inertia):
+    """ValueError unless ``inertia`` (3, 3) is a physical rotational inertia: finite,
+    symmetric, positive definite, with principal moments satisfying the triangle inequality
+    (each at most the sum of the other two, as for every real mass distribution)."""
+    J = np.asarray(inertia, dtype=float)
+    if not np.all(np.isfinite(J)):
+        raise ValueError(f"QuadrotorParams.inertia: expected finite numbers, got {J.tolist()}")
+    if not np.allclose(J, J.T, rtol=1e-9, atol=0.0):
+        raise ValueError(f"QuadrotorParams.inertia: expected a symmetric matrix, got {J.tolist()}")
+    moments = np.linalg.eigvalsh(J)
+    if moments[0] <= 0:
+        raise ValueError(f"QuadrotorParams.inertia: expected positive principal moments, got "
+                         f"{moments.tolist()} kg m^2")
+    if moments[2] > (moments[0] + moments[1]) * (1 + 1e-9):
+        raise ValueError(f"QuadrotorParams.inertia: principal moments {moments.tolist()} kg m^2 violate the "
+                         f"triangle inequality (the largest exceeds the sum of the other two: no mass "
+                         f"distribution has them)")
 
 
 def per_params_constants(compute):

@@ -1,0 +1,292 @@
+"""Is a scenario sound before it is flown? Every number within a stated range, and a flight the
+quadrotors can physically follow.
+
+``load_scenario`` calls :func:`check_ranges` and :func:`check_flight`; each problem is a ``ValueError`` whose message
+starts with the scenario key. Two kinds of checks:
+
+* **Ranges** (:data:`RANGES`, listed in docs/scenarios.md): every numeric key has an allowed
+  interval -- physical signs (positive mass, periods, gains) and sanity bounds beyond which a
+  value can only be a mistake (coordinates within +-1e4 m, times within 1e6 s, rates no faster
+  than 1e-4 s).
+* **Flight envelope** (``quadrotor.limits``): the control period must keep the sampled hover
+  loop stable for the scenario's quadrotor and gains; the teleoperated VRB's top speed and the
+  peak accelerations of its stick response (stick filter, velocity pole a, smoothing poles
+  alpha, yaw spinning the outermost slot), of a keyframed VRB (minimum snap, evaluated at the
+  formations' outermost slots) and of the transformations (a lower bound: some quad must
+  travel the directed Hausdorff distance between the formations along the degree-9
+  smoothstep) must be within what the rotors can produce.
+"""
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+from scipy import signal
+from scipy.spatial import cKDTree
+
+from drake_vrb.formations.transformation import SMOOTHSTEP
+from drake_vrb.math.checks import ANGLE_LIMIT, COORDINATE_LIMIT, TIME_LIMIT
+from drake_vrb.quadrotor.limits import control_period_is_stable, flight_envelope, max_stable_control_period
+from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.vrb.kinematics import flat_outputs
+from drake_vrb.vrb.min_snap import min_snap_vrb
+
+MIN_PERIOD = 1e-4  # s: no rate of this project runs faster (10 kHz; binary fractions down to 1/8192 s)
+MAX_SPEED = 100.0  # m/s (and rad/s): a VRB commanded faster is a mistake
+KEYFRAME_SAMPLES = 64  # per keyframe segment, to find peak accelerations
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """An allowed interval ``[low, high]`` (``(low, high]`` when ``open_low``) in ``unit``."""
+
+    low: float
+    high: float
+    unit: str = ""
+    open_low: bool = False
+
+    def __str__(self):
+        text = f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}]"
+        return f"{text} {self.unit}".rstrip()
+
+    def contains(self, value):
+        return (self.low < value if self.open_low else self.low <= value) and value <= self.high
+
+
+def _positive(high, unit=""):
+    return Range(0.0, high, unit, open_low=True)
+
+
+_LENGTH, _GAIN, _RATE = _positive(1e3, "m"), Range(0.0, 1e3, "m/s"), _positive(1e3, "1/s")
+# Scenario key -> allowed range. ``[]`` is every entry of a list, ``.0`` its first number.
+RANGES = {
+    "transformation_duration": Range(0.0, TIME_LIMIT, "s (0 = the library's)"),
+    "max_tracking_error": Range(0.0, 1e3, "m (0 = the library's safety diameter)"),
+    "duration": _positive(TIME_LIMIT, "s"),
+    "quadrotor.overrides.mass": Range(1e-4, 1e4, "kg"),
+    "quadrotor.overrides.arm_length": Range(1e-3, 100.0, "m"),
+    "quadrotor.overrides.force_constant": _positive(1e6, "N per unit input"),
+    "quadrotor.overrides.moment_constant": _positive(1e6, "N m per unit input"),
+    "quadrotor.overrides.max_rotor_thrust": _positive(1e9, "(and above hover)"),
+    "quadrotor.overrides.gravity": _positive(100.0, "m/s^2"),
+    "quadrotor.inertia_diagonal[]": _positive(1e6, "kg m^2"),
+    "initial_vrb.position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "initial_vrb.yaw": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
+    "obstacles[].center[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "obstacles[].radius": _positive(COORDINATE_LIMIT, "m"),
+    "operator.joystick[].0": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.formation_requests[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.keyframes[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.keyframes[].position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "operator.keyframes[].euler[]": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
+    "operator.formation_buttons[]": Range(0, 255),
+    "rates.controller": Range(MIN_PERIOD, 1.0, "s (and stable)"),
+    "rates.planning": Range(MIN_PERIOD, 0.25, "s"),
+    "visualization.period": Range(MIN_PERIOD, TIME_LIMIT, "s"),
+    "log.period": Range(MIN_PERIOD, TIME_LIMIT, "s"),
+    "joystick.time_constant": Range(1e-3, 100.0, "s"),
+    "vrb_dynamics.e1": Range(0.0, 1e3, "m/s^2"),
+    "vrb_dynamics.e2": Range(0.0, 1e3, "m/s^2"),
+    "vrb_dynamics.e3": Range(0.0, 1e3, "rad/s^2"),
+    "vrb_dynamics.a": _RATE,
+    "vrb_dynamics.alpha": _RATE,
+    "vrb_dynamics.obstacle_field.gain": _GAIN,
+    "vrb_dynamics.obstacle_field.sigma_along": _LENGTH,
+    "vrb_dynamics.obstacle_field.sigma_across": _LENGTH,
+    "vrb_dynamics.obstacle_field.still_speed": _positive(MAX_SPEED, "m/s"),
+    "fields.formation_gain": _RATE,
+    "fields.smoothing_rate": _RATE,
+    "fields.obstacle_gain": _GAIN,
+    "fields.obstacle_sigma": _LENGTH,
+    "fields.obstacle_clearance": Range(0.0, 1e3, "m"),
+    "fields.obstacle_cutoff": _positive(COORDINATE_LIMIT, "m"),
+    "fields.obstacle_swirl": Range(0.0, 100.0),
+    "fields.obstacle_parting_width": _LENGTH,
+    "fields.swarm_gain": _GAIN,
+    "fields.swarm_sigma": _LENGTH,
+    "fields.swarm_clearance": Range(0.0, 1e3, "m"),
+    "fields.swarm_cutoff": _LENGTH,
+    "controller.kp[]": _positive(1e6, "1/s^2"),
+    "controller.kv[]": _positive(1e6, "1/s"),
+    "controller.kR[]": _positive(1e6, "1/s^2"),
+    "controller.kw[]": _positive(1e6, "1/s"),
+}
+
+
+def values_at(config, path):
+    """``(key, value)`` of every value of ``config`` at the :data:`RANGES` path ``path``, with
+    list indices filled in (``obstacles[2].radius``); absent dictionary keys give nothing."""
+    def walk(node, parts, key):
+        if not parts:
+            yield key, node
+            return
+        part, rest = parts[0], parts[1:]
+        each = part.endswith("[]")
+        name = part[:-2] if each else part
+        if name.isdigit():
+            child, key = node[int(name)], f"{key}[{name}]"
+        elif isinstance(node, dict):
+            if name not in node:
+                return
+            child, key = node[name], f"{key}.{name}"
+        else:
+            child, key = getattr(node, name), f"{key}.{name}" if key else name
+        if each:
+            for i, item in enumerate(child):
+                yield from walk(item, rest, f"{key}[{i}]")
+        else:
+            yield from walk(child, rest, key)
+    yield from walk(config, path.split("."), "")
+
+
+def check_ranges(config):
+    """ValueError for the first value outside its :data:`RANGES` interval."""
+    for path, allowed in RANGES.items():
+        for key, value in values_at(config, path):
+            if not allowed.contains(value):
+                raise ValueError(f"{key}: expected a value in {allowed}, got {value!r}")
+
+
+# ---- the flight envelope ---------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _period_check(period, params, gains):
+    gains = ControllerGains(*map(list, gains))
+    if control_period_is_stable(period, params, gains):
+        return None
+    return max_stable_control_period(params, gains, upper=period)
+
+
+def check_control_period(period, params, gains):
+    """ValueError unless the hover loop sampled every ``period`` s is stable."""
+    key = tuple(tuple(getattr(gains, name)) for name in ("kp", "kv", "kR", "kw"))
+    limit = _period_check(float(period), params, key)
+    if limit is not None:
+        raise ValueError(f"rates.controller: the sampled hover loop of this quadrotor and these controller "
+                         f"gains is unstable at {period:g} s; the longest stable control period is about "
+                         f"{limit:.3g} s (use a binary fraction below it, e.g. 1/128)")
+
+
+@functools.lru_cache(maxsize=64)
+def stick_step_peaks(time_constant, a, alpha):
+    """Peaks ``(|v'|, |v''|, |v'''|)`` of the VRB chain's response to a unit step of the
+    commanded velocity through the stick filter: ``1/(tau s + 1) a/(s + a) (alpha/(s + alpha))^3``
+    (vrb.sources), per unit of top speed."""
+    denominator = np.polymul(np.polymul([time_constant, 1.0], [1.0, a]), np.polymul(
+        np.polymul([1.0, alpha], [1.0, alpha]), [1.0, alpha]))
+    gain = a * alpha ** 3
+    horizon = 12.0 * max(time_constant, 1.0 / a, 1.0 / alpha)
+    times = np.linspace(0.0, horizon, 6000)
+    peaks = []
+    for order in (1, 2, 3):
+        numerator = np.zeros(order + 1)
+        numerator[0] = gain
+        _, response = signal.step(signal.lti(numerator, denominator), T=times)
+        peaks.append(float(np.max(np.abs(response))))
+    return tuple(peaks)
+
+
+def outermost_slots(library):
+    """``(P, 3)`` slots of every formation that are extreme along the axes and in distance from
+    the VRB origin: where a rotating VRB asks for the largest accelerations."""
+    points = []
+    for formation in library:
+        p = formation.positions
+        points.append(p[[np.argmax(np.linalg.norm(p, axis=1)), *np.argmax(p, axis=0), *np.argmin(p, axis=0)]])
+    return np.unique(np.concatenate(points), axis=0)
+
+
+def _envelope_error(key, what, acceleration, envelope, advice):
+    excess = float(np.max(envelope.excess(acceleration)))
+    if excess > 0:
+        peak = float(np.max(np.linalg.norm(acceleration, axis=-1)))
+        raise ValueError(
+            f"{key}: {what} asks for accelerations up to {peak:.4g} m/s^2, beyond what the quadrotors can "
+            f"produce (thrust/weight {envelope.thrust_acceleration / envelope.gravity:.3g}: at most "
+            f"{envelope.max_horizontal_acceleration:.3g} m/s^2 horizontally, {envelope.max_climb_acceleration:.3g} "
+            f"m/s^2 up, {envelope.gravity:.3g} m/s^2 down); {advice}")
+
+
+def check_teleop_dynamics(config, envelope, radius):
+    """The teleoperated VRB's top speeds and the peak slot accelerations of a full stick step
+    (horizontal sticks on the diagonal, yaw spinning a slot at ``radius`` m)."""
+    vrb = config.vrb_dynamics
+    speed = math.sqrt(2.0) * vrb.e1 / vrb.a + vrb.obstacle_field.gain
+    climb, yaw_rate = vrb.e2 / vrb.a, vrb.e3 / vrb.a
+    for name, value, unit in (("e1", speed, "m/s"), ("e2", climb, "m/s"), ("e3", yaw_rate, "rad/s")):
+        if value > MAX_SPEED:
+            raise ValueError(f"vrb_dynamics.{name}: the top {'speed' if unit == 'm/s' else 'yaw rate'} "
+                             f"{name}/a = {value:.4g} {unit} exceeds {MAX_SPEED:g} {unit}")
+    if vrb.e1 > 0 and vrb.obstacle_field.gain >= vrb.e1 / vrb.a:
+        raise ValueError(f"vrb_dynamics.obstacle_field.gain: {vrb.obstacle_field.gain} m/s must be below the top "
+                         f"stick speed e1/a = {vrb.e1 / vrb.a:.4g} m/s so that the operator can overcome V1")
+    unit_acceleration = stick_step_peaks(config.joystick.time_constant, vrb.a, vrb.alpha)[0]
+    horizontal = speed * unit_acceleration + radius * (yaw_rate * unit_acceleration + yaw_rate ** 2)
+    vertical = climb * unit_acceleration
+    demands = np.array([[horizontal, 0.0, vertical], [horizontal, 0.0, -vertical]])
+    _envelope_error("vrb_dynamics", f"a full stick (top speed {speed:.3g} m/s, climb {climb:.3g} m/s, yaw "
+                    f"{yaw_rate:.3g} rad/s at {radius:.3g} m from the VRB origin)", demands, envelope,
+                    "lower e1, e2, e3 or the poles a and alpha")
+
+
+def check_keyframes(frames, envelope, slots):
+    """Peak accelerations of the keyframed VRB (minimum snap) at the outermost ``slots``."""
+    times = np.array([frame.time for frame in frames])
+    trajectory = min_snap_vrb(times, [frame.position for frame in frames], [frame.euler for frame in frames])
+    local = np.zeros((len(slots), 5, 3))
+    local[:, 0] = slots
+    for k in range(len(frames) - 1):
+        samples = np.linspace(times[k], times[k + 1], KEYFRAME_SAMPLES)
+        acceleration = np.stack([flat_outputs(trajectory.jet(t), local)[:, 2, :3] for t in samples])
+        if not np.all(np.isfinite(acceleration)):
+            raise ValueError(f"operator.keyframes[{k}]: the minimum-snap trajectory to keyframes[{k + 1}] is not "
+                             f"finite (keyframe times too close together?)")
+        excess = envelope.excess(acceleration).max(axis=1)
+        if excess.max() > 0:
+            worst = int(np.argmax(excess))
+            _envelope_error(f"operator.keyframes[{k}]", f"the motion to keyframes[{k + 1}] "
+                            f"({times[k + 1] - times[k]:g} s later; worst at t = {samples[worst]:.4g} s)",
+                            acceleration[worst], envelope, "give these keyframes more time or bring them closer")
+
+
+SMOOTHSTEP_PEAK_ACCELERATION = float(np.max(np.abs(np.polynomial.polynomial.polyval(
+    np.linspace(0.0, 1.0, 20001), np.polynomial.polynomial.polyder(SMOOTHSTEP, 2)))))
+
+
+def check_transformations(library, duration, envelope):
+    """Every transformation of ``library`` at ``duration`` s: some quad must travel at least the
+    directed Hausdorff distance from the start formation to the target one, with the peak
+    acceleration of the degree-9 smoothstep (``SMOOTHSTEP_PEAK_ACCELERATION d / T^2``)."""
+    trees = [cKDTree(formation.positions) for formation in library]
+    for a, start in enumerate(library):
+        for b, target in enumerate(library):
+            if a == b:
+                continue
+            distance, index = trees[a].query(target.positions)
+            j = int(np.argmax(distance))
+            if distance[j] <= 0:
+                continue
+            direction = (target.positions[j] - start.positions[index[j]]) / distance[j]
+            peak = SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / duration ** 2
+            if peak > envelope.max_along(direction):
+                shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / envelope.max_along(direction))
+                _envelope_error("transformation_duration", f"{duration:g} s for {start.name} -> {target.name} "
+                                f"(a quad travels at least {distance[j]:.3g} m)",
+                                np.array([peak * direction, -peak * direction]), envelope,
+                                f"use at least {shortest:.3g} s")
+
+
+def check_flight(config, params, library):
+    """The flight-envelope checks of the module docstring for a ``Scenario`` ``config`` (whose
+    ranges :func:`check_ranges` accepted) with its ``QuadrotorParams`` and ``FormationLibrary``;
+    ValueError naming the key."""
+    envelope = flight_envelope(params)
+    check_control_period(config.rates.controller, params, config.controller)
+    slots = outermost_slots(library)
+    if config.operator.keyframes:
+        check_keyframes(config.operator.keyframes, envelope, slots)
+    else:
+        check_teleop_dynamics(config, envelope, float(np.max(np.linalg.norm(slots[:, :2], axis=1))))
+    if len(library) > 1:
+        check_transformations(library, config.transformation_duration or library.transformation_duration, envelope)
