@@ -297,6 +297,16 @@ class LiveOperatorSource(OperatorSource):
         """Device messages received so far (as counted by the subclass)."""
         return int(context.get_discrete_state(self._state_index).get_value()[_RECEIVED])
 
+    def input_report(self, context) -> dict:
+        """The session's input counters, as ``summary.json`` reports them under
+        ``operator_input`` and teleop prints them: ``messages_received``, ``rejected`` and what
+        the device adds (``_device_report``)."""
+        return {"messages_received": self.messages_received(context), "rejected": self.rejected_count(context),
+                **self._device_report()}
+
+    def _device_report(self) -> dict:
+        return {}
+
 
 def key_label(keycode: str) -> str:
     for prefix in ("Key", "Digit"):
