@@ -15,11 +15,13 @@ import pathlib
 import typing
 
 import numpy as np
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+from drake_vrb.feasibility import check_flight, check_ranges
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
+from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.operator_input.scripted import OperatorScript
 from drake_vrb.operator_input.stick_filter import JoystickFilterParams
@@ -146,6 +148,7 @@ class Scenario:
     formations: str = ""
     initial_formation: str = ""
     transformation_duration: float = 0.0  # s; 0 = the formation library's own duration
+    max_tracking_error: float = 0.0  # m; 0 = the formation library's safety diameter
     quadrotor: QuadrotorConfig = dataclasses.field(default_factory=QuadrotorConfig)
     initial_vrb: VrbPose = dataclasses.field(default_factory=VrbPose)
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
@@ -191,6 +194,11 @@ class LoadedScenario:
     def transformation_duration(self):
         """s, or None for the formation library's own duration."""
         return self.config.transformation_duration or None
+
+    @property
+    def max_tracking_error(self):
+        """m: a quad farther than this from its reference ends the run as failed."""
+        return self.config.max_tracking_error or self.library.safety_diameter
 
     def initial_vrb_pose(self):
         """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
@@ -289,16 +297,16 @@ def load_scenario(path=None, *, data=None):
     non-finite numbers, and an initial formation that intersects an obstacle.
     """
     where = str(path) if path is not None else "<string>"
-    try:
-        raw = yaml_load(filename=str(path)) if data is None else yaml_load(data=data)
-    except Exception as error:  # noqa: BLE001 -- OSError, or any YAML parser error
-        raise ScenarioError(f"{where}: cannot read YAML: {error}") from None
+    try:  # bounded: size, regular file, UTF-8, aliases, duplicate keys
+        text = read_text(path, MAX_YAML_BYTES, "scenario file") if data is None else data
+        raw = load_yaml(data=text, source=where)
+    except InputFileError as error:
+        raise ScenarioError(str(error)) from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys at the top level")
     _check_keys(raw, Scenario, where)
     try:
-        config = (yaml_load_typed(schema=Scenario, filename=str(path)) if data is None
-                  else yaml_load_typed(schema=Scenario, data=data))
+        config = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as error:
         raise ScenarioError(f"{where}: {error}") from None
     base_dir = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
@@ -312,21 +320,14 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     where = source
     config = dataclasses.replace(config)
     _check_finite(config, where)
+    try:
+        check_ranges(config)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
     if config.num_quads < 1:
         raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {config.num_quads}")
     if config.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
-    if config.duration <= 0:
-        raise ScenarioError(f"{where}: duration: expected a positive number of seconds")
-    if config.transformation_duration < 0:
-        raise ScenarioError(f"{where}: transformation_duration: expected seconds > 0 (or 0 for "
-                            f"the formation library's own), got {config.transformation_duration}")
-    for name, period in (("rates.controller", config.rates.controller),
-                         ("rates.planning", config.rates.planning),
-                         ("visualization.period", config.visualization.period),
-                         ("log.period", config.log.period)):
-        if period <= 0:
-            raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
     for name in ("joystick", "vrb_dynamics", "fields", "controller"):
         try:
             setattr(config, name, revalidated(getattr(config, name)))
@@ -382,6 +383,10 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         config.operator.validate(library.names)
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
+    try:
+        check_flight(config, params, library)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
                             library=library, params=params, obstacles=obstacles, plant=plant)
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.

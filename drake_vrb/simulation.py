@@ -1,49 +1,70 @@
 """Run a scenario's swarm diagram and write its outputs: what ``drake-vrb simulate`` and
 ``drake-vrb teleop`` do, callable from Python.
 
-Outputs in the output folder:
+Outputs in the output folder, written in this order (each atomically: a file is complete or
+absent; :mod:`drake_vrb.monitoring.outputs`):
 
-* ``replay.html`` -- self-contained Meshcat recording (opens offline);
-* ``log.npz`` -- the log (arrays listed in :mod:`drake_vrb.monitoring.log`);
 * ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface; null without
   obstacles), ``min_separation`` (m, centre to centre), ``collisions``, ``rms_tracking_error``
-  (m), ``rotor_saturation_steps``, ``real_time_factor`` and more (see ``log.summarize``);
+  (m), ``rotor_saturation_steps``, ``real_time_factor``, ``stop_signal``, ``error`` and more
+  (see ``log.summarize``); written first, and again at the end with ``outputs`` (the files
+  written) and ``write_errors``;
+* with a live operator source, ``operator.yaml``: the session's operator input as an
+  ``operator:`` section that replays it exactly;
+* ``log.npz`` -- the log (arrays listed in :mod:`drake_vrb.monitoring.log`);
 * ``obstacle_distances.png`` (the paper's Fig. 7 panel), ``min_separation.png``,
   ``tracking_error.png``, ``top_view.png``;
-* with a live operator source, ``operator.yaml``: the session's operator input as an
-  ``operator:`` section that replays it exactly.
+* ``replay.html`` -- self-contained Meshcat recording (opens offline), unless ``replay=False``.
 
-A run interrupted with Ctrl-C stops at the current step and still writes all of the above for
-the simulated time so far (``summary["interrupted"]`` is true).
+Outputs of an earlier run in the folder are removed before the run starts. A run that would
+not fit in memory is refused before it starts (``resources.RunTooLarge``). SIGINT, SIGTERM or
+SIGHUP stop the run at the next step and all of the above is still written for the simulated
+time so far (``summary["interrupted"]``, ``summary["stop_signal"]``); so is a flight that
+diverged or lost track of its reference (``summary["error"]``). A write error (a full disk) is
+reported in ``summary["write_errors"]`` and what could be written is kept.
 """
 
-import json
 import logging
-import pathlib
+import math
+import signal
 import sys
 import time
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
 from drake_vrb.monitoring.clearance import FlightDiverged
+from drake_vrb.monitoring.interrupts import (
+    EXIT_FAILED,
+    EXIT_OK,
+    StopOnSignals,
+    interrupted_exit_code,
+    signal_name,
+)
 from drake_vrb.monitoring.log import (
     LOGGED_PORTS,
+    PLOT_FILES,
     finite_prefix,
     json_safe,
     log_arrays,
+    plot_writers,
     summarize,
-    write_plots,
 )
+from drake_vrb.monitoring.outputs import RunOutputs
+from drake_vrb.monitoring.resources import available_memory, check_memory, fitting_duration, gigabytes
+from drake_vrb.monitoring.tracking import TrackingMonitor
+from drake_vrb.monitoring.visualizer import write_static_html
 from drake_vrb.operator_input.live import LiveOperatorSource
 from drake_vrb.operator_input.scripted import record_session, write_operator_yaml
 
-OUTPUT_FILES = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
-                "min_separation.png", "tracking_error.png", "top_view.png")
+logger = logging.getLogger("drake_vrb")
+
+# Every file a run may write, in the order it writes them (most valuable first).
+OUTPUT_FILES = ("summary.json", "operator.yaml", "log.npz", *PLOT_FILES, "replay.html")
 
 
 class _Progress:
@@ -63,12 +84,15 @@ class _Progress:
         wall = time.perf_counter() - self.start
         line = (f"[{'#' * int(30 * fraction):<30}] {t:7.2f}/{self.total:.2f} s sim, "
                 f"{wall:6.1f} s wall, {t / max(wall, 1e-9):5.1f}x real time")
-        if self.tty:
-            sys.stderr.write("\r  " + line)
-        else:
-            sys.stderr.write("  " + line + "\n")
-            self.next_report = np.floor(fraction * 10 + 1e-9) / 10 + 0.1
-        sys.stderr.flush()
+        try:
+            if self.tty:
+                sys.stderr.write("\r  " + line)
+            else:
+                sys.stderr.write("  " + line + "\n")
+                self.next_report = np.floor(fraction * 10 + 1e-9) / 10 + 0.1
+            sys.stderr.flush()
+        except OSError:  # the terminal went away (SIGHUP): the run goes on
+            self.enabled = False
 
     def close(self):
         if self.enabled and self.tty:
@@ -76,23 +100,35 @@ class _Progress:
 
 
 def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=None,
-                   operator_source=None, progress=True, chunk=0.25):
+                   operator_source=None, progress=True, chunk=0.25, replay=True, memory_limit=None,
+                   extra_outputs=None):
     """Simulate ``scenario`` (a ``LoadedScenario``) and write every output into ``out_dir``;
     returns the summary dict.
 
     ``operator_source`` replaces the scenario's scripted operator (live teleoperation); a
     ``LiveOperatorSource`` is recorded into ``operator.yaml`` and its input counters go into the
     summary. ``meshcat``: a live Meshcat to draw into; without one a private headless Meshcat
-    is created so that the replay can be recorded.
+    is created to record the replay (none with ``replay=False``). ``duration`` ``math.inf``:
+    until a stop signal, at most as long as fits in memory. ``memory_limit``: bytes (default:
+    what the machine has available). ``extra_outputs``: ``{file name: write(path, summary,
+    operator_script)}``, more outputs written after ``operator.yaml`` (e.g. teleop's
+    ``scenario.yaml``).
     """
     config = scenario.config
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     duration = config.duration if duration is None else float(duration)
     if not duration > 0:
         raise ValueError(f"run_simulation duration: expected a positive number of seconds, got {duration}")
     live = meshcat is not None
-    if meshcat is None:
+    if math.isinf(duration):
+        limit = memory_limit if memory_limit is not None else available_memory()
+        duration = fitting_duration(scenario, limit, replay=replay) if limit is not None else duration
+        if math.isfinite(duration):
+            logger.info("the session ends after %.0f s at the latest: what fits in %s of memory", duration,
+                        gigabytes(limit))
+    check_memory(scenario, duration, replay=replay, limit=memory_limit)
+    extra_outputs = dict(extra_outputs or {})
+    outputs = RunOutputs(out_dir, OUTPUT_FILES + tuple(extra_outputs))
+    if meshcat is None and replay:
         meshcat = headless_meshcat()
 
     builder = DiagramBuilder()
@@ -100,6 +136,10 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         scenario, meshcat=meshcat, operator_source=operator_source))
     loggers = {name: LogVectorOutput(swarm.GetOutputPort(name), builder, config.log.period)
                for name in LOGGED_PORTS}
+    tracking = builder.AddNamedSystem("tracking", TrackingMonitor(
+        scenario.num_quads, scenario.max_tracking_error, config.log.period))
+    builder.Connect(swarm.GetOutputPort("state"), tracking.get_state_input_port())
+    builder.Connect(swarm.GetOutputPort("flat_reference"), tracking.get_flat_reference_input_port())
     recording = None
     if isinstance(operator_source, LiveOperatorSource):
         recording = record_session(
@@ -110,54 +150,95 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     ApplySimulatorConfig(scenario.simulator_config(realtime), simulator)
     context = simulator.get_mutable_context()
     initialize_context(swarm, context, scenario)
-    visualizer = swarm.GetSubsystemByName("visualizer")
+    visualizer = swarm.GetSubsystemByName("visualizer") if meshcat is not None else None
 
     bar = _Progress(duration, progress)
-    interrupted, failure = False, None
-    visualizer.start_recording(live=live)  # headless: record only, do not also send frames
-    simulator.Initialize()
-    wall_start = time.perf_counter()
-    try:
-        while context.get_time() < duration - 1e-12:
-            simulator.AdvanceTo(min(duration, context.get_time() + chunk))
-            bar.update(context.get_time())
-    except KeyboardInterrupt:
-        interrupted = True
-    except FlightDiverged as error:
-        # Stop here and still write what was logged until then; other errors propagate.
-        interrupted, failure = True, f"at t = {context.get_time():.4f} s: {error}"
-    wall_time = time.perf_counter() - wall_start
-    bar.close()
+    failure = None
+    with StopOnSignals("the simulation") as stop:
+        # Checked after every step: a stop signal ends AdvanceTo at the next step.
+        stopped = EventStatus.ReachedTermination(diagram, "stop signal")
+        simulator.set_monitor(lambda root: stopped if stop.requested else EventStatus.DidNothing())
+        if visualizer is not None and replay:
+            visualizer.start_recording(live=live)  # headless: record only, do not also send frames
+        simulator.Initialize()
+        wall_start = time.perf_counter()
+        try:
+            while context.get_time() < duration - 1e-12 and not stop.requested:
+                simulator.AdvanceTo(min(duration, context.get_time() + chunk))
+                bar.update(context.get_time())
+        except FlightDiverged as error:
+            # Stop here and still write what was logged until then; other errors propagate.
+            failure = f"at t = {context.get_time():.4f} s: {error}"
+        wall_time = time.perf_counter() - wall_start
+        bar.close()
 
-    logs = {name: logger.FindLog(context) for name, logger in loggers.items()}
-    log = finite_prefix(log_arrays(logs, scenario.obstacles, scenario.params.radius))
-    np.savez_compressed(out_dir / "log.npz", **log)
-    visualizer.finish_recording(out_dir / "replay.html")
-    summary = summarize(log)
-    summary.update({
-        "scenario": str(scenario.source),
-        "num_quads": int(scenario.num_quads),
-        "simulated_time": float(context.get_time()),
-        "wall_time": wall_time,
-        "real_time_factor": float(context.get_time() / max(wall_time, 1e-9)),
-        "interrupted": interrupted,
-        "error": failure,
-        **diagnostics(swarm, context),
-    })
-    if recording is not None:
-        script = recording.script(context)
-        script.keyframes = list(config.operator.keyframes)  # a keyframed VRB keeps its keyframes
-        write_operator_yaml(script, out_dir / "operator.yaml")
-        source_context = operator_source.GetMyContextFromRoot(context)
+        logs = {name: logger_system.FindLog(context) for name, logger_system in loggers.items()}
+        log = finite_prefix(log_arrays(logs, scenario.obstacles, scenario.params.radius))
+        summary = summarize(log)
         summary.update({
-            "operator_yaml": str(out_dir / "operator.yaml"),
-            "input_rejected": operator_source.rejected_count(source_context),
-            "input_messages": operator_source.messages_received(source_context),
-            "formation_requests_sent": len(script.formation_requests),
+            "scenario": str(scenario.source),
+            "num_quads": int(scenario.num_quads),
+            "simulated_time": float(context.get_time()),
+            "wall_time": wall_time,
+            "real_time_factor": float(context.get_time() / max(wall_time, 1e-9)),
+            "interrupted": bool(stop.requested or failure),
+            "stop_signal": signal_name(stop.signum) if stop.requested else None,
+            "error": failure,
+            "max_tracking_error_bound": float(scenario.max_tracking_error),
+            **diagnostics(swarm, context),
         })
-    (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
-    write_plots(log, out_dir, safety_diameter=scenario.library.safety_diameter,
-                edges=[scenario.library[name].edges for name in scenario.library.names])
+        script = None
+        if recording is not None:
+            script = recording.script(context)
+            script.keyframes = list(config.operator.keyframes)  # a keyframed VRB keeps its keyframes
+            source_context = operator_source.GetMyContextFromRoot(context)
+            summary.update({
+                "operator_yaml": str(outputs.path("operator.yaml")),
+                "input_rejected": operator_source.rejected_count(source_context),
+                "input_messages": operator_source.messages_received(source_context),
+                "operator_input": operator_source.input_report(source_context),
+                "formation_requests_sent": len(script.formation_requests),
+            })
+        write_outputs(outputs, summary, log, scenario, script=script,
+                      visualizer=visualizer if replay else None, extra_outputs=extra_outputs)
+        if stop.requested and summary["stop_signal"] is None:  # a signal while writing
+            summary["stop_signal"] = signal_name(stop.signum)
+    return summary
+
+
+def exit_code(summary):
+    """The command line's exit code for a run's summary (``interrupts``): 1 if it failed or an
+    output could not be written, 128 + the signal number if a signal stopped it, else 0."""
+    if summary.get("error") or summary.get("write_errors"):
+        return EXIT_FAILED
+    if summary.get("stop_signal"):
+        return interrupted_exit_code(getattr(signal, summary["stop_signal"]))
+    return EXIT_OK
+
+
+def write_outputs(outputs, summary, log, scenario, script=None, visualizer=None, extra_outputs=None):
+    """Write a run's outputs into ``outputs`` (a ``RunOutputs``) in order of value: the
+    summary, the operator script, ``extra_outputs`` (as in :func:`run_simulation`), the log,
+    the plots, the replay of ``visualizer``, and the summary again with ``outputs`` (what was
+    written) and ``write_errors``. Updates ``summary``."""
+    summary.update(outputs=[], write_errors={}, outputs_complete=False)
+    outputs.write_json("summary.json", json_safe(summary))
+    if script is not None:
+        outputs.write("operator.yaml", lambda path: write_operator_yaml(script, path))
+    for name, write in (extra_outputs or {}).items():
+        outputs.write(name, lambda path, write=write: write(path, summary, script))
+    outputs.write("log.npz", lambda path: np.savez_compressed(path, **log))
+    plots = plot_writers(log, safety_diameter=scenario.library.safety_diameter,
+                         edges=[scenario.library[name].edges for name in scenario.library.names])
+    for name, draw in plots.items():
+        outputs.write(name, draw)
+    if visualizer is not None:
+        visualizer.finish_recording()
+        outputs.write("replay.html", lambda path: write_static_html(visualizer.meshcat, path))
+    summary.update(outputs=list(outputs.written), write_errors=dict(outputs.errors),
+                   outputs_complete=not outputs.errors)
+    outputs.write_json("summary.json", json_safe(summary))
+    summary["outputs"], summary["write_errors"] = list(outputs.written), dict(outputs.errors)
     return summary
 
 

@@ -56,14 +56,15 @@ MISTAKES = {
     "wrong type": ("obstacles:\n  - {center: [5.0, 1.0], radius: big}\n",
                    r"scenario\.yaml: 'obstacles\[0\]\.radius': expected a number, got 'big'"),
     "mapping expected": ("quadrotor: {overrides: 5}\n", r"'quadrotor\.overrides': expected a mapping"),
-    "negative duration": ("transformation_duration: -2.0\n", r"transformation_duration: expected seconds > 0"),
+    "negative duration": ("transformation_duration: -2.0\n",
+                          r"transformation_duration: expected a value in \[0, 1e\+06\] s .*got -2\.0"),
     "rates off the grid": ("rates: {controller: 0.01}\n",
                            r"rates\.planning .* must be a whole multiple of rates\.controller"),
     "one keyframe": ("operator:\n  keyframes: [{time: 0.0, position: [0, 0, 1]}]\n",
                      r"operator\.keyframes: .* at least 2"),
     "gravity with Drake's plant": ("plant: drake\nquadrotor: {overrides: {gravity: 9.0}}\n",
                                    r"quadrotor\.overrides\.gravity"),
-    "YAML syntax": ("obstacles: [{center: [0, 0], radius: 1.0]\n", r"cannot read YAML"),
+    "YAML syntax": ("obstacles: [{center: [0, 0], radius: 1.0]\n", r"scenario\.yaml: not valid YAML: .*line 7"),
 }
 
 
@@ -85,7 +86,7 @@ def test_inconsistent_values_are_named(tmp_path, old, new, message):
 def test_gains_load_and_are_validated(tmp_path):
     scenario = load_scenario(write(tmp_path, "controller: {kp: [6.0, 6.0, 14.0]}\nfields: {obstacle_gain: 2.0}\n"))
     assert scenario.config.controller.kp == [6.0, 6.0, 14.0] and scenario.config.fields.obstacle_gain == 2.0
-    with pytest.raises(ScenarioError, match=r"controller: ControllerGains\.kv: expected positive"):
+    with pytest.raises(ScenarioError, match=r"controller\.kv\[1\]: expected a value in \(0, 1e\+06\] 1/s, got -4\.0"):
         load_scenario(write(tmp_path, "controller: {kv: [4.0, -4.0, 9.0]}\n", "bad.yaml"))
     with pytest.raises(ScenarioError, match=r"fields: VectorFieldParams\.swarm_cutoff"):
         load_scenario(write(tmp_path, "fields: {swarm_cutoff: 0.1}\n", "bad2.yaml"))

@@ -2,8 +2,10 @@
 
 import dataclasses
 import json
+import os
 import pathlib
 import re
+import signal
 
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ from drake_vrb.apps.cli import main as cli_main
 from drake_vrb.monitoring.clearance import obstacle_surface_distances
 from drake_vrb.monitoring.visualizer import static_html_paths
 from drake_vrb.scenario import PlantKind, load_scenario
-from drake_vrb.simulation import run_simulation
+from drake_vrb.simulation import exit_code, run_simulation
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 OUTPUTS = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
@@ -142,27 +144,65 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     check_outputs(tmp_path, 5)
 
 
-def test_interrupted_run_still_writes_everything(tmp_path):
-    from pydrake.systems.framework import LeafSystem
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_a_stop_signal_ends_the_run_at_the_next_step_and_everything_is_written(tmp_path, signum, monkeypatch):
+    from drake_vrb.monitoring import interrupts
+    from drake_vrb.operator_input.scripted import ScriptedOperator
 
+    monkeypatch.setattr(interrupts, "detach_from_terminal", lambda: None)  # keep pytest's console
+    scenario = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml")
+
+    class Signalling(ScriptedOperator):
+        """The scripted operator, which sends the signal to its own process at t = 1 s."""
+
+        sent = None
+
+        def _calc_command(self, context, output):
+            if context.get_time() >= 1.0 and self.sent is None:
+                self.sent = context.get_time()
+                os.kill(os.getpid(), signum)
+            super()._calc_command(context, output)
+
+    source = Signalling(scenario.config.operator, scenario.library.names)
+    before = signal.getsignal(signum)
+    summary = run_simulation(scenario, tmp_path, operator_source=source, progress=False)
+    assert signal.getsignal(signum) is before  # the run's handler is gone
+    assert summary["interrupted"] and summary["stop_signal"] == signum.name and summary["error"] is None
+    # The step after the signal, not the end of the 0.25 s chunk of AdvanceTo.
+    assert source.sent <= summary["simulated_time"] <= source.sent + 2 * scenario.config.rates.controller
+    assert exit_code(summary) == 128 + signum
+    check_outputs(tmp_path, 5)
+
+
+def test_a_second_signal_quits_without_waiting_and_leaves_no_partial_file(tmp_path, monkeypatch):
+    """SIGTERM at t = 0.5 s stops the run; a second one while the replay is being written quits
+    at once: what was written before is complete, the replay is absent (no partial file)."""
+    from drake_vrb import simulation
+    from drake_vrb.monitoring.interrupts import RunInterrupted
     from drake_vrb.operator_input.scripted import ScriptedOperator
 
     scenario = load_scenario(REPO / "diagrams" / "paper_exp2_obstacles.yaml")
 
-    class Interrupting(ScriptedOperator):
-        """The scripted operator, with Ctrl-C pressed at t = 1 s."""
-
+    class SignallingOnce(ScriptedOperator):
         def _calc_command(self, context, output):
-            if context.get_time() >= 1.0:
-                raise KeyboardInterrupt
+            if context.get_time() >= 0.5 and not hasattr(self, "sent"):
+                self.sent = True
+                os.kill(os.getpid(), signal.SIGTERM)
             super()._calc_command(context, output)
 
-    source = Interrupting(scenario.config.operator, scenario.library.names)
-    assert isinstance(source, LeafSystem)
-    summary = run_simulation(scenario, tmp_path, operator_source=source, progress=False)
-    assert summary["interrupted"]
-    assert 0.9 <= summary["simulated_time"] < 1.1
-    check_outputs(tmp_path, 5)
+    def write_replay_then_signal(meshcat, path):
+        pathlib.Path(path).write_text("<html>half a page")
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(simulation, "write_static_html", write_replay_then_signal)
+    with pytest.raises(RunInterrupted) as raised:
+        run_simulation(scenario, tmp_path, progress=False,
+                       operator_source=SignallingOnce(scenario.config.operator, scenario.library.names))
+    assert raised.value.exit_code == 143
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stop_signal"] == "SIGTERM" and 0.5 <= summary["simulated_time"] < 0.6
+    assert (tmp_path / "log.npz").stat().st_size > 0 and (tmp_path / "top_view.png").stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(set(OUTPUTS) - {"replay.html"})
 
 
 @pytest.mark.slow

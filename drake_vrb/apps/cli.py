@@ -1,8 +1,16 @@
-"""``drake-vrb`` command line: one sub-command per module, each imported only when used."""
+"""``drake-vrb`` command line: one sub-command per module, each imported only when used.
+
+Exit codes: 0 success, 1 a failed run, 2 bad input, 128 + the signal number when interrupted
+(130 Ctrl-C, 143 SIGTERM, 129 SIGHUP). No traceback reaches the user: an unexpected error is
+reported in one line (``DRAKE_VRB_DEBUG=1`` shows the traceback).
+"""
 
 import argparse
 import importlib
+import os
 import sys
+
+from drake_vrb.monitoring.interrupts import EXIT_FAILED, interrupted_exit_code, raise_on_stop_signals, signal_name
 
 # sub-command -> module defining ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS = {
@@ -13,11 +21,11 @@ COMMANDS = {
 }
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="drake-vrb", description=__doc__)
+def _main(argv):
+    parser = argparse.ArgumentParser(prog="drake-vrb", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     modules = {}
-    argv = sys.argv[1:] if argv is None else list(argv)
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text)
         # Import only the module of the requested command (pydrake imports are slow).
@@ -26,6 +34,41 @@ def main(argv=None):
             modules[name].add_arguments(p)
     args = parser.parse_args(argv)
     return modules[args.command].run(args) or 0
+
+
+def main(argv=None):
+    raise_on_stop_signals()  # SIGTERM and SIGHUP end the start-up like Ctrl-C, with a message
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as interrupt:  # also RunInterrupted (SIGTERM, SIGHUP)
+        signum = getattr(interrupt, "signum", 2)
+        _report(f"drake-vrb: interrupted by {signal_name(signum)}")
+        return interrupted_exit_code(signum)
+    except BrokenPipeError:  # stdout closed early (e.g. piped into head)
+        _silence_stdout()
+        return EXIT_FAILED
+    except Exception as error:  # noqa: BLE001 -- the last resort: one line, not a traceback
+        if os.environ.get("DRAKE_VRB_DEBUG"):
+            raise
+        _report(f"drake-vrb: internal error: {type(error).__name__}: {error} (DRAKE_VRB_DEBUG=1 shows the "
+                f"traceback; please report it)")
+        return EXIT_FAILED
+
+
+def _report(message):
+    try:
+        print(message, file=sys.stderr)
+    except OSError:
+        pass
+
+
+def _silence_stdout():
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -13,21 +13,24 @@ Writes ``replay.html`` (self-contained Meshcat replay), ``tracking.png`` (refere
 position and the tracking error norm) and ``log.npz`` into ``--out``.
 """
 
-import pathlib
+import sys
 import time
 
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatParams, Rgba, StartMeshcat
+from pydrake.geometry import Rgba
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_vrb.apps.arguments import listen_address, open_meshcat, output_dir, seconds
 from drake_vrb.math.layouts import DEFAULT_PERIOD, POSITION
+from drake_vrb.monitoring.outputs import RunOutputs
 from drake_vrb.monitoring.plots import plot_single_quad_tracking
-from drake_vrb.monitoring.visualizer import SwarmVisualizer
+from drake_vrb.monitoring.visualizer import SwarmVisualizer, write_static_html
 from drake_vrb.quadrotor.controller import FlatnessController, FlatTrajectorySource
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.plant import SwarmQuadrotorPlant, hover_state
+from drake_vrb.simulation import headless_meshcat
 from drake_vrb.vrb.min_snap import MinSnapTrajectory, flat_jet_function
 
 # Keyframes: times (s), positions [x, y, z] (m, world, z up), yaw (rad). A 3-D loop with a
@@ -48,12 +51,16 @@ VISUALIZATION_PERIOD = 1.0 / 32.0
 
 
 def add_arguments(parser):
-    parser.add_argument("--out", default="out/single_quad", help="output directory (default: %(default)s)")
+    parser.add_argument("--out", type=output_dir, default="out/single_quad",
+                        help="output directory (default: %(default)s)")
     parser.add_argument("--meshcat", action="store_true",
                         help="serve Meshcat live (real time) and keep the server open until Ctrl-C")
-    parser.add_argument("--duration", type=float, default=None,
+    parser.add_argument("--listen", type=listen_address, default=None, metavar="ADDRESS",
+                        help="address the Meshcat page listens on (default 127.0.0.1: this machine only)")
+    parser.add_argument("--duration", type=seconds, default=None,
                         help="simulated time in s (default: the trajectory's 12 s plus 1 s of hover)")
-    parser.add_argument("--params", default="drake_default", help="quadrotor preset (default: %(default)s)")
+    parser.add_argument("--params", choices=("drake_default", "crazyflie"), default="drake_default",
+                        help="quadrotor preset (default: %(default)s)")
 
 
 def keyframe_trajectory():
@@ -119,24 +126,27 @@ def simulate(meshcat, params, duration=None, realtime=False):
 
 
 def run(args):
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    outputs = RunOutputs(args.out, ("replay.html", "tracking.png", "log.npz"))
+    out = outputs.out_dir
     params = QuadrotorParams.preset(args.params)
-    meshcat = StartMeshcat() if args.meshcat else Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+    meshcat = open_meshcat(args.listen) if args.meshcat else headless_meshcat()
     result = simulate(meshcat, params, duration=args.duration, realtime=args.meshcat)
     t, states, flat = result["t"], result["states"], result["flat"]
     positions, reference = states[:, POSITION], flat[:, 0, :3]
     error = np.linalg.norm(positions - reference, axis=1)
 
-    html = result["visualizer"].finish_recording(out / "replay.html")
-    plot_single_quad_tracking(t, positions, reference, out / "tracking.png")
-    np.savez(out / "log.npz", t=t, states=states, flat_reference=flat, tracking_error=error)
+    outputs.write("log.npz", lambda path: np.savez(path, t=t, states=states, flat_reference=flat,
+                                                    tracking_error=error))
+    outputs.write("tracking.png", lambda path: plot_single_quad_tracking(t, positions, reference, path))
+    result["visualizer"].finish_recording()
+    outputs.write("replay.html", lambda path: write_static_html(meshcat, path))
     print(f"simulated {t[-1]:.2f} s; position tracking error: max {1000 * error.max():.1f} mm, "
           f"RMS {1000 * np.sqrt(np.mean(error ** 2)):.1f} mm; rotor-clamped controller updates: "
           f"{result['saturation_count']}")
-    print(f"replay:   {html.resolve()}")
-    print(f"tracking: {(out / 'tracking.png').resolve()}")
-    print(f"log:      {(out / 'log.npz').resolve()}")
+    for name in outputs.written:
+        print(f"wrote {(out / name).resolve()}")
+    for name, problem in outputs.errors.items():
+        print(f"error: could not write {out / name}: {problem}", file=sys.stderr)
     if args.meshcat:
         print(f"Meshcat is live at {meshcat.web_url()} (the recording is loaded); Ctrl-C to quit.")
         try:
@@ -144,4 +154,4 @@ def run(args):
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
-    return 0
+    return 1 if outputs.errors else 0

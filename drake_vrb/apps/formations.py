@@ -7,27 +7,51 @@ magenta. ``check`` plans every transformation of the library and prints its dura
 separation (pair and time) and whether it is collision-free; the exit status is 1 if any is not.
 """
 
+import argparse
+import os
 import pathlib
 import sys
 
 import numpy as np
 from matplotlib import colormaps
+from matplotlib.backend_bases import FigureCanvasBase
 from matplotlib.collections import EllipseCollection, LineCollection
 
+from drake_vrb.apps.arguments import integer_in, seconds
 from drake_vrb.formations.formation import FormationError
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.formations.transformation import TransformationError
+
+IMAGE_FORMATS = sorted(FigureCanvasBase.get_supported_filetypes())
+MAX_DPI = 600
+
+
+def image_file(text):
+    """An image file name with a format matplotlib writes, in a folder that can be written."""
+    path = pathlib.Path(text)
+    suffix = path.suffix.lower().lstrip(".")
+    if not text or path.name in ("", ".", "..") or suffix not in IMAGE_FORMATS:
+        raise argparse.ArgumentTypeError(f"expected an image file name ending in one of "
+                                         f"{', '.join('.' + f for f in IMAGE_FORMATS)}, got {text!r}")
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, expected an image file name")
+    folder = path.parent if str(path.parent) else pathlib.Path(".")
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: cannot write into {folder}")
+    return str(path)
 
 
 def add_arguments(parser):
     sub = parser.add_subparsers(dest="formations_command", required=True)
     show = sub.add_parser("show", help="draw every formation of a library (the paper's Fig. 4)")
     show.add_argument("file", help="formation library YAML file")
-    show.add_argument("-o", "--output", help="write the figure to this image file instead of opening a window")
-    show.add_argument("--dpi", type=int, default=120, help="resolution of the written image")
+    show.add_argument("-o", "--output", type=image_file,
+                      help="write the figure to this image file instead of opening a window")
+    show.add_argument("--dpi", type=integer_in(10, MAX_DPI), default=120,
+                      help=f"resolution of the written image (10..{MAX_DPI}, default 120)")
     check = sub.add_parser("check", help="plan and collision-check every transformation of a library")
     check.add_argument("file", help="formation library YAML file")
-    check.add_argument("--duration", type=float, default=None,
+    check.add_argument("--duration", type=seconds, default=None,
                        help="transformation duration in s (default: the file's transformation_duration)")
 
 
@@ -102,7 +126,11 @@ def _show(args, library):
         output = pathlib.Path(library.source).with_suffix(".png").name
         print(f"no interactive display; writing the figure to {output} (choose a file with -o)")
     if output:
-        figure.savefig(output, dpi=args.dpi)
+        try:
+            figure.savefig(output, dpi=args.dpi)
+        except (OSError, ValueError) as e:  # a full disk; an image too large for the format
+            print(f"error: could not write {output}: {e}", file=sys.stderr)
+            return 1
         print(f"wrote {output} ({len(library)} formations)")
     else:
         plt.show()

@@ -1,14 +1,18 @@
-"""``drake-vrb simulate``: run a scenario, then write the replay, the log, the summary and plots
-(:mod:`drake_vrb.simulation`)."""
+"""``drake-vrb simulate``: run a scenario, then write the summary, the log, plots and the replay
+(:mod:`drake_vrb.simulation`). Exit codes: 0 success, 1 a failed run (diverged, lost track, an
+output not written), 2 bad input, 128 + signal number when interrupted (outputs kept)."""
 
 import dataclasses
+import math
 import pathlib
 import sys
 
-from pydrake.geometry import StartMeshcat
-
-from drake_vrb.scenario import PLANTS, PlantKind, ScenarioError, load_scenario, shipped_file
-from drake_vrb.simulation import OUTPUT_FILES, run_simulation
+from drake_vrb.apps.arguments import add_run_arguments, open_meshcat
+from drake_vrb.monitoring.interrupts import EXIT_BAD_INPUT
+from drake_vrb.monitoring.outputs import OutputDirError
+from drake_vrb.monitoring.resources import RunTooLarge
+from drake_vrb.scenario import PLANTS, ScenarioError, load_scenario, resolve_scenario, shipped_file
+from drake_vrb.simulation import exit_code, run_simulation
 
 DEFAULT_SCENARIO = "diagrams/paper_200_msl.yaml"  # resolved by scenario.shipped_file
 
@@ -16,8 +20,7 @@ DEFAULT_SCENARIO = "diagrams/paper_200_msl.yaml"  # resolved by scenario.shipped
 def add_arguments(parser):
     parser.add_argument("scenario", nargs="?", default=None,
                         help=f"scenario YAML (default: {DEFAULT_SCENARIO}, the paper's 200-quad run)")
-    parser.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
-    parser.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
+    add_run_arguments(parser, "simulated seconds (default: the scenario's)")
     parser.add_argument("--meshcat", action="store_true", help="also show the run live in Meshcat (prints the URL)")
     parser.add_argument("--realtime", action="store_true", help="run at real-time rate")
     parser.add_argument("--plant", choices=PLANTS, default=None,
@@ -26,37 +29,58 @@ def add_arguments(parser):
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def error(message):
+    print(f"error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
 def run(args):
     path = pathlib.Path(args.scenario) if args.scenario else shipped_file(DEFAULT_SCENARIO)
     try:
         scenario = load_scenario(path)
-    except ScenarioError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    if args.duration is not None and not args.duration > 0:
-        print(f"error: --duration: expected a positive number of seconds, got {args.duration}", file=sys.stderr)
-        return 2
-    if args.plant:
-        scenario = dataclasses.replace(scenario, plant=PlantKind(args.plant))
-    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / path.stem
-    meshcat = StartMeshcat() if args.meshcat else None
-    summary = run_simulation(scenario, out_dir, meshcat=meshcat, realtime=args.realtime,
-                             duration=args.duration, progress=not args.no_progress)
+        if args.plant:  # validated again: e.g. Drake's plant has its own gravity
+            scenario = resolve_scenario(dataclasses.replace(scenario.config, plant=args.plant),
+                                        scenario.source, scenario.base_dir)
+    except ScenarioError as problem:
+        return error(problem)
+    out_dir = args.out or pathlib.Path("out") / path.stem
+    meshcat = open_meshcat(args.listen) if args.meshcat else None
+    try:
+        summary = run_simulation(scenario, out_dir, meshcat=meshcat, realtime=args.realtime,
+                                 duration=args.duration, progress=not args.no_progress,
+                                 replay=not args.no_replay, memory_limit=args.max_memory)
+    except (RunTooLarge, OutputDirError) as problem:
+        return error(problem)
     print_summary(summary, out_dir)
-    if meshcat is not None and sys.stdin.isatty():
-        input("Meshcat is still serving the last frame; press Enter to quit.")
-    if summary["error"]:
-        print(f"error: the simulation stopped early: {summary['error']}", file=sys.stderr)
-        return 1
-    return 0
+    if meshcat is not None and sys.stdin.isatty() and not summary["stop_signal"]:
+        try:
+            input("Meshcat is still serving the last frame; press Enter to quit.")
+        except (EOFError, KeyboardInterrupt):
+            pass
+    return exit_code(summary)
 
 
 def print_summary(summary, out_dir):
+    """What a run did and wrote, on stdout; its failure, interruption and write errors on
+    stderr."""
     print(f"simulated {summary['simulated_time']:.2f} s of {summary['num_quads']} quads in "
           f"{summary['wall_time']:.1f} s ({summary['real_time_factor']:.1f}x real time)"
-          + (" -- interrupted" if summary["interrupted"] else ""))
-    print(f"  min obstacle clearance {summary['min_obstacle_clearance']:.3f} m, min separation "
-          f"{summary['min_separation']:.3f} m, collisions {summary['collisions']}, RMS tracking error "
-          f"{summary['rms_tracking_error'] * 100:.2f} cm, rotor saturation steps {summary['rotor_saturation_steps']}")
-    for name in OUTPUT_FILES:
+          + (f" -- stopped by {summary['stop_signal']}" if summary["stop_signal"] else ""))
+    print(f"  min obstacle clearance {_metres(summary['min_obstacle_clearance'])}, min separation "
+          f"{_metres(summary['min_separation'])}, collisions {summary['collisions']}, RMS "
+          f"tracking error {summary['rms_tracking_error'] * 100:.2f} cm, rotor saturation steps "
+          f"{summary['rotor_saturation_steps']}")
+    for name in summary["outputs"]:
         print(f"  wrote {pathlib.Path(out_dir) / name}")
+    for name, problem in summary["write_errors"].items():
+        print(f"error: could not write {pathlib.Path(out_dir) / name}: {problem} (the files listed above "
+              f"are complete)", file=sys.stderr)
+    if summary["error"]:
+        print(f"error: the flight failed {summary['error']}", file=sys.stderr)
+    if summary["stop_signal"]:
+        print(f"interrupted by {summary['stop_signal']}: the outputs cover the {summary['simulated_time']:.2f} s "
+              f"flown", file=sys.stderr)
+
+
+def _metres(value):
+    return "-" if value is None or not math.isfinite(value) else f"{value:.3f} m"

@@ -98,21 +98,37 @@ def json_safe(value):
     return value
 
 
-def write_plots(log, out_dir, safety_diameter=None, edges=None):
-    """The four PNGs of a run; ``edges[k]`` are the neighbour edges of formation k."""
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+def plot_writers(log, safety_diameter=None, edges=None):
+    """The four PNGs of a run as ``{file name: write(path)}``, so the caller decides where and
+    how each is written (``outputs.RunOutputs.write``); ``edges[k]`` are the neighbour edges of
+    formation k. Empty for an empty log."""
     t, positions, quad_radius = log["t"], log["positions"], float(log["quad_radius"])
     if len(t) == 0:
-        return
+        return {}
     metrics = clearance_metrics(t, positions, log["obstacles"], quad_radius)
-    plots.plot_obstacle_distances(t, positions, log["obstacles"], quad_radius, out_dir / "obstacle_distances.png")
-    plots.plot_min_separation(t, metrics["separation_series"], quad_radius, out_dir / "min_separation.png",
-                              safety_diameter=safety_diameter)
-    plots.plot_tracking_error(t, positions, log["reference_positions"], out_dir / "tracking_error.png")
     edges_at = None
     if edges is not None:
         def edges_at(k):
             return quad_edges(edges[int(round(log["formation_index"][k]))], log["slot_assignment"][k])
-    plots.plot_top_view_montage(t, positions, log["obstacles"], quad_radius, out_dir / "top_view.png",
-                                vrb_position=log["vrb_position"], edges_at=edges_at)
+    return {
+        "obstacle_distances.png": lambda path: plots.plot_obstacle_distances(
+            t, positions, log["obstacles"], quad_radius, path),
+        "min_separation.png": lambda path: plots.plot_min_separation(
+            t, metrics["separation_series"], quad_radius, path, safety_diameter=safety_diameter),
+        "tracking_error.png": lambda path: plots.plot_tracking_error(
+            t, positions, log["reference_positions"], path),
+        "top_view.png": lambda path: plots.plot_top_view_montage(
+            t, positions, log["obstacles"], quad_radius, path, vrb_position=log["vrb_position"],
+            edges_at=edges_at),
+    }
+
+
+PLOT_FILES = ("obstacle_distances.png", "min_separation.png", "tracking_error.png", "top_view.png")
+
+
+def write_plots(log, out_dir, safety_diameter=None, edges=None):
+    """Write the PNGs of :func:`plot_writers` into ``out_dir`` (created)."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, write in plot_writers(log, safety_diameter, edges).items():
+        write(out_dir / name)

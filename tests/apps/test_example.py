@@ -17,7 +17,7 @@ def parse(argv):
 
 def test_defaults():
     args = parse([])
-    assert args.out == "out/single_quad" and args.duration is None and not args.meshcat
+    assert str(args.out) == "out/single_quad" and args.duration is None and not args.meshcat
 
 
 def test_example_writes_replay_and_plot_and_tracks(tmp_path, capsys):

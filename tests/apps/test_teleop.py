@@ -79,7 +79,7 @@ def test_cli_arguments_and_source_factory(scenario, free_udp_port):
     teleop.add_arguments(parser)
     args = parser.parse_args(["s.yaml", "--input", "mavlink", "--mavlink-endpoint", "udpin:127.0.0.1:1",
                               "--stale-timeout", "0.25", "--duration", "3"])
-    assert (args.input, args.mavlink_endpoint, args.stale_timeout, args.duration) == \
+    assert (args.input, str(args.mavlink_endpoint), args.stale_timeout, args.duration) == \
         ("mavlink", "udpin:127.0.0.1:1", 0.25, 3.0)
     with pytest.raises(ValueError, match="--input gamepad needs a Meshcat"):
         teleop.make_source("gamepad", scenario)
