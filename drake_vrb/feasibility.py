@@ -214,10 +214,11 @@ def check_teleop_dynamics(config, envelope, radius):
     vrb = config.vrb_dynamics
     speed = math.sqrt(2.0) * vrb.e1 / vrb.a + vrb.obstacle_field.gain
     climb, yaw_rate = vrb.e2 / vrb.a, vrb.e3 / vrb.a
-    for name, value, unit in (("e1", speed, "m/s"), ("e2", climb, "m/s"), ("e3", yaw_rate, "rad/s")):
+    tops = (("e1", "speed sqrt(2) e1/a + V1 gain (diagonal stick)", speed, "m/s"),
+            ("e2", "climb rate e2/a", climb, "m/s"), ("e3", "yaw rate e3/a", yaw_rate, "rad/s"))
+    for name, what, value, unit in tops:
         if value > MAX_SPEED:
-            raise ValueError(f"vrb_dynamics.{name}: the top {'speed' if unit == 'm/s' else 'yaw rate'} "
-                             f"{name}/a = {value:.4g} {unit} exceeds {MAX_SPEED:g} {unit}")
+            raise ValueError(f"vrb_dynamics.{name}: the top {what} = {value:.4g} {unit} exceeds {MAX_SPEED:g} {unit}")
     if vrb.e1 > 0 and vrb.obstacle_field.gain >= vrb.e1 / vrb.a:
         raise ValueError(f"vrb_dynamics.obstacle_field.gain: {vrb.obstacle_field.gain} m/s must be below the top "
                          f"stick speed e1/a = {vrb.e1 / vrb.a:.4g} m/s so that the operator can overcome V1")
@@ -238,10 +239,11 @@ def check_keyframes(frames, envelope, slots):
     local[:, 0] = slots
     for k in range(len(frames) - 1):
         samples = np.linspace(times[k], times[k + 1], KEYFRAME_SAMPLES)
-        acceleration = np.stack([flat_outputs(trajectory.jet(t), local)[:, 2, :3] for t in samples])
-        if not np.all(np.isfinite(acceleration)):
+        jets = [trajectory.jet(t) for t in samples]
+        if not np.all(np.isfinite(jets)):
             raise ValueError(f"operator.keyframes[{k}]: the minimum-snap trajectory to keyframes[{k + 1}] is not "
-                             f"finite (keyframe times too close together?)")
+                             f"finite (keyframes {times[k + 1] - times[k]:g} s apart: too close together?)")
+        acceleration = np.stack([flat_outputs(jet, local)[:, 2, :3] for jet in jets])
         excess = envelope.excess(acceleration).max(axis=1)
         if excess.max() > 0:
             worst = int(np.argmax(excess))
@@ -259,6 +261,7 @@ def check_transformations(library, duration, envelope):
     directed Hausdorff distance from the start formation to the target one, with the peak
     acceleration of the degree-9 smoothstep (``SMOOTHSTEP_PEAK_ACCELERATION d / T^2``)."""
     trees = [cKDTree(formation.positions) for formation in library]
+    worst = None  # (shortest duration that fits, pair, distance, direction)
     for a, start in enumerate(library):
         for b, target in enumerate(library):
             if a == b:
@@ -268,13 +271,15 @@ def check_transformations(library, duration, envelope):
             if distance[j] <= 0:
                 continue
             direction = (target.positions[j] - start.positions[index[j]]) / distance[j]
-            peak = SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / duration ** 2
-            if peak > envelope.max_along(direction):
-                shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / envelope.max_along(direction))
-                _envelope_error("transformation_duration", f"{duration:g} s for {start.name} -> {target.name} "
-                                f"(a quad travels at least {distance[j]:.3g} m)",
-                                np.array([peak * direction, -peak * direction]), envelope,
-                                f"use at least {shortest:.3g} s")
+            shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / envelope.max_along(direction))
+            if worst is None or shortest > worst[0]:
+                worst = (shortest, (start.name, target.name), distance[j], direction)
+    if worst is not None and worst[0] > duration:
+        shortest, (a, b), distance, direction = worst
+        peak = SMOOTHSTEP_PEAK_ACCELERATION * distance / duration ** 2
+        _envelope_error("transformation_duration", f"{duration:g} s for {a} -> {b} (a quad travels at least "
+                        f"{distance:.3g} m)", np.array([peak * direction, -peak * direction]), envelope,
+                        f"use at least {shortest:.3g} s")
 
 
 def check_flight(config, params, library):

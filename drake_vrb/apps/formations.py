@@ -8,7 +8,6 @@ separation (pair and time) and whether it is collision-free; the exit status is 
 """
 
 import argparse
-import os
 import pathlib
 import sys
 
@@ -21,6 +20,7 @@ from drake_vrb.apps.arguments import integer_in, seconds
 from drake_vrb.formations.formation import FormationError
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.formations.transformation import TransformationError
+from drake_vrb.monitoring.outputs import OutputDirError, check_output_dir
 
 IMAGE_FORMATS = sorted(FigureCanvasBase.get_supported_filetypes())
 MAX_DPI = 600
@@ -35,9 +35,10 @@ def image_file(text):
                                          f"{', '.join('.' + f for f in IMAGE_FORMATS)}, got {text!r}")
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a folder, expected an image file name")
-    folder = path.parent if str(path.parent) else pathlib.Path(".")
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{text}: cannot write into {folder}")
+    try:
+        check_output_dir(path.parent)
+    except OutputDirError as e:
+        raise argparse.ArgumentTypeError(f"{text}: {e}") from None
     return str(path)
 
 

@@ -214,8 +214,12 @@ def run(args):
     out_dir = args.out or pathlib.Path("out") / f"teleop_{path.stem}"
     options = {}
     if args.input == "mavlink":
-        options = dict(mavlink_endpoint=args.mavlink_endpoint or listen_endpoint(MAVLINK_PORT, args.listen),
-                       signing_key=args.signing_key, allowed_system_ids=args.allow_sysid)
+        try:
+            default = None if args.mavlink_endpoint else listen_endpoint(MAVLINK_PORT, args.listen)
+        except EndpointError as problem:
+            return error(f"--listen: {problem}")
+        options = dict(mavlink_endpoint=args.mavlink_endpoint or default, signing_key=args.signing_key,
+                       allowed_system_ids=args.allow_sysid)
     meshcat = open_meshcat(args.listen)
     try:
         source = make_source(args.input, scenario, meshcat=meshcat, joystick_device=args.joystick_device,

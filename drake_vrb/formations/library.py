@@ -202,7 +202,7 @@ class FormationLibrary:
                 raise FormationError(f"{where}: recenter must be true or false, got {recenter!r}")
             try:
                 if "generator" in entry:
-                    positions = _generate(entry["generator"], num_quads, safety, where)
+                    positions = _generate(entry["generator"], num_quads, safety)
                     recenter = True  # generators return centred points up to round-off
                 elif "points_file" in entry:
                     positions = load_points(os.path.join(base_dir, entry["points_file"]))
@@ -233,25 +233,25 @@ def _number(value, where, limit):
     return float(value)
 
 
-def _generate(spec, num_quads, safety, where):
+def _generate(spec, num_quads, safety):
     if not isinstance(spec, dict) or "kind" not in spec:
-        raise FormationError(f"{where}: generator must be a mapping with 'kind' "
+        raise FormationError(f"generator must be a mapping with 'kind' "
                              f"(one of {sorted(_GENERATORS)}) and that generator's parameters")
     kind = spec["kind"]
     if kind not in _GENERATORS:
-        raise FormationError(f"{where}: unknown generator kind {kind!r}; expected one of {sorted(_GENERATORS)}")
+        raise FormationError(f"unknown generator kind {kind!r}; expected one of {sorted(_GENERATORS)}")
     function = _GENERATORS[kind]
     allowed = [p for p in inspect.signature(function).parameters
                if p not in ("num_quads", "safety_diameter", "name", "return_outline")]
     params = {k: v for k, v in spec.items() if k != "kind"}
     unknown = set(params) - set(allowed)
     if unknown:
-        raise FormationError(f"{where}: unknown key(s) {sorted(unknown)} for generator {kind!r}; "
+        raise FormationError(f"unknown key(s) {sorted(unknown)} for generator {kind!r}; "
                              f"expected {allowed}")
     if "spacing" in allowed and "spacing" not in params and kind != "circle":
         params["spacing"] = safety
     try:
         formation = function(num_quads=num_quads, safety_diameter=safety, **params)
     except (TypeError, ValueError) as e:
-        raise FormationError(f"{where}: generator {kind!r}: {e}") from None
+        raise FormationError(f"generator {kind!r}: {e}") from None
     return formation.positions

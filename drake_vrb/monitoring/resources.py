@@ -137,9 +137,10 @@ def check_memory(scenario, duration, *, replay=True, limit=None):
     shortest = fitting_duration(scenario, limit, replay=replay)
     if shortest > 0:
         advice.append(f"--duration {shortest:.3g} or less")
+    fixed = estimate_memory(scenario, 0.0, replay=False)
     fix = ("; to fit, use any of: " + "; ".join(advice)) if advice else \
-        ("; no setting of the log, the replay or the duration fits: fly fewer quads "
-         f"(the planner alone needs {gigabytes(estimate.parts['planner'])})")
+        (f"; even without a log, a replay or any duration the program and {scenario.num_quads} quads need "
+         f"{gigabytes(fixed.total)} ({fixed.describe()}): fly fewer quads")
     raise RunTooLarge(
         f"this run needs about {gigabytes(estimate.total)} of memory ({estimate.describe()}) for "
         f"{scenario.num_quads} quads over {duration:g} s, more than the {gigabytes(limit)} available{fix}")

@@ -78,13 +78,18 @@ def control_period_is_stable(period, params, gains=None):
 
 
 def max_stable_control_period(params, gains=None, upper=1.0, tolerance=1e-3):
-    """The longest control period (s) at which the sampled hover loop is stable, by bisection
-    between a stable 1e-5 s and ``upper`` (relative ``tolerance``); ``upper`` if that is stable."""
-    low, high = 1e-5, float(upper)
+    """Where the sampled hover loop loses stability below ``upper`` (s): the largest period
+    ``upper / 2^k`` that is stable (halving, as the binary-fraction rates do), then bisection up
+    to the first unstable period above it (relative ``tolerance``). ``upper`` if that is stable,
+    0 if nothing down to 1e-5 s is."""
+    high = float(upper)
     if control_period_is_stable(high, params, gains):
         return high
-    if not control_period_is_stable(low, params, gains):
-        return 0.0
+    low = high / 2.0
+    while not control_period_is_stable(low, params, gains):
+        if low < 1e-5:
+            return 0.0
+        low, high = low / 2.0, low
     while high - low > tolerance * low:
         middle = 0.5 * (low + high)
         low, high = (middle, high) if control_period_is_stable(middle, params, gains) else (low, middle)

@@ -1,0 +1,178 @@
+"""Every scenario number has a documented range that is enforced, and a flight the quadrotors
+cannot follow is refused before it is flown."""
+
+import copy
+import dataclasses
+import pathlib
+import re
+import typing
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from drake_vrb import feasibility
+from drake_vrb.feasibility import RANGES, check_ranges, stick_step_peaks, values_at
+from drake_vrb.operator_input.stick_filter import JoystickFilter
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.scenario import Scenario, ScenarioError, load_scenario
+from drake_vrb.vrb.sources import VrbDynamicsParams, VrbTeleopSource
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+FIVE = REPO / "formations" / "five_quads.yaml"
+OVERRIDES = ("mass", "arm_length", "force_constant", "moment_constant", "max_rotor_thrust", "gravity")
+# A scenario with every list filled, so that each range has a value to check.
+FULL = f"""
+num_quads: 5
+formations: {FIVE}
+duration: 2.0
+quadrotor: {{overrides: {{{', '.join(f'{name}: {getattr(QuadrotorParams(), name)}' for name in OVERRIDES)}}},
+             inertia_diagonal: [0.0015, 0.0025, 0.0035]}}
+obstacles: [{{center: [20.0, 0.0], radius: 0.5}}]
+operator:
+  joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]
+  formation_requests: [{{time: 1.0, formation: Line}}]
+  formation_buttons: [0, 1, 2, 3]
+"""
+KEYFRAMES = "keyframes: [{time: 0.0, position: [0, 0, 1.5]}, {time: 5.0, position: [1, 0, 1.5], euler: [0, 0, 0.5]}]"
+
+
+def write(tmp_path, text, name="scenario.yaml"):
+    path = tmp_path / name
+    path.write_text(f"num_quads: 5\nformations: {FIVE}\nduration: 2.0\n" + text)
+    return path
+
+
+def range_paths(schema, prefix=""):
+    """The RANGES-style path of every number in the scenario schema."""
+    hints = typing.get_type_hints(schema)
+    for field in dataclasses.fields(schema):
+        kind, path = hints[field.name], f"{prefix}{field.name}"
+        args = typing.get_args(kind)
+        if dataclasses.is_dataclass(kind):
+            yield from range_paths(kind, path + ".")
+        elif kind in (int, float):
+            yield path
+        elif typing.get_origin(kind) is dict:
+            yield from (f"{path}.{name}" for name in OVERRIDES)
+        elif typing.get_origin(kind) is list and args[0] in (int, float):
+            yield path + "[]"
+        elif typing.get_origin(kind) is list and typing.get_origin(args[0]) is list:
+            yield path + "[].0"  # joystick rows: their time (the values are checked in [-1, 1])
+        elif typing.get_origin(kind) is list and dataclasses.is_dataclass(args[0]):
+            yield from range_paths(args[0], path + "[].")
+
+
+def test_every_number_of_the_schema_has_a_range():
+    assert set(range_paths(Scenario)) - {"num_quads"} == set(RANGES)
+
+
+def test_every_range_is_documented():
+    page = (REPO / "docs" / "scenarios.md").read_text()
+    missing = [key for key, allowed in RANGES.items() if f"| `{key}` | {allowed} |" not in page]
+    assert not missing
+
+
+def set_first(config, path, value):
+    """Set the first value at ``path`` (lists: their entry 0)."""
+    *parents, last = path.replace("[]", ".0").split(".")
+    node = config
+    for part in parents:
+        node = node[int(part)] if part.isdigit() else node[part] if isinstance(node, dict) else getattr(node, part)
+    if last.isdigit():
+        node[int(last)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        setattr(node, last, value)
+
+
+@pytest.mark.parametrize("path", sorted(RANGES))
+def test_every_range_is_enforced_at_both_ends(tmp_path, path):
+    text = FULL.split("duration: 2.0\n", 1)[1]
+    if path.startswith("operator.keyframes"):  # a choreographed VRB has no joystick samples
+        text = text.replace("joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]", KEYFRAMES)
+    config = load_scenario(write(tmp_path, text)).config
+    allowed = RANGES[path]
+    check_ranges(config)
+    key = next(values_at(config, path))[0]
+    for value in (allowed.low if allowed.open_low else allowed.low - max(1.0, abs(allowed.low)),
+                  allowed.high + max(1.0, abs(allowed.high))):
+        broken = copy.deepcopy(config)
+        set_first(broken, path, value)
+        with pytest.raises(ValueError, match=re.escape(f"{key}: expected a value in {allowed}, got")):
+            check_ranges(broken)
+
+
+def test_the_stick_model_matches_the_flown_vrb():
+    """The peak acceleration the feasibility check computes for a full stick step equals the one
+    JoystickFilter + VrbTeleopSource produce (to the discretization)."""
+    params = VrbDynamicsParams(e1=6.0, a=2.0, alpha=4.0)
+    tau, period = 0.1, 1.0 / 512.0
+    builder = DiagramBuilder()
+    stick = builder.AddSystem(ConstantVectorSource([0.0, 1.0, 0.0, 0.0]))  # full pitch forward
+    joystick = builder.AddSystem(JoystickFilter(period, tau))
+    vrb = builder.AddSystem(VrbTeleopSource(period, params))
+    builder.Connect(stick.get_output_port(), joystick.get_operator_command_input_port())
+    builder.Connect(joystick.get_filtered_command_output_port(), vrb.get_filtered_command_input_port())
+    log = LogVectorOutput(vrb.get_vrb_jet_output_port(), builder, period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(6.0)
+    jets = log.FindLog(simulator.get_context()).data().T.reshape(-1, 2, 5, 3)
+    flown = np.abs(jets[:, 0, 2, 0]).max()  # x acceleration
+    predicted = params.e1 / params.a * stick_step_peaks(tau, params.a, params.alpha)[0]
+    assert flown == pytest.approx(predicted, rel=0.01)
+
+
+def test_a_vrb_too_fast_or_too_agile_for_the_quads_is_refused(tmp_path):
+    with pytest.raises(ScenarioError, match=r"vrb_dynamics\.e1: the top speed .* = 283\.4 m/s exceeds 100 m/s"):
+        load_scenario(write(tmp_path, "vrb_dynamics: {e1: 600.0, a: 3.0}\n"))
+    with pytest.raises(ScenarioError, match=r"vrb_dynamics: a full stick .* asks for accelerations up to .* "
+                                            r"at most 22\.5 m/s\^2 horizontally"):
+        load_scenario(write(tmp_path, "vrb_dynamics: {e1: 90.0, a: 3.0, alpha: 30.0}\n"))
+    with pytest.raises(ScenarioError, match=r"vrb_dynamics\.obstacle_field\.gain: 2\.0 m/s must be below"):
+        load_scenario(write(tmp_path, "vrb_dynamics: {obstacle_field: {gain: 2.0}}\n"))
+    load_scenario(write(tmp_path, "vrb_dynamics: {e1: 9.0, a: 3.0}\n"))  # 3 m/s: fine
+
+
+def test_keyframes_asking_for_impossible_accelerations_are_refused(tmp_path):
+    frames = ("operator:\n  keyframes:\n    - {time: 0.0, position: [0, 0, 1.5]}\n"
+              "    - {time: %s, position: [100, 0, 1.5]}\n")
+    with pytest.raises(ScenarioError, match=r"operator\.keyframes\[0\]: the motion to keyframes\[1\] \(0\.01 s "
+                                            r"later.*asks for accelerations up to .*e\+06 m/s\^2"):
+        load_scenario(write(tmp_path, frames % "0.01"))
+    load_scenario(write(tmp_path, frames % "20.0"))  # 100 m in 20 s: a peak of ~1.9 m/s^2
+    # A pitch flip in 0.1 s swings the outermost slots far beyond the envelope.
+    with pytest.raises(ScenarioError, match=r"operator\.keyframes\[0\]"):
+        load_scenario(write(tmp_path, "operator:\n  keyframes:\n    - {time: 0.0, position: [0, 0, 1.5]}\n"
+                                      "    - {time: 0.1, position: [0, 0, 1.5], euler: [0, 3.14, 0]}\n"))
+
+
+def test_a_too_short_transformation_is_refused_with_the_shortest_that_fits(tmp_path):
+    with pytest.raises(ScenarioError, match=r"transformation_duration: 0\.1 s for \w+ -> \w+ .* use at least "
+                                            r"([0-9.]+) s") as raised:
+        load_scenario(write(tmp_path, "transformation_duration: 0.1\n"))
+    shortest = float(re.search(r"use at least ([0-9.]+) s", str(raised.value)).group(1))
+    load_scenario(write(tmp_path, f"transformation_duration: {shortest * 1.01}\n"))
+    with pytest.raises(ScenarioError, match="transformation_duration"):
+        load_scenario(write(tmp_path, f"transformation_duration: {shortest * 0.95}\n"))
+    # The check's bound is a lower bound: every planned transformation's peak acceleration is
+    # at least the smoothstep's over the directed Hausdorff distance (brute force here).
+    library, duration = load_scenario(write(tmp_path, "")).library, 2.0
+    for (a, b), plan in library.transformations(duration).items():
+        start, target = library[a].positions, library[b].positions
+        hausdorff = np.linalg.norm(target[:, None] - start[None], axis=-1).min(axis=1).max()
+        times = np.linspace(0.0, duration, 2001)
+        planned = max(np.linalg.norm(plan.jet(t)[:, 2], axis=-1).max() for t in times)
+        assert planned >= feasibility.SMOOTHSTEP_PEAK_ACCELERATION * hausdorff / duration ** 2 * 0.999, (a, b)
+
+
+def test_a_control_period_the_loop_is_unstable_at_is_refused(tmp_path):
+    rates = "rates: {controller: 0.0625, planning: 0.0625}\nlog: {period: 0.0625}\nvisualization: {period: 0.0625}\n"
+    with pytest.raises(ScenarioError, match=r"rates\.controller: the sampled hover loop .* unstable at 0\.0625 s; "
+                                            r"the longest stable control period is about 0\.04\d+ s"):
+        load_scenario(write(tmp_path, rates))
+    load_scenario(write(tmp_path, rates.replace("0.0625", "0.03125")))
