@@ -169,22 +169,25 @@ def check_control_period(period, params, gains):
 
 
 @functools.lru_cache(maxsize=64)
-def stick_step_peaks(time_constant, a, alpha):
-    """Peaks ``(|v'|, |v''|, |v'''|)`` of the VRB chain's response to a unit step of the
-    commanded velocity through the stick filter: ``1/(tau s + 1) a/(s + a) (alpha/(s + alpha))^3``
-    (vrb.sources), per unit of top speed."""
+def stick_step_response(time_constant, a, alpha):
+    """``(times, response)``: the VRB chain's response to a unit step of the commanded velocity
+    through the stick filter, ``1/(tau s + 1) a/(s + a) (alpha/(s + alpha))^3`` (vrb.sources);
+    ``response[k]`` is the k-th derivative of the velocity (k = 0..3) per unit of top speed."""
     denominator = np.polymul(np.polymul([time_constant, 1.0], [1.0, a]), np.polymul(
         np.polymul([1.0, alpha], [1.0, alpha]), [1.0, alpha]))
     gain = a * alpha ** 3
-    horizon = 12.0 * max(time_constant, 1.0 / a, 1.0 / alpha)
-    times = np.linspace(0.0, horizon, 6000)
-    peaks = []
-    for order in (1, 2, 3):
+    times = np.linspace(0.0, 12.0 * max(time_constant, 1.0 / a, 1.0 / alpha), 6000)
+    response = []
+    for order in range(4):
         numerator = np.zeros(order + 1)
         numerator[0] = gain
-        _, response = signal.step(signal.lti(numerator, denominator), T=times)
-        peaks.append(float(np.max(np.abs(response))))
-    return tuple(peaks)
+        response.append(signal.step(signal.lti(numerator, denominator), T=times)[1])
+    return times, np.array(response)
+
+
+def stick_step_peaks(time_constant, a, alpha):
+    """Peaks of the velocity's derivatives 1, 2, 3 in :func:`stick_step_response`."""
+    return tuple(float(np.max(np.abs(r))) for r in stick_step_response(time_constant, a, alpha)[1][1:])
 
 
 def outermost_slots(library):
@@ -222,9 +225,12 @@ def check_teleop_dynamics(config, envelope, radius):
     if vrb.e1 > 0 and vrb.obstacle_field.gain >= vrb.e1 / vrb.a:
         raise ValueError(f"vrb_dynamics.obstacle_field.gain: {vrb.obstacle_field.gain} m/s must be below the top "
                          f"stick speed e1/a = {vrb.e1 / vrb.a:.4g} m/s so that the operator can overcome V1")
-    unit_acceleration = stick_step_peaks(config.joystick.time_constant, vrb.a, vrb.alpha)[0]
-    horizontal = speed * unit_acceleration + radius * (yaw_rate * unit_acceleration + yaw_rate ** 2)
-    vertical = climb * unit_acceleration
+    _, (unit_rate, unit_acceleration, *_) = stick_step_response(config.joystick.time_constant, vrb.a, vrb.alpha)
+    # Sticks move independently: the worst translation peak plus the worst spin of the slot
+    # (tangential r w' and centripetal r w^2 at the same instant).
+    spin = radius * np.max(np.hypot(yaw_rate * unit_acceleration, (yaw_rate * unit_rate) ** 2))
+    horizontal = speed * np.max(np.abs(unit_acceleration)) + spin
+    vertical = climb * np.max(np.abs(unit_acceleration))
     demands = np.array([[horizontal, 0.0, vertical], [horizontal, 0.0, -vertical]])
     _envelope_error("vrb_dynamics", f"a full stick (top speed {speed:.3g} m/s, climb {climb:.3g} m/s, yaw "
                     f"{yaw_rate:.3g} rad/s at {radius:.3g} m from the VRB origin)", demands, envelope,

@@ -7,8 +7,9 @@ system and for its context, and grows by half when full), the Meshcat recording 
 (one transform per quad, per formation edge and for the VRB, every ``visualization.period``)
 and, at the end, the arrays, figures and HTML page made from them. The planner's assignment
 needs an ``N x N`` cost matrix. :func:`estimate_memory` adds these from the scenario's settings
-(the constants were measured on runs of 5 to 1000 quads; the estimate errs on the high side);
-:func:`check_memory` refuses a run that would not fit and says how to make it fit.
+(the constants were measured on runs of 5 to 2000 quads, benchmarks/bench_memory.py; the
+estimate errs on the high side); :func:`check_memory` refuses a run that would not fit and says
+how to make it fit.
 
 The estimate reads the scenario's settings in one place (:func:`estimate_memory`): a new
 setting that changes what a run keeps (log decimation, a lighter replay) belongs there.
@@ -20,12 +21,15 @@ import os
 
 from drake_vrb.math.layouts import FLAT_OUTPUTS, JET_SIZE, STATE_SIZE, VRB_JET_SIZE
 
-BASE_BYTES = 450e6  # Python, pydrake, scipy, matplotlib and the diagram of a small swarm
-DRAKE_LOG_CAPACITY = 1000  # samples a Drake VectorLog allocates up front
+# Measured with benchmarks/bench_memory.py (peak resident set of drake-vrb simulate, N = 5 to
+# 2000, 10 to 40 s, with and without the replay and edges): the estimate is 1.05 to 1.3 times
+# the measured peak.
+BASE_BYTES = 280e6  # Python, pydrake, scipy, matplotlib and the diagram of a small swarm
+DRAKE_LOG_CAPACITY = 1000  # samples a Drake VectorLog allocates up front (system and context)
 LOG_GROWTH = 1.5  # a VectorLog's capacity when it grows, relative to its samples
-REPLAY_BYTES_PER_OBJECT_FRAME = 600.0  # recording + StaticHtml page + its Python copy
-PER_QUAD_BYTES = 60e3  # the systems' per-quad arrays, the figures, a Drake QuadrotorPlant
-ANALYSIS_COPIES = 3.0  # log arrays, clearances and plots made from the log at the end
+REPLAY_BYTES_PER_OBJECT_FRAME = 1250.0  # measured 1000-1150: recording, StaticHtml page, its copy
+PER_QUAD_BYTES = 40e3  # the systems' per-quad arrays, the figures, a Drake QuadrotorPlant
+ANALYSIS_COPIES = 1.0  # the log's arrays (log.npz), made from the Drake logs at the end
 
 
 def log_width(num_quads):
@@ -59,7 +63,7 @@ def estimate_memory(scenario, duration, *, replay=True):
     n = scenario.num_quads
     samples = math.floor(duration / config.log.period) + 1
     width = log_width(n)
-    drake_log = 8.0 * width * (DRAKE_LOG_CAPACITY + LOG_GROWTH * max(samples, DRAKE_LOG_CAPACITY))
+    drake_log = 8.0 * width * (DRAKE_LOG_CAPACITY + max(DRAKE_LOG_CAPACITY, LOG_GROWTH * samples))
     analysis = ANALYSIS_COPIES * 8.0 * samples * (width + n * len(scenario.obstacles))
     parts = {"log": drake_log + analysis}
     if replay:
@@ -99,9 +103,12 @@ class RunTooLarge(ValueError):
     """The run would need more memory than allowed; the message says how to make it fit."""
 
 
-def _scaled_log(scenario, factor):
-    config = dataclasses.replace(scenario.config, log=dataclasses.replace(
-        scenario.config.log, period=scenario.config.log.period * factor))
+def _decimated(scenario, log=1, visualization=1):
+    """``scenario`` with its log and visualization periods multiplied."""
+    config = scenario.config
+    config = dataclasses.replace(
+        config, log=dataclasses.replace(config.log, period=config.log.period * log),
+        visualization=dataclasses.replace(config.visualization, period=config.visualization.period * visualization))
     return dataclasses.replace(scenario, config=config)
 
 
@@ -121,26 +128,36 @@ def fitting_duration(scenario, limit, *, replay=True):
 def check_memory(scenario, duration, *, replay=True, limit=None):
     """The :class:`MemoryEstimate` of the run; RunTooLarge if it exceeds ``limit`` bytes
     (default :func:`available_memory`), with what would make it fit: a longer ``log.period``
-    (log decimation), no replay, a shorter duration."""
+    (log decimation) or ``visualization.period`` (fewer replay frames), no replay, a shorter
+    duration."""
     estimate = estimate_memory(scenario, duration, replay=replay)
     limit = available_memory() if limit is None else float(limit)
     if limit is None or estimate.total <= limit:
         return estimate
     advice = []
-    period = scenario.config.log.period
-    for factor in (2 ** k for k in range(1, 21)):
-        if estimate_memory(_scaled_log(scenario, factor), duration, replay=replay).total <= limit:
-            advice.append(f"log.period: {period * factor:g} (a sample every {factor} of today's)")
-            break
+    log_period, frame_period = scenario.config.log.period, scenario.config.visualization.period
+    # Decimate the log, the replay's frames, or (if neither alone fits) both, by powers of 2
+    # (the periods stay whole multiples of the rates).
+    for log, frames in [(True, False)] + ([(False, True), (True, True)] if replay else []):
+        if log and frames and advice:
+            continue
+        for factor in (2 ** k for k in range(1, 21)):
+            if estimate_memory(_decimated(scenario, factor if log else 1, factor if frames else 1), duration,
+                               replay=replay).total <= limit:
+                periods = ([f"log.period: {log_period * factor:g}"] if log else []) + \
+                          ([f"visualization.period: {frame_period * factor:g}"] if frames else [])
+                advice.append(" and ".join(periods) + f" ({factor}x fewer samples)")
+                break
     if replay and estimate_memory(scenario, duration, replay=False).total <= limit:
         advice.append("no replay (--no-replay)")
-    shortest = fitting_duration(scenario, limit, replay=replay)
-    if shortest > 0:
-        advice.append(f"--duration {shortest:.3g} or less")
+    longest = fitting_duration(scenario, limit, replay=replay)
+    if longest > 0:  # rounded down to 3 digits, so that the advice fits
+        step = 10.0 ** (math.floor(math.log10(longest)) - 2)
+        advice.append(f"--duration {math.floor(longest / step) * step:.3g} or less")
     fixed = estimate_memory(scenario, 0.0, replay=False)
     fix = ("; to fit, use any of: " + "; ".join(advice)) if advice else \
-        (f"; even without a log, a replay or any duration the program and {scenario.num_quads} quads need "
-         f"{gigabytes(fixed.total)} ({fixed.describe()}): fly fewer quads")
+        (f"; even the shortest run without a replay needs {gigabytes(fixed.total)} ({fixed.describe()}; Drake's "
+         f"logs allocate {DRAKE_LOG_CAPACITY} samples up front, the planner an N x N assignment): fly fewer quads")
     raise RunTooLarge(
         f"this run needs about {gigabytes(estimate.total)} of memory ({estimate.describe()}) for "
         f"{scenario.num_quads} quads over {duration:g} s, more than the {gigabytes(limit)} available{fix}")

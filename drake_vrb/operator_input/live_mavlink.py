@@ -22,6 +22,7 @@ from collections import OrderedDict
 import numpy as np
 
 from drake_vrb.mavlink.endpoints import import_mavutil, parse_endpoint
+from drake_vrb.mavlink.links import receive_messages
 from drake_vrb.mavlink.signing import SignedLink
 from drake_vrb.operator_input.live import LiveOperatorSource, PollResult, rising_edges
 
@@ -94,8 +95,9 @@ class MavlinkManualControlSource(LiveOperatorSource):
     bytes, ``mavlink.signing.load_signing_key``): accept only MAVLink 2 messages signed with it
     (``mavlink.signing.SignedLink``) and sign ours. The source answers with a HEARTBEAT
     (MAV_TYPE_QUADROTOR) every ``heartbeat_period`` wall-clock seconds so that a ground station
-    lists the swarm as a vehicle. Reading is non-blocking (drains the socket at every tick);
-    the input goes stale when no valid MANUAL_CONTROL arrived for ``stale_timeout`` s.
+    lists the swarm as a vehicle. Reading is non-blocking (drains the socket at every tick, each
+    UDP datagram parsed on its own: ``mavlink.links``); the input goes stale when no valid
+    MANUAL_CONTROL arrived for ``stale_timeout`` s.
     """
 
     def __init__(self, formation_names, *, endpoint: str = DEFAULT_ENDPOINT,
@@ -173,14 +175,7 @@ class MavlinkManualControlSource(LiveOperatorSource):
         self._send_heartbeat()
         signing_before = self.signed_link.counters.rejected if self.signed_link else 0
         latest, rejects, pressed, detail, received = None, 0, [], "", 0
-        while True:
-            try:
-                message = self._connection.recv_msg()
-            except (OSError, ValueError) as error:
-                logger.debug("mavlink receive error: %s", error)
-                break
-            if message is None:
-                break
+        for message in receive_messages(self._connection):
             kind = message.get_type()
             if kind == "BAD_DATA":
                 if "signature" not in str(getattr(message, "reason", "")):  # signing counts its own

@@ -1,5 +1,7 @@
 """The MAVLink MANUAL_CONTROL source against a real pymavlink sender."""
 
+import os
+import socket
 import time
 
 import numpy as np
@@ -77,3 +79,164 @@ def test_mavlink_manual_control_moves_goes_stale_and_returns_to_neutral(live_har
     finally:
         source.close()
         sender.close()
+
+
+# ---------------------------------------------------------------------------- who may fly
+
+class Stations:
+    """Ground stations on loopback, each a pymavlink connection with its own system id."""
+
+    def __init__(self, port):
+        self.mavutil = import_mavutil()
+        self.port = port
+        self.connections = {}
+
+    def __call__(self, system, key=None):
+        if system not in self.connections:
+            connection = self.mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.port}", source_system=system)
+            if key is not None:
+                connection.setup_signing(key, sign_outgoing=True)
+            self.connections[system] = connection
+        return self.connections[system]
+
+    def close(self):
+        for connection in self.connections.values():
+            connection.close()
+
+
+def tick(harness, sends=()):
+    """Send ``(connection, x, buttons)`` MANUAL_CONTROLs, then advance the harness one period."""
+    for connection, x, buttons in sends:
+        connection.mav.manual_control_send(1, x, 0, 500, 0, buttons)
+    time.sleep(0.003)
+    harness.simulator.AdvanceTo(harness.root.get_time() + H)
+    return harness.ports()
+
+
+@pytest.fixture
+def stations(free_udp_port):
+    peers = Stations(free_udp_port)
+    yield peers
+    peers.close()
+
+
+def test_two_senders_one_operator_and_buttons_per_sender(live_harness, stations):
+    """A holds bit 0, B holds bit 1 and sends the opposite stick, interleaved at every tick: only
+    A flies (it was first), A's held button is one press (not one per message), B's messages are
+    counted; when A goes silent B takes over after stale_timeout without a fake press."""
+    source = MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{stations.port}",
+                                        heartbeat_period=0.0)
+    a, b = stations(255), stations(200)
+    try:
+        harness = live_harness(source)
+        tick(harness, [(a, 600, 0b01)])
+        for _ in range(40):
+            command, request, status = tick(harness, [(b, -600, 0b10), (a, 600, 0b01)])
+            assert command[1] == pytest.approx(0.6)
+        np.testing.assert_array_equal(request, [1, 0])  # one press of bit 0: formation 0
+        report = source.input_report(harness.context)
+        assert report["other_sender"] == 40 and report["owner"] == {"system_id": 255, "component_id": 0}
+        assert report["rejected"] == 40 == status[2]
+        # A goes silent; B (bit 1 still held) takes over once A is stale.
+        for _ in range(int(source.stale_timeout / H) + 2):
+            command, request, _ = tick(harness, [(b, -600, 0b10)])
+        assert command[1] == pytest.approx(-0.6)
+        np.testing.assert_array_equal(request, [1, 0])  # B's held bit was not a new press
+        report = source.input_report(harness.context)
+        assert report["owner"]["system_id"] == 200 and report["owner_changes"] == 1
+    finally:
+        source.close()
+
+
+def test_the_swarms_own_system_id_and_ids_off_the_allow_list_are_refused(live_harness, stations):
+    source = MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{stations.port}",
+                                        allowed_system_ids=[200])
+    try:
+        harness = live_harness(source)
+        for _ in range(5):
+            command, _, _ = tick(harness, [(stations(1), 900, 0), (stations(255), -900, 0), (stations(200), 300, 0)])
+        assert command[1] == pytest.approx(0.3)
+        report = source.input_report(harness.context)
+        assert (report["own_system_id"], report["not_allowed"], report["rejected"]) == (5, 5, 10)
+        assert report["allowed_system_ids"] == [200]
+    finally:
+        source.close()
+    with pytest.raises(ValueError, match="the swarm's own system id"):
+        MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{stations.port}", allowed_system_ids=[1])
+
+
+def test_with_a_signing_key_only_signed_input_flies_and_replays_are_refused(live_harness, stations):
+    key = bytes(range(32))
+    source = MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{stations.port}", signing_key=key)
+    signed, unsigned = stations(255, key), stations(200)
+    try:
+        harness = live_harness(source)
+        command, _, _ = tick(harness, [(unsigned, -900, 0)])
+        assert command[1] == 0.0  # an unsigned operator is not obeyed
+        command, _, _ = tick(harness, [(signed, 400, 0)])
+        assert command[1] == pytest.approx(0.4)
+        packet = signed.mav.manual_control_encode(1, 1000, 0, 500, 0, 0).pack(signed.mav)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            raw.sendto(packet, ("127.0.0.1", stations.port))
+            command, _, _ = tick(harness)
+            assert command[1] == pytest.approx(1.0)
+            tick(harness, [(signed, 400, 0)])
+            raw.sendto(packet, ("127.0.0.1", stations.port))  # replayed: full forward again
+            command, _, status = tick(harness)
+        assert command[1] == pytest.approx(0.4)
+        report = source.input_report(harness.context)
+        assert (report["signed"], report["unsigned"], report["replayed"]) == (True, 1, 1)
+        assert report["rejected"] == 2 == status[2]
+    finally:
+        source.close()
+
+
+def test_garbage_datagrams_are_counted_and_cannot_swallow_the_next_packet(live_harness, stations):
+    """The last datagram is a MAVLink 2 header announcing a 255-byte payload, and nothing else:
+    pymavlink's stream parser would take the next genuine packet as its payload."""
+    source = MavlinkManualControlSource(FORMATIONS, endpoint=f"udpin:127.0.0.1:{stations.port}")
+    try:
+        harness = live_harness(source)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            for payload in (b"\xfd" + bytes(300), os.urandom(512), b"\xfe\x09" + bytes(20), b"\xfd\xff" + bytes(5)):
+                raw.sendto(payload, ("127.0.0.1", stations.port))
+        tick(harness, [(stations(255), 700, 0)])
+        command, _, status = tick(harness)  # (the poll at t runs when the simulation passes t)
+        assert command[1] == pytest.approx(0.7)
+        assert source.input_report(harness.context)["malformed"] >= 3 and status[2] >= 3
+    finally:
+        source.close()
+
+
+def local_addresses(port, protocol):
+    """The local IPv4/IPv6 addresses sockets of this machine have bound to ``port``
+    (/proc/net/{protocol}{,6})."""
+    found = []
+    for suffix in ("", "6"):
+        with open(f"/proc/net/{protocol}{suffix}") as table:
+            for line in table.readlines()[1:]:
+                local = line.split()[1]
+                address, port_hex = local.rsplit(":", 1)
+                if int(port_hex, 16) == port:
+                    raw = bytes.fromhex(address)
+                    if len(raw) == 4:
+                        found.append(socket.inet_ntop(socket.AF_INET, raw[::-1]))
+                    else:
+                        words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
+                        found.append(socket.inet_ntop(socket.AF_INET6, words))
+    return found
+
+
+def test_the_default_endpoint_listens_on_loopback_only(free_udp_port):
+    from drake_vrb.mavlink.endpoints import listen_endpoint
+
+    source = MavlinkManualControlSource(FORMATIONS, endpoint=str(listen_endpoint(free_udp_port)))
+    try:
+        assert local_addresses(free_udp_port, "udp") == ["127.0.0.1"]
+    finally:
+        source.close()
+    exposed = MavlinkManualControlSource(FORMATIONS, endpoint=str(listen_endpoint(free_udp_port, "0.0.0.0")))
+    try:
+        assert local_addresses(free_udp_port, "udp") == ["0.0.0.0"] and exposed.endpoint.exposed
+    finally:
+        exposed.close()
