@@ -8,9 +8,16 @@ reported in one line (``DRAKE_VRB_DEBUG=1`` shows the traceback).
 import argparse
 import importlib
 import os
+import signal
 import sys
 
-from drake_vrb.monitoring.interrupts import EXIT_FAILED, interrupted_exit_code, raise_on_stop_signals, signal_name
+from drake_vrb.monitoring.interrupts import (
+    EXIT_FAILED,
+    StopOnSignals,
+    interrupted_exit_code,
+    raise_on_stop_signals,
+    signal_name,
+)
 
 # sub-command -> module defining ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS = {
@@ -21,30 +28,37 @@ COMMANDS = {
 }
 
 
-def _main(argv):
+def _main(argv, module):
     parser = argparse.ArgumentParser(prog="drake-vrb", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    modules = {}
-    for name, (module_name, help_text) in COMMANDS.items():
+    for name, (_, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text)
-        # Import only the module of the requested command (pydrake imports are slow).
-        if argv and argv[0] == name:
-            modules[name] = importlib.import_module(module_name)
-            modules[name].add_arguments(p)
+        if module is not None and argv[0] == name:
+            module.add_arguments(p)
     args = parser.parse_args(argv)
-    return modules[args.command].run(args) or 0
+    return module.run(args) or 0
 
 
 def main(argv=None):
-    raise_on_stop_signals()  # SIGTERM and SIGHUP end the start-up like Ctrl-C, with a message
     argv = sys.argv[1:] if argv is None else list(argv)
+    # Import only the module of the requested command (pydrake imports are slow), with stop
+    # signals held until the import is done: an interruption inside a pybind11 module's
+    # initialization would surface as an ImportError.
+    with StopOnSignals("the start-up", announce=False) as starting:
+        try:
+            module = importlib.import_module(COMMANDS[argv[0]][0]) if argv and argv[0] in COMMANDS else None
+        except (ImportError, KeyboardInterrupt):
+            if not starting.requested:
+                raise
+            module = None
+    if starting.requested:
+        return _interrupted(starting.signum)
     try:
-        return _main(argv)
+        with raise_on_stop_signals():  # SIGTERM and SIGHUP end the start-up like Ctrl-C, with a message
+            return _main(argv, module)
     except KeyboardInterrupt as interrupt:  # also RunInterrupted (SIGTERM, SIGHUP)
-        signum = getattr(interrupt, "signum", 2)
-        _report(f"drake-vrb: interrupted by {signal_name(signum)}")
-        return interrupted_exit_code(signum)
+        return _interrupted(getattr(interrupt, "signum", signal.SIGINT))
     except BrokenPipeError:  # stdout closed early (e.g. piped into head)
         _silence_stdout()
         return EXIT_FAILED
@@ -54,6 +68,11 @@ def main(argv=None):
         _report(f"drake-vrb: internal error: {type(error).__name__}: {error} (DRAKE_VRB_DEBUG=1 shows the "
                 f"traceback; please report it)")
         return EXIT_FAILED
+
+
+def _interrupted(signum):
+    _report(f"drake-vrb: interrupted by {signal_name(signum)}")
+    return interrupted_exit_code(signum)
 
 
 def _report(message):

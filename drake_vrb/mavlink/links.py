@@ -5,8 +5,8 @@ pymavlink's parser is a byte stream: over UDP it carries the bytes left from one
 the next, so a truncated or malformed datagram (noise, or anyone who can send to the port)
 whose header announces a long packet swallows the start of the next genuine one.
 :func:`receive_messages` parses every datagram on its own (a MAVLink packet never spans UDP
-datagrams) and discards what is left of it. Malformed data comes back as pymavlink
-``BAD_DATA`` messages, to be counted.
+datagrams) and discards what is left of it. Malformed and truncated data comes back as
+pymavlink ``BAD_DATA`` messages, to be counted.
 """
 
 import sys
@@ -40,9 +40,13 @@ def receive_messages(connection, limit=MAX_BATCH):
             break
         if not data:
             break
-        _reset_parser(connection.mav)
-        batch = connection.mav.parse_buffer(data) or []
-        _reset_parser(connection.mav)
+        mav = connection.mav
+        _reset_parser(mav)
+        batch = mav.parse_buffer(data) or []
+        if mav.buf_len() > 0:  # the datagram ended inside a packet
+            leftover = bytes(mav.buf[mav.buf_index:])
+            batch.append(sys.modules[type(mav).__module__].MAVLink_bad_data(leftover, "truncated datagram"))
+        _reset_parser(mav)
         for message in batch:
             connection.post_message(message)
         messages.extend(batch)

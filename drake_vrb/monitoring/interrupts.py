@@ -18,6 +18,7 @@ the outputs of the time flown so far are kept).
 This module imports nothing heavy, so the command line can install the handlers first.
 """
 
+import contextlib
 import logging
 import os
 import signal
@@ -64,14 +65,23 @@ def _raise(signum, frame):
     raise RunInterrupted(signum)
 
 
+@contextlib.contextmanager
 def raise_on_stop_signals():
-    """Outside a run: SIGTERM and SIGHUP raise RunInterrupted (SIGINT already raises
-    KeyboardInterrupt). Signals ignored by the parent (``nohup``) stay ignored."""
-    if not _in_main_thread():
-        return
-    for signum in STOP_SIGNALS:
-        if signum != signal.SIGINT and signal.getsignal(signum) is not signal.SIG_IGN:
-            signal.signal(signum, _raise)
+    """Outside a run: SIGTERM and SIGHUP raise RunInterrupted while active (SIGINT already
+    raises KeyboardInterrupt); the previous handlers come back afterwards. Signals ignored by
+    the parent (``nohup``) stay ignored."""
+    previous = {}
+    if _in_main_thread():
+        for signum in STOP_SIGNALS:
+            handler = signal.getsignal(signum)
+            if signum != signal.SIGINT and handler is not signal.SIG_IGN:
+                previous[signum] = handler
+                signal.signal(signum, _raise)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
 def detach_from_terminal():
@@ -101,11 +111,13 @@ class StopOnSignals:
 
     After SIGHUP the console is detached (:func:`detach_from_terminal`). Signals the parent
     set to be ignored (``nohup``) stay ignored. Outside the main thread, where Python cannot
-    install signal handlers, it does nothing (``requested`` stays False).
+    install signal handlers, it does nothing (``requested`` stays False). ``announce``: log that
+    the run stops. Also for code that must not be interrupted half-way, such as importing
+    pydrake (pybind11 turns an exception raised while a module initializes into ImportError).
     """
 
-    def __init__(self, what="the run"):
-        self.what = what
+    def __init__(self, what="the run", announce=True):
+        self.what, self.announce = what, announce
         self.signum = None
         self._previous = {}
 
@@ -123,7 +135,7 @@ class StopOnSignals:
         self.signum = signum
         if signum == getattr(signal, "SIGHUP", None):
             detach_from_terminal()
-        else:
+        elif self.announce:
             logger.warning("%s: stopping %s at the next step and writing its outputs (again to quit "
                            "without waiting)", signal_name(signum), self.what)
 

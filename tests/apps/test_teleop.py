@@ -207,3 +207,54 @@ def test_recorded_session_replays_exactly_with_simulate(scenario, tmp_path):
     for key in ("vrb_position", "vrb_yaw", "positions", "reference_positions", "formation_index"):
         np.testing.assert_array_equal(live[key], replay[key], err_msg=key)
     assert np.ptp(live["vrb_position"][:, 0]) > 0.2 and len(np.unique(live["formation_index"])) == 3
+
+
+def test_mavlink_session_counters_in_summary_match_the_console(scenario_file, tmp_path, free_udp_port, capsys):
+    """Two ground stations, a spoofed swarm id, out-of-range sticks and garbage: every rejection
+    is counted by reason, and summary.json holds exactly what the console says."""
+    import json
+    import re
+    import socket
+    import threading
+
+    from drake_vrb.apps import cli
+
+    mavutil = live_mavlink.import_mavutil()
+    senders = {system: mavutil.mavlink_connection(f"udpout:127.0.0.1:{free_udp_port}", source_system=system)
+               for system in (255, 200, 1)}
+    stop = threading.Event()
+
+    def stream():
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            k = 0
+            while not stop.is_set():
+                senders[255].mav.manual_control_send(1, 800, 0, 500, 0, 0)
+                senders[200].mav.manual_control_send(1, -800, 0, 500, 0, 0b1)
+                if k % 10 == 0:
+                    senders[1].mav.manual_control_send(1, 0, 0, 500, 0, 0)  # claims to be the swarm
+                    senders[255].mav.manual_control_send(1, 5000, 0, 500, 0, 0)  # out of range
+                    raw.sendto(b"\xfd\xff\x00", ("127.0.0.1", free_udp_port))  # garbage
+                k += 1
+                time.sleep(0.02)
+
+    thread = threading.Thread(target=stream)
+    thread.start()
+    try:
+        code = cli.main(["teleop", str(scenario_file), "--input", "mavlink", "--mavlink-endpoint",
+                         f"udpin:127.0.0.1:{free_udp_port}", "--duration", "2", "--out", str(tmp_path),
+                         "--no-replay"])
+    finally:
+        stop.set()
+        thread.join()
+        for connection in senders.values():
+            connection.close()
+    out = capsys.readouterr().out
+    assert code == 0
+    report = json.loads((tmp_path / "summary.json").read_text())["operator_input"]
+    line = re.search(r"operator input: (\d+) messages received, (\d+) rejected \((.*)\)", out)
+    assert line, out
+    assert (int(line.group(1)), int(line.group(2))) == (report["messages_received"], report["rejected"])
+    printed = dict((name, int(count)) for name, count in (part.rsplit(" ", 1) for part in line.group(3).split(", ")))
+    assert printed == {name: report[name] for name in live_mavlink.REJECTION_REASONS if report[name]}
+    assert {"other_sender", "own_system_id", "out_of_range", "malformed"} <= set(printed)
+    assert report["owner"]["system_id"] == 255 and report["rejected"] == sum(printed.values())

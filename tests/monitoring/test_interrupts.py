@@ -56,13 +56,10 @@ def test_outside_the_main_thread_nothing_is_installed():
 
 
 def test_outside_a_run_sigterm_raises_like_ctrl_c():
-    previous = {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS}
-    try:
-        interrupts.raise_on_stop_signals()
+    before = signal.getsignal(signal.SIGTERM)
+    with interrupts.raise_on_stop_signals():
         with pytest.raises(RunInterrupted) as raised:
             os.kill(os.getpid(), signal.SIGTERM)
-        assert raised.value.signum == signal.SIGTERM and raised.value.exit_code == 143
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+    assert raised.value.signum == signal.SIGTERM and raised.value.exit_code == 143
+    assert signal.getsignal(signal.SIGTERM) is before
     assert interrupted_exit_code(signal.SIGINT) == 130 and interrupted_exit_code(signal.SIGHUP) == 129
