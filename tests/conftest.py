@@ -162,3 +162,28 @@ def _inject_gamepad(meshcat, axes, buttons, index=0):
 def inject_gamepad():
     """``inject_gamepad(meshcat, axes, buttons, index=0)``: a browser gamepad message."""
     return _inject_gamepad
+
+
+def _bound_addresses(port, protocol="tcp"):
+    """The local addresses that sockets of this machine have bound to ``port`` (``protocol``
+    "tcp" or "udp"), read from /proc/net/{protocol}{,6}."""
+    found = []
+    for suffix in ("", "6"):
+        with open(f"/proc/net/{protocol}{suffix}") as table:
+            for line in table.readlines()[1:]:
+                address, port_hex = line.split()[1].rsplit(":", 1)
+                if int(port_hex, 16) != port:
+                    continue
+                raw = bytes.fromhex(address)
+                if len(raw) == 4:
+                    found.append(socket.inet_ntop(socket.AF_INET, raw[::-1]))
+                else:
+                    words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
+                    found.append(socket.inet_ntop(socket.AF_INET6, words))
+    return found
+
+
+@pytest.fixture(scope="session")
+def bound_addresses():
+    """``bound_addresses(port, protocol="tcp")``: local addresses bound to ``port``."""
+    return _bound_addresses

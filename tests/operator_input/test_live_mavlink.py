@@ -208,35 +208,16 @@ def test_garbage_datagrams_are_counted_and_cannot_swallow_the_next_packet(live_h
         source.close()
 
 
-def local_addresses(port, protocol):
-    """The local IPv4/IPv6 addresses sockets of this machine have bound to ``port``
-    (/proc/net/{protocol}{,6})."""
-    found = []
-    for suffix in ("", "6"):
-        with open(f"/proc/net/{protocol}{suffix}") as table:
-            for line in table.readlines()[1:]:
-                local = line.split()[1]
-                address, port_hex = local.rsplit(":", 1)
-                if int(port_hex, 16) == port:
-                    raw = bytes.fromhex(address)
-                    if len(raw) == 4:
-                        found.append(socket.inet_ntop(socket.AF_INET, raw[::-1]))
-                    else:
-                        words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
-                        found.append(socket.inet_ntop(socket.AF_INET6, words))
-    return found
-
-
-def test_the_default_endpoint_listens_on_loopback_only(free_udp_port):
+def test_the_default_endpoint_listens_on_loopback_only(free_udp_port, bound_addresses):
     from drake_vrb.mavlink.endpoints import listen_endpoint
 
     source = MavlinkManualControlSource(FORMATIONS, endpoint=str(listen_endpoint(free_udp_port)))
     try:
-        assert local_addresses(free_udp_port, "udp") == ["127.0.0.1"]
+        assert bound_addresses(free_udp_port, "udp") == ["127.0.0.1"]
     finally:
         source.close()
     exposed = MavlinkManualControlSource(FORMATIONS, endpoint=str(listen_endpoint(free_udp_port, "0.0.0.0")))
     try:
-        assert local_addresses(free_udp_port, "udp") == ["0.0.0.0"] and exposed.endpoint.exposed
+        assert bound_addresses(free_udp_port, "udp") == ["0.0.0.0"] and exposed.endpoint.exposed
     finally:
         exposed.close()
