@@ -8,6 +8,7 @@ starts with the scenario key. Two kinds of checks:
   interval -- physical signs (positive mass, periods, gains) and sanity bounds beyond which a
   value can only be a mistake (coordinates within +-1e4 m, times within 1e6 s, rates no faster
   than 1e-4 s).
+* **Slots**: the formations' safety diameter must be at least two quad radii.
 * **Flight envelope** (``quadrotor.limits``): the control period must keep the sampled hover
   loop stable for the scenario's quadrotor and gains; the teleoperated VRB's top speed and the
   peak accelerations of its stick response (stick filter, velocity pole a, smoothing poles
@@ -26,7 +27,7 @@ from scipy import signal
 from scipy.spatial import cKDTree
 
 from drake_vrb.formations.transformation import SMOOTHSTEP
-from drake_vrb.math.checks import ANGLE_LIMIT, COORDINATE_LIMIT, TIME_LIMIT
+from drake_vrb.math.checks import ANGLE_LIMIT, COORDINATE_LIMIT, MAX_QUADS, TIME_LIMIT
 from drake_vrb.quadrotor.limits import control_period_is_stable, flight_envelope, max_stable_control_period
 from drake_vrb.quadrotor.se3 import ControllerGains
 from drake_vrb.vrb.kinematics import flat_outputs
@@ -35,6 +36,7 @@ from drake_vrb.vrb.min_snap import min_snap_vrb
 MIN_PERIOD = 1e-4  # s: no rate of this project runs faster (10 kHz; binary fractions down to 1/8192 s)
 MAX_SPEED = 100.0  # m/s (and rad/s): a VRB commanded faster is a mistake
 KEYFRAME_SAMPLES = 64  # per keyframe segment, to find peak accelerations
+MAX_OBSTACLES = 1000  # every quad's distance to every cylinder is computed at each log sample
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +63,7 @@ def _positive(high, unit=""):
 _LENGTH, _GAIN, _RATE = _positive(1e3, "m"), Range(0.0, 1e3, "m/s"), _positive(1e3, "1/s")
 # Scenario key -> allowed range. ``[]`` is every entry of a list, ``.0`` its first number.
 RANGES = {
+    "num_quads": Range(1, MAX_QUADS, "(and as many as the formation file has)"),
     "transformation_duration": Range(0.0, TIME_LIMIT, "s (0 = the library's)"),
     "max_tracking_error": Range(0.0, 1e3, "m (0 = the library's safety diameter)"),
     "duration": _positive(TIME_LIMIT, "s"),
@@ -141,7 +144,10 @@ def values_at(config, path):
 
 
 def check_ranges(config):
-    """ValueError for the first value outside its :data:`RANGES` interval."""
+    """ValueError for the first value outside its :data:`RANGES` interval (or more than
+    :data:`MAX_OBSTACLES` obstacles)."""
+    if len(config.obstacles) > MAX_OBSTACLES:
+        raise ValueError(f"obstacles: at most {MAX_OBSTACLES} cylinders, got {len(config.obstacles)}")
     for path, allowed in RANGES.items():
         for key, value in values_at(config, path):
             if not allowed.contains(value):
@@ -292,6 +298,10 @@ def check_flight(config, params, library):
     """The flight-envelope checks of the module docstring for a ``Scenario`` ``config`` (whose
     ranges :func:`check_ranges` accepted) with its ``QuadrotorParams`` and ``FormationLibrary``;
     ValueError naming the key."""
+    if library.safety_diameter < 2.0 * params.radius:
+        raise ValueError(f"formations: the safety diameter {library.safety_diameter:g} m of {library.source} is "
+                         f"less than two quad radii ({2.0 * params.radius:g} m: 1.5 arm lengths each), so quads "
+                         f"in neighbouring slots would touch; use a larger safety diameter or a smaller quadrotor")
     envelope = flight_envelope(params)
     check_control_period(config.rates.controller, params, config.controller)
     slots = outermost_slots(library)

@@ -66,7 +66,7 @@ def range_paths(schema, prefix=""):
 
 
 def test_every_number_of_the_schema_has_a_range():
-    assert set(range_paths(Scenario)) - {"num_quads"} == set(RANGES)
+    assert set(range_paths(Scenario)) == set(RANGES)
 
 
 def test_every_range_is_documented():
@@ -176,3 +176,19 @@ def test_a_control_period_the_loop_is_unstable_at_is_refused(tmp_path):
                                             r"the longest stable control period is about 0\.04\d+ s"):
         load_scenario(write(tmp_path, rates))
     load_scenario(write(tmp_path, rates.replace("0.0625", "0.03125")))
+
+
+def test_slots_closer_than_two_quad_radii_are_refused(tmp_path):
+    library = tmp_path / "tight.yaml"
+    library.write_text("num_quads: 3\nsafety_diameter: 0.3\nformations:\n  - {name: A, generator: {kind: line}}\n")
+    text = f"num_quads: 3\nformations: {library}\nduration: 2.0\n"
+    with pytest.raises(ScenarioError, match=r"formations: the safety diameter 0\.3 m .* less than two quad radii "
+                                            r"\(0\.45 m"):
+        load_scenario(write_text(tmp_path, text))
+    load_scenario(write_text(tmp_path, text + "quadrotor: {preset: crazyflie}\n"))  # 2 x 0.069 m
+
+
+def write_text(tmp_path, text):
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    return path

@@ -46,7 +46,7 @@ from drake_vrb.formations.formation import (
 )
 from drake_vrb.formations.transformation import plan_transformation
 from drake_vrb.math.bounded_yaml import InputFileError, load_yaml
-from drake_vrb.math.checks import COORDINATE_LIMIT, TIME_LIMIT, check_coordinates
+from drake_vrb.math.checks import COORDINATE_LIMIT, MAX_QUADS, TIME_LIMIT, check_coordinates
 
 DEFAULT_TRANSFORMATION_DURATION = 5.0  # s, when a library file does not set one
 
@@ -169,8 +169,8 @@ class FormationLibrary:
             if key not in data:
                 raise FormationError(f"{source}: missing key {key!r}")
         num_quads = data["num_quads"]
-        if isinstance(num_quads, bool) or not isinstance(num_quads, int) or num_quads < 1:
-            raise FormationError(f"{source}: num_quads must be a positive integer, got {num_quads!r}")
+        if isinstance(num_quads, bool) or not isinstance(num_quads, int) or not 1 <= num_quads <= MAX_QUADS:
+            raise FormationError(f"{source}: num_quads must be an integer in 1..{MAX_QUADS}, got {num_quads!r}")
         safety = _number(data["safety_diameter"], f"{source}: safety_diameter", COORDINATE_LIMIT)
         duration = _number(data.get("transformation_duration", DEFAULT_TRANSFORMATION_DURATION),
                            f"{source}: transformation_duration", TIME_LIMIT)

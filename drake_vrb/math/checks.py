@@ -66,6 +66,7 @@ def as_obstacles(obstacles, name="obstacles"):
 COORDINATE_LIMIT = 1.0e4  # m, any position or length
 ANGLE_LIMIT = 1.0e3  # rad, any angle (keyframed yaw may wind up over many turns)
 TIME_LIMIT = 1.0e6  # s, any duration or time (11.6 days)
+MAX_QUADS = 100_000  # a swarm: beyond, generating its formations alone takes minutes and gigabytes
 
 
 def check_coordinates(values, name, limit=COORDINATE_LIMIT):

@@ -33,19 +33,26 @@ def _finish(fig, ax, path, title, ylabel, legend=True):
     fig.savefig(path, dpi=120)
 
 
+MAX_OBSTACLE_CURVES = 10  # beyond, the plot shows each quad's distance to its nearest obstacle
+
+
 def plot_obstacle_distances(t, positions, obstacles, quad_radius, path):
-    """The paper's Fig. 7 panel: every quad's centre distance to each obstacle surface over time,
-    with the collision line at ``quad_radius`` (a curve below it is a collision)."""
+    """The paper's Fig. 7 panel: every quad's centre distance to each obstacle surface over time
+    (to the nearest one, with more than MAX_OBSTACLE_CURVES obstacles), with the collision line
+    at ``quad_radius`` (a curve below it is a collision)."""
     obstacles = np.asarray(obstacles).reshape(-1, 3)
     fig, ax = new_figure((8, 4))
     if len(obstacles):
         distances = obstacle_surface_distances(positions, obstacles)  # (T, N, K)
-        colours = colormaps["tab10"](np.arange(len(obstacles)) % 10)
-        for k in range(len(obstacles)):
+        labels = [f"obstacle {k + 1}" for k in range(len(obstacles))]
+        if len(obstacles) > MAX_OBSTACLE_CURVES:  # one set of curves per obstacle would drown the plot
+            distances, labels = distances.min(axis=2, keepdims=True), ["nearest obstacle"]
+        colours = colormaps["tab10"](np.arange(len(labels)) % 10)
+        for k, label in enumerate(labels):
             # One LineCollection per obstacle: N curves without N Line2D artists.
             curves = np.stack(np.broadcast_arrays(t[None, :], distances[:, :, k].T), axis=-1)
             ax.add_collection(LineCollection(curves, colors=[colours[k]], linewidths=0.5, alpha=0.5))
-            ax.plot([], [], color=colours[k], label=f"obstacle {k + 1}")
+            ax.plot([], [], color=colours[k], label=label)
         ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
         ax.axhline(quad_radius, color="k", lw=2, label="collision line")
         # Show the near range, where collisions would be; far quads leave the top.

@@ -16,6 +16,7 @@ with different buttons held never fake a press.
 
 import logging
 import math
+import os
 import time as _time
 from collections import OrderedDict
 
@@ -124,11 +125,16 @@ class MavlinkManualControlSource(LiveOperatorSource):
         self.throttle_range = throttle_range
         self.heartbeat_period = float(heartbeat_period)
         device, options = self.endpoint.connection_arguments()
+        if self.endpoint.kind == "serial" and not os.path.exists(device):
+            raise ValueError(f"mavlink endpoint {self.endpoint}: no serial device {device}")
         try:
             self._connection = mavutil.mavlink_connection(
                 device, source_system=self.system_id, source_component=int(component_id), **options)
+        except ModuleNotFoundError as error:  # pymavlink opens serial ports with pyserial
+            raise ValueError(f"mavlink endpoint {self.endpoint}: needs the {error.name} module "
+                             f"(pip install pyserial)") from None
         except Exception as error:  # pymavlink raises bare exceptions for unusable ports
-            raise ValueError(f"mavlink endpoint {self.endpoint}: {error}") from error
+            raise ValueError(f"mavlink endpoint {self.endpoint}: {error}") from None
         self.signed_link = None if signing_key is None else SignedLink(self._connection, signing_key)
         self._senders = OrderedDict()  # (system, component) -> last buttons mask, newest last
         self._owner, self._owner_time = None, -math.inf
