@@ -292,9 +292,11 @@ def resolve_path(scenario_dir, name):
 def load_scenario(path=None, *, data=None):
     """Load, validate and resolve a scenario from a YAML file (or a YAML string ``data``).
 
-    Raises ScenarioError naming the file and the key for: unknown keys, missing or
-    inconsistent values (N that does not match the formation file, unknown formation names),
-    non-finite numbers, and an initial formation that intersects an obstacle.
+    Raises ScenarioError naming the file and the key for: a file that is not a small regular
+    UTF-8 file, malformed YAML (duplicate keys, alias bombs), unknown keys, values of the wrong
+    type or outside their range (``feasibility``), inconsistent values (N that does not match
+    the formation file, unknown formation names), an initial formation that intersects an
+    obstacle, and a flight the quadrotors cannot follow.
     """
     where = str(path) if path is not None else "<string>"
     try:  # bounded: size, regular file, UTF-8, aliases, duplicate keys
@@ -324,8 +326,6 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         check_ranges(config)
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
-    if config.num_quads < 1:
-        raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {config.num_quads}")
     if config.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
     for name in ("joystick", "vrb_dynamics", "fields", "controller"):

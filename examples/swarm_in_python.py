@@ -26,8 +26,9 @@ def main():
     scenario = load_scenario(shipped_file("diagrams/paper_exp2_obstacles.yaml"))
     meshcat = None
     if args.meshcat:
-        from pydrake.geometry import StartMeshcat
-        meshcat = StartMeshcat()
+        from pydrake.geometry import Meshcat, MeshcatParams
+        meshcat = Meshcat(MeshcatParams(host="127.0.0.1"))  # this machine only (StartMeshcat listens everywhere)
+        print(f"open {meshcat.web_url()}")
 
     builder = DiagramBuilder()
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(scenario, meshcat=meshcat))

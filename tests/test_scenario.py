@@ -117,3 +117,11 @@ def test_keyframed_start_is_checked_against_obstacles(tmp_path):
             "    - {time: 0.0, position: [10.0, 0.0, 1.0]}\n    - {time: 2.0, position: [12.0, 0.0, 1.0]}\n")
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]: the initial formation"):
         load_scenario(write(tmp_path, text))
+
+
+def test_numbers_without_a_decimal_point_load_and_duplicate_keys_are_refused(tmp_path):
+    scenario = load_scenario(write(tmp_path, "transformation_duration: 5E0\nfields: {obstacle_gain: 2e0}\n"))
+    assert scenario.config.transformation_duration == 5.0 and scenario.config.fields.obstacle_gain == 2.0
+    with pytest.raises(ScenarioError, match=r"scenario\.yaml: line 8: duplicate key 'duration' \(first given on "
+                                            r"line 6\)"):
+        load_scenario(write(tmp_path, "plant: swarm_rk4\nduration: 3.0\n"))
