@@ -44,6 +44,8 @@ def run(args):
     except ScenarioError as problem:
         return error(problem)
     out_dir = args.out or pathlib.Path("out") / path.stem
+    if args.listen and not args.meshcat:
+        print("note: --listen has no effect without --meshcat (a headless run listens nowhere)", file=sys.stderr)
     meshcat = open_meshcat(args.listen) if args.meshcat else None
     try:
         summary = run_simulation(scenario, out_dir, meshcat=meshcat, realtime=args.realtime,

@@ -22,7 +22,7 @@ import os
 from drake_vrb.math.layouts import FLAT_OUTPUTS, JET_SIZE, STATE_SIZE, VRB_JET_SIZE
 
 # Measured with benchmarks/bench_memory.py (peak resident set of drake-vrb simulate, N = 5 to
-# 2000, 10 to 40 s, with and without the replay and edges): the estimate is 1.05 to 1.3 times
+# 2000, 10 to 40 s, with and without the replay and edges): the estimate is 1.05 to 1.35 times
 # the measured peak.
 BASE_BYTES = 280e6  # Python, pydrake, scipy, matplotlib and the diagram of a small swarm
 DRAKE_LOG_CAPACITY = 1000  # samples a Drake VectorLog allocates up front (system and context)
