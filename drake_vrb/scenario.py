@@ -15,13 +15,14 @@ import pathlib
 import typing
 
 import numpy as np
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+from drake_vrb.feasibility import check_flight, check_ranges, check_start
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.fields.safety import SafetyParams, safety_constants
-from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.formations.library import FormationLibrary
+from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.monitoring.log import BASE_LOG_PERIOD, automatic_log_period
 from drake_vrb.operator_input.scripted import OperatorScript
@@ -151,6 +152,7 @@ class Scenario:
     formations: str = ""
     initial_formation: str = ""
     transformation_duration: float = 0.0  # s; 0 = the formation library's own duration
+    max_tracking_error: float = 0.0  # m; 0 = the formation library's safety diameter
     quadrotor: QuadrotorConfig = dataclasses.field(default_factory=QuadrotorConfig)
     initial_vrb: VrbPose = dataclasses.field(default_factory=VrbPose)
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
@@ -210,6 +212,11 @@ class LoadedScenario:
     def transformation_duration(self):
         """s, or None for the formation library's own duration."""
         return self.config.transformation_duration or None
+
+    @property
+    def max_tracking_error(self):
+        """m: a quad farther than this from its reference ends the run as failed."""
+        return self.config.max_tracking_error or self.library.safety_diameter
 
     def initial_vrb_pose(self):
         """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
@@ -317,21 +324,23 @@ def resolve_path(scenario_dir, name):
 def load_scenario(path=None, *, data=None):
     """Load, validate and resolve a scenario from a YAML file (or a YAML string ``data``).
 
-    Raises ScenarioError naming the file and the key for: unknown keys, missing or
-    inconsistent values (N that does not match the formation file, unknown formation names),
-    non-finite numbers, and an initial formation that intersects an obstacle.
+    Raises ScenarioError naming the file and the key for: a file that is not a small regular
+    UTF-8 file, malformed YAML (duplicate keys, alias bombs), unknown keys, values of the wrong
+    type or outside their range (``feasibility``), inconsistent values (N that does not match
+    the formation file, unknown formation names), an initial formation that intersects an
+    obstacle, and a flight the quadrotors cannot follow.
     """
     where = str(path) if path is not None else "<string>"
-    try:
-        raw = yaml_load(filename=str(path)) if data is None else yaml_load(data=data)
-    except Exception as error:  # noqa: BLE001 -- OSError, or any YAML parser error
-        raise ScenarioError(f"{where}: cannot read YAML: {error}") from None
+    try:  # bounded: size, regular file, UTF-8, aliases, duplicate keys
+        text = read_text(path, MAX_YAML_BYTES, "scenario file") if data is None else data
+        raw = load_yaml(data=text, source=where)
+    except InputFileError as error:
+        raise ScenarioError(str(error)) from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys at the top level")
     _check_keys(raw, Scenario, where)
     try:
-        config = (yaml_load_typed(schema=Scenario, filename=str(path)) if data is None
-                  else yaml_load_typed(schema=Scenario, data=data))
+        config = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as error:
         raise ScenarioError(f"{where}: {error}") from None
     base_dir = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
@@ -345,22 +354,12 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     where = source
     config = dataclasses.replace(config)
     _check_finite(config, where)
-    if config.num_quads < 1:
-        raise ScenarioError(f"{where}: num_quads: expected a positive integer, got {config.num_quads}")
+    try:
+        check_ranges(config)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
     if config.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
-    if config.duration <= 0:
-        raise ScenarioError(f"{where}: duration: expected a positive number of seconds")
-    if config.transformation_duration < 0:
-        raise ScenarioError(f"{where}: transformation_duration: expected seconds > 0 (or 0 for "
-                            f"the formation library's own), got {config.transformation_duration}")
-    for name, period in (("rates.controller", config.rates.controller),
-                         ("rates.planning", config.rates.planning),
-                         ("visualization.period", config.visualization.period)):
-        if period <= 0:
-            raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
-    if config.log.period < 0:
-        raise ScenarioError(f"{where}: log.period: expected a positive period in seconds (or 0: automatic)")
     log_period_note = ""
     if config.log.period == 0:
         config.log = dataclasses.replace(config.log, period=automatic_log_period(
@@ -424,34 +423,17 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
     try:
-        config.safety.acceleration_box(params)
+        check_flight(config, params, library)
     except ValueError as error:
-        raise ScenarioError(f"{where}: safety: {error}") from None
+        raise ScenarioError(f"{where}: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
                             library=library, params=params, obstacles=obstacles, plant=plant,
                             log_period_note=log_period_note)
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
     position, euler = loaded.initial_vrb_pose()
-    R_WV = rotation_from_rpy(np.asarray(euler)[None])[0]
-    initial = library[config.initial_formation]
-    p_WQ = position + initial.positions @ R_WV.T
-    start_clearance = math.inf
-    for k, (x, y, radius) in enumerate(obstacles):
-        surface = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius
-        i = int(np.argmin(surface))
-        if surface[i] < params.radius:
-            raise ScenarioError(
-                f"{where}: obstacles[{k}]: the initial formation {config.initial_formation!r} at "
-                f"initial_vrb intersects this obstacle (quad {i} is {params.radius - surface[i]:.3f} m inside it)")
-        start_clearance = min(start_clearance, float(surface[i]))
-    gamma = config.safety.downwash_ratio
-    if config.safety.enabled and gamma > 1.0 and initial.num_quads > 1:
-        scaled = initial.positions * [1.0, 1.0, 1.0 / gamma]
-        distance, i, j = min_pairwise_distance(scaled)
-        separation = min(formation.safety_diameter for formation in library)
-        if distance < separation:
-            raise ScenarioError(
-                f"{where}: safety.downwash_ratio: in the initial formation {config.initial_formation!r} "
-                f"quads {i} and {j} are {distance:.3f} m apart in the downwash metric (z / {gamma:g}); "
-                f"the safety layer needs {separation:g} m: space the layers or lower the ratio")
+    p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T
+    try:
+        start_clearance = check_start(config, params, library, obstacles, p_WQ)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
     return dataclasses.replace(loaded, start_clearance=start_clearance)

@@ -6,7 +6,8 @@ starts from formation ``a`` at rest with quad k at slot k of ``a``; after it, qu
 slot ``assignment[k]`` of ``b``. A caller that tracks the real swarm (whose quads are permuted
 after each transformation) should plan from the current local jets instead.
 
-YAML schema (one library per file; loaded with Drake's ``pydrake.common.yaml.yaml_load``)::
+YAML schema (one library per file; parsed as Drake's ``pydrake.common.yaml.yaml_load`` does, with
+bounded cost: ``drake_vrb.math.bounded_yaml``)::
 
     num_quads: 5                 # N, every formation must have exactly N points
     safety_diameter: 0.6         # m, minimum distance between any two quads
@@ -22,16 +23,14 @@ YAML schema (one library per file; loaded with Drake's ``pydrake.common.yaml.yam
 
 ``points_file`` is a CSV (x,y,z per line; '#' comments; an optional header line) or a YAML list
 of [x, y, z], relative to the library file. Unknown keys, wrong N, points closer than the safety
-diameter, non-finite values and duplicate names raise ``FormationError`` naming the file, the
-formation and the problem.
+diameter, non-finite values, coordinates beyond +-1e4 m, duplicate names and duplicate keys raise
+``FormationError`` naming the file, the formation and the problem.
 """
 
 import inspect
 import os
 
 import numpy as np
-import yaml
-from pydrake.common.yaml import yaml_load
 
 from drake_vrb.formations.formation import (
     Formation,
@@ -46,6 +45,8 @@ from drake_vrb.formations.formation import (
     sphere,
 )
 from drake_vrb.formations.transformation import plan_transformation
+from drake_vrb.math.bounded_yaml import InputFileError, load_yaml
+from drake_vrb.math.checks import COORDINATE_LIMIT, MAX_QUADS, TIME_LIMIT, check_coordinates
 
 DEFAULT_TRANSFORMATION_DURATION = 5.0  # s, when a library file does not set one
 
@@ -151,9 +152,9 @@ class FormationLibrary:
         """Load a library file (schema in the module docstring); raises FormationError."""
         path = os.fspath(path)
         try:
-            data = yaml_load(filename=path)
-        except (RuntimeError, yaml.YAMLError) as e:
-            raise FormationError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
+            data = load_yaml(path, what="formation library file")
+        except InputFileError as e:
+            raise FormationError(str(e)) from None
         return cls.from_dict(data, source=path)
 
     @classmethod
@@ -168,11 +169,11 @@ class FormationLibrary:
             if key not in data:
                 raise FormationError(f"{source}: missing key {key!r}")
         num_quads = data["num_quads"]
-        if isinstance(num_quads, bool) or not isinstance(num_quads, int) or num_quads < 1:
-            raise FormationError(f"{source}: num_quads must be a positive integer, got {num_quads!r}")
-        safety = _number(data["safety_diameter"], f"{source}: safety_diameter")
+        if isinstance(num_quads, bool) or not isinstance(num_quads, int) or not 1 <= num_quads <= MAX_QUADS:
+            raise FormationError(f"{source}: num_quads must be an integer in 1..{MAX_QUADS}, got {num_quads!r}")
+        safety = _number(data["safety_diameter"], f"{source}: safety_diameter", COORDINATE_LIMIT)
         duration = _number(data.get("transformation_duration", DEFAULT_TRANSFORMATION_DURATION),
-                           f"{source}: transformation_duration")
+                           f"{source}: transformation_duration", TIME_LIMIT)
         entries = data["formations"]
         if not isinstance(entries, list) or not entries:
             raise FormationError(f"{source}: formations must be a non-empty list")
@@ -201,7 +202,7 @@ class FormationLibrary:
                 raise FormationError(f"{where}: recenter must be true or false, got {recenter!r}")
             try:
                 if "generator" in entry:
-                    positions = _generate(entry["generator"], num_quads, safety, where)
+                    positions = _generate(entry["generator"], num_quads, safety)
                     recenter = True  # generators return centred points up to round-off
                 elif "points_file" in entry:
                     positions = load_points(os.path.join(base_dir, entry["points_file"]))
@@ -215,37 +216,42 @@ class FormationLibrary:
             if len(positions) != num_quads:
                 raise FormationError(f"{where}: has {len(positions)} points, but num_quads is {num_quads}")
             try:
+                check_coordinates(positions, "positions")
+            except ValueError as e:
+                raise FormationError(f"{where}: {e}") from None
+            try:
                 formations.append(Formation(name, positions, safety, edges=entry.get("edges"), recenter=recenter))
             except FormationError as e:
                 raise FormationError(f"{source}: {e}") from None
         return cls(formations, duration, source)
 
 
-def _number(value, where):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-        raise FormationError(f"{where}: expected a positive finite number, got {value!r}")
+def _number(value, where, limit):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
+            or not 0 < value <= limit:
+        raise FormationError(f"{where}: expected a positive number up to {limit:g}, got {value!r}")
     return float(value)
 
 
-def _generate(spec, num_quads, safety, where):
+def _generate(spec, num_quads, safety):
     if not isinstance(spec, dict) or "kind" not in spec:
-        raise FormationError(f"{where}: generator must be a mapping with 'kind' "
+        raise FormationError(f"generator must be a mapping with 'kind' "
                              f"(one of {sorted(_GENERATORS)}) and that generator's parameters")
     kind = spec["kind"]
     if kind not in _GENERATORS:
-        raise FormationError(f"{where}: unknown generator kind {kind!r}; expected one of {sorted(_GENERATORS)}")
+        raise FormationError(f"unknown generator kind {kind!r}; expected one of {sorted(_GENERATORS)}")
     function = _GENERATORS[kind]
     allowed = [p for p in inspect.signature(function).parameters
                if p not in ("num_quads", "safety_diameter", "name", "return_outline")]
     params = {k: v for k, v in spec.items() if k != "kind"}
     unknown = set(params) - set(allowed)
     if unknown:
-        raise FormationError(f"{where}: unknown key(s) {sorted(unknown)} for generator {kind!r}; "
+        raise FormationError(f"unknown key(s) {sorted(unknown)} for generator {kind!r}; "
                              f"expected {allowed}")
     if "spacing" in allowed and "spacing" not in params and kind != "circle":
         params["spacing"] = safety
     try:
         formation = function(num_quads=num_quads, safety_diameter=safety, **params)
     except (TypeError, ValueError) as e:
-        raise FormationError(f"{where}: generator {kind!r}: {e}") from None
+        raise FormationError(f"generator {kind!r}: {e}") from None
     return formation.positions

@@ -1,0 +1,355 @@
+"""Is a scenario sound before it is flown? Every number within a stated range, and a flight the
+quadrotors can physically follow.
+
+``load_scenario`` calls :func:`check_ranges` and :func:`check_flight`; each problem is a ``ValueError`` whose message
+starts with the scenario key. Two kinds of checks:
+
+* **Ranges** (:data:`RANGES`, listed in docs/scenarios.md): every numeric key has an allowed
+  interval -- physical signs (positive mass, periods, gains) and sanity bounds beyond which a
+  value can only be a mistake (coordinates within +-1e4 m, times within 1e6 s, rates no faster
+  than 1e-4 s).
+* **Slots**: the formations' safety diameter must be at least two quad radii.
+* **Flight envelope** (``quadrotor.limits``): the control period must keep the sampled hover
+  loop stable for the scenario's quadrotor and gains; the teleoperated VRB's top speed and the
+  peak accelerations of its stick response (stick filter, velocity pole a, smoothing poles
+  alpha, yaw spinning the outermost slot), of a keyframed VRB (minimum snap, evaluated at the
+  formations' outermost slots) and of the transformations (a lower bound: some quad must
+  travel the directed Hausdorff distance between the formations along the degree-9
+  smoothstep) must be within what the rotors can produce.
+"""
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+from scipy import signal
+from scipy.spatial import cKDTree
+
+from drake_vrb.formations.generators import min_pairwise_distance
+from drake_vrb.formations.transformation import SMOOTHSTEP
+from drake_vrb.math.checks import ANGLE_LIMIT, COORDINATE_LIMIT, MAX_QUADS, TIME_LIMIT
+from drake_vrb.quadrotor.limits import control_period_is_stable, flight_envelope, max_stable_control_period
+from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.vrb.kinematics import flat_outputs
+from drake_vrb.vrb.min_snap import min_snap_vrb
+
+MIN_PERIOD = 1e-4  # s: no rate of this project runs faster (10 kHz; binary fractions down to 1/8192 s)
+MAX_SPEED = 100.0  # m/s (and rad/s): a VRB commanded faster is a mistake
+KEYFRAME_SAMPLES = 64  # per keyframe segment, to find peak accelerations
+MAX_OBSTACLES = 1000  # every quad's distance to every cylinder is computed at each log sample
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """An allowed interval ``[low, high]`` (``(low, high]`` when ``open_low``) in ``unit``."""
+
+    low: float
+    high: float
+    unit: str = ""
+    open_low: bool = False
+
+    def __str__(self):
+        text = f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}]"
+        return f"{text} {self.unit}".rstrip()
+
+    def contains(self, value):
+        return (self.low < value if self.open_low else self.low <= value) and value <= self.high
+
+
+def _positive(high, unit=""):
+    return Range(0.0, high, unit, open_low=True)
+
+
+_LENGTH, _GAIN, _RATE = _positive(1e3, "m"), Range(0.0, 1e3, "m/s"), _positive(1e3, "1/s")
+# Scenario key -> allowed range. ``[]`` is every entry of a list, ``.0`` its first number.
+RANGES = {
+    "num_quads": Range(1, MAX_QUADS, "(and as many as the formation file has)"),
+    "transformation_duration": Range(0.0, TIME_LIMIT, "s (0 = the library's)"),
+    "max_tracking_error": Range(0.0, 1e3, "m (0 = the library's safety diameter)"),
+    "duration": _positive(TIME_LIMIT, "s"),
+    "quadrotor.overrides.mass": Range(1e-4, 1e4, "kg"),
+    "quadrotor.overrides.arm_length": Range(1e-3, 100.0, "m"),
+    "quadrotor.overrides.force_constant": _positive(1e6, "N per unit input"),
+    "quadrotor.overrides.moment_constant": _positive(1e6, "N m per unit input"),
+    "quadrotor.overrides.max_rotor_thrust": _positive(1e9, "(and above hover)"),
+    "quadrotor.overrides.gravity": _positive(100.0, "m/s^2"),
+    "quadrotor.inertia_diagonal[]": _positive(1e6, "kg m^2"),
+    "initial_vrb.position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "initial_vrb.yaw": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
+    "obstacles[].center[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "obstacles[].radius": _positive(COORDINATE_LIMIT, "m"),
+    "operator.joystick[].0": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.formation_requests[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.keyframes[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
+    "operator.keyframes[].position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "operator.keyframes[].euler[]": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
+    "operator.formation_buttons[]": Range(0, 255),
+    "rates.controller": Range(MIN_PERIOD, 1.0, "s (and stable)"),
+    "rates.planning": Range(MIN_PERIOD, 0.25, "s"),
+    "visualization.period": Range(MIN_PERIOD, TIME_LIMIT, "s"),
+    "log.period": Range(0.0, TIME_LIMIT, "s (0 = chosen by swarm size)"),
+    "joystick.time_constant": Range(1e-3, 100.0, "s"),
+    "vrb_dynamics.e1": Range(0.0, 1e3, "m/s^2"),
+    "vrb_dynamics.e2": Range(0.0, 1e3, "m/s^2"),
+    "vrb_dynamics.e3": Range(0.0, 1e3, "rad/s^2"),
+    "vrb_dynamics.a": _RATE,
+    "vrb_dynamics.alpha": _RATE,
+    "vrb_dynamics.obstacle_field.gain": _GAIN,
+    "vrb_dynamics.obstacle_field.sigma_along": _LENGTH,
+    "vrb_dynamics.obstacle_field.sigma_across": _LENGTH,
+    "vrb_dynamics.obstacle_field.still_speed": _positive(MAX_SPEED, "m/s"),
+    "fields.formation_gain": _RATE,
+    "fields.smoothing_rate": _RATE,
+    "fields.obstacle_gain": _GAIN,
+    "fields.obstacle_sigma": _LENGTH,
+    "fields.obstacle_clearance": Range(0.0, 1e3, "m"),
+    "fields.obstacle_cutoff": _positive(COORDINATE_LIMIT, "m"),
+    "fields.obstacle_swirl": Range(0.0, 100.0),
+    "fields.obstacle_parting_width": _LENGTH,
+    "fields.swarm_gain": _GAIN,
+    "fields.swarm_sigma": _LENGTH,
+    "fields.swarm_clearance": Range(0.0, 1e3, "m"),
+    "fields.swarm_cutoff": _LENGTH,
+    "safety.obstacle_margin": _LENGTH,
+    "safety.downwash_ratio": Range(1.0, 100.0),
+    "safety.brake_rate": _RATE,
+    "safety.rejoin_rate": _RATE,
+    "safety.rejoin_error": _LENGTH,
+    "safety.rejoin_speed": _positive(MAX_SPEED, "m/s"),
+    "safety.slow_onset": Range(0.0, 1e3, "m"),
+    "safety.slow_distance": _LENGTH,
+    "safety.max_tilt": Range(0.0, 80.0, "deg (below 80)", open_low=True),
+    "safety.thrust_use": Range(0.0, 1.0, "(below 1)", open_low=True),
+    "safety.descent": Range(0.0, 1.0, "(below 1)", open_low=True),
+    "controller.kp[]": _positive(1e6, "1/s^2"),
+    "controller.kv[]": _positive(1e6, "1/s"),
+    "controller.kR[]": _positive(1e6, "1/s^2"),
+    "controller.kw[]": _positive(1e6, "1/s"),
+}
+
+
+def values_at(config, path):
+    """``(key, value)`` of every value of ``config`` at the :data:`RANGES` path ``path``, with
+    list indices filled in (``obstacles[2].radius``); absent dictionary keys give nothing."""
+    def walk(node, parts, key):
+        if not parts:
+            yield key, node
+            return
+        part, rest = parts[0], parts[1:]
+        each = part.endswith("[]")
+        name = part[:-2] if each else part
+        if name.isdigit():
+            child, key = node[int(name)], f"{key}[{name}]"
+        elif isinstance(node, dict):
+            if name not in node:
+                return
+            child, key = node[name], f"{key}.{name}"
+        else:
+            child, key = getattr(node, name), f"{key}.{name}" if key else name
+        if each:
+            for i, item in enumerate(child):
+                yield from walk(item, rest, f"{key}[{i}]")
+        else:
+            yield from walk(child, rest, key)
+    yield from walk(config, path.split("."), "")
+
+
+def check_ranges(config):
+    """ValueError for the first value outside its :data:`RANGES` interval (or more than
+    :data:`MAX_OBSTACLES` obstacles)."""
+    if len(config.obstacles) > MAX_OBSTACLES:
+        raise ValueError(f"obstacles: at most {MAX_OBSTACLES} cylinders, got {len(config.obstacles)}")
+    for path, allowed in RANGES.items():
+        for key, value in values_at(config, path):
+            if not allowed.contains(value):
+                raise ValueError(f"{key}: expected a value in {allowed}, got {value!r}")
+
+
+# ---- the flight envelope ---------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _period_check(period, params, gains):
+    gains = ControllerGains(*map(list, gains))
+    if control_period_is_stable(period, params, gains):
+        return None
+    return max_stable_control_period(params, gains, upper=period)
+
+
+def check_control_period(period, params, gains):
+    """ValueError unless the hover loop sampled every ``period`` s is stable."""
+    key = tuple(tuple(getattr(gains, name)) for name in ("kp", "kv", "kR", "kw"))
+    limit = _period_check(float(period), params, key)
+    if limit is not None:
+        raise ValueError(f"rates.controller: the sampled hover loop of this quadrotor and these controller "
+                         f"gains is unstable at {period:g} s; the longest stable control period is about "
+                         f"{limit:.3g} s (use a binary fraction below it, e.g. 1/128)")
+
+
+@functools.lru_cache(maxsize=64)
+def stick_step_response(time_constant, a, alpha):
+    """``(times, response)``: the VRB chain's response to a unit step of the commanded velocity
+    through the stick filter, ``1/(tau s + 1) a/(s + a) (alpha/(s + alpha))^3`` (vrb.sources);
+    ``response[k]`` is the k-th derivative of the velocity (k = 0..3) per unit of top speed."""
+    denominator = np.polymul(np.polymul([time_constant, 1.0], [1.0, a]), np.polymul(
+        np.polymul([1.0, alpha], [1.0, alpha]), [1.0, alpha]))
+    gain = a * alpha ** 3
+    times = np.linspace(0.0, 12.0 * max(time_constant, 1.0 / a, 1.0 / alpha), 6000)
+    response = []
+    for order in range(4):
+        numerator = np.zeros(order + 1)
+        numerator[0] = gain
+        response.append(signal.step(signal.lti(numerator, denominator), T=times)[1])
+    return times, np.array(response)
+
+
+def stick_step_peaks(time_constant, a, alpha):
+    """Peaks of the velocity's derivatives 1, 2, 3 in :func:`stick_step_response`."""
+    return tuple(float(np.max(np.abs(r))) for r in stick_step_response(time_constant, a, alpha)[1][1:])
+
+
+def outermost_slots(library):
+    """``(P, 3)`` slots of every formation that are extreme along the axes and in distance from
+    the VRB origin: where a rotating VRB asks for the largest accelerations."""
+    points = []
+    for formation in library:
+        p = formation.positions
+        points.append(p[[np.argmax(np.linalg.norm(p, axis=1)), *np.argmax(p, axis=0), *np.argmin(p, axis=0)]])
+    return np.unique(np.concatenate(points), axis=0)
+
+
+def _envelope_error(key, what, acceleration, envelope, advice):
+    excess = float(np.max(envelope.excess(acceleration)))
+    if excess > 0:
+        peak = float(np.max(np.linalg.norm(acceleration, axis=-1)))
+        raise ValueError(
+            f"{key}: {what} asks for accelerations up to {peak:.4g} m/s^2, beyond what the quadrotors can "
+            f"produce (thrust/weight {envelope.thrust_acceleration / envelope.gravity:.3g}: at most "
+            f"{envelope.max_horizontal_acceleration:.3g} m/s^2 horizontally, {envelope.max_climb_acceleration:.3g} "
+            f"m/s^2 up, {envelope.gravity:.3g} m/s^2 down); {advice}")
+
+
+def check_teleop_dynamics(config, envelope, radius):
+    """The teleoperated VRB's top speeds and the peak slot accelerations of a full stick step
+    (horizontal sticks on the diagonal, yaw spinning a slot at ``radius`` m)."""
+    vrb = config.vrb_dynamics
+    speed = math.sqrt(2.0) * vrb.e1 / vrb.a + vrb.obstacle_field.gain
+    climb, yaw_rate = vrb.e2 / vrb.a, vrb.e3 / vrb.a
+    tops = (("e1", "speed sqrt(2) e1/a + V1 gain (diagonal stick)", speed, "m/s"),
+            ("e2", "climb rate e2/a", climb, "m/s"), ("e3", "yaw rate e3/a", yaw_rate, "rad/s"))
+    for name, what, value, unit in tops:
+        if value > MAX_SPEED:
+            raise ValueError(f"vrb_dynamics.{name}: the top {what} = {value:.4g} {unit} exceeds {MAX_SPEED:g} {unit}")
+    if vrb.e1 > 0 and vrb.obstacle_field.gain >= vrb.e1 / vrb.a:
+        raise ValueError(f"vrb_dynamics.obstacle_field.gain: {vrb.obstacle_field.gain} m/s must be below the top "
+                         f"stick speed e1/a = {vrb.e1 / vrb.a:.4g} m/s so that the operator can overcome V1")
+    _, (unit_rate, unit_acceleration, *_) = stick_step_response(config.joystick.time_constant, vrb.a, vrb.alpha)
+    # Sticks move independently: the worst translation peak plus the worst spin of the slot
+    # (tangential r w' and centripetal r w^2 at the same instant).
+    spin = radius * np.max(np.hypot(yaw_rate * unit_acceleration, (yaw_rate * unit_rate) ** 2))
+    horizontal = speed * np.max(np.abs(unit_acceleration)) + spin
+    vertical = climb * np.max(np.abs(unit_acceleration))
+    demands = np.array([[horizontal, 0.0, vertical], [horizontal, 0.0, -vertical]])
+    _envelope_error("vrb_dynamics", f"a full stick (top speed {speed:.3g} m/s, climb {climb:.3g} m/s, yaw "
+                    f"{yaw_rate:.3g} rad/s at {radius:.3g} m from the VRB origin)", demands, envelope,
+                    "lower e1, e2, e3 or the poles a and alpha")
+
+
+def check_keyframes(frames, envelope, slots):
+    """Peak accelerations of the keyframed VRB (minimum snap) at the outermost ``slots``."""
+    times = np.array([frame.time for frame in frames])
+    trajectory = min_snap_vrb(times, [frame.position for frame in frames], [frame.euler for frame in frames])
+    local = np.zeros((len(slots), 5, 3))
+    local[:, 0] = slots
+    for k in range(len(frames) - 1):
+        samples = np.linspace(times[k], times[k + 1], KEYFRAME_SAMPLES)
+        jets = [trajectory.jet(t) for t in samples]
+        if not np.all(np.isfinite(jets)):
+            raise ValueError(f"operator.keyframes[{k}]: the minimum-snap trajectory to keyframes[{k + 1}] is not "
+                             f"finite (keyframes {times[k + 1] - times[k]:g} s apart: too close together?)")
+        acceleration = np.stack([flat_outputs(jet, local)[:, 2, :3] for jet in jets])
+        excess = envelope.excess(acceleration).max(axis=1)
+        if excess.max() > 0:
+            worst = int(np.argmax(excess))
+            _envelope_error(f"operator.keyframes[{k}]", f"the motion to keyframes[{k + 1}] "
+                            f"({times[k + 1] - times[k]:g} s later; worst at t = {samples[worst]:.4g} s)",
+                            acceleration[worst], envelope, "give these keyframes more time or bring them closer")
+
+
+SMOOTHSTEP_PEAK_ACCELERATION = float(np.max(np.abs(np.polynomial.polynomial.polyval(
+    np.linspace(0.0, 1.0, 20001), np.polynomial.polynomial.polyder(SMOOTHSTEP, 2)))))
+
+
+def check_transformations(library, duration, envelope):
+    """Every transformation of ``library`` at ``duration`` s: some quad must travel at least the
+    directed Hausdorff distance from the start formation to the target one, with the peak
+    acceleration of the degree-9 smoothstep (``SMOOTHSTEP_PEAK_ACCELERATION d / T^2``)."""
+    trees = [cKDTree(formation.positions) for formation in library]
+    worst = None  # (shortest duration that fits, pair, distance, direction)
+    for a, start in enumerate(library):
+        for b, target in enumerate(library):
+            if a == b:
+                continue
+            distance, index = trees[a].query(target.positions)
+            j = int(np.argmax(distance))
+            if distance[j] <= 0:
+                continue
+            direction = (target.positions[j] - start.positions[index[j]]) / distance[j]
+            shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / envelope.max_along(direction))
+            if worst is None or shortest > worst[0]:
+                worst = (shortest, (start.name, target.name), distance[j], direction)
+    if worst is not None and worst[0] > duration:
+        shortest, (a, b), distance, direction = worst
+        peak = SMOOTHSTEP_PEAK_ACCELERATION * distance / duration ** 2
+        _envelope_error("transformation_duration", f"{duration:g} s for {a} -> {b} (a quad travels at least "
+                        f"{distance:.3g} m)", np.array([peak * direction, -peak * direction]), envelope,
+                        f"use at least {shortest:.3g} s")
+
+
+def check_flight(config, params, library):
+    """The flight-envelope checks of the module docstring for a ``Scenario`` ``config`` (whose
+    ranges :func:`check_ranges` accepted) with its ``QuadrotorParams`` and ``FormationLibrary``;
+    ValueError naming the key."""
+    if library.safety_diameter < 2.0 * params.radius:
+        raise ValueError(f"formations: the safety diameter {library.safety_diameter:g} m of {library.source} is "
+                         f"less than two quad radii ({2.0 * params.radius:g} m: 1.5 arm lengths each), so quads "
+                         f"in neighbouring slots would touch; use a larger safety diameter or a smaller quadrotor")
+    envelope = flight_envelope(params)
+    check_control_period(config.rates.controller, params, config.controller)
+    slots = outermost_slots(library)
+    if config.operator.keyframes:
+        check_keyframes(config.operator.keyframes, envelope, slots)
+    else:
+        check_teleop_dynamics(config, envelope, float(np.max(np.linalg.norm(slots[:, :2], axis=1))))
+    if len(library) > 1:
+        check_transformations(library, config.transformation_duration or library.transformation_duration, envelope)
+
+
+def check_start(config, params, library, obstacles, p_WQ):
+    """The start the safety layer builds on: the initial formation, at world positions ``p_WQ``
+    ``(N, 3)``, clears every cylinder (``obstacles`` ``(K, 3)``) and, with a downwash metric,
+    keeps the safety diameter in it; the acceleration box fits the quad. Returns the smallest
+    distance (m) from a quad to a cylinder surface (inf without cylinders); ValueError naming
+    the key."""
+    start_clearance = math.inf
+    for k, (x, y, radius) in enumerate(obstacles):
+        surface = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius
+        i = int(np.argmin(surface))
+        if surface[i] < params.radius:
+            raise ValueError(f"obstacles[{k}]: the initial formation {config.initial_formation!r} at initial_vrb "
+                             f"intersects this obstacle (quad {i} is {params.radius - surface[i]:.3f} m inside it)")
+        start_clearance = min(start_clearance, float(surface[i]))
+    try:
+        config.safety.acceleration_box(params)
+    except ValueError as error:
+        raise ValueError(f"safety: {error}") from None
+    gamma = config.safety.downwash_ratio
+    initial = library[config.initial_formation]
+    if config.safety.enabled and gamma > 1.0 and initial.num_quads > 1:
+        distance, i, j = min_pairwise_distance(initial.positions * [1.0, 1.0, 1.0 / gamma])
+        separation = min(formation.safety_diameter for formation in library)
+        if distance < separation:
+            raise ValueError(f"safety.downwash_ratio: in the initial formation {config.initial_formation!r} quads "
+                             f"{i} and {j} are {distance:.3f} m apart in the downwash metric (z / {gamma:g}); the "
+                             f"safety layer needs {separation:g} m: space the layers or lower the ratio")
+    return start_clearance
