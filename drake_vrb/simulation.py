@@ -13,7 +13,8 @@ absent; :mod:`drake_vrb.monitoring.outputs`):
   ``operator:`` section that replays it exactly;
 * ``log.npz`` -- the log (arrays listed in :mod:`drake_vrb.monitoring.log`);
 * ``obstacle_distances.png`` (the paper's Fig. 7 panel), ``min_separation.png``,
-  ``tracking_error.png``, ``top_view.png``;
+  ``tracking_error.png``, ``top_view.png``, and with the safety layer ``safety.png`` (its
+  activity and the references' margins);
 * ``replay.html`` -- self-contained Meshcat recording (opens offline), unless ``replay=False``
   (``plots=False``: no PNGs; studies of many runs skip both, neither changes the flight).
 
@@ -140,8 +141,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     builder = DiagramBuilder()
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
         scenario, meshcat=meshcat, operator_source=operator_source))
-    swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
-    for name in LOGGED_PORTS:
+    safety = config.safety.enabled
+    swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period, safety))
+    for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
     if progress and scenario.log_period_note:
         print(f"  {scenario.log_period_note}", file=sys.stderr)
@@ -181,9 +183,13 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         wall_time = time.perf_counter() - wall_start
         bar.close()
 
+        limits = None
+        if safety:
+            constants = scenario.safety_constants()
+            limits = [constants.separation, constants.margin, *constants.metric]
         log = finite_prefix(swarm_logger.arrays(swarm_logger.GetMyContextFromRoot(context), scenario.obstacles,
-                                                scenario.params.radius))
-        summary = summarize(log, scenario.safety_constants().metric if config.safety.enabled else (1.0, 1.0, 1.0))
+                                                scenario.params.radius, limits))
+        summary = summarize(log, limits[2:] if safety else (1.0, 1.0, 1.0))
         summary.update({
             "scenario": str(scenario.source),
             "num_quads": int(scenario.num_quads),

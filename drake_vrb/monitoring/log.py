@@ -5,7 +5,9 @@ from it alone (so anyone can recompute a summary from the file).
 (T, N, 3) world, m; ``euler`` (T, N, 3) and ``yaw`` (T, N) rad; ``reference_yaw`` (T, N);
 ``vrb_position`` (T, 3), ``vrb_velocity`` (T, 3), ``vrb_euler`` (T, 3), ``vrb_yaw`` (T,);
 ``formation_index`` (T,); ``slot_assignment`` (T, N) int32 (slot of each quad in that
-formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m.
+formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m; with the safety layer
+``safety_status`` (T, 13) (``fields.safety.STATUS_NAMES``) and ``safety_limits`` (5,): its
+separation D and cylinder margin (m) and the separation metric's diagonal.
 
 Every float is float64, as simulated: float32 would halve the file but round the positions of
 a 100 m wide show to a few micrometres, coarser than the summary figures are compared at.
@@ -22,6 +24,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from drake_vrb.fields.safety import STATUS_NAMES
 from drake_vrb.math.layouts import (
     EULER_YAW,
     FLAT_OUTPUTS,
@@ -40,7 +43,7 @@ from drake_vrb.monitoring.clearance import clearance_metrics
 from drake_vrb.monitoring.visualizer import quad_edges
 
 # Arrays of the log that are not time series.
-CONSTANT_ENTRIES = ("obstacles", "quad_radius")
+CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits")
 # Exported ports of the swarm diagram that the log is made of (SwarmLogger's inputs).
 LOGGED_PORTS = ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")
 # Bytes of one log sample per quad (SwarmLogger: 10 float64 + 1 int32).
@@ -74,17 +77,19 @@ class SwarmLogger(LeafSystem):
         - vrb_jet
         - formation_index
         - slot_assignment
+        - safety_status (with safety)
 
     ``state`` (12N), ``flat_reference`` (20N), ``vrb_jet`` (30), ``formation_index`` (1) and
     ``slot_assignment`` (N) are the swarm diagram's exported ports of the same names
-    (:data:`LOGGED_PORTS`). A periodic publish (offset 0, as Drake's ``LogVectorOutput``) copies
-    only what the log keeps (positions, Euler angles, reference positions and yaws, the VRB
-    pose and velocity, the formation and the slot assignment: 84 bytes per quad) into a log
-    held, as Drake's log sinks hold theirs, in a cache entry of the context. :meth:`arrays`
-    gives the ``log.npz`` arrays.
+    (:data:`LOGGED_PORTS`); with ``safety``, also ``safety_status`` (the SafetyFilter's
+    STATUS_NAMES, logged as ``safety_status`` (T, 13)). A periodic publish (offset 0, as
+    Drake's ``LogVectorOutput``) copies only what the log keeps (positions, Euler angles,
+    reference positions and yaws, the VRB pose and velocity, the formation and the slot
+    assignment: 84 bytes per quad) into a log held, as Drake's log sinks hold theirs, in a
+    cache entry of the context. :meth:`arrays` gives the ``log.npz`` arrays.
     """
 
-    def __init__(self, num_quads, period):
+    def __init__(self, num_quads, period, safety=False):
         super().__init__()
         self.num_quads = n = int(num_quads)
         self.period = float(period)
@@ -95,6 +100,8 @@ class SwarmLogger(LeafSystem):
             "formation_index": self.DeclareVectorInputPort("formation_index", 1),
             "slot_assignment": self.DeclareVectorInputPort("slot_assignment", n),
         }
+        if safety:
+            self._ports["safety_status"] = self.DeclareVectorInputPort("safety_status", len(STATUS_NAMES))
         self._log = self.DeclareCacheEntry(
             "log samples", ValueProducer(allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
             {self.nothing_ticket()})
@@ -115,6 +122,9 @@ class SwarmLogger(LeafSystem):
     def get_slot_assignment_input_port(self):
         return self._ports["slot_assignment"]
 
+    def get_safety_status_input_port(self):
+        return self._ports["safety_status"]
+
     def _samples(self, context):
         return self._log.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
 
@@ -125,18 +135,20 @@ class SwarmLogger(LeafSystem):
         self._samples(context).append((
             context.get_time(), state[:, :6].copy(), flat[:, :FLAT_OUTPUTS].copy(),
             self._ports["vrb_jet"].Eval(context), self._ports["formation_index"].Eval(context)[0],
-            vector_view(self._ports["slot_assignment"], context).round().astype(np.int32)))
+            vector_view(self._ports["slot_assignment"], context).round().astype(np.int32),
+            self._ports["safety_status"].Eval(context) if "safety_status" in self._ports else None))
 
-    def arrays(self, context, obstacles, quad_radius):
-        """The ``log.npz`` arrays recorded in ``context`` so far, with the ``(K, 3)`` obstacles
-        and the quad radius (m)."""
+    def arrays(self, context, obstacles, quad_radius, safety_limits=None):
+        """The ``log.npz`` arrays recorded in ``context`` so far, with the ``(K, 3)`` obstacles,
+        the quad radius (m) and, with the safety layer, its ``safety_limits`` ``(5,)``: the
+        separation D (m), the cylinder margin (m) and the separation metric's diagonal."""
         samples = self._samples(context)
         n = self.num_quads
         t = np.array([s[0] for s in samples])
         pose = np.array([s[1] for s in samples]).reshape(len(t), n, 6)
         reference = np.array([s[2] for s in samples]).reshape(len(t), n, FLAT_OUTPUTS)
         vrb = np.array([s[3] for s in samples]).reshape(len(t), 2, JET_SIZE, 3)
-        return {
+        arrays = {
             "t": t,
             "positions": pose[:, :, POSITION],
             "euler": pose[:, :, RPY],
@@ -152,6 +164,10 @@ class SwarmLogger(LeafSystem):
             "obstacles": np.asarray(obstacles, dtype=float).reshape(-1, 3),
             "quad_radius": np.float64(quad_radius),
         }
+        if "safety_status" in self._ports:
+            arrays["safety_status"] = np.array([s[6] for s in samples]).reshape(len(t), len(STATUS_NAMES))
+            arrays["safety_limits"] = np.asarray(safety_limits, dtype=float)
+        return arrays
 
 
 def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
@@ -200,9 +216,9 @@ def json_safe(value):
 
 
 def plot_writers(log, safety_diameter=None, edges=None):
-    """The four PNGs of a run as ``{file name: write(path)}``, so the caller decides where and
-    how each is written (``outputs.RunOutputs.write``); ``edges[k]`` are the neighbour edges of
-    formation k. Empty for an empty log."""
+    """The PNGs of a run as ``{file name: write(path)}`` (``safety.png`` with the safety
+    layer), so the caller decides where and how each is written (``outputs.RunOutputs.write``);
+    ``edges[k]`` are the neighbour edges of formation k. Empty for an empty log."""
     t, positions, quad_radius = log["t"], log["positions"], float(log["quad_radius"])
     if len(t) == 0:
         return {}
@@ -221,10 +237,13 @@ def plot_writers(log, safety_diameter=None, edges=None):
         "top_view.png": lambda path: plots.plot_top_view_montage(
             t, positions, log["obstacles"], quad_radius, path, vrb_position=log["vrb_position"],
             edges_at=edges_at),
+        **({"safety.png": lambda path: plots.plot_safety(
+            t, log["safety_status"], log["reference_positions"], log["obstacles"], log["safety_limits"], path)}
+           if "safety_status" in log else {}),
     }
 
 
-PLOT_FILES = ("obstacle_distances.png", "min_separation.png", "tracking_error.png", "top_view.png")
+PLOT_FILES = ("obstacle_distances.png", "min_separation.png", "tracking_error.png", "top_view.png", "safety.png")
 
 
 def write_plots(log, out_dir, safety_diameter=None, edges=None):

@@ -12,7 +12,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from drake_vrb.monitoring.clearance import obstacle_surface_distances
+from drake_vrb.fields.safety import STATUS
+from drake_vrb.monitoring.clearance import min_pairwise_separation, obstacle_surface_distances
 
 
 def new_figure(figsize, rows=1, cols=1, **kwargs):
@@ -73,6 +74,40 @@ def plot_min_separation(t, separation_series, quad_radius, path, safety_diameter
         ax.axhline(safety_diameter, color="tab:orange", ls="--", label="safety diameter")
     ax.set_ylim(bottom=0)
     _finish(fig, ax, path, "Minimum separation between quadrotors", "distance [m]")
+
+
+def plot_safety(t, status, reference_positions, obstacles, limits, path):
+    """The safety layer's activity and the references' margins over time: quads sliding and
+    braking, the largest correction and the VRB speed scale, and the smallest pair distance
+    (in the separation metric) and cylinder distance of the references minus the guarantee's D
+    and margin (never below 0). ``status`` (T, 13) STATUS_NAMES; ``limits`` (5,) [D, margin,
+    metric diagonal]."""
+    separation, margin, metric = float(limits[0]), float(limits[1]), np.asarray(limits[2:5])
+    fig, axes = new_figure((8, 7), 3, 1, sharex=True)
+    axes[0].step(t, status[:, STATUS["sliding"]], where="post", lw=1.0, label="quads sliding")
+    axes[0].step(t, status[:, STATUS["braking"]], where="post", lw=1.0, label="quads braking fully")
+    axes[0].set_ylabel("quads")
+    axes[0].legend(loc="upper right", framealpha=0.9)
+    axes[1].plot(t, status[:, STATUS["deviation"]], lw=1.0, label="largest correction [m]")
+    axes[1].plot(t, status[:, STATUS["speed_scale"]], lw=1.0, label="VRB speed scale")
+    axes[1].set_ylabel("m / scale")
+    axes[1].legend(loc="upper right", framealpha=0.9)
+    scaled = reference_positions * metric
+    pair = np.array([min_pairwise_separation(p)[0] for p in scaled]) - separation
+    lowest = 0.0
+    if np.isfinite(pair).any():  # (a single quad has no pairs)
+        axes[2].plot(t, pair, lw=1.0, label="pairs: distance - D")
+        lowest = min(lowest, float(pair.min()))
+    if len(obstacles):
+        surface = obstacle_surface_distances(reference_positions, obstacles).min(axis=(1, 2)) - margin
+        axes[2].plot(t, surface, lw=1.0, label="cylinders: distance - margin")
+        lowest = min(lowest, float(surface.min()))
+    axes[2].axhline(0.0, color="k", lw=1.5, label="the guarantee")
+    axes[2].set_ylim(bottom=lowest - 0.05, top=3.0)
+    axes[0].set_title("Safety layer: activity and the references' margins")
+    for ax in axes[:2]:
+        ax.grid(alpha=0.3)
+    _finish(fig, axes[2], path, "", "reference margin [m]")
 
 
 def plot_tracking_error(t, positions, reference_positions, path):

@@ -94,10 +94,12 @@ def test_keys_follow_the_resolved_scenario_not_the_files(folder, tmp_path_factor
 
 
 @pytest.mark.parametrize("grid, message", [
-    ("{vrb_dynamics.e1: [3.0, -1.0]}", "grid point vrb_dynamics.e1 = -1.0: vrb_dynamics.e1: expected a value in [0, 1000]"),
+    ("{vrb_dynamics.e1: [3.0, -1.0]}",
+     "grid point vrb_dynamics.e1 = -1.0: vrb_dynamics.e1: expected a value in [0, 1000]"),
     ("{plant: [swarm, jet]}", "grid point plant = 'jet': plant: expected one of"),
     ('{"obstacles[0].center[0]": [0.0]}', "obstacles[0]: the initial formation"),
-    ("{vrb_dynamics.e1: [1.5]}", "grid point vrb_dynamics.e1 = 1.5: vrb_dynamics.obstacle_field.gain: 0.6 m/s must be below"),
+    ("{vrb_dynamics.e1: [1.5]}",
+     "grid point vrb_dynamics.e1 = 1.5: vrb_dynamics.obstacle_field.gain: 0.6 m/s must be below"),
     ("{initial_formation: [Pyramid, Circle]}", "initial_formation: 'Circle' is not in"),
 ])
 def test_values_the_scenario_rejects_name_the_sweep_and_the_grid_point(folder, grid, message):
