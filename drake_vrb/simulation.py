@@ -142,7 +142,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
         scenario, meshcat=meshcat, operator_source=operator_source))
     safety = config.safety.enabled
-    swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period, safety))
+    swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
     for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
     if progress and scenario.log_period_note:

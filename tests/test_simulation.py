@@ -18,7 +18,7 @@ from drake_vrb.simulation import exit_code, run_simulation
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 OUTPUTS = ("replay.html", "log.npz", "summary.json", "obstacle_distances.png",
-           "min_separation.png", "tracking_error.png", "top_view.png")
+           "min_separation.png", "tracking_error.png", "top_view.png", "safety.png")
 
 
 def recompute(log):

@@ -77,19 +77,19 @@ class SwarmLogger(LeafSystem):
         - vrb_jet
         - formation_index
         - slot_assignment
-        - safety_status (with safety)
+        - safety_status
 
     ``state`` (12N), ``flat_reference`` (20N), ``vrb_jet`` (30), ``formation_index`` (1) and
     ``slot_assignment`` (N) are the swarm diagram's exported ports of the same names
-    (:data:`LOGGED_PORTS`); with ``safety``, also ``safety_status`` (the SafetyFilter's
-    STATUS_NAMES, logged as ``safety_status`` (T, 13)). A periodic publish (offset 0, as
-    Drake's ``LogVectorOutput``) copies only what the log keeps (positions, Euler angles,
-    reference positions and yaws, the VRB pose and velocity, the formation and the slot
-    assignment: 84 bytes per quad) into a log held, as Drake's log sinks hold theirs, in a
-    cache entry of the context. :meth:`arrays` gives the ``log.npz`` arrays.
+    (:data:`LOGGED_PORTS`); ``safety_status`` (13) the SafetyFilter's STATUS_NAMES, logged as
+    ``safety_status`` (T, 13) when connected (a run without the safety layer leaves it free).
+    A periodic publish (offset 0, as Drake's ``LogVectorOutput``) copies only what the log
+    keeps (positions, Euler angles, reference positions and yaws, the VRB pose and velocity,
+    the formation and the slot assignment: 84 bytes per quad) into a log held, as Drake's log
+    sinks hold theirs, in a cache entry of the context. :meth:`arrays` gives the ``log.npz`` arrays.
     """
 
-    def __init__(self, num_quads, period, safety=False):
+    def __init__(self, num_quads, period):
         super().__init__()
         self.num_quads = n = int(num_quads)
         self.period = float(period)
@@ -99,9 +99,8 @@ class SwarmLogger(LeafSystem):
             "vrb_jet": self.DeclareVectorInputPort("vrb_jet", 2 * JET_SIZE * 3),
             "formation_index": self.DeclareVectorInputPort("formation_index", 1),
             "slot_assignment": self.DeclareVectorInputPort("slot_assignment", n),
+            "safety_status": self.DeclareVectorInputPort("safety_status", len(STATUS_NAMES)),
         }
-        if safety:
-            self._ports["safety_status"] = self.DeclareVectorInputPort("safety_status", len(STATUS_NAMES))
         self._log = self.DeclareCacheEntry(
             "log samples", ValueProducer(allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
             {self.nothing_ticket()})
@@ -136,7 +135,7 @@ class SwarmLogger(LeafSystem):
             context.get_time(), state[:, :6].copy(), flat[:, :FLAT_OUTPUTS].copy(),
             self._ports["vrb_jet"].Eval(context), self._ports["formation_index"].Eval(context)[0],
             vector_view(self._ports["slot_assignment"], context).round().astype(np.int32),
-            self._ports["safety_status"].Eval(context) if "safety_status" in self._ports else None))
+            safety.Eval(context) if (safety := self._ports["safety_status"]).HasValue(context) else None))
 
     def arrays(self, context, obstacles, quad_radius, safety_limits=None):
         """The ``log.npz`` arrays recorded in ``context`` so far, with the ``(K, 3)`` obstacles,
@@ -164,7 +163,7 @@ class SwarmLogger(LeafSystem):
             "obstacles": np.asarray(obstacles, dtype=float).reshape(-1, 3),
             "quad_radius": np.float64(quad_radius),
         }
-        if "safety_status" in self._ports:
+        if samples and samples[0][6] is not None:
             arrays["safety_status"] = np.array([s[6] for s in samples]).reshape(len(t), len(STATUS_NAMES))
             arrays["safety_limits"] = np.asarray(safety_limits, dtype=float)
         return arrays

@@ -113,7 +113,7 @@ def test_a_stop_signal_mid_run_keeps_every_output(tmp_path, signum):
     assert summary["stop_signal"] == signum.name and 0 < summary["simulated_time"] < 60
     assert summary["outputs_complete"] and set(summary["outputs"]) == {
         "summary.json", "log.npz", "obstacle_distances.png", "min_separation.png", "tracking_error.png",
-        "top_view.png", "replay.html"}
+        "top_view.png", "safety.png", "replay.html"}
     for name in summary["outputs"]:
         assert (tmp_path / name).stat().st_size > 0
     if signum != signal.SIGHUP:  # after SIGHUP the console is detached

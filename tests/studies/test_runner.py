@@ -36,8 +36,9 @@ obstacles: [{{center: [5.0, 0.4], radius: 0.5}}]
 operator: {{joystick: [[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.8, 0.0, 0.0]]}}
 duration: {duration}
 """
-# Attitude gains far beyond what RK4 at 1/128 s can integrate: the flight diverges at once.
-UNSTABLE = "controller: {kR: [1.0e+6, 1.0e+6, 1.0e+6], kw: [1.0e+4, 1.0e+4, 1.0e+4]}\n"
+# A tracking bound no flight keeps: the run stops as soon as the swarm moves, as a diverged one
+# does (a controller that cannot fly is refused before the run).
+UNSTABLE = "max_tracking_error: 1.0e-9\n"
 SWEEP = """
 scenario: base.yaml
 grid: {vrb_dynamics.e1: [3.0, 6.0]}
@@ -116,7 +117,7 @@ def test_every_run_has_a_row_with_its_summary_and_parameters(swept, repo):
         else:
             assert row["seed"] is None and saved.operator == base.config.operator
     diverged = next(row for row in table.values() if row["status"] == "diverged")
-    assert diverged["family"] == "unstable" and "diverged" in diverged["error"]
+    assert diverged["family"] == "unstable" and "from its reference" in diverged["error"]
     assert diverged["simulated_time"] < 1.0 and np.isfinite(diverged["rms_tracking_error"])
     assert "unstable" in completed.stderr and "diverged" in completed.stderr  # reported as it happened
     assert (folder / "out" / "plots" / "vrb_dynamics.e1.png").stat().st_size > 10_000
@@ -131,7 +132,8 @@ def test_a_rows_scenario_replays_with_simulate_to_the_same_figures(swept, tmp_pa
     assert code == (1 if family == "unstable" else 0)
     replay = flatten(json.loads((tmp_path / "summary.json").read_text()))
     assert (tmp_path / "replay.html").exists()  # simulate records the replay; the sweep did not
-    compared = [name for name in replay if name not in TIMINGS | {"scenario", "error"}]
+    # (the files written differ by design: the sweep kept no plots and no replay)
+    compared = [name for name in replay if name not in TIMINGS | {"scenario", "error", "outputs"}]
     assert len(compared) > 15
     assert {name: replay[name] for name in compared} == {name: row[name] for name in compared}
 
