@@ -280,30 +280,60 @@ SMOOTHSTEP_PEAK_ACCELERATION = float(np.max(np.abs(np.polynomial.polynomial.poly
     np.linspace(0.0, 1.0, 20001), np.polynomial.polynomial.polyder(SMOOTHSTEP, 2)))))
 
 
-def check_transformations(library, duration, envelope):
-    """Every transformation of ``library`` at ``duration`` s: some quad must travel at least the
-    directed Hausdorff distance from the start formation to the target one, with the peak
-    acceleration of the degree-9 smoothstep (``SMOOTHSTEP_PEAK_ACCELERATION d / T^2``)."""
+SMOOTHSTEP_PEAK_SPEED = float(np.polynomial.polynomial.polyval(0.5, np.polynomial.polynomial.polyder(SMOOTHSTEP)))
+
+
+def farthest_moves(library):
+    """For every ordered pair of formations of ``library``, a lower bound of the longest path of
+    its transformation: ``(distance (m), start name, target name, unit direction)``, the
+    directed Hausdorff distance (some target slot is that far from every start slot)."""
     trees = [cKDTree(formation.positions) for formation in library]
-    worst = None  # (shortest duration that fits, pair, distance, direction)
     for a, start in enumerate(library):
         for b, target in enumerate(library):
             if a == b:
                 continue
             distance, index = trees[a].query(target.positions)
             j = int(np.argmax(distance))
-            if distance[j] <= 0:
-                continue
-            direction = (target.positions[j] - start.positions[index[j]]) / distance[j]
-            shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance[j] / envelope.max_along(direction))
-            if worst is None or shortest > worst[0]:
-                worst = (shortest, (start.name, target.name), distance[j], direction)
+            if distance[j] > 0:
+                direction = (target.positions[j] - start.positions[index[j]]) / distance[j]
+                yield float(distance[j]), start.name, target.name, direction
+
+
+def check_transformations(library, duration, envelope):
+    """Every transformation of ``library`` at ``duration`` s: some quad must travel at least the
+    directed Hausdorff distance from the start formation to the target one, with the peak
+    acceleration of the degree-9 smoothstep (``SMOOTHSTEP_PEAK_ACCELERATION d / T^2``)."""
+    worst = None  # (shortest duration that fits, pair, distance, direction)
+    for distance, a, b, direction in farthest_moves(library):
+        shortest = math.sqrt(SMOOTHSTEP_PEAK_ACCELERATION * distance / envelope.max_along(direction))
+        if worst is None or shortest > worst[0]:
+            worst = (shortest, (a, b), distance, direction)
     if worst is not None and worst[0] > duration:
         shortest, (a, b), distance, direction = worst
         peak = SMOOTHSTEP_PEAK_ACCELERATION * distance / duration ** 2
         _envelope_error("transformation_duration", f"{duration:g} s for {a} -> {b} (a quad travels at least "
                         f"{distance:.3g} m)", np.array([peak * direction, -peak * direction]), envelope,
                         f"use at least {shortest:.3g} s")
+
+
+def safety_notes(config, params, library):
+    """Notes on a flight the safety layer will hold back: a transformation whose quads move
+    faster (at least at the peak of the smoothstep over the directed Hausdorff distance) than
+    the brake can stop from inside the acceleration box. Those quads are braked, fall behind
+    their slots and re-join; the flight stays safe but not as planned."""
+    if not config.safety.enabled or len(library) < 2:
+        return []
+    limit = config.safety.certifiable_speed(params)
+    duration = config.transformation_duration or library.transformation_duration
+    distance, a, b, _ = max(farthest_moves(library), key=lambda move: move[0], default=(0.0, "", "", None))
+    peak = SMOOTHSTEP_PEAK_SPEED * distance / duration
+    if peak <= limit:
+        return []
+    return [f"transformations: {a} -> {b} moves a quad at {peak:.3g} m/s or more ({distance:.3g} m in "
+            f"{duration:g} s), faster than the safety layer brakes from inside its acceleration box "
+            f"({limit:.3g} m/s at safety.brake_rate {config.safety.brake_rate:g}): such quads are held back. "
+            f"Use transformation_duration >= {SMOOTHSTEP_PEAK_SPEED * distance / limit:.3g} s or "
+            f"safety.brake_rate <= {config.safety.brake_rate * limit / peak:.3g}"]
 
 
 def check_flight(config, params, library):

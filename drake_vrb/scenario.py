@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
-from drake_vrb.feasibility import check_flight, check_ranges, check_start
+from drake_vrb.feasibility import check_flight, check_ranges, check_start, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.fields.safety import SafetyParams, safety_constants
 from drake_vrb.formations.library import FormationLibrary
@@ -183,8 +183,9 @@ class LoadedScenario:
         plant: the ``PlantKind``.
         start_clearance: m, the smallest distance from a quad of the initial formation to a
             cylinder surface (inf without cylinders).
-        log_period_note: when ``log.period`` was chosen automatically longer than 1/32 s, a
-            line saying so (printed by ``run_simulation``), else "".
+        notes: lines a run prints and records in its summary (``notes``): ``log.period`` chosen
+            automatically longer than 1/32 s, transformations faster than the safety layer
+            can brake from.
     """
 
     config: Scenario
@@ -195,7 +196,7 @@ class LoadedScenario:
     obstacles: np.ndarray
     plant: PlantKind
     start_clearance: float = math.inf
-    log_period_note: str = ""
+    notes: tuple = ()
 
     @property
     def num_quads(self):
@@ -360,13 +361,13 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         raise ScenarioError(f"{where}: {error}") from None
     if config.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
-    log_period_note = ""
+    notes = []
     if config.log.period == 0:
         config.log = dataclasses.replace(config.log, period=automatic_log_period(
             config.num_quads, config.rates.planning))
         if config.log.period > BASE_LOG_PERIOD:
-            log_period_note = (f"log: one sample every {config.log.period:g} s (log.period chosen for "
-                               f"{config.num_quads} quads; set log.period to override)")
+            notes.append(f"log: one sample every {config.log.period:g} s (log.period chosen for "
+                         f"{config.num_quads} quads; set log.period to override)")
     for name in ("joystick", "vrb_dynamics", "fields", "controller", "safety"):
         try:
             setattr(config, name, revalidated(getattr(config, name)))
@@ -428,7 +429,7 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         raise ScenarioError(f"{where}: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
                             library=library, params=params, obstacles=obstacles, plant=plant,
-                            log_period_note=log_period_note)
+                            notes=tuple(notes + safety_notes(config, params, library)))
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
     position, euler = loaded.initial_vrb_pose()
     p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T

@@ -145,8 +145,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
     for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
-    if progress and scenario.log_period_note:
-        print(f"  {scenario.log_period_note}", file=sys.stderr)
+    if progress:
+        for note in scenario.notes:
+            print(f"  note: {note}", file=sys.stderr)
     tracking = builder.AddNamedSystem("tracking", TrackingMonitor(
         scenario.num_quads, scenario.max_tracking_error, config.log.period))
     builder.Connect(swarm.GetOutputPort("state"), tracking.get_state_input_port())
@@ -200,6 +201,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             "stop_signal": signal_name(stop.signum) if stop.requested else None,
             "error": failure,
             "max_tracking_error_bound": float(scenario.max_tracking_error),
+            "notes": list(scenario.notes),
             **diagnostics(swarm, context),
         })
         script = None

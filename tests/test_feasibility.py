@@ -15,6 +15,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_vrb import feasibility
 from drake_vrb.feasibility import RANGES, check_ranges, stick_step_peaks, values_at
+from drake_vrb.fields.braking import brake_accel_range
+from drake_vrb.fields.safety import BRAKE_PEAK
 from drake_vrb.operator_input.stick_filter import JoystickFilter
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.scenario import Scenario, ScenarioError, load_scenario
@@ -192,3 +194,19 @@ def write_text(tmp_path, text):
     path = tmp_path / "scenario.yaml"
     path.write_text(text)
     return path
+
+
+def test_a_transformation_faster_than_the_brake_is_noted_with_the_remedies(tmp_path):
+    box = "safety: {max_tilt: 15.0}\n"                                # a gentle acceleration box
+    slow = load_scenario(write(tmp_path, box + "transformation_duration: 10.0\n"))
+    assert slow.notes == ()
+    fast = load_scenario(write(tmp_path, box + "transformation_duration: 2.5\n"))
+    (note,) = fast.notes
+    limit = fast.config.safety.certifiable_speed(fast.params)       # 1.47 m/s
+    peak, duration = (float(x) for x in re.search(r"at ([\d.]+) m/s or more .* >= ([\d.]+) s", note).groups())
+    assert peak > limit and "safety.brake_rate <=" in note
+    # the suggested duration is what brings the smoothstep's peak speed down to the limit
+    assert load_scenario(write(tmp_path, box + f"transformation_duration: {duration * 1.01:.4f}\n")).notes == ()
+    # the brake's peak deceleration from cruise (exact extremes): BRAKE_PEAK brake_rate v
+    _, lowest = brake_accel_range(np.array([[2.0, 0.0, 0.0, 0.0]]), 8.0)
+    assert lowest[0] == pytest.approx(-BRAKE_PEAK * 8.0 * 2.0, rel=1e-9)

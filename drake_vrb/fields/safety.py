@@ -41,6 +41,8 @@ STATUS_NAMES = ("sliding", "braking", "deviation", "speed_scale", "intervening_t
                 "slide_quad_ticks", "brake_quad_ticks", "acceleration_brakes", "largest_deviation",
                 "min_obstacle_certificate", "min_pair_certificate", "violations", "ticks")
 STATUS = {name: k for k, name in enumerate(STATUS_NAMES)}
+# Peak deceleration of the brake from cruise at v, over brake_rate v: (27 / 6) e^-3 (at t = 3 / omega).
+BRAKE_PEAK = 4.5 * math.exp(-3.0)
 
 
 @dataclasses.dataclass
@@ -90,6 +92,11 @@ class SafetyParams:
             raise ValueError(f"SafetyParams.max_tilt: expected degrees below 80, got {self.max_tilt!r}")
         if not (self.thrust_use < 1.0 and self.descent < 1.0):
             raise ValueError("SafetyParams.thrust_use, descent: expected shares below 1")
+
+    def certifiable_speed(self, params):
+        """m/s: the fastest horizontal speed from which the brake stops inside the acceleration
+        box (its peak deceleration from cruise is ``BRAKE_PEAK brake_rate v``)."""
+        return self.acceleration_box(params)[0] / (BRAKE_PEAK * self.brake_rate)
 
     def acceleration_box(self, params):
         """``(horizontal, up, down)`` m/s^2 for QuadrotorParams ``params``; raises ValueError when

@@ -21,7 +21,7 @@ def test_automatic_log_period_bounds_the_log_per_second():
 
 def test_scenarios_get_the_automatic_period(repo):
     scenario = load_scenario(repo / "diagrams" / "paper_200_msl.yaml")
-    assert scenario.config.log.period == 1 / 32 and scenario.log_period_note == ""
+    assert scenario.config.log.period == 1 / 32 and scenario.notes == ()
     assert scenario.monitor_period == 1 / 32
 
 
@@ -68,9 +68,9 @@ def test_large_swarms_log_less_often_and_say_so(tmp_path):
     (tmp_path / "auto.yaml").write_text(text)
     scenario = load_scenario(tmp_path / "auto.yaml")
     assert scenario.config.log.period == 1 / 16  # 1600 x 84 bytes x 32 / s > 3 MB/s
-    assert "every 0.0625 s" in scenario.log_period_note and "1600 quads" in scenario.log_period_note
+    assert "every 0.0625 s" in scenario.notes[0] and "1600 quads" in scenario.notes[0]
     assert scenario.monitor_period == 1 / 32  # the collision counts keep their rate
     (tmp_path / "set.yaml").write_text(text + "log: {period: 0.5}\n")
     scenario = load_scenario(tmp_path / "set.yaml")
-    assert scenario.config.log.period == 0.5 and scenario.log_period_note == ""
+    assert scenario.config.log.period == 0.5 and scenario.notes == ()
     assert scenario.monitor_period == 1 / 32
