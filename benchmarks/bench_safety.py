@@ -26,9 +26,9 @@ import time
 
 import numpy as np
 
-from drake_vrb.fields.safety import SafetyParams, safety_constants
-from drake_vrb.fields.safety_step import filter_step
 from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.safety.filter import SafetyParams, safety_constants
+from drake_vrb.safety.step import filter_step
 from drake_vrb.studies.plan import expand
 from drake_vrb.studies.results import ResultStore, table_rows
 from drake_vrb.studies.runner import ray_session, run_sweep

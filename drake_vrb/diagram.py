@@ -18,7 +18,6 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_vrb.fields.field_system import VectorFieldSystem
-from drake_vrb.fields.safety import STATUS, SafetyFilter
 from drake_vrb.formations.planner import FormationPlanner
 from drake_vrb.monitoring.clearance import ClearanceMonitor
 from drake_vrb.monitoring.visualizer import SwarmVisualizer
@@ -27,6 +26,7 @@ from drake_vrb.operator_input.stick_filter import JoystickFilter
 from drake_vrb.quadrotor.controller import FlatnessController, connect_drake_plants
 from drake_vrb.quadrotor.flatness import flat_to_state_and_input
 from drake_vrb.quadrotor.plant import SwarmQuadrotorPlant
+from drake_vrb.safety.filter import STATUS, SafetyFilter
 from drake_vrb.scenario import PlantKind
 from drake_vrb.vrb.kinematics import VrbComposer, flat_outputs, vrb_jet
 from drake_vrb.vrb.sources import VrbKeyframeSource, VrbTeleopSource

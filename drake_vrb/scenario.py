@@ -20,7 +20,6 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from drake_vrb.feasibility import check_flight, check_ranges, check_start, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
-from drake_vrb.fields.safety import SafetyParams, safety_constants
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
 from drake_vrb.math.rotations import rotation_from_rpy
@@ -29,6 +28,7 @@ from drake_vrb.operator_input.scripted import OperatorScript
 from drake_vrb.operator_input.stick_filter import JoystickFilterParams
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.vrb.sources import VrbDynamicsParams
 
 _PACKAGE = pathlib.Path(__file__).resolve().parent
@@ -237,7 +237,7 @@ class LoadedScenario:
         return min(self.params.radius + self.config.safety.obstacle_margin, self.start_clearance)
 
     def safety_constants(self):
-        """The safety layer's constants for this scenario (``fields.safety.safety_constants``):
+        """The safety layer's constants for this scenario (``safety.filter.safety_constants``):
         the separation is the smallest safety diameter of the library's formations."""
         separation = min(formation.safety_diameter for formation in self.library)
         return safety_constants(self.config.safety, self.params, separation, self.config.rates.planning,

@@ -15,10 +15,10 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_vrb import feasibility
 from drake_vrb.feasibility import RANGES, check_ranges, stick_step_peaks, values_at
-from drake_vrb.fields.braking import brake_accel_range
-from drake_vrb.fields.safety import BRAKE_PEAK
 from drake_vrb.operator_input.stick_filter import JoystickFilter
 from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.safety.braking import brake_accel_range
+from drake_vrb.safety.filter import BRAKE_PEAK
 from drake_vrb.scenario import Scenario, ScenarioError, load_scenario
 from drake_vrb.vrb.sources import VrbDynamicsParams, VrbTeleopSource
 

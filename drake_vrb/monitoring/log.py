@@ -6,7 +6,7 @@ from it alone (so anyone can recompute a summary from the file).
 ``vrb_position`` (T, 3), ``vrb_velocity`` (T, 3), ``vrb_euler`` (T, 3), ``vrb_yaw`` (T,);
 ``formation_index`` (T,); ``slot_assignment`` (T, N) int32 (slot of each quad in that
 formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m; with the safety layer
-``safety_status`` (T, 13) (``fields.safety.STATUS_NAMES``) and ``safety_limits`` (5,): its
+``safety_status`` (T, 13) (``safety.filter.STATUS_NAMES``) and ``safety_limits`` (5,): its
 separation D and cylinder margin (m) and the separation metric's diagonal.
 
 Every float is float64, as simulated: float32 would halve the file but round the positions of
@@ -24,7 +24,6 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from drake_vrb.fields.safety import STATUS_NAMES
 from drake_vrb.math.layouts import (
     EULER_YAW,
     FLAT_OUTPUTS,
@@ -41,6 +40,7 @@ from drake_vrb.math.ports import vector_view
 from drake_vrb.monitoring import plots
 from drake_vrb.monitoring.clearance import clearance_metrics
 from drake_vrb.monitoring.visualizer import quad_edges
+from drake_vrb.safety.filter import STATUS_NAMES
 
 # Arrays of the log that are not time series.
 CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits")

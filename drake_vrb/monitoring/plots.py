@@ -12,8 +12,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from drake_vrb.fields.safety import STATUS
 from drake_vrb.monitoring.clearance import min_pairwise_separation, obstacle_surface_distances
+from drake_vrb.safety.filter import STATUS
 
 
 def new_figure(figsize, rows=1, cols=1, **kwargs):

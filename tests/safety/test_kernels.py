@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from drake_vrb.fields.certificates import accel_certificate, certificate_value
-from drake_vrb.fields.safety import SafetyParams, safety_constants
-from drake_vrb.fields.safety_step import free_certificates
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.safety.certificates import accel_certificate, certificate_value
+from drake_vrb.safety.filter import SafetyParams, safety_constants
+from drake_vrb.safety.step import free_certificates
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from drake_vrb.fields.braking import brake_accel_range, brake_design, brake_dip, brake_matrices
+from drake_vrb.safety.braking import brake_accel_range, brake_design, brake_dip, brake_matrices
 
 OMEGA = 8.0
 

@@ -10,11 +10,11 @@ reference), the references handed to the controller keep, at every tick,
 (c) their accelerations inside a box the quads can fly (tilt and thrust limits), and stay one
     C4 trajectory with exact derivatives 0..4.
 
-How: braking certificates (:mod:`drake_vrb.fields.braking`, :mod:`drake_vrb.fields.certificates`).
+How: braking certificates (:mod:`drake_vrb.safety.braking`, :mod:`drake_vrb.safety.certificates`).
 Braking to a stop is always safe among static cylinders and between quads that both brake; the
 filter keeps, for every cylinder near a quad and every close pair, a direction along which
 braking from the current reference stays safe forever (an exact, one-sided test), and brakes
-only along those directions when the nominal would lose them (:mod:`drake_vrb.fields.safety_step`).
+only along those directions when the nominal would lose them (:mod:`drake_vrb.safety.step`).
 Quads slide round cylinders and each other; once clear they re-join their nominal smoothly, and
 in free space the reference IS the nominal, bit for bit. When the swarm cannot follow, the
 ``speed_scale`` output slows the VRB (safety wins: the VRB is slowed, never the other way round).
@@ -31,10 +31,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
-from drake_vrb.fields.braking import brake_design
-from drake_vrb.fields.safety_step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
 from drake_vrb.math.checks import as_obstacles, check_non_negative, check_num_quads, check_positive
 from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, FLAT_YAW, JET_SIZE
+from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
 
 # Entries of the safety_status output.
 STATUS_NAMES = ("sliding", "braking", "deviation", "speed_scale", "intervening_ticks",
@@ -173,7 +173,7 @@ class SafetyFilter(LeafSystem):
     intervention, slide and brake quad-ticks, acceleration brakes, the largest deviation so
     far (m), the smallest obstacle and pair certificates (m, >= 0), violations (0) and ticks.
 
-    One step per ``period`` (:func:`~drake_vrb.fields.safety_step.filter_step`), computed in a
+    One step per ``period`` (:func:`~drake_vrb.safety.step.filter_step`), computed in a
     cache entry from the stored state of the last tick and the nominal of this one, and stored
     by an unrestricted update at the tick. The outputs give the stored state until the next tick
     and that tick's step from its time on, so whoever reads them at a tick -- the controller's

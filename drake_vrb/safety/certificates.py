@@ -5,7 +5,7 @@ For a unit direction n, the certificate of a (quad, cylinder) entry is
 ``g = n . (p_xy - o_k) - r_k - margin - W(n . x_xy)`` (n horizontal) and of a pair of quads
 ``g = n . S (p_i - p_j) - D - W(n . S (x_i - x_j))`` (S = diag(1, 1, 1/gamma): a separation
 ellipsoid taller than wide when gamma > 1, against downwash), with W the exact worst future
-dip of the braked component (:func:`drake_vrb.fields.braking.brake_dip`). g >= 0 means the
+dip of the braked component (:func:`drake_vrb.safety.braking.brake_dip`). g >= 0 means the
 braked reference stays in a half-space that lies outside the cylinder (inflated by the margin)
 or outside the pair's separation ellipsoid, forever; g does not decrease along a brake. The
 acceleration certificate says the same of the acceleration box the quads can fly.
@@ -14,9 +14,9 @@ acceleration certificate says the same of the acceleration box the quads can fly
 import numpy as np
 from scipy.spatial import cKDTree
 
-from drake_vrb.fields.braking import brake_accel_range, brake_dip
-from drake_vrb.fields.kernels import accel_kernel, certificate_kernel, sweep_pairs
 from drake_vrb.math import compiled
+from drake_vrb.safety.braking import brake_accel_range, brake_dip
+from drake_vrb.safety.kernels import accel_kernel, certificate_kernel, sweep_pairs
 
 
 def unit_rows(v, fallback):

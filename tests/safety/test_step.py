@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from drake_vrb.fields.braking import brake_design
-from drake_vrb.fields.safety_step import MODE_FREE, SafetyConstants, filter_step
+from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.step import MODE_FREE, SafetyConstants, filter_step
 
 PERIODS = (1.0 / 64.0, 1.0 / 128.0)
 D, MARGIN = 0.6, 0.325

@@ -10,12 +10,12 @@ trajectories (their jets agree up to order 4; only the crackle differs):
   the nominal bit for bit. After contact the pull and the target velocity are turned
   tangential where they point into the constraint (the detour; ties: counter-clockwise round a
   cylinder, keep right for a pair), so a quad flows round instead of stalling;
-* **brake**: x_brake = Phi_b x(t-h), the brake of :mod:`drake_vrb.fields.braking`.
+* **brake**: x_brake = Phi_b x(t-h), the brake of :mod:`drake_vrb.safety.braking`.
 
 The output is the DIRECTIONAL brake ``x = x_free + Pi (x_brake - x_free)``, Pi the orthogonal
 projector onto the constraint normals the quad must brake along (Pi = 0 free, Pi = I full
 brake): braking the certifying normal restores that certificate exactly
-(:mod:`drake_vrb.fields.certificates`), so the quad slides along the constraint. A resolution
+(:mod:`drake_vrb.safety.certificates`), so the quad slides along the constraint. A resolution
 loop adds failing directions (for a failing pair, first only to the member approaching faster)
 until every certificate holds; braking everything is always valid, so the loop ends with a
 certified state. Each (quad, cylinder) entry and each close pair keeps the direction that
@@ -28,11 +28,11 @@ import dataclasses
 
 import numpy as np
 
-from drake_vrb.fields.braking import BrakeDesign
-from drake_vrb.fields.certificates import accel_certificate, candidate_pairs, obstacle_certificate, pair_certificate
-from drake_vrb.fields.kernels import free_certificates_kernel
-from drake_vrb.fields.rejoin import free_candidate
 from drake_vrb.math import compiled
+from drake_vrb.safety.braking import BrakeDesign
+from drake_vrb.safety.certificates import accel_certificate, candidate_pairs, obstacle_certificate, pair_certificate
+from drake_vrb.safety.kernels import free_certificates_kernel
+from drake_vrb.safety.rejoin import free_candidate
 
 MODE_FREE, MODE_SLIDE, MODE_BRAKE = 0, 1, 2  # Pi = 0, 0 < rank Pi < 3, Pi = I
 

@@ -2,10 +2,10 @@
 
 A tick of the safety layer evaluates a few hundred certificates in a dozen small batches; in
 numpy each batch costs a hundred array operations whatever its size, most of them in the cubic
-of :func:`drake_vrb.fields.braking.brake_dip`. These kernels do one pass per batch, row by row,
+of :func:`drake_vrb.safety.braking.brake_dip`. These kernels do one pass per batch, row by row,
 with the same bounds and the same closed forms as their numpy originals
-(:func:`drake_vrb.fields.certificates.certificate_value` and
-:func:`~drake_vrb.fields.certificates.accel_certificate`); tests/fields/test_kernels.py compares
+(:func:`drake_vrb.safety.certificates.certificate_value` and
+:func:`~drake_vrb.safety.certificates.accel_certificate`); tests/safety/test_kernels.py compares
 them.
 """
 
@@ -20,7 +20,7 @@ from drake_vrb.math.compiled import F8, IN1, IN2, IN3, OUT1, kernel
 @kernel()
 def _cubic_roots(c3, c2, c1, c0, roots):
     """Real roots of c3 t^3 + c2 t^2 + c1 t + c0 into ``roots`` (3,), NaN for missing ones, as
-    :func:`drake_vrb.fields.braking.real_cubic_roots`."""
+    :func:`drake_vrb.safety.braking.real_cubic_roots`."""
     roots[0] = roots[1] = roots[2] = np.nan
     scale = max(max(abs(c3), abs(c2)), max(abs(c1), abs(c0))) + 1e-300
     if abs(c3) > 1e-9 * scale:
@@ -212,7 +212,7 @@ def _path_bound(x, i, P, nu, axes, offset, scale):
 
 @kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1))
 def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, metric, ybar, out):
-    """The obstacle and pair tests of ``safety_step._free_step`` in one pass: jets ``x``
+    """The obstacle and pair tests of ``step._free_step`` in one pass: jets ``x``
     ``(N, 5, 3)``, cylinders ``(K, 3)``, the brake's ``P, nu, disp_gain, omega``, the margin
     and separation D (m), the metric ``(3,)`` and the reference velocity jet ``ybar`` ``(4, 3)``.
     Writes ``out`` (5,): [every certificate holds (1/0), (quad, cylinder) entries checked,
