@@ -33,6 +33,7 @@ e.g.  python benchmarks/bench_swarm.py --sizes --scenario diagrams/show_5000.yam
 
 import argparse
 import cProfile
+import dataclasses
 import functools
 import json
 import pathlib
@@ -91,6 +92,8 @@ STAGES = {
     "plant": ("drake_vrb.quadrotor.plant", "SwarmQuadrotorPlant", ("_rk4_update", "DoCalcTimeDerivatives")),
     "clearance": ("drake_vrb.monitoring.clearance", "ClearanceMonitor",
                   ("_count", "_calc_clearance", "_calc_obstacle_distances")),
+    "safety": ("drake_vrb.safety.filter", "SafetyFilter",
+               ("_calc_step", "_update", "_calc_flat_reference", "_calc_speed_scale", "_calc_status")),
     "visualizer": ("drake_vrb.monitoring.visualizer", "SwarmVisualizer", ("_publish",)),
     "log": ("drake_vrb.monitoring.log", "SwarmLogger", ("_record",)),
 }
@@ -188,8 +191,9 @@ def peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(path, duration, out):
-    """One run of ``path`` in this process: figures as a dict (see ``main``)."""
+def measure(path, duration, out, safety=True):
+    """One run of ``path`` in this process (``safety=False``: without the safety layer): figures
+    as a dict (see ``main``)."""
     timers = StageTimers()
     timers.install()
     from drake_vrb.scenario import load_scenario
@@ -197,6 +201,9 @@ def measure(path, duration, out):
 
     start = time.perf_counter()
     scenario = load_scenario(path)
+    if not safety:
+        config = dataclasses.replace(scenario.config, safety=dataclasses.replace(scenario.config.safety, enabled=False))
+        scenario = dataclasses.replace(scenario, config=config)
     loaded = time.perf_counter()
     summary = run_simulation(scenario, out, duration=duration, progress=False)
     done = time.perf_counter()
@@ -211,6 +218,7 @@ def measure(path, duration, out):
     out = pathlib.Path(out)
     return {
         "n": scenario.num_quads,
+        "safety": safety,
         "rate": 1.0 / scenario.config.rates.controller,
         "sim": summary["simulated_time"],
         "wall": wall,
@@ -262,11 +270,11 @@ def profile_simulation(path, duration):
     pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
 
 
-def run_child(path, duration):
+def run_child(path, duration, safety=True):
     """``measure`` in a fresh interpreter (own peak memory); returns its dict."""
     with tempfile.TemporaryDirectory() as tmp:
         result = subprocess.run([sys.executable, __file__, "--child", str(path), "--duration", str(duration),
-                                 "--out", tmp], capture_output=True, text=True)
+                                 "--out", tmp, *([] if safety else ["--no-safety"])], capture_output=True, text=True)
     if result.returncode:
         raise SystemExit(f"{path}: benchmark child failed:\n{result.stderr[-3000:]}")
     return json.loads(result.stdout.strip().splitlines()[-1])
@@ -304,21 +312,23 @@ def main():
     parser.add_argument("--scenario", type=pathlib.Path, nargs="*", default=[],
                         help="also run these scenario files")
     parser.add_argument("--profile", type=int, default=None, help="also print the cProfile of this size")
+    parser.add_argument("--no-safety", action="store_true", help="fly without the safety layer (for its cost)")
     parser.add_argument("--child", type=pathlib.Path, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(measure(args.child, args.duration, args.out)))
+        print(json.dumps(measure(args.child, args.duration, args.out, safety=not args.no_safety)))
         return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
         for n in args.sizes:
             switch = not args.no_switch and (n in SHIPPED or n <= args.switch_up_to)
-            rows.append(run_child(scenario_path(n, folder, switch, args.frame_period), args.duration))
+            rows.append(run_child(scenario_path(n, folder, switch, args.frame_period), args.duration,
+                                  safety=not args.no_safety))
             print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
         for path in args.scenario:
-            rows.append(run_child(path.resolve(), args.duration))
+            rows.append(run_child(path.resolve(), args.duration, safety=not args.no_safety))
         if rows:
             print_table(rows)
         if args.profile:
