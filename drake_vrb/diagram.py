@@ -64,7 +64,7 @@ def frame_camera(meshcat, scenario):
     meshcat.SetCameraPose(target + extent * (0.35 * back - 0.4 * side + np.array([0, 0, 0.45])), target)
 
 
-def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
+def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_override=None):
     """The swarm diagram of ``scenario`` (a ``LoadedScenario`` from ``load_scenario``).
 
     Args:
@@ -73,6 +73,10 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         operator_source: an ``OperatorSource`` (outputs ``operator_command`` (4) and
             ``formation_request`` (2)) that replaces the scenario's scripted operator (live
             teleoperation); ignored for a keyframed VRB except for formation requests.
+        plant_override: a system with a ``flat_reference`` input (20N) and a ``state`` output
+            (12N) that replaces the controller and the plant (e.g. ``MavlinkSwarm``: real
+            vehicles, each with its own onboard controller); it is added as ``plant`` and sets
+            its own initial state, and ``rotor_thrusts`` is not exported.
     Returns:
         The Diagram, with the named subsystems and exported output ports listed in the module
         docstring. Set the initial conditions with ``initialize_context``.
@@ -116,30 +120,36 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
     builder.Connect(fields.get_local_reference_output_port(), composer.get_local_reference_input_port())
 
     period = config.rates.controller
-    if scenario.plant is PlantKind.SWARM_RK4:
-        # The plant's RK4 update reads the controller's output at the step time, so the
-        # controller is evaluated once per step with no extra delay (a discrete controller at
-        # the same period would apply each command one step late). Saturation is sampled at
-        # the same instants from the cached command.
-        controller = FlatnessController(n, params, config.controller, saturation_sample_period=period)
-        plant = SwarmQuadrotorPlant(n, params, time_step=period)
+    if plant_override is not None:
+        plant = builder.AddNamedSystem("plant", plant_override)
+        builder.Connect(composer.get_flat_reference_output_port(), plant.GetInputPort("flat_reference"))
+        state_port = plant.GetOutputPort("state")
+        exports = {name: ports for name, ports in EXPORTED_OUTPUTS.items() if name != "rotor_thrusts"}
     else:
-        controller = FlatnessController(n, params, config.controller, period=period)
-        plant = SwarmQuadrotorPlant(n, params) if scenario.plant is PlantKind.SWARM else None
-    builder.AddNamedSystem("controller", controller)
-    builder.Connect(composer.get_flat_reference_output_port(),
-                    controller.get_flat_reference_input_port())
-    if plant is None:
-        state_port, _ = connect_drake_plants(builder, controller, n, params)
-        # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
-        state_port.get_system().set_name("plant")
-        exports = dict(EXPORTED_OUTPUTS, state=("plant", state_port.get_name()))
-    else:
-        builder.AddNamedSystem("plant", plant)
-        builder.Connect(controller.get_rotor_thrusts_output_port(), plant.get_rotor_thrusts_input_port())
-        builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
-        state_port = plant.get_state_output_port()
-        exports = EXPORTED_OUTPUTS
+        if scenario.plant is PlantKind.SWARM_RK4:
+            # The plant's RK4 update reads the controller's output at the step time, so the
+            # controller is evaluated once per step with no extra delay (a discrete controller at
+            # the same period would apply each command one step late). Saturation is sampled at
+            # the same instants from the cached command.
+            controller = FlatnessController(n, params, config.controller, saturation_sample_period=period)
+            plant = SwarmQuadrotorPlant(n, params, time_step=period)
+        else:
+            controller = FlatnessController(n, params, config.controller, period=period)
+            plant = SwarmQuadrotorPlant(n, params) if scenario.plant is PlantKind.SWARM else None
+        builder.AddNamedSystem("controller", controller)
+        builder.Connect(composer.get_flat_reference_output_port(),
+                        controller.get_flat_reference_input_port())
+        if plant is None:
+            state_port, _ = connect_drake_plants(builder, controller, n, params)
+            # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
+            state_port.get_system().set_name("plant")
+            exports = dict(EXPORTED_OUTPUTS, state=("plant", state_port.get_name()))
+        else:
+            builder.AddNamedSystem("plant", plant)
+            builder.Connect(controller.get_rotor_thrusts_output_port(), plant.get_rotor_thrusts_input_port())
+            builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+            state_port = plant.get_state_output_port()
+            exports = EXPORTED_OUTPUTS
 
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
         n, obstacles, params.radius, period=config.log.period))
@@ -188,23 +198,28 @@ def initialize_context(diagram, context, scenario):
             plant.GetMyMutableContextFromRoot(context).SetContinuousState(state[i])
         return
     plant = diagram.GetSubsystemByName("plant")
-    plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), state)
+    if isinstance(plant, SwarmQuadrotorPlant):  # a plant_override sets its own state
+        plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), state)
 
 
 def diagnostics(diagram, context):
     """Counters kept by the systems: rotor saturation, planner requests, rejected inputs."""
-    controller = diagram.GetSubsystemByName("controller")
     planner = diagram.GetSubsystemByName("formation_planner")
     planner_context = planner.GetMyContextFromRoot(context)
     accepted, ignored, _ = planner.get_planner_status_output_port().Eval(planner_context)
     monitor = diagram.GetSubsystemByName("clearance")
     out = {
         "monitor_collisions": monitor.collisions(monitor.GetMyContextFromRoot(context)),
-        "rotor_saturation_steps": controller.saturation_count(controller.GetMyContextFromRoot(context)),
         "formation_requests_accepted": int(accepted),
         "formation_requests_ignored": int(ignored),
         "formation_requests_failed": [vars(f) for f in planner.failed_requests(planner_context)],
     }
+    if diagram.HasSubsystemNamed("controller"):  # not with a plant_override (onboard controllers)
+        controller = diagram.GetSubsystemByName("controller")
+        out["rotor_saturation_steps"] = controller.saturation_count(controller.GetMyContextFromRoot(context))
+    plant = diagram.GetSubsystemByName("plant")
+    if hasattr(plant, "diagnostics"):  # a plant_override's own counters
+        out.update(plant.diagnostics(plant.GetMyContextFromRoot(context)))
     if diagram.HasSubsystemNamed("joystick_filter"):
         joystick = diagram.GetSubsystemByName("joystick_filter")
         out["rejected_operator_samples"] = joystick.rejection_counts(joystick.GetMyContextFromRoot(context))

@@ -76,9 +76,12 @@ class _Progress:
 
 
 def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=None,
-                   operator_source=None, progress=True, chunk=0.25):
+                   operator_source=None, progress=True, chunk=0.25, plant_override=None):
     """Simulate ``scenario`` (a ``LoadedScenario``) and write every output into ``out_dir``;
     returns the summary dict.
+
+    ``plant_override``: a system that replaces the controller and the plant
+    (``build_swarm_diagram``), e.g. ``MavlinkSwarm`` for MAVLink vehicles.
 
     ``operator_source`` replaces the scenario's scripted operator (live teleoperation); a
     ``LiveOperatorSource`` is recorded into ``operator.yaml`` and its input counters go into the
@@ -97,7 +100,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
 
     builder = DiagramBuilder()
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
-        scenario, meshcat=meshcat, operator_source=operator_source))
+        scenario, meshcat=meshcat, operator_source=operator_source, plant_override=plant_override))
     loggers = {name: LogVectorOutput(swarm.GetOutputPort(name), builder, config.log.period)
                for name in LOGGED_PORTS}
     recording = None

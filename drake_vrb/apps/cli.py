@@ -10,6 +10,8 @@ COMMANDS = {
     "teleop": ("drake_vrb.apps.teleop", "fly a scenario live from a gamepad, joystick, keyboard or MAVLink"),
     "formations": ("drake_vrb.apps.formations", "show or check a formation library"),
     "example": ("drake_vrb.apps.example", "fly one quad along a minimum-snap trajectory"),
+    "vehicles": ("drake_vrb.apps.vehicles", "serve N simulated PX4 / ArduPilot quadrotors over MAVLink"),
+    "fly": ("drake_vrb.apps.fly", "fly a scenario's swarm on MAVLink vehicles (PX4 offboard, ArduPilot guided)"),
 }
 
 
