@@ -1,12 +1,13 @@
 """Fixtures shared by the tests: the repository, a loopback Meshcat, the shipped formation
-libraries, a source of any vector signal of time and a harness for live operator sources; the
-``slow`` marker for end-to-end flights."""
+libraries, a source of any vector signal of time and a harness for live operator sources,
+free UDP ports and simulated MAVLink vehicles; the ``slow`` marker for end-to-end flights."""
 
 import ctypes
 import glob
 import os
 import pathlib
 import socket
+import threading
 
 # Before anything imports pygame or pymavlink: SDL without a display, pymavlink in MAVLink 2.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -23,6 +24,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem  # noqa: E402
 from drake_vrb.formations import FormationLibrary  # noqa: E402
 from drake_vrb.operator_input.live_pygame import init_pygame  # noqa: E402
 from drake_vrb.operator_input.scripted import record_session  # noqa: E402
+from drake_vrb.vehicles.simulated import SimulatedVehicles  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -162,3 +164,61 @@ def _inject_gamepad(meshcat, axes, buttons, index=0):
 def inject_gamepad():
     """``inject_gamepad(meshcat, axes, buttons, index=0)``: a browser gamepad message."""
     return _inject_gamepad
+
+
+def _udp_ports_free(ports):
+    sockets = []
+    try:
+        for port in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sockets.append(s)
+            s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in sockets:
+            s.close()
+
+
+@pytest.fixture
+def vehicle_base_port():
+    """A ``drake-vrb vehicles --base-port`` whose PX4-style block of loopback UDP ports (base ..
+    base + 9, base + 40 .. base + 89, base + 4030 .. base + 4079, and base + 10 as a ground
+    station port) was free a moment ago."""
+    rng = np.random.default_rng()
+    for _ in range(200):
+        base = int(rng.integers(20000, 55000))
+        block = [*range(base, base + 11), *range(base + 40, base + 90), *range(base + 4030, base + 4080)]
+        if _udp_ports_free(block):
+            return base
+    raise RuntimeError("no free block of UDP ports for simulated vehicles")
+
+
+class VehicleThread:
+    """``SimulatedVehicles`` running in a background thread (``drake_vrb.vehicles.simulated``)."""
+
+    def __init__(self, *args, speedup=1.0, **kwargs):
+        self.vehicles = SimulatedVehicles(*args, **kwargs)
+        self.thread = threading.Thread(target=self.vehicles.run, kwargs={"speedup": speedup}, daemon=True)
+        self.thread.start()
+
+    def stop(self):
+        self.vehicles.stop()
+        self.thread.join(timeout=10.0)
+        self.vehicles.close()
+
+
+@pytest.fixture
+def simulated_vehicles():
+    """``simulated_vehicles(count, autopilot="px4", layout=..., speedup=1.0, ...)`` starts
+    simulated vehicles in a thread (:class:`VehicleThread`); they stop when the test ends."""
+    started = []
+
+    def start(*args, **kwargs):
+        started.append(VehicleThread(*args, **kwargs))
+        return started[-1]
+
+    yield start
+    for vehicles in started:
+        vehicles.stop()

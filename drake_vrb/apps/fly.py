@@ -3,7 +3,7 @@ guided, real or ``drake-vrb vehicles`` -- as one Virtual Rigid Body.
 
     drake-vrb fly SCENARIO --vehicles URL [--input {gamepad,joystick,keyboard,mavlink}]
                   [--rate HZ] [--duration S] [--out DIR] [--origin LAT,LON,ALT]
-                  [--on-loss {continue,land}] [--signing-key FILE]
+                  [--on-loss {continue,land}] [--discover-timeout S] [--signing-key FILE]
 
 The session is the checked sequence of ``drake_vrb.vehicles.session`` (discover, preflight,
 assign, arm, takeoff, offboard, fly to the slots), then the swarm diagram runs in real time with
@@ -65,6 +65,8 @@ def add_arguments(parser):
                         help="LAT,LON,ALT of the scenario's world origin (default: the home of the lowest system id)")
     parser.add_argument("--on-loss", choices=ON_LOSS, default="continue",
                         help="a vehicle's telemetry stops: keep flying around it (continue) or land all")
+    parser.add_argument("--discover-timeout", type=float, default=10.0,
+                        help="s to wait for the vehicles' heartbeats (default 10)")
     parser.add_argument("--signing-key", default=None,
                         help="MAVLink 2 signing key file (owner-only): sign what is sent, refuse unsigned input")
 
@@ -125,7 +127,7 @@ def fly(scenario, link, args, out_dir, origin):
     formation = scenario.library[config.initial_formation]
     from_vrb = np.array([[np.cos(euler[2]), -np.sin(euler[2]), 0], [np.sin(euler[2]), np.cos(euler[2]), 0], [0, 0, 1]])
     slots = position + formation.positions @ from_vrb.T
-    settings = SessionSettings()
+    settings = SessionSettings(discover_timeout=args.discover_timeout)
     session = Session(link, scenario.num_quads, slots, euler[2], scenario.obstacles, scenario.library.safety_diameter,
                       scenario.params.radius, settings, world_reference=origin)
     summary, error, interrupted = {}, None, False
@@ -138,8 +140,9 @@ def fly(scenario, link, args, out_dir, origin):
         summary = fly_vrb(scenario, swarm, args, out_dir)
         interrupted = summary["interrupted"]
         error = summary["error"]
-        for _, system_id, last, _ in swarm.lost_log:
-            session.lost[system_id] = np.array(last)
+        for _, system_id, last, _, telemetry_lost in swarm.lost_log:
+            if telemetry_lost:  # those that only left offboard control are still flown home
+                session.mark_lost(system_id, last)
     except SessionError as failure:
         error = str(failure)
     except KeyboardInterrupt:

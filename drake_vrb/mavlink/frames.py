@@ -21,21 +21,22 @@ All functions are vectorized over leading axes (``(..., 3)`` vectors, ``(...)`` 
 """
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from drake_vrb.math.rotations import rotation_from_rpy, rotation_to_rpy
+from drake_vrb.math.rotations import rotation_to_rpy
 
 EARTH_RADIUS = 6371000.0  # m, PX4's CONSTANTS_RADIUS_OF_EARTH
 
 # Coordinates: v_NED = ENU_TO_NED @ v_ENU (a symmetric permutation with a sign, its own inverse).
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+_SWAP = [1, 0, 2]
+_FLIP_Z = np.array([1.0, 1.0, -1.0])
+_FLIP_YZ = np.array([1.0, -1.0, -1.0])
 
 
 def enu_to_ned(vector):
     """``(..., 3)`` ENU vectors (position, velocity, acceleration) as NED vectors."""
-    v = np.asarray(vector, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+    return np.asarray(vector, dtype=float)[..., _SWAP] * _FLIP_Z
 
 
 def ned_to_enu(vector):
@@ -45,8 +46,7 @@ def ned_to_enu(vector):
 
 def flu_to_frd(vector):
     """``(..., 3)`` body vectors or body rates, FLU -> FRD (and back: its own inverse)."""
-    v = np.asarray(vector, dtype=float)
-    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
+    return np.asarray(vector, dtype=float) * _FLIP_YZ
 
 
 frd_to_flu = flu_to_frd
@@ -89,21 +89,32 @@ def rotation_ned_to_enu(R_NED_FRD):
     return rotation_enu_to_ned(R_NED_FRD)
 
 
-def quaternion_from_rotation(R):
-    """``(N, 3, 3)`` rotations -> ``(N, 4)`` unit quaternions ``[w, x, y, z]`` with w >= 0."""
-    q = Rotation.from_matrix(np.asarray(R, dtype=float).reshape(-1, 3, 3)).as_quat(scalar_first=True)
+def quaternion_from_rpy(rpy):
+    """``(N, 3)`` ZYX angles -> ``(N, 4)`` unit quaternions ``[w, x, y, z]`` of Rz Ry Rx, w >= 0,
+    in closed form (checked against scipy in tests/mavlink/test_frames.py)."""
+    half = 0.5 * np.atleast_2d(np.asarray(rpy, dtype=float))
+    (cr, cp, cy), (sr, sp, sy) = np.cos(half).T, np.sin(half).T
+    q = np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                  cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
     return q * np.where(q[:, :1] < 0.0, -1.0, 1.0)
 
 
 def rotation_from_quaternion(q):
-    """``(N, 4)`` quaternions ``[w, x, y, z]`` (normalized here) -> ``(N, 3, 3)`` rotations."""
-    return Rotation.from_quat(np.asarray(q, dtype=float).reshape(-1, 4), scalar_first=True).as_matrix()
+    """``(N, 4)`` quaternions ``[w, x, y, z]`` (normalized here) -> ``(N, 3, 3)`` rotations, in
+    closed form (scipy's Rotation costs ~30 us a call; this runs for every telemetry message)."""
+    q = np.asarray(q, dtype=float).reshape(-1, 4)
+    w, x, y, z = (q * (1.0 / np.sqrt((q * q).sum(axis=1)))[:, None]).T
+    R = np.empty((len(q), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return R
 
 
 def ned_quaternion_from_enu_rpy(rpy):
     """``(N, 3)`` ZYX angles of R_ENU_FLU -> ``(N, 4)`` quaternions of R_NED_FRD (MAVLink's
     ATTITUDE_QUATERNION)."""
-    return quaternion_from_rotation(rotation_enu_to_ned(rotation_from_rpy(np.atleast_2d(rpy))))
+    return quaternion_from_rpy(rpy_enu_to_ned(np.atleast_2d(rpy)))
 
 
 def enu_rpy_from_ned_quaternion(q):

@@ -13,6 +13,8 @@ def resample_positions(t, system_ids, positions, vehicles, period):
     the grid spans the time during which every vehicle has reported. Returns ``(grid (T,),
     positions (T, N, 3))``."""
     spans = []
+    if len(vehicles) == 0:
+        return np.zeros(0), np.zeros((0, 0, 3))
     for vehicle in vehicles:
         mine = t[system_ids == vehicle]
         if len(mine) < 2:

@@ -132,10 +132,21 @@ class SwarmLink:
             self.close()
             raise
         self.vehicles = {}
-        self.world_reference = None
+        self._world_reference = None
+        self._origins = {}  # system id -> world position of its local origin (cached)
         self.start = clock()
         self._last_heartbeat = self._last_timesync = -math.inf
         self.sent_log, self.received_log = [], []
+
+    @property
+    def world_reference(self):
+        """``(lat, lon, alt)`` of the world origin, or None (no world positions yet)."""
+        return self._world_reference
+
+    @world_reference.setter
+    def world_reference(self, reference):
+        self._world_reference = None if reference is None else tuple(float(v) for v in reference)
+        self._origins.clear()
 
     # -- receiving ----------------------------------------------------------------------------
     def poll(self, timeout=0.0):
@@ -216,6 +227,7 @@ class SwarmLink:
         elif kind == "HOME_POSITION":
             record.home = (message.latitude * 1e-7, message.longitude * 1e-7, message.altitude * 1e-3,
                            message.x, message.y, message.z)
+            self._origins.pop(system_id, None)
         elif kind == "EXTENDED_SYS_STATE":
             record.landed_state = message.landed_state
         elif kind == "SYS_STATUS":
@@ -336,24 +348,39 @@ class SwarmLink:
     def origin(self, system_id):
         """World position (ENU, m) of the vehicle's local NED origin, or None until both the
         world reference and the vehicle's HOME_POSITION are known."""
+        origin = self._origins.get(system_id)
+        if origin is not None:
+            return origin
         record = self.vehicles.get(system_id)
         if record is None or record.home is None or self.world_reference is None:
             return None
         lat, lon, alt, x, y, z = record.home
         home_world = frames.ned_to_enu(frames.geodetic_to_ned(lat, lon, alt, self.world_reference))
-        return home_world - frames.ned_to_enu(np.array([x, y, z]))
+        origin = self._origins[system_id] = home_world - frames.ned_to_enu(np.array([x, y, z]))
+        return origin
+
+    def world_states(self, system_ids):
+        """``(N, 12)`` Drake quadrotor states of the vehicles (world ENU, ZYX angles of
+        R_ENU_FLU, Euler-angle rates) from their latest telemetry; NaN rows for vehicles whose
+        position, attitude or home is not known yet. Vectorized: one call serves the swarm."""
+        states = np.full((len(system_ids), 12), np.nan)
+        known = [k for k, i in enumerate(system_ids) if i in self.vehicles and self.origin(i) is not None
+                 and self.vehicles[i].position_ned is not None and self.vehicles[i].quaternion is not None]
+        if known:
+            records = [self.vehicles[system_ids[k]] for k in known]
+            origins = np.array([self.origin(system_ids[k]) for k in known])
+            rpy = frames.enu_rpy_from_ned_quaternion(np.array([r.quaternion for r in records]))
+            rates = body_rates_to_euler_rates(rpy, frames.frd_to_flu(np.array([r.body_rates for r in records])))
+            states[known, 0:3] = origins + frames.ned_to_enu(np.array([r.position_ned for r in records]))
+            states[known, 3:6] = rpy
+            states[known, 6:9] = frames.ned_to_enu(np.array([r.velocity_ned for r in records]))
+            states[known, 9:12] = rates
+        return states
 
     def world_state(self, system_id):
-        """The vehicle's Drake quadrotor state ``(12,)`` (world ENU, ZYX angles of R_ENU_FLU,
-        Euler-angle rates) from its latest telemetry, or None if incomplete."""
-        record = self.vehicles.get(system_id)
-        origin = self.origin(system_id)
-        if origin is None or record.position_ned is None or record.quaternion is None:
-            return None
-        rpy = frames.enu_rpy_from_ned_quaternion(record.quaternion[None])
-        rates = body_rates_to_euler_rates(rpy, frames.frd_to_flu(record.body_rates)[None])
-        return np.concatenate([origin + frames.ned_to_enu(record.position_ned), rpy[0],
-                               frames.ned_to_enu(record.velocity_ned), rates[0]])
+        """One vehicle's ``(12,)`` state (:meth:`world_states`), or None if incomplete."""
+        state = self.world_states([system_id])[0]
+        return None if np.isnan(state).any() else state
 
     def clock_rate(self, system_id):
         """The vehicle's clock rate (its seconds per wall second), measured over the last

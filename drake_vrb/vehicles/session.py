@@ -145,12 +145,17 @@ class Session:
                 said = f" (it said: {text!r})" if text else ""
                 raise SessionError(step, f"{what} within {timeout:.1f} s{said}", i)
 
+    def mark_lost(self, system_id, last_position):
+        """A vehicle lost while the VRB flew (``MavlinkSwarm``): no more commands, and its last
+        position is a blocked region for the others' return."""
+        self.lost[system_id] = None if last_position is None else np.asarray(last_position, dtype=float)
+        self.link.forget_target(system_id)
+
     def _check_alive(self, step):
         for i in self.system_ids:
             if i not in self.lost and self.link.age(i) > self.settings.loss_timeout:
                 state = self.link.world_state(i)
-                self.lost[i] = None if state is None else state[:3]
-                self.link.forget_target(i)
+                self.mark_lost(i, None if state is None else state[:3])
                 raise SessionError(step, f"telemetry lost for {self.link.age(i):.1f} s", i)
 
     # -- steps ------------------------------------------------------------------------------------
@@ -200,10 +205,12 @@ class Session:
                 raise SessionError("preflight", f"stands at {np.round(p, 2).tolist()}, outside the scenario's area "
                                    f"x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f} m", i)
             if len(self.obstacles):
-                gap = np.hypot(*(p[:2] - self.obstacles[:, :2]).T) - self.obstacles[:, 2] - self.quad_radius - s.margin
-                if gap.min() < 0:
-                    raise SessionError("preflight", f"stands {gap.min() + s.margin:.2f} m from obstacle "
-                                       f"{int(np.argmin(gap))} (at least {s.margin:.2f} m needed)", i)
+                surface = np.hypot(*(p[:2] - self.obstacles[:, :2]).T) - self.obstacles[:, 2]
+                k = int(np.argmin(surface - self.quad_radius))
+                needed = self.quad_radius + s.margin
+                if surface[k] < needed:
+                    where = "inside" if surface[k] < 0 else f"{surface[k]:.2f} m from the surface of"
+                    raise SessionError("preflight", f"stands {where} obstacle {k} (its centre needs {needed:.2f} m)", i)
         for a in range(len(ids)):
             for b in range(a + 1, len(ids)):
                 d = np.linalg.norm(positions[a, :2] - positions[b, :2])

@@ -92,16 +92,24 @@ def horizontal_path(a, b, obstacles, margin):
     return nodes[path[::-1]]
 
 
+def _cross(o, a, b):
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def segment_distance(a, b, c, d):
+    """Distance between the segments a-b and c-d (xy): 0 if they cross, else the smallest
+    distance of an end point to the other segment."""
+    d1, d2, d3, d4 = _cross(c, d, a), _cross(c, d, b), _cross(a, b, c), _cross(a, b, d)
+    if d1 * d2 < 0 and d3 * d4 < 0:  # each segment's ends lie on both sides of the other
+        return 0.0
+    return float(min(segment_distances(np.array([a, b]), c, d).min(), segment_distances(np.array([c, d]), a, b).min()))
+
+
 def polyline_distance(p, q):
-    """Smallest distance between two ``(M, 2)`` polylines (vertices included)."""
-    best = np.inf
-    for i in range(max(len(p) - 1, 1)):
-        a, b = p[i], p[min(i + 1, len(p) - 1)]
-        best = min(best, segment_distances(q, a, b).min())
-    for j in range(max(len(q) - 1, 1)):
-        a, b = q[j], q[min(j + 1, len(q) - 1)]
-        best = min(best, segment_distances(p, a, b).min())
-    return float(best)
+    """Smallest distance between two ``(M, 2)`` polylines (a single point is a polyline)."""
+    p = p if len(p) > 1 else np.vstack([p, p])
+    q = q if len(q) > 1 else np.vstack([q, q])
+    return min(segment_distance(p[i], p[i + 1], q[j], q[j + 1]) for i in range(len(p) - 1) for j in range(len(q) - 1))
 
 
 def assign_layers(paths, start_z, goal_z, separation):
