@@ -77,11 +77,10 @@ def main():
             tick_cpu.append(time.process_time() - c0)
             ticks += 1
             next_tick += 1.0 / args.rate
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                link.poll(timeout=delay)
-            else:
+            if next_tick < time.monotonic():
                 late += 1
+            while time.monotonic() < next_tick:  # read telemetry until the next tick is due
+                link.poll(timeout=max(next_tick - time.monotonic(), 0.0))
         elapsed = time.monotonic() - wall
         ground_cpu = time.process_time() - ground_cpu
         server_cpu = cpu_seconds(server.pid) - server_cpu
@@ -104,7 +103,8 @@ def main():
     print(f"ground CPU: {ground_cpu / elapsed * 100:.1f}% of a core; per tick (50 targets + reading) median "
           f"{np.median(tick_cpu) * 1e3:.2f} ms, p99 {np.percentile(tick_cpu, 99) * 1e3:.2f} ms")
     print(f"vehicle server CPU ({n} simulated vehicles, dynamics included): {server_cpu / elapsed * 100:.0f}% "
-          f"of a core; simulated {report['simulated_time']:.1f} s in {report['wall_time']:.1f} s wall")
+          f"of a core; it simulated {report['simulated_time']:.1f} s in {report['wall_time']:.1f} s wall "
+          f"({report['simulated_time'] / report['wall_time']:.2f}x real time)")
 
 
 if __name__ == "__main__":

@@ -33,12 +33,19 @@ from pydrake.geometry import Meshcat, MeshcatParams
 
 from drake_vrb.apps.teleop import INPUTS, make_source
 from drake_vrb.apps.vehicles import parse_home
+from drake_vrb.diagram import initial_plant_state
 from drake_vrb.mavlink.link import parse_udp_endpoints
 from drake_vrb.mavlink.provisional_signing import ProvisionalSigning
 from drake_vrb.monitoring.log import json_safe
 from drake_vrb.scenario import ScenarioError, load_scenario
 from drake_vrb.simulation import run_simulation
-from drake_vrb.vehicles.flight_log import telemetry_clearances, tracking_errors
+from drake_vrb.vehicles.flight_log import (
+    link_statistics,
+    log_arrays,
+    socket_counters,
+    telemetry_clearances,
+    tracking_errors,
+)
 from drake_vrb.vehicles.ground_link import SwarmLink
 from drake_vrb.vehicles.mavlink_swarm import ON_LOSS, MavlinkSwarm
 from drake_vrb.vehicles.session import Session, SessionError, SessionSettings
@@ -122,14 +129,10 @@ def print_fly_summary(summary):
 def fly(scenario, link, args, out_dir, origin):
     """The whole session; returns ``(summary, ok)``. Every path ends with the vehicles landed
     (or a message saying which could not)."""
-    config = scenario.config
-    position, euler = scenario.initial_vrb_pose()
-    formation = scenario.library[config.initial_formation]
-    from_vrb = np.array([[np.cos(euler[2]), -np.sin(euler[2]), 0], [np.sin(euler[2]), np.cos(euler[2]), 0], [0, 0, 1]])
-    slots = position + formation.positions @ from_vrb.T
+    start = initial_plant_state(scenario)  # where the diagram's quads start: the slots, at rest
     settings = SessionSettings(discover_timeout=args.discover_timeout)
-    session = Session(link, scenario.num_quads, slots, euler[2], scenario.obstacles, scenario.library.safety_diameter,
-                      scenario.params.radius, settings, world_reference=origin)
+    session = Session(link, scenario.num_quads, start[:, :3], float(np.median(start[:, 5])), scenario.obstacles,
+                      scenario.library.safety_diameter, scenario.params.radius, settings, world_reference=origin)
     summary, error, interrupted = {}, None, False
     try:
         for name in OUTBOUND_STEPS:
@@ -147,14 +150,19 @@ def fly(scenario, link, args, out_dir, origin):
         error = str(failure)
     except KeyboardInterrupt:
         interrupted = True
+    except Exception as failure:  # noqa: BLE001 -- whatever went wrong, the vehicles come home first
+        logger.exception("fly: unexpected error; flying the vehicles home")
+        error = f"unexpected error: {failure!r}"
     landed = bring_home(session)
-    log = link.log_arrays()
+    if error is None and session.lost:
+        error = f"vehicles {sorted(session.lost)} lost (no telemetry); they are left to their own failsafes"
+    log = log_arrays(link)
     np.savez_compressed(out_dir / "link_log.npz", **log)
     vehicles = [i for i in session.system_ids if i in link.vehicles]
     summary.update({
         "session": {**session.report(), "error": error or (None if landed else "not every vehicle landed"),
                     "interrupted": interrupted, "landed": landed, "on_loss": args.on_loss},
-        "link": {"vehicles": link.statistics(), "sockets": link.link_counters(), "rate": args.rate,
+        "link": {"vehicles": link_statistics(link), "sockets": socket_counters(link), "rate": args.rate,
                  "keepalive_targets": link.keepalive_targets},
         "telemetry": telemetry_clearances(log, vehicles, scenario.obstacles, scenario.params.radius),
         "tracking": tracking_errors(log, vehicles),

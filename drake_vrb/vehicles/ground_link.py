@@ -410,39 +410,6 @@ class SwarmLink:
         record = self.vehicles.get(system_id)
         return math.inf if record is None else self.clock() - record.position_time
 
-    # -- statistics -----------------------------------------------------------------------------
-    def statistics(self):
-        """Per vehicle: messages received and lost, bytes, message rate, round trips."""
-        elapsed = max(self.clock() - self.start, 1e-9)
-        out = {}
-        for system_id, record in sorted(self.vehicles.items()):
-            trips = np.array(record.round_trips)
-            out[str(system_id)] = {
-                "messages_received": record.received, "messages_lost": record.lost,
-                "loss_fraction": record.lost / max(record.received + record.lost, 1),
-                "messages_per_second": record.received / elapsed, "bytes_received": record.bytes,
-                "targets_sent": record.targets_sent,
-                "round_trip_median_s": float(np.median(trips)) if trips.size else None,
-                "round_trip_max_s": float(trips.max()) if trips.size else None,
-                "mode": record.mode, "armed": record.armed,
-                "status_texts": [text for _, _, text in record.texts[-20:]],
-            }
-        return out
-
-    def link_counters(self):
-        return [dataclasses.asdict(link.counters) | {"local": list(link.local_address)} for link in self.links]
-
-    def log_arrays(self):
-        """``sent_*`` (targets: ``t`` wall s since start, ``system_id``, ``position`` (3),
-        ``velocity``, ``acceleration``, ``yaw``) and ``received_*`` (``t``, ``system_id``,
-        ``position``, ``velocity``), world frame."""
-        sent = np.array(self.sent_log, dtype=float).reshape(-1, 12)
-        received = np.array(self.received_log, dtype=float).reshape(-1, 8)
-        return {"sent_t": sent[:, 0], "sent_system_id": sent[:, 1].astype(int), "sent_position": sent[:, 2:5],
-                "sent_velocity": sent[:, 5:8], "sent_acceleration": sent[:, 8:11], "sent_yaw": sent[:, 11],
-                "received_t": received[:, 0], "received_system_id": received[:, 1].astype(int),
-                "received_position": received[:, 2:5], "received_velocity": received[:, 5:8]}
-
     def close(self):
         self.stop_keepalive()
         for link in self.links:

@@ -34,7 +34,7 @@ from drake_vrb.vehicles.transit import TransitError, assign_slots, plan_transit
 logger = logging.getLogger("drake_vrb.vehicles")
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-ON_GROUND, IN_AIR = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
+ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 # The parameters of the autopilots' own stream-loss failsafes (read and reported at preflight).
 LOSS_PARAMETERS = {modes.AUTOPILOT_PX4: ("COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
                    modes.AUTOPILOT_ARDUPILOTMEGA: ("GUID_TIMEOUT",)}
@@ -152,6 +152,7 @@ class Session:
         self.link.forget_target(system_id)
 
     def _check_alive(self, step):
+        self.link.poll()  # what waited in the sockets first: this thread may have been kept from reading
         for i in self.system_ids:
             if i not in self.lost and self.link.age(i) > self.settings.loss_timeout:
                 state = self.link.world_state(i)

@@ -227,5 +227,6 @@ class Streams:
             if now >= due:
                 out.append(message_id)
                 # Keep the cadence, but never try to catch up after a stall.
-                self.next_due[message_id] = max(due + 1.0 / rate, now)
+                following = due + 1.0 / rate
+                self.next_due[message_id] = following if following > now else now + 1.0 / rate
         return out

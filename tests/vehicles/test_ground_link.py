@@ -6,6 +6,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink.link import parse_udp_endpoints
+from drake_vrb.vehicles.flight_log import link_statistics, log_arrays
 from drake_vrb.vehicles.ground_link import SwarmLink
 from drake_vrb.vehicles.simulated import PortLayout
 
@@ -31,7 +32,7 @@ def test_twelve_vehicles_three_on_one_port_are_told_apart_by_system_id(simulated
         assert link.wait_until(lambda: link.vehicles[11].armed, 3.0)
         assert [i for i, r in link.vehicles.items() if r.armed] == [11]
         link.wait_until(lambda: False, 1.5)  # a couple of TIMESYNC round trips
-        stats = link.statistics()
+        stats = link_statistics(link)
         assert all(s["messages_lost"] == 0 and s["messages_per_second"] > 20 for s in stats.values())
         assert stats["11"]["round_trip_median_s"] < 0.5
     finally:
@@ -54,7 +55,7 @@ def test_clock_rate_and_keepalive(simulated_vehicles, vehicle_base_port):
         link.wait_until(lambda: False, 0.5)
         link.stop_keepalive()
         assert link.keepalive_targets - start >= 5
-        log = link.log_arrays()
+        log = log_arrays(link)
         assert np.all(log["sent_velocity"][1:] == 0) and log["sent_velocity"][0, 0] == 1.0
         assert np.all(log["sent_position"] == [0.0, 0.0, 2.0])
     finally:

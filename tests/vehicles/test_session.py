@@ -52,7 +52,7 @@ def test_preflight_names_the_vehicle_in_an_obstacle_or_out_of_the_area(two_vehic
 
 @pytest.mark.slow
 def test_an_ardupilot_session_flies_out_and_back(two_vehicles):
-    link = two_vehicles("ardupilot", speedup=3.0)
+    link = two_vehicles("ardupilot", speedup=2.0)
     try:
         session = Session(link, 2, SLOTS, 0.0, np.array([[1.5, 0.0, 0.3]]), 0.6, 0.225)
         for step in ("discover", "preflight", "assign", "arm", "takeoff", "offboard", "to_slots"):
