@@ -37,11 +37,11 @@ def stop(process):
 def test_five_vehicles_fly_the_paper_experiments_without_collision(repo, tmp_path, vehicle_base_port, scenario,
                                                                    capsys):
     base = vehicle_base_port
-    # Real time: a shared test machine cannot promise two real-time processes more (measured:
-    # the ground side keeps up with vehicles sped up 2x only on a quiet machine). It can stall a
-    # process for most of a second, so the vehicles wait 2 s before their offboard-loss
-    # failsafe (as a user sets COM_OF_LOSS_T; tests/vehicles/test_simulated.py tests the 1 s one).
-    vehicles = start_vehicles(5, base, tmp_path / "vehicles", "--param", "COM_OF_LOSS_T=2")
+    # Sped up 2x (fly follows the vehicles' clock). A loaded test machine can stall a process
+    # for most of a second, longer than PX4's 1 s offboard-loss timeout at 2x (0.5 s of wall
+    # time), so the vehicles wait 3 s before their failsafe, as a user sets COM_OF_LOSS_T
+    # (tests/vehicles/test_simulated.py tests the default one).
+    vehicles = start_vehicles(5, base, tmp_path / "vehicles", "--speedup", "2", "--param", "COM_OF_LOSS_T=3")
     try:
         code = cli.main(["fly", str(repo / "diagrams" / f"{scenario}.yaml"), "--vehicles",
                          f"udpin:127.0.0.1:{base}-{base + 9}", "--out", str(tmp_path / "fly")])

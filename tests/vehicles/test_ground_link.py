@@ -19,6 +19,10 @@ def test_twelve_vehicles_three_on_one_port_are_told_apart_by_system_id(simulated
         assert link.wait_until(lambda: len(link.vehicles) == 12 and all(
             r.home is not None and r.quaternion is not None for r in link.vehicles.values()), 10.0)
         assert sorted(link.vehicles) == list(range(1, 13))
+        # Every socket on both sides is bound to loopback by default.
+        bound = [udp.local_address for udp in link.links] + [udp.local_address for links in vehicles.links
+                                                              for udp in links]
+        assert {host for host, _ in bound} == {"127.0.0.1"} and len(bound) == 10 + 12
         shared = {link.vehicles[i].link.local_address[1] for i in (10, 11, 12)}
         assert shared == {base + 9}  # PX4: instances above 9 all send to base + 9
         link.world_reference = vehicles.home
