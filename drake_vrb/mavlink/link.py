@@ -27,6 +27,7 @@ logger = logging.getLogger("drake_vrb.mavlink")
 LOOPBACK = "127.0.0.1"
 GROUND_SYSTEM_ID = 255  # what QGroundControl and MAVProxy use
 GROUND_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+RECEIVE_BUFFER = 4 << 20  # bytes asked of the kernel for each link's receive buffer
 SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z: MAVLink 2 signing timestamps count 10 us from here
 
 
@@ -176,6 +177,9 @@ def open_udp_link(bind=(LOOPBACK, 0), remote=None, *, system_id, component_id, s
                        "send it MAVLink messages (and fly the vehicles) unless signing is on; "
                        "use 127.0.0.1 with a tunnel or a router instead", purpose, host, port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # Room for bursts: one ground port carries many vehicles (PX4 sends all instances above 9 to
+    # one port), and a busy reader must not lose telemetry (the kernel caps it at rmem_max).
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
     try:
         sock.bind((host, port))
     except OSError as error:
