@@ -23,9 +23,9 @@ reporting) has advanced t since the start, so references and their velocity feed
 the vehicles' seconds whether they are real (the wall clock) or simulated K times faster. When
 the diagram falls behind the vehicles' clock (a loaded computer stalls it), it catches up at
 most ``catch_up`` (10 %) faster than that clock, never in a burst, and the velocity and
-acceleration feed-forward are scaled by the pace r (simulated seconds per vehicle second since
-the previous update) and r^2, so that they stay those of the motion the vehicles are actually
-sent. Run the simulator unpaced (``realtime=False``).
+acceleration feed-forward are scaled by the pace r (simulated seconds per vehicle second over the
+last few updates) and r^2, so that they stay those of the motion the vehicles are actually sent.
+Run the simulator unpaced (``realtime=False``).
 """
 
 import collections
@@ -43,10 +43,12 @@ logger = logging.getLogger("drake_vrb.vehicles")
 
 ON_LOSS = ("continue", "land")
 PACE_UPDATES = 6  # the pace is measured over this many updates (a tenth of a second at 50 Hz)
+KEEP_OUT_LEAD = 0.5  # s of arc a keep-out target leads the vehicle by
 
 
 class VehicleLost(FlightDiverged):
-    """A vehicle's telemetry stopped and the session is set to land everyone."""
+    """A vehicle was lost (its telemetry stopped, or it left offboard control) and the session
+    is set to land everyone."""
 
 
 def _crosses_disc(start, end, centre, radius):
@@ -56,8 +58,6 @@ def _crosses_disc(start, end, centre, radius):
     u = np.clip(np.einsum("ij,ij->i", centre - start, d) / length2, 0.0, 1.0)
     return np.linalg.norm(start + u[:, None] * d - centre, axis=1) < radius
 
-
-KEEP_OUT_LEAD = 0.5  # s of arc a keep-out target leads the vehicle by
 
 
 def keep_out(positions, velocities, accelerations, vehicles, centres, radius, speed):
