@@ -71,7 +71,8 @@ def add_arguments(parser):
     parser.add_argument("--origin", default=None,
                         help="LAT,LON,ALT of the scenario's world origin (default: the home of the lowest system id)")
     parser.add_argument("--on-loss", choices=ON_LOSS, default="continue",
-                        help="a vehicle's telemetry stops: keep flying around it (continue) or land all")
+                        help="a vehicle is lost (no telemetry, or it left offboard control): fly on around "
+                             "it (continue, default) or fly everyone home and land")
     parser.add_argument("--discover-timeout", type=float, default=10.0,
                         help="s to wait for the vehicles' heartbeats (default 10)")
     parser.add_argument("--signing-key", default=None,
