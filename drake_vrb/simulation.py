@@ -104,9 +104,12 @@ class _Progress:
 @threadpool_limits.wrap(limits=1, user_api="blas")
 def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=None,
                    operator_source=None, progress=True, chunk=0.25, replay=True, plots=True,
-                   memory_limit=None, extra_outputs=None):
+                   memory_limit=None, extra_outputs=None, plant_override=None):
     """Simulate ``scenario`` (a ``LoadedScenario``) and write every output into ``out_dir``;
     returns the summary dict.
+
+    ``plant_override``: a system that replaces the controller and the plant
+    (``build_swarm_diagram``), e.g. ``MavlinkSwarm`` for MAVLink vehicles.
 
     ``operator_source`` replaces the scenario's scripted operator (live teleoperation); a
     ``LiveOperatorSource`` is recorded into ``operator.yaml`` and its input counters go into the
@@ -140,7 +143,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
 
     builder = DiagramBuilder()
     swarm = builder.AddNamedSystem("swarm", build_swarm_diagram(
-        scenario, meshcat=meshcat, operator_source=operator_source))
+        scenario, meshcat=meshcat, operator_source=operator_source, plant_override=plant_override))
     safety = config.safety.enabled
     swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
     for name in LOGGED_PORTS + (("safety_status",) if safety else ()):

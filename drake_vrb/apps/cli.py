@@ -26,6 +26,8 @@ COMMANDS = {
     "formations": ("drake_vrb.apps.formations", "show or check a formation library"),
     "sweep": ("drake_vrb.apps.sweep", "run a sweep file's runs on Ray (local or a cluster); writes a table and plots"),
     "example": ("drake_vrb.apps.example", "fly one quad along a minimum-snap trajectory"),
+    "vehicles": ("drake_vrb.apps.vehicles", "serve N simulated PX4 / ArduPilot quadrotors over MAVLink"),
+    "fly": ("drake_vrb.apps.fly", "fly a scenario's swarm on MAVLink vehicles (PX4 offboard, ArduPilot guided)"),
 }
 
 

@@ -81,6 +81,27 @@ def load_signing_key(path):
     return key
 
 
+def verify_signature(signing, key, msgbuf, src_system, src_component):
+    """The verify-first check of one signed packet ``msgbuf`` against pymavlink's ``signing``
+    state: None if its signature is valid and its timestamp fresh (then recorded), else the
+    reason (``"bad_signature"``, ``"replayed"``, ``"stale_stream"``). Only authenticated
+    timestamps are ever recorded (module docstring)."""
+    link_id = msgbuf[-13]
+    timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+    digest = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
+    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+        return "bad_signature"
+    stream = (link_id, src_system, src_component)
+    last = signing.stream_timestamps.get(stream)
+    if last is not None and timestamp <= last:
+        return "replayed"
+    if last is None and timestamp + NEW_STREAM_WINDOW < signing.timestamp:
+        return "stale_stream"
+    signing.stream_timestamps[stream] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return None
+
+
 def timestamp_now():
     """The current signing timestamp: 10 us units since 2015-01-01 UTC."""
     return int((max(time.time(), EPOCH_2015) - EPOCH_2015) * 100_000)
@@ -159,26 +180,12 @@ class SignedLink:
         self.signing.timestamp = max(self.signing.timestamp, timestamp_now())
 
     def _check_signature(self, msgbuf, src_system, src_component):
-        signing = self.signing
         self.sync_clock()
-        link_id = msgbuf[-13]
-        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
-        digest = hashlib.sha256(self._key + bytes(msgbuf[:-6])).digest()[:6]
-        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
-            self._pending = "bad_signature"
-            return False
-        stream = (link_id, src_system, src_component)
-        last = signing.stream_timestamps.get(stream)
-        if last is not None and timestamp <= last:
-            self._pending = "replayed"
-            return False
-        if last is None and timestamp + NEW_STREAM_WINDOW < signing.timestamp:
-            self._pending = "stale_stream"
-            return False
-        signing.stream_timestamps[stream] = timestamp
-        signing.timestamp = max(signing.timestamp, timestamp)
-        self.counters.accepted += 1
-        return True
+        self._pending = verify_signature(self.signing, self._key, msgbuf, src_system, src_component)
+        if self._pending is None:
+            self.counters.accepted += 1
+            return True
+        return False
 
     def _allow_unsigned(self, mav, msg_id):
         # pymavlink asks this for every packet without a valid signature (also after a failed
