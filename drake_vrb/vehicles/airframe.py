@@ -7,9 +7,10 @@ per period with the rotor input held (tests/vehicles/test_airframe.py checks tha
 agree bit for bit away from the ground). ``SwarmQuadrotorPlant`` models free flight only, and a
 touchdown is a reset of the state that only the system owning the state may make, so the ground
 lives here, in the same update: after the RK4 step every vehicle whose centre went below its
-ground height is put on the ground (:func:`ground_contact`). Contact is inelastic with sticking friction and level landing gear:
-height = ground, velocity zero, roll and pitch zero, angular rates zero, heading kept. A vehicle
-whose rotors lift more than its weight leaves the ground by the RK4 step itself.
+ground height is put on the ground (:func:`ground_contact`). Contact is inelastic with sticking
+friction and level landing gear: height = ground, velocity zero, roll and pitch zero, angular
+rates zero, heading kept. A vehicle whose rotors lift more than its weight leaves the ground by
+the RK4 step itself.
 """
 
 import numpy as np
