@@ -47,9 +47,9 @@ EXPORTED_OUTPUTS = {
 }
 
 
-def frame_camera(meshcat, scenario):
-    """Point Meshcat's camera at the scene: the initial formation and every obstacle, seen
-    from behind the start heading and above (recorded into the replay as well)."""
+def camera_pose(scenario):
+    """``(camera_in_world, target_in_world)`` that frames the scene: the initial formation and
+    every obstacle, seen from behind the start heading and above (live and in the replay)."""
     start, euler = scenario.initial_vrb_pose()
     formation = scenario.library[scenario.config.initial_formation].positions
     obstacles = scenario.obstacles
@@ -61,7 +61,7 @@ def frame_camera(meshcat, scenario):
     yaw = euler[2]
     back = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
     side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
-    meshcat.SetCameraPose(target + extent * (0.35 * back - 0.4 * side + np.array([0, 0, 0.45])), target)
+    return target + extent * (0.35 * back - 0.4 * side + np.array([0, 0, 0.45])), target
 
 
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
@@ -145,21 +145,24 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None):
         n, obstacles, params.radius, period=config.log.period))
     builder.Connect(state_port, clearance.get_state_input_port())
     if meshcat is not None:
-        visualization = config.visualization
-        frame_camera(meshcat, scenario)
         # Cylinders drawn well above the start altitude (they are infinitely tall in the model).
         height = 2.0 * scenario.initial_vrb_pose()[0][2] + 2.0
-        formation_edges = [library[name].edges for name in library.names] if visualization.edges else None
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
-            meshcat, n, params, obstacles, period=visualization.period, trails=visualization.trails,
-            obstacle_height=height, formation_edges=formation_edges))
+            meshcat, n, params, obstacles, config=config.visualization, library=library,
+            transformation_duration=scenario.transformation_duration or library.transformation_duration,
+            vrb_dynamics=None if config.operator.keyframes else config.vrb_dynamics,
+            camera=camera_pose(scenario), obstacle_height=height))
         builder.Connect(state_port, visualizer.get_state_input_port())
         builder.Connect(vrb_port, visualizer.get_vrb_jet_input_port())
-        if visualization.edges:
-            builder.Connect(planner.get_formation_index_output_port(),
-                            visualizer.get_formation_index_input_port())
-            builder.Connect(planner.get_slot_assignment_output_port(),
-                            visualizer.get_slot_assignment_input_port())
+        builder.Connect(planner.get_formation_index_output_port(), visualizer.get_formation_index_input_port())
+        builder.Connect(planner.get_slot_assignment_output_port(), visualizer.get_slot_assignment_input_port())
+        builder.Connect(operator.get_formation_request_output_port(),
+                        visualizer.get_formation_request_input_port())
+        if not config.operator.keyframes:
+            builder.Connect(joystick.get_filtered_command_output_port(),
+                            visualizer.get_filtered_command_input_port())
+        if hasattr(operator, "get_input_status_output_port"):  # a live source
+            builder.Connect(operator.get_input_status_output_port(), visualizer.get_input_status_input_port())
 
     for name, (system_name, port_name) in exports.items():
         system = next(s for s in builder.GetSystems() if s.get_name() == system_name)

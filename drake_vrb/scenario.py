@@ -21,6 +21,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.math.rotations import rotation_from_rpy
+from drake_vrb.monitoring.view_plan import VisualizationConfig
 from drake_vrb.operator_input.scripted import OperatorScript
 from drake_vrb.operator_input.stick_filter import JoystickFilterParams
 from drake_vrb.quadrotor.params import QuadrotorParams
@@ -117,17 +118,6 @@ class Rates:
 
     controller: float = 1.0 / 128.0
     planning: float = 1.0 / 128.0
-
-
-@dataclasses.dataclass
-class VisualizationConfig:
-    """Meshcat drawing and the replay: ``period`` (s) between frames; ``edges``: draw the
-    formation's neighbour edges (the paper's magenta lines; one Meshcat object per edge, so
-    large swarms may prefer false); ``trails``: the flown path of every quad."""
-
-    period: float = 1.0 / 32.0
-    edges: bool = True
-    trails: bool = False
 
 
 @dataclasses.dataclass
@@ -327,11 +317,15 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
                          ("log.period", config.log.period)):
         if period <= 0:
             raise ScenarioError(f"{where}: {name}: expected a positive period in seconds")
-    for name in ("joystick", "vrb_dynamics", "fields", "controller"):
+    for name in ("joystick", "vrb_dynamics", "fields", "controller", "visualization"):
         try:
             setattr(config, name, revalidated(getattr(config, name)))
         except ValueError as error:
             raise ScenarioError(f"{where}: {name}: {error}") from None
+    try:
+        config.visualization.check_quads(config.num_quads)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: visualization: {error}") from None
     # Every periodic event on one time grid: planning and visualization are whole multiples of
     # the control period, the log of the planning period.
     for name, period, base, base_name in (

@@ -111,6 +111,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     context = simulator.get_mutable_context()
     initialize_context(swarm, context, scenario)
     visualizer = swarm.GetSubsystemByName("visualizer")
+    visualizer.set_target_realtime_rate(1.0 if realtime else 0.0)
+    if progress:
+        sys.stderr.write(f"  {visualizer.describe()}\n")
 
     bar = _Progress(duration, progress)
     interrupted, failure = False, None
@@ -143,6 +146,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         "interrupted": interrupted,
         "error": failure,
         **diagnostics(swarm, context),
+        "replay": visualizer.replay_stats,
     })
     if recording is not None:
         script = recording.script(context)

@@ -116,3 +116,16 @@ def test_keyframed_start_is_checked_against_obstacles(tmp_path):
             "    - {time: 0.0, position: [10.0, 0.0, 1.0]}\n    - {time: 2.0, position: [12.0, 0.0, 1.0]}\n")
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]: the initial formation"):
         load_scenario(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("visualization: {representation: mesh}", r"bad\.yaml: visualization: representation: expected one of"),
+    ("visualization: {highlight: [2, 5]}", r"bad\.yaml: visualization: highlight: quad indices must be in \[0, 4\]"),
+    ("visualization: {replay_mb_per_s: 0.0}", r"bad\.yaml: visualization: replay_mb_per_s: expected a positive"),
+    ("visualization: {highlight_count: -1}", r"bad\.yaml: visualization: highlight_count"),
+])
+def test_visualization_keys_are_checked(tmp_path, text, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(write(tmp_path, text + "\n", "bad.yaml"))
+    good = load_scenario(write(tmp_path, "visualization: {representation: cloud, highlight: [1]}\n"))
+    assert good.config.visualization.highlight == [1]

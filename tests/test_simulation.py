@@ -10,7 +10,7 @@ import pytest
 
 from drake_vrb.apps.cli import main as cli_main
 from drake_vrb.monitoring.clearance import obstacle_surface_distances
-from drake_vrb.monitoring.visualizer import static_html_paths
+from drake_vrb.monitoring.visualizer import static_html_commands
 from drake_vrb.scenario import PlantKind, load_scenario
 from drake_vrb.simulation import run_simulation
 
@@ -76,9 +76,16 @@ def test_exp2_passes_both_obstacles_without_collision(exp2):
 
 
 def replay_quads(html):
-    """Indices of the quads that the replay draws (Meshcat's commands are base64 in the page)."""
-    objects, _ = static_html_paths(html)
-    return {int(m.group(1)) for path in objects for m in [re.search(r"/quads/(\d+)/", path)] if m}
+    """Indices of the quads that the replay draws (Meshcat's commands are base64 in the page):
+    in full geometry, or as the points of every cloud snapshot (the cloud view)."""
+    objects = {c["path"]: c["object"] for c in static_html_commands(html) if c["type"] == "set_object"}
+    full = {int(m.group(1)) for path in objects for m in [re.search(r"/quads/(\d+)/", path)] if m}
+    clouds = [obj["geometries"][0]["data"]["attributes"]["position"]["array"].data
+              for path, obj in objects.items() if "/cloud_snapshots/" in path]
+    assert not (full and clouds)
+    sizes = {len(data) // 12 for data in clouds}  # float32 xyz
+    assert len(sizes) <= 1
+    return full or set(range(sizes.pop() if sizes else 0))
 
 
 def test_replay_is_self_contained_and_holds_every_quad(exp2):

@@ -1,139 +1,65 @@
-"""Meshcat visualization of the swarm: the project's own quadrotor geometry, obstacles,
-formation edges and the VRB frame, with recordings saved as self-contained HTML replays.
+"""Meshcat view of the swarm, live and as a self-contained HTML replay, with the operator's
+feedback drawn in the same view.
 
-``pydrake.examples.QuadrotorGeometry`` downloads its model on first use (fails offline) and
-shares one Meshcat path between instances, so the quadrotors here are built from Meshcat
-primitives under a unique path per quad, ``{prefix}/quads/{i}``, and posed by one batched loop
-of ``Meshcat.SetTransform`` calls per publish.
+The representation is chosen by swarm size (:mod:`drake_vrb.monitoring.view_plan`): full quad
+geometry for small swarms, one point cloud in the VRB frame for large ones (with a few quads
+in full geometry), formation edges as one line-segments object; the live stream keeps within
+message and byte budgets the page can take, and the replay within a byte budget per simulated
+second (:mod:`drake_vrb.monitoring.scene_writer`). The live view and the replay are drawn
+separately: the live one into the given Meshcat, the replay into a private, loopback-only
+Meshcat that nobody connects to, so that replay snapshots never reach a browser and live-only
+objects never reach the replay.
 
-Everything that moves is animated in recordings: Meshcat records only ``SetTransform`` and
-``SetProperty`` calls that carry ``time_in_recording`` (``SetLine`` is not animated), so each
-formation edge is a unit-length box whose pose is set per publish and whose length is the
-animated ``scale`` property of a child path (``{prefix}/edges/{k}/bar``); unused edges are
-hidden with the animated ``visible`` property.
-
-Frames: world, z up; the quad body frame is Drake's QuadrotorPlant body frame (+x nose, +y
-left, +z up, rotors in the "+" layout on +-x and +-y at ``arm_length``).
+Operator feedback (:mod:`drake_vrb.monitoring.operator_feedback`): the VRB frame (triad) with
+its velocity (cyan arrow) and the operator's commanded velocity (yellow arrow); the slots of
+the formation being flown to (grey points); quads whose safety margin is low (orange) or
+negative (red); status lines in Meshcat's control panel (formation, requested formation,
+input, safety margin, real-time factor, speed) and a red background while the input is
+stale or the simulation falls behind real time.
 """
 
-import base64
-import pathlib
-import re
+import dataclasses
+import math
+import time
 
 import numpy as np
-from matplotlib import colormaps
-from pydrake.geometry import Box, Cylinder, Rgba, Sphere
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.geometry import Rgba
 from pydrake.systems.framework import LeafSystem
 
-from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
-from drake_vrb.math.layouts import POSITION, RPY, STATE_SIZE, VRB_EULER, VRB_JET_SIZE, VRB_POSITION
-from drake_vrb.math.rotations import cross_last, rotation_from_rpy
+from drake_vrb.math.checks import as_obstacles, check_num_quads
+from drake_vrb.math.layouts import (
+    FILTERED_COMMAND_SIZE,
+    FORMATION_REQUEST_SIZE,
+    POSITION,
+    REQUEST_ID,
+    REQUESTED_FORMATION,
+    RPY,
+    STATE_SIZE,
+    VRB_JET_SIZE,
+    VRB_POSITION,
+)
+from drake_vrb.monitoring.operator_feedback import LiveStatus, lowest_margin_quads, quad_margins
+from drake_vrb.monitoring.scene import quad_colors, quad_edges, vrb_pose
+from drake_vrb.monitoring.scene_writer import Frame, LiveChannel, ReplayChannel, SceneWriter
+from drake_vrb.monitoring.static_html import (
+    private_meshcat,
+    static_html_commands,
+    static_html_paths,
+    write_static_html,
+)
+from drake_vrb.monitoring.view_plan import FEEDBACK_RATE, VisualizationConfig, choose_view
+from drake_vrb.vrb.sources import stick_velocity_command
 
-# Formation-edge bars: a length change below this (m) is not re-sent (invisible, and a rigid
-# formation's edges keep their length, so most frames need no scale update).
-EDGE_LENGTH_TOLERANCE = 1e-4
+__all__ = ["SwarmVisualizer", "private_meshcat", "quad_colors", "quad_edges", "static_html_commands",
+           "static_html_paths", "write_static_html"]
 
-
-def quad_colors(num_quads):
-    """``(N, 4)`` RGBA colours, distinct per quad: tab10 for N <= 10, else evenly spaced hues
-    of matplotlib's ``hsv`` colormap."""
-    if num_quads <= 10:
-        return np.array([colormaps["tab10"](i) for i in range(num_quads)])
-    return np.array(colormaps["hsv"](np.arange(num_quads) / num_quads))
-
-
-def add_quadrotor_geometry(meshcat, path, arm_length, rgba):
-    """Quadrotor made of Meshcat primitives under ``path`` (its body frame), scaled by
-    ``arm_length`` (m): body box, four arm boxes along +-x and +-y, four rotor discs at the arm
-    tips, and a white nose sphere on +x so the heading is visible. ``rgba`` colours the body
-    and arms."""
-    L = float(arm_length)
-    color = Rgba(*rgba)
-    meshcat.SetObject(f"{path}/body", Box(0.55 * L, 0.55 * L, 0.22 * L), color)
-    arm = Box(L, 0.09 * L, 0.06 * L)
-    rotor = Cylinder(0.42 * L, 0.03 * L)
-    rotor_color = Rgba(0.15, 0.15, 0.15, 0.55)
-    # "+" layout, rotor k at angle k * 90 deg (Drake QuadrotorPlant: 0 on +x, 1 on +y, ...).
-    for k in range(4):
-        angle = 0.5 * np.pi * k
-        direction = np.array([np.cos(angle), np.sin(angle), 0.0])
-        arm_pose = RigidTransform(RollPitchYaw(0.0, 0.0, angle), 0.5 * L * direction)
-        meshcat.SetObject(f"{path}/arm{k}", arm, color)
-        meshcat.SetTransform(f"{path}/arm{k}", arm_pose)
-        meshcat.SetObject(f"{path}/rotor{k}", rotor, rotor_color)
-        meshcat.SetTransform(f"{path}/rotor{k}",
-                             RigidTransform(L * direction + np.array([0.0, 0.0, 0.08 * L])))
-    meshcat.SetObject(f"{path}/nose", Sphere(0.12 * L), Rgba(1.0, 1.0, 1.0, 1.0))
-    meshcat.SetTransform(f"{path}/nose", RigidTransform([0.42 * L, 0.0, 0.05 * L]))
-
-
-def add_triad(meshcat, path, length=0.5, radius=0.01, opacity=1.0):
-    """Frame triad under ``path``: x red, y green, z blue thin boxes of ``length`` (m)
-    (pydrake 1.51's Meshcat has no SetTriad)."""
-    axes = (("x", (1, 0, 0)), ("y", (0, 1, 0)), ("z", (0, 0, 1)))
-    for name, axis in axes:
-        size = np.full(3, 2.0 * radius)
-        size[np.argmax(axis)] = length
-        meshcat.SetObject(f"{path}/{name}", Box(*size), Rgba(*axis, opacity))
-        meshcat.SetTransform(f"{path}/{name}", RigidTransform(0.5 * length * np.array(axis, float)))
-
-
-def edge_poses(positions, edges, min_length=1e-6):
-    """Poses of unit boxes along formation edges.
-
-    Args:
-        positions: ``(N, 3)`` world positions (m).
-        edges: ``(E, 2)`` quad index pairs.
-
-    Returns:
-        ``midpoints (E, 3)``, ``rotations (E, 3, 3)`` whose x axis points from the first to the
-        second quad, and ``lengths (E,)`` (at least ``min_length``, so the scale stays
-        invertible when two quads coincide).
-    """
-    a = positions[edges[:, 0]]
-    b = positions[edges[:, 1]]
-    delta = b - a
-    lengths = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-    x_axis = delta / np.maximum(lengths, min_length)[:, None]
-    x_axis[lengths < min_length] = (1.0, 0.0, 0.0)
-    # Any unit vector not parallel to x: world z unless the edge is (nearly) vertical.
-    helper = np.where(np.abs(x_axis[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
-    y_axis = cross_last(helper, x_axis)
-    y_axis /= np.sqrt(np.einsum("ij,ij->i", y_axis, y_axis))[:, None]
-    z_axis = cross_last(x_axis, y_axis)
-    rotations = np.stack([x_axis, y_axis, z_axis], axis=-1)  # columns
-    return 0.5 * (a + b), rotations, np.maximum(lengths, min_length)
-
-
-def set_poses(meshcat, paths, poses, time=None, rows=None):
-    """``Meshcat.SetTransform(paths[i], poses[i], time)`` for every i (or every i in ``rows``).
-
-    ``poses`` ``(M, 3, 4)``: ``[R | p]`` per path, R a rotation matrix. They are passed with
-    ``RigidTransform.MakeUnchecked`` (the one copy pydrake needs, no validation: every R
-    here is built from angles or orthonormal axes), which costs less than half of
-    ``RigidTransform(RotationMatrix(R), p)`` -- this loop is most of a frame's cost.
-    """
-    make = RigidTransform.MakeUnchecked
-    set_transform = meshcat.SetTransform
-    if rows is None:
-        for path, pose in zip(paths, poses):
-            set_transform(path, make(pose), time)
-    else:
-        for k in rows.tolist():
-            set_transform(paths[k], make(poses[k]), time)
-
-
-def quad_edges(slot_edges, slot_of_quad):
-    """Formation edges ``(E, 2)`` between slots -> the same edges between the quads that hold
-    those slots (``slot_of_quad`` ``(N,)``: the FormationPlanner's ``slot_assignment``)."""
-    quad_of_slot = np.empty(len(slot_of_quad), dtype=int)
-    quad_of_slot[np.asarray(slot_of_quad, dtype=int)] = np.arange(len(slot_of_quad))
-    return quad_of_slot[np.asarray(slot_edges, dtype=int).reshape(-1, 2)]
+HIGHLIGHT_PERIOD = 1.0  # s between re-choices of the lowest-margin quads drawn in full geometry
+TRAIL_PERIOD, TRAIL_REDRAW = 0.125, 1.0  # s between trail samples, and between live redraws
 
 
 class SwarmVisualizer(LeafSystem):
-    """Draws N quadrotors (and optionally obstacles, formation edges, the VRB frame) in Meshcat.
+    """Draws N quadrotors, the obstacles, formation edges and the operator's feedback in
+    Meshcat, and records the replay.
 
     .. pydrake_system::
 
@@ -141,100 +67,118 @@ class SwarmVisualizer(LeafSystem):
         input_ports:
         - state
         - vrb_jet (optional)
-        - formation_index (with formation_edges)
-        - slot_assignment (with formation_edges)
+        - formation_index (optional)
+        - slot_assignment (optional)
+        - formation_request (optional)
+        - filtered_command (optional)
+        - input_status (optional)
+        - safety_margin (optional)
+
+    Input ports (all but ``state`` may stay unconnected):
+
+    * ``state`` (12N): Drake QuadrotorPlant states, quad-major (world frame);
+    * ``vrb_jet`` (30): the VRB jet; poses the VRB frame (everything in VRB coordinates);
+    * ``formation_index`` (1) and ``slot_assignment`` (N): the FormationPlanner's outputs; with
+      ``library`` they choose the edges drawn (formation edges join slots) and the status;
+    * ``formation_request`` (2): the operator's ``[request_id, formation_index]``;
+    * ``filtered_command`` (8): the stick filter's output; with ``vrb_dynamics`` it gives the
+      commanded velocity (``vrb.sources.stick_velocity_command``);
+    * ``input_status`` (3): a live source's ``[fresh, seconds since valid input, rejected]``;
+    * ``safety_margin`` (N): per-quad margins (m) from a safety layer; unconnected, the margin
+      is computed from the state and the obstacles (``operator_feedback.quad_margins``).
 
     Args:
-        meshcat: a ``pydrake.geometry.Meshcat`` (e.g. ``Meshcat(port=0)`` or ``StartMeshcat()``).
+        meshcat: the live ``pydrake.geometry.Meshcat`` (or a private one for headless runs).
         num_quads: N.
-        params: ``QuadrotorParams`` (its ``arm_length`` scales the quad geometry).
+        params: ``QuadrotorParams`` (``arm_length`` scales the geometry, ``radius`` the margins).
         obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (m), vertical cylinders drawn
             ``obstacle_height`` tall from z = 0; or None.
-        edges: ``(E, 2)`` quad index pairs drawn as magenta bars (the paper's formation
-            edges); change them at any time with :meth:`set_edges`.
-        formation_edges: optional list, per formation index, of ``(E, 2)`` SLOT pairs; then the
-            inputs ``formation_index`` (1) and ``slot_assignment`` (N) (the FormationPlanner's
-            outputs) choose the edges drawn in each frame, mapped to quads (:func:`quad_edges`).
-        period: publish period (s); an exact binary fraction keeps events aligned.
-        show_vrb: declare the ``vrb_jet`` input and draw the VRB frame as a triad.
-        prefix: Meshcat path prefix; quad i is at ``{prefix}/quads/{i}``.
-        edge_width: edge bar thickness (m).
-        triad_length: VRB triad axis length (m).
-        obstacle_height: drawn height of the obstacle cylinders (m).
-        trails: draw each quad's flown path as a line in its colour, sampled at about 8 Hz
-            and redrawn once per second of simulated time and at :meth:`finish_recording`.
-            Meshcat cannot animate lines, so a replay shows the complete final trails from
-            its first frame.
-
-    Input ports:
-        ``state`` (12N): Drake QuadrotorPlant states, quad-major (world frame).
-        ``vrb_jet`` (30, only if ``show_vrb``; optional -- may stay unconnected).
-        ``formation_index`` (1) and ``slot_assignment`` (N), only with ``formation_edges``.
-
-    Quads whose state is not finite are not moved; ``num_skipped_poses`` counts them.
-
-    Cost per publish measured on the 2-core development machine (no browser connected, median):
-    N = 5 with 4 edges about 0.2 ms; N = 200 with 199 edges about 2.2 ms recording only, 3.3 ms
-    recording and sending live (3.7 / 5.5 ms before the poses went through
-    ``RigidTransform.MakeUnchecked``, :func:`set_poses`), i.e. 7 % of real time at 32 Hz; half
-    of it is ``Meshcat.SetTransform`` itself. A recorded replay grows by about 2 MB per second
-    for N = 200 with edges at 32 frames per second.
+        config: ``view_plan.VisualizationConfig`` (the scenario's ``visualization``);
+            ``period`` and ``trails`` override its fields when given.
+        library: the ``FormationLibrary`` flown (names, slots and edges), or None.
+        edges: fixed ``(E, 2)`` quad pairs to draw when there is no library (:meth:`set_edges`).
+        transformation_duration: s a transformation takes (status line), or None.
+        vrb_dynamics: ``VrbDynamicsParams`` (the commanded velocity), or None.
+        camera: ``(camera_in_world, target_in_world)`` set on the live view and the replay.
+        show_vrb: draw the VRB triad and the velocity arrows.
+        prefix: Meshcat path prefix.
     """
 
-    def __init__(self, meshcat, num_quads, params, obstacles=None, edges=None, period=1 / 32,
-                 show_vrb=True, prefix="drake_vrb", edge_width=None, triad_length=0.5,
-                 obstacle_height=3.0, trails=False, formation_edges=None):
+    def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
+                 edges=None, transformation_duration=None, vrb_dynamics=None, camera=None,
+                 show_vrb=True, prefix="drake_vrb", triad_length=0.5, obstacle_height=3.0,
+                 period=None, trails=None):
         super().__init__()
-        self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
-        self.period = check_positive(period, "SwarmVisualizer.period")
+        n = self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
+        config = VisualizationConfig() if config is None else config
+        overrides = {k: v for k, v in (("period", period), ("trails", trails)) if v is not None}
+        self.config = dataclasses.replace(config, **overrides)
+        self.period = self.config.period
         self.meshcat = meshcat
+        self.params = params
         self.prefix = prefix.strip("/")
-        self.num_skipped_poses = 0
-        self.num_publishes = 0
-        self._recording = False
-        self._edge_width = float(edge_width) if edge_width is not None else 0.12 * params.arm_length
-        self._num_edge_objects = 0
-        self._edges = np.zeros((0, 2), dtype=int)
-        self._edges_visible = np.zeros(0, dtype=bool)  # what Meshcat currently shows
-        self._force_visibility = True  # re-send every edge's visibility at the next draw
-        self._edge_paths = []
-        self._edge_bar_paths = []
-        self._sent_lengths = np.zeros(0)  # bar length last sent to Meshcat (NaN: never)
-        self._sent_times = np.zeros(0)  # its time in the recording
-        self._previous_time = None  # time of the previous recorded frame
+        self.obstacles = as_obstacles(obstacles)
+        self.library = library
+        self.vrb_dynamics = vrb_dynamics
+        self.show_vrb = bool(show_vrb)
+        self.transformation_duration = transformation_duration
+        self._obstacle_height = float(obstacle_height)
+        self._camera = camera
+        self._triad_length = float(triad_length)
+        self._fixed_edges = np.zeros((0, 2), dtype=int)
+        if edges is not None:
+            self.set_edges(edges)
+        draw_edges = self.config.edges and library is not None
+        max_edges = max((len(library[name].edges) for name in library.names), default=0) if draw_edges \
+            else len(self._fixed_edges)
+        self.plan = choose_view(self.config, n, max_edges, params.arm_length)
+        self._draw_edges = draw_edges
+        extent = max((float(np.abs(library[name].positions).max()) for name in library.names), default=1.0) \
+            if library is not None else 1.0
+        max_speed = vrb_dynamics.max_speed if vrb_dynamics is not None and vrb_dynamics.max_speed > 0 else 1.0
+        self._arrow_scale = max(1.0, 0.5 * extent) / max_speed  # full stick: half the formation's size
 
-        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * self.num_quads)
-        self._vrb_port = (self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE) if show_vrb else None)
-        # Edges that follow the FormationPlanner: its formation index and slot assignment.
-        self._formation_edges = None if formation_edges is None else list(formation_edges)
-        self._shown_formation = None
-        self._formation_port = self._assignment_port = None
-        if self._formation_edges is not None:
-            self._formation_port = self.DeclareVectorInputPort("formation_index", 1)
-            self._assignment_port = self.DeclareVectorInputPort("slot_assignment", self.num_quads)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
+        self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)
+        self._formation_port = self.DeclareVectorInputPort("formation_index", 1)
+        self._assignment_port = self.DeclareVectorInputPort("slot_assignment", n)
+        self._request_port = self.DeclareVectorInputPort("formation_request", FORMATION_REQUEST_SIZE)
+        self._command_port = self.DeclareVectorInputPort("filtered_command", FILTERED_COMMAND_SIZE)
+        self._input_status_port = self.DeclareVectorInputPort("input_status", 3)
+        self._margin_port = self.DeclareVectorInputPort("safety_margin", n)
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
-        self.quad_paths = [f"{self.prefix}/quads/{i}" for i in range(self.num_quads)]
-        self.colors = quad_colors(self.num_quads)
-        self.trails = bool(trails)
-        self._trail_points = []  # (N, 3) samples
-        self._trail_stride = max(1, int(round(0.125 / self.period)))
-        self._trail_redraw = max(1, int(round(1.0 / self.period)))
-        for path, rgba in zip(self.quad_paths, self.colors):
-            add_quadrotor_geometry(meshcat, path, params.arm_length, rgba)
-        self.obstacles = as_obstacles(obstacles)
-        for k, (x, y, radius) in enumerate(self.obstacles):
-            path = f"{self.prefix}/obstacles/{k}"
-            meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
-            meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
-        if show_vrb:
-            add_triad(meshcat, f"{self.prefix}/vrb", length=triad_length,
-                      radius=0.015 * triad_length / 0.5)
-        if edges is not None:
-            self.set_edges(edges)
+        self.clock = time.monotonic
+        self.num_publishes = 0
+        self._recorder = None  # the Meshcat the replay is drawn into, while recording
+        self._private_recorder = None
+        self._replay = None
+        self._live_enabled = True
+        self.replay_stats = None
+        self._edges_cache = (None, self._fixed_edges)
+        self._formation_change = (None, None, -math.inf)  # (formation, previous, time of change)
+        self._margins = (-math.inf, None)
+        self._highlight = (-math.inf, np.asarray(self.config.highlight[:self.plan.num_highlighted], dtype=int))
+        self.trail_quads = (np.arange(n) if self.plan.full else np.asarray(self.config.highlight, dtype=int)) \
+            if self.config.trails else np.zeros(0, dtype=int)
+        self._trail_points = []
+        self._trail_next = (-math.inf, -math.inf)
+        self._live = self._writer(LiveChannel(meshcat))
+        self._live.build(meshcat, self.obstacles, self._obstacle_height, camera)
+        names = library.names if library is not None else []
+        self._status = LiveStatus(meshcat, names, transformation_duration, self.config.low_margin,
+                                  f"View: {self.plan.representation}, {n} quads")
 
-    # ---- configuration --------------------------------------------------------------------
+    def _writer(self, channel):
+        formations = [self.library[name].positions for name in self.library.names] if self.library else []
+        writer = SceneWriter(self.plan, channel, self.params.arm_length, formations, self._arrow_scale,
+                             self._triad_length, self.prefix)
+        if not self.show_vrb:
+            writer.arrow_paths = {}
+        return writer
+
+    # ---- ports -----------------------------------------------------------------------------
 
     def get_state_input_port(self):
         return self._state_port
@@ -248,200 +192,239 @@ class SwarmVisualizer(LeafSystem):
     def get_slot_assignment_input_port(self):
         return self._assignment_port
 
+    def get_formation_request_input_port(self):
+        return self._request_port
+
+    def get_filtered_command_input_port(self):
+        return self._command_port
+
+    def get_input_status_input_port(self):
+        return self._input_status_port
+
+    def get_safety_margin_input_port(self):
+        return self._margin_port
+
+    # ---- configuration ---------------------------------------------------------------------
+
     def set_edges(self, edges):
-        """Replace the formation edges ``(E, 2)`` (quad index pairs); takes effect at the next
-        publish (and is animated in recordings)."""
+        """Fixed formation edges ``(E, 2)`` (quad index pairs), drawn when no library is given."""
         edges = np.asarray(edges, dtype=int).reshape(-1, 2) if np.size(edges) else np.zeros((0, 2), int)
         if np.size(edges) and (edges.min() < 0 or edges.max() >= self.num_quads):
             raise ValueError(f"edges: quad indices must be in [0, {self.num_quads - 1}], "
                              f"got range [{edges.min()}, {edges.max()}]")
         if np.any(edges[:, 0] == edges[:, 1]):
             raise ValueError("edges: an edge joins a quad to itself")
-        # Edge objects are created on demand and never deleted (Meshcat animations cannot
-        # create objects); surplus ones are hidden at the next publish.
-        w = self._edge_width
-        for k in range(self._num_edge_objects, len(edges)):
-            self._edge_paths.append(f"{self.prefix}/edges/{k}")
-            self._edge_bar_paths.append(f"{self.prefix}/edges/{k}/bar")
-            self.meshcat.SetObject(self._edge_bar_paths[k], Box(1.0, w, w), Rgba(1.0, 0.0, 1.0, 0.8))
-        if len(edges) > self._num_edge_objects:
-            added = len(edges) - self._num_edge_objects
-            # New Meshcat objects are visible; nothing sent yet.
-            self._edges_visible = np.concatenate([self._edges_visible, np.ones(added, bool)])
-            self._sent_lengths = np.concatenate([self._sent_lengths, np.full(added, np.nan)])
-            self._sent_times = np.concatenate([self._sent_times, np.full(added, -np.inf)])
-            self._num_edge_objects = len(edges)
-        self._edges = edges
+        self._fixed_edges = edges
+        self._edges_cache = (("fixed", edges.tobytes()), edges)
 
-    @property
-    def edges(self):
-        """Current ``(E, 2)`` edges (copy)."""
-        return self._edges.copy()
+    def set_target_realtime_rate(self, rate):
+        """The simulator's target real-time rate (0: as fast as possible); below 95 % of it
+        the live view warns that the simulation falls behind."""
+        self._status.target_rate = float(rate)
 
-    # ---- publishing -----------------------------------------------------------------------
+    def describe(self):
+        """The representation and its rates, one paragraph (printed by ``drake-vrb``)."""
+        return self.plan.describe()
+
+    # ---- publishing ------------------------------------------------------------------------
+
+    def _optional(self, port, context):
+        return port.Eval(context) if port.HasValue(context) else None
 
     def _publish(self, context):
-        if self._formation_edges is not None:
-            index = int(round(self._formation_port.Eval(context)[0]))
-            assignment = self._assignment_port.Eval(context).round().astype(int)
-            key = (index, assignment.tobytes())
-            if key != self._shown_formation:  # drawn in this very frame, not the next one
-                self.set_edges(quad_edges(self._formation_edges[index], assignment))
-                self._shown_formation = key
-        time = context.get_time() if self._recording else None
         state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
-        self.draw(state[:, POSITION], state[:, RPY], time,
-                  vrb=self._vrb_port.Eval(context) if (self._vrb_port is not None
-                                                      and self._vrb_port.HasValue(context)) else None)
+        formation = self._optional(self._formation_port, context)
+        self.draw(state[:, POSITION], state[:, RPY], context.get_time(),
+                  vrb=self._optional(self._vrb_port, context) if self.show_vrb else None,
+                  formation=None if formation is None else int(round(formation[0])),
+                  assignment=self._optional(self._assignment_port, context),
+                  request=self._optional(self._request_port, context),
+                  filtered_command=self._optional(self._command_port, context),
+                  input_status=self._optional(self._input_status_port, context),
+                  margins=self._optional(self._margin_port, context))
 
-    def draw(self, positions, euler, time=None, vrb=None):
-        """Set every transform for one frame.
+    def draw(self, positions, euler, time, *, vrb=None, formation=None, assignment=None, request=None,
+             filtered_command=None, input_status=None, margins=None):
+        """Draw one frame at simulated ``time`` (s): live, and into the replay while recording.
 
         Args:
-            positions: ``(N, 3)`` world positions (m).
-            euler: ``(N, 3)`` ZYX Euler angles ``[roll, pitch, yaw]`` (rad).
-            time: time in the recording (s), or None when not recording.
-            vrb: optional 30-vector / ``(2, 5, 3)`` VRB jet; its pose moves the triad.
+            positions, euler: ``(N, 3)`` world positions (m) and ZYX ``[roll, pitch, yaw]``.
+            vrb: 30-vector / ``(2, 5, 3)`` VRB jet, or None.
+            formation, assignment: the planner's formation index and ``(N,)`` slot of each quad.
+            request: ``[request_id, formation_index]``; filtered_command: ``(8,)``;
+            input_status: ``(3,)``; margins: ``(N,)`` m -- each optional (see the ports).
         """
         self.num_publishes += 1
-        meshcat = self.meshcat
-        positions = np.asarray(positions, dtype=float)
-        euler = np.asarray(euler, dtype=float)
-        poses = np.empty((self.num_quads, 3, 4))  # [R | p] per quad
-        poses[:, :, 3] = positions
-        # (a sum is finite iff every entry is, unless it overflows: then the exact test decides)
-        if np.isfinite(positions.sum() + euler.sum()):
-            finite = np.ones(self.num_quads, dtype=bool)
-            rotation_from_rpy(np.asarray(euler, dtype=float), out=poses[:, :, :3])
-            set_poses(meshcat, self.quad_paths, poses, time)
-        else:
-            finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(euler), axis=1)
-            self.num_skipped_poses += int(np.count_nonzero(~finite))
-            rotation_from_rpy(np.where(finite[:, None], euler, 0.0), out=poses[:, :, :3])
-            set_poses(meshcat, self.quad_paths, poses, time, rows=np.flatnonzero(finite))
-        if vrb is not None:
-            vrb = np.asarray(vrb, dtype=float).reshape(2, 5, 3)
-            if np.all(np.isfinite(vrb[:, 0])):
-                meshcat.SetTransform(f"{self.prefix}/vrb", RigidTransform(
-                    RollPitchYaw(vrb[VRB_EULER, 0]), vrb[VRB_POSITION, 0]), time)
-        self._draw_edges(positions, finite, time)
-        if self.trails:
-            if self.num_publishes % self._trail_stride == 1 or self._trail_stride == 1:
-                self._trail_points.append(np.where(finite[:, None], positions, np.nan))
-            if self.num_publishes % self._trail_redraw == 0:
-                self.draw_trails()
+        frame = self._frame(positions, euler, float(time), vrb, formation, assignment, request,
+                            filtered_command, input_status, margins)
+        if self._replay is not None:
+            self._replay.draw(frame, frame.time)
+        if self._live_enabled:
+            now = self.clock()
+            self._live.draw(frame, now)
+            self._status.update(frame, now)
+        if len(self.trail_quads):
+            self._sample_trails(frame)
 
-    def draw_trails(self):
-        """(Re)draw every quad's trail from the samples so far (a static Meshcat line)."""
+    def _frame(self, positions, euler, t, vrb, formation, assignment, request, filtered_command,
+               input_status, margins):
+        pose = vrb_pose(vrb)
+        vrb_velocity = command = None
+        if pose is not None:
+            jet = np.asarray(vrb, dtype=float).reshape(2, 5, 3)
+            vrb_velocity = jet[VRB_POSITION, 1].copy()
+            if filtered_command is not None and self.vrb_dynamics is not None:
+                yaw = math.atan2(pose[0][1, 0], pose[0][0, 0])
+                command = stick_velocity_command(filtered_command, yaw, self.vrb_dynamics)[:3]
+        edges_key, edges = self._edges_cache
+        if self._draw_edges and formation is not None and assignment is not None:
+            key = (formation, np.asarray(assignment).round().astype(int).tobytes())
+            if key != edges_key and 0 <= formation < len(self.library):
+                edges = quad_edges(self.library[formation].edges, np.frombuffer(key[1], dtype=int))
+                self._edges_cache = (key, edges)
+                edges_key = key
+        requested = None
+        if request is not None and np.all(np.isfinite(request)) and request[REQUEST_ID] > 0:
+            requested = int(round(request[REQUESTED_FORMATION]))
+        ghost = self._ghost(formation, requested, t)
+        positions = np.asarray(positions, dtype=float)
+        frame = Frame(t, positions, euler, vrb=pose, vrb_velocity=vrb_velocity, command_velocity=command,
+                      edges=edges, edges_key=edges_key, formation=formation, requested=requested,
+                      ghost=ghost, input_status=None if input_status is None else np.asarray(input_status),
+                      margins_fn=lambda: self._margins_at(t, positions, margins),
+                      low_margin=self.config.low_margin)
+        frame.highlighted = self._highlighted(frame)
+        return frame
+
+    def _ghost(self, formation, requested, t):
+        """The formation whose slots are drawn: a requested one not yet accepted, else the one
+        being transformed into (for ``transformation_duration`` after the planner switched)."""
+        current, previous, since = self._formation_change
+        if formation != current:
+            self._formation_change = (formation, current, t)
+            current, previous, since = self._formation_change
+        if requested is not None and requested != formation:
+            return requested
+        if previous is not None and formation is not None and (
+                self.transformation_duration is None or t - since < self.transformation_duration):
+            return formation
+        return None
+
+    def _margins_at(self, t, positions, given):
+        """Per-quad margins: the input if connected, else computed at most at FEEDBACK_RATE
+        (a KD-tree query, about 2 ms at N = 5000) and reused in between."""
+        if given is not None:
+            return np.asarray(given, dtype=float)
+        last, margins = self._margins
+        if margins is None or t - last >= 1.0 / FEEDBACK_RATE - 1e-9 or t < last:
+            margins = quad_margins(positions, self.obstacles, self.params.radius)
+            self._margins = (t, margins)
+        return margins
+
+    def _highlighted(self, frame):
+        last, quads = self._highlight
+        if self.plan.full or self.config.highlight or not self.plan.num_highlighted:
+            return quads
+        if frame.time - last >= HIGHLIGHT_PERIOD - 1e-9 or frame.time < last:
+            quads = lowest_margin_quads(frame.margins, self.plan.num_highlighted)
+            self._highlight = (frame.time, quads)
+        return quads
+
+    # ---- trails ----------------------------------------------------------------------------
+
+    def _sample_trails(self, frame):
+        next_sample, next_redraw = self._trail_next
+        if frame.time >= next_sample - 1e-9:
+            self._trail_points.append(frame.positions[self.trail_quads].copy())
+            next_sample = frame.time + TRAIL_PERIOD
+        if self._live_enabled and frame.time >= next_redraw - 1e-9:
+            self.draw_trails(self.meshcat)
+            next_redraw = frame.time + TRAIL_REDRAW
+        self._trail_next = (next_sample, next_redraw)
+
+    def draw_trails(self, meshcat=None):
+        """(Re)draw the trails of the full-geometry quads from the samples so far (static
+        lines: Meshcat cannot animate lines, so a replay shows the complete trails)."""
+        meshcat = self.meshcat if meshcat is None else meshcat
         if len(self._trail_points) < 2:
             return
-        points = np.array(self._trail_points)  # (M, N, 3)
-        for i in range(self.num_quads):
-            trail = points[:, i][np.all(np.isfinite(points[:, i]), axis=1)]
+        points = np.array(self._trail_points)  # (M, T, 3)
+        colors = quad_colors(self.num_quads)
+        for column, i in enumerate(self.trail_quads):
+            trail = points[:, column][np.all(np.isfinite(points[:, column]), axis=1)]
             if len(trail) >= 2:
-                self.meshcat.SetLine(f"{self.prefix}/trails/{i}", trail.T, 1.5, Rgba(*self.colors[i]))
+                meshcat.SetLine(f"{self.prefix}/trails/{i}", trail.T, 1.5, Rgba(*colors[i]))
 
     def clear_trails(self):
         """Forget the trail samples and delete the drawn trails."""
         self._trail_points = []
         self.meshcat.Delete(f"{self.prefix}/trails")
 
-    def _draw_edges(self, positions, finite, time):
-        meshcat = self.meshcat
-        edges = self._edges
-        if len(edges):
-            midpoints, rotations, lengths = edge_poses(positions, edges)
-            drawable = finite[edges[:, 0]] & finite[edges[:, 1]]
-            # A bar's length changes only during transformations (a formation is rigid), so
-            # the scale is sent only when it moved by more than EDGE_LENGTH_TOLERANCE; before
-            # the first change after a pause, the held length is re-keyed at the previous frame
-            # so the replay's interpolation stays exact.
-            sent = self._sent_lengths[:len(edges)]
-            resend = drawable & ~(np.abs(lengths - sent) <= EDGE_LENGTH_TOLERANCE)
-            poses = np.concatenate([rotations, midpoints[:, :, None]], axis=2)  # (E, 3, 4)
-            set_poses(meshcat, self._edge_paths, poses, time,
-                      rows=None if drawable.all() else np.flatnonzero(drawable))
-            for k in np.nonzero(resend)[0]:
-                if (time is not None and self._previous_time is not None and np.isfinite(sent[k])
-                        and self._sent_times[k] < self._previous_time):
-                    meshcat.SetProperty(self._edge_bar_paths[k], "scale", [float(sent[k]), 1.0, 1.0],
-                                        self._previous_time)
-                meshcat.SetProperty(self._edge_bar_paths[k], "scale", [float(lengths[k]), 1.0, 1.0],
-                                    time)
-                sent[k] = lengths[k]
-                self._sent_times[k] = -np.inf if time is None else time
-        self._previous_time = time
-        # Visibility: show the current edges, hide leftover edge objects. Set only on change
-        # (and at the first recorded frame, so the replay starts in the right state).
-        wanted = np.arange(self._num_edge_objects) < len(edges)
-        changed = np.nonzero((wanted != self._edges_visible) | self._force_visibility)[0]
-        for k in changed:
-            meshcat.SetProperty(self._edge_paths[k], "visible", bool(wanted[k]), time)
-        self._edges_visible = wanted
-        self._force_visibility = False
+    # ---- counters --------------------------------------------------------------------------
 
-    # ---- recording ------------------------------------------------------------------------
+    @property
+    def num_skipped_poses(self):
+        """Poses not drawn live because a quad's state was not finite."""
+        return self._live.skipped_poses
+
+    def live_stats(self):
+        """Counts of the live view: frames, shape updates sent and deferred, messages and
+        object bytes sent (estimated), status-line updates and warning tints."""
+        stats = self._live.stats()
+        stats.update(messages=self._live.channel.messages, bytes=self._live.channel.bytes,
+                     status_updates=self._status.panel.updates, warning_tints=self._status.tints)
+        return stats
+
+    # ---- recording -------------------------------------------------------------------------
 
     def start_recording(self, frames_per_second=None, live=True, reset=True):
-        """Start a Meshcat recording; publishes from now on are saved at their context time.
+        """Start recording the replay; frames drawn from now on are keyed at their simulated
+        time.
 
         Args:
-            frames_per_second: defaults to ``1 / period`` (one frame per publish).
-            live: also send each frame to browsers while recording (default). False records
-                only -- about 40 % cheaper per publish for headless runs, but a browser opened
-                meanwhile shows nothing until :meth:`finish_recording`.
-            reset: discard frames recorded earlier on this Meshcat (``DeleteRecording``);
-                False appends to them.
+            frames_per_second: the replay's frame grid (default ``1 / period``).
+            live: keep drawing the live view meanwhile (into a private Meshcat the replay is
+                recorded in). False records into ``meshcat`` itself and stops live drawing
+                (headless runs: cheaper).
+            reset: discard what was recorded before.
         """
         fps = 1.0 / self.period if frames_per_second is None else float(frames_per_second)
-        if reset:
-            self.meshcat.DeleteRecording()
-        self.meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=bool(live))
-        self._recording = True
-        self._force_visibility = True
-        self._sent_lengths[:] = np.nan  # key every bar length at the first recorded frame
-        self._previous_time = None
+        if live:
+            if self._private_recorder is None:
+                self._private_recorder = private_meshcat()
+            recorder = self._private_recorder
+        else:
+            recorder = self.meshcat
+            for path in (self._live.cloud_path, self._live.edges_path):
+                recorder.Delete(path)  # live-only objects must not show in the replay
+        if reset or self._replay is None:
+            recorder.DeleteRecording()
+            if recorder is not self.meshcat:
+                recorder.Delete(self.prefix)
+            recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
+            self._replay = self._writer(ReplayChannel(recorder, 1.0 / fps))
+            self._replay.build(recorder, self.obstacles, self._obstacle_height, self._camera)
+        else:
+            recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
+        self._recorder = recorder
+        self._live_enabled = bool(live)
 
     def finish_recording(self, html_path=None):
-        """Stop recording, publish the animation to Meshcat, and (if ``html_path``) write the
-        self-contained replay ``Meshcat.StaticHtml()``. Returns the path written or None."""
-        self.meshcat.StopRecording()
-        self.meshcat.PublishRecording()
-        self._recording = False
-        if self.trails:
-            self.draw_trails()
+        """Stop recording and (if ``html_path``) write the self-contained replay. Returns the
+        path written or None; ``replay_stats`` then holds the replay's counters and size."""
+        if self._recorder is None:
+            raise RuntimeError("SwarmVisualizer.finish_recording: no recording was started")
+        recorder, replay = self._recorder, self._replay
+        recorder.StopRecording()
+        recorder.PublishRecording()
+        if len(self.trail_quads):
+            self.draw_trails(recorder)
+            self.draw_trails(self.meshcat)
+        self.replay_stats = dict(replay.stats(), plan=self.plan.representation,
+                                 estimated_shape_bytes=replay.channel.bytes)
+        self._recorder, self._replay, self._live_enabled = None, None, True
         if html_path is None:
             return None
-        return write_static_html(self.meshcat, html_path)
-
-
-def write_static_html(meshcat, html_path):
-    """Write ``meshcat.StaticHtml()`` to ``html_path`` (parent directories created); returns the
-    path. Drake inlines the viewer JavaScript and the scene, so the file replays offline."""
-    path = pathlib.Path(html_path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
-    return path
-
-
-def static_html_commands(html):
-    """The Meshcat commands embedded in a ``Meshcat.StaticHtml()`` page, decoded.
-
-    Drake embeds each scene command as a base64 msgpack ``data:`` URL, so paths such as
-    ``quads/3`` never appear in the page as plain text; this returns them as dicts (``type``,
-    ``path`` -- prefixed ``/drake/`` --, ``object``, ``matrix``, ``animations``, ...), e.g. to
-    check a replay in a test. Needs ``msgpack`` (a test dependency, so imported here).
-    """
-    import msgpack
-    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
-    return [msgpack.unpackb(base64.b64decode(blob), raw=False, strict_map_key=False) for blob in blobs]
-
-
-def static_html_paths(html):
-    """``(object_paths, animated_paths)``: sets of Meshcat paths with an object, and with an
-    animation track, in a StaticHtml page (see :func:`static_html_commands`)."""
-    commands = static_html_commands(html)
-    objects = {c["path"] for c in commands if c.get("type") == "set_object"}
-    animated = {entry["path"] for c in commands if c.get("type") == "set_animation"
-                for entry in c["animations"]}
-    return objects, animated
+        path = write_static_html(recorder, html_path)
+        self.replay_stats["html_bytes"] = path.stat().st_size
+        return path

@@ -123,6 +123,34 @@ def test_meshcat_gamepad_flies_the_vrb_and_switches_formation(scenario, meshcat,
     assert log["formation_index"][-1, 0] == 2
 
 
+def test_live_view_shows_the_pilot_the_input_and_its_loss(scenario, inject_gamepad):
+    """The swarm diagram wires the live source's input_status and the stick filter into the
+    viewer: status lines, the commanded-velocity arrow, and the warning when the pad is gone."""
+    import msgpack
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+    source = live_meshcat.MeshcatGamepadSource(meshcat, scenario.library.names, require_connection=False,
+                                               period=scenario.config.rates.planning)
+    inject_gamepad(meshcat, [0.0, 0.0, 0.0, -0.9], [0.0] * 17)  # forward
+    diagram = build_swarm_diagram(scenario, meshcat=meshcat, operator_source=source)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    initialize_context(diagram, context, scenario)
+    diagram.GetSubsystemByName("visualizer").clock = context.get_time  # labels at 2 Hz of sim time
+    simulator.AdvanceTo(1.0)
+    names = meshcat.GetButtonNames()
+    assert "Input: live" in names and "Formation: Trapezoid" in names
+    assert any(name.startswith("VRB speed") and "commanded 0.9 m/s" in name for name in names)
+    assert msgpack.unpackb(meshcat._GetPackedProperty("drake_vrb/vrb/command", "visible"))["value"] is True
+    inject_gamepad(meshcat, None, None)  # unplugged
+    simulator.AdvanceTo(2.0)
+    assert any(name.startswith("INPUT STALE") for name in meshcat.GetButtonNames())
+    top = msgpack.unpackb(meshcat._GetPackedProperty("/Background", "top_color"))["value"]
+    assert top[0] > 0.9 and top[2] < 0.6
+    source.close()
+
+
 class GroundStation(LeafSystem):
     """Test peer: streams MANUAL_CONTROL over loopback at each tick while t < stop_time (in a
     publish, which Drake runs before the discrete updates at the same time)."""
