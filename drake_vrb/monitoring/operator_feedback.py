@@ -22,9 +22,11 @@ from drake_vrb.monitoring.scene import Gate
 LABEL_RATE = 2.0  # Hz: status lines are recomposed at most this often
 REAL_TIME_WINDOW = 1.0  # s of wall clock over which the real-time factor is measured
 BEHIND_FRACTION = 0.95  # below this fraction of the target rate the simulation is "behind"
-# Meshcat's default background (meshcat.js) and the warning tint.
-BACKGROUND = ([135 / 255, 206 / 255, 250 / 255], [25 / 255, 25 / 255, 112 / 255])
-WARNING_BACKGROUND = ([0.95, 0.55, 0.5], [0.45, 0.05, 0.05])
+# Drake's Meshcat page background (its index.html) and the warning tint; both set on the
+# background's object (Meshcat's "<object>" path), as Drake's page does.
+BACKGROUND_PATH = "/Background/<object>"
+BACKGROUND = ([0.95, 0.95, 1.0], [0.32, 0.32, 0.35])
+WARNING_BACKGROUND = ([1.0, 0.6, 0.55], [0.5, 0.05, 0.05])
 OK, LOW, NONE = 0, 1, 2  # margin classes
 
 
@@ -160,31 +162,31 @@ class LiveStatus:
                 self._formation = (frame.formation, previous, frame.time)
             index, previous, since = self._formation
             transforming = previous is not None and (self.duration is None or frame.time - since < self.duration)
-            lines[1] = (f"Formation: {self._name(previous)} -> {self._name(index)} (transforming)"
+            lines[1] = (f"Formation: {self._name(previous)} -> {self._name(index)}"
                         if transforming else f"Formation: {self._name(index)}")
             if frame.requested is not None and frame.requested != index:
-                lines[2] = f"Requested: {self._name(frame.requested)} (not accepted yet)"
+                lines[2] = f"Requested: {self._name(frame.requested)} (pending)"
         if frame.input_status is not None:
             fresh, age, rejected = frame.input_status
-            extra = f", {int(rejected)} samples rejected" if rejected else ""
+            extra = f", {int(rejected)} rejected" if rejected else ""
             lines[3] = (f"Input: live{extra}" if fresh else
-                        f"INPUT STALE: no valid input for {_quantized(age, 0.5):.1f} s, braking to a hover{extra}")
+                        f"INPUT STALE {_quantized(age, 0.5):.1f} s: braking{extra}")
         margins = frame.margins
         finite = margins[np.isfinite(margins)]
         if len(finite):
             low = int(np.count_nonzero(finite < self.low_margin))
             smallest = _quantized(float(finite.min()), 0.05)
-            lines[4] = (f"LOW SAFETY MARGIN: {low} quads below {self.low_margin:g} m (min {smallest:.2f} m)"
-                        if low else f"Safety margin: min {smallest:.2f} m")
+            lines[4] = (f"LOW MARGIN: {low} quads, min {smallest:.2f} m" if low else
+                        f"Margin: min {smallest:.2f} m")
         rate = self.real_time_factor
         if rate is not None:
             behind = self.target_rate > 0 and rate < BEHIND_FRACTION * self.target_rate
             lines[5] = (f"BEHIND REAL TIME: {_quantized(rate, 0.05):.2f}x" if behind else
-                        f"Simulation: {_quantized(rate, 0.05):.2f}x real time")
+                        f"Real time: {_quantized(rate, 0.05):.2f}x")
         if frame.vrb_velocity is not None:
-            text = f"VRB speed {_quantized(np.linalg.norm(frame.vrb_velocity), 0.1):.1f} m/s"
+            text = f"VRB {_quantized(np.linalg.norm(frame.vrb_velocity), 0.1):.1f} m/s"
             if frame.command_velocity is not None:
-                text += f", commanded {_quantized(np.linalg.norm(frame.command_velocity), 0.1):.1f} m/s"
+                text += f", command {_quantized(np.linalg.norm(frame.command_velocity), 0.1):.1f} m/s"
             lines[6] = text
         return lines
 
@@ -202,8 +204,8 @@ class LiveStatus:
                        or (lines[5] and lines[5].startswith("BEHIND")))
         if warning != self.warning:
             top, bottom = WARNING_BACKGROUND if warning else BACKGROUND
-            self.meshcat.SetProperty("/Background", "top_color", top)
-            self.meshcat.SetProperty("/Background", "bottom_color", bottom)
+            self.meshcat.SetProperty(BACKGROUND_PATH, "top_color", top)
+            self.meshcat.SetProperty(BACKGROUND_PATH, "bottom_color", bottom)
             self.warning = warning
             self.tints += 1
             sent += 2

@@ -13,8 +13,7 @@ import math
 
 import numpy as np
 from matplotlib import colormaps
-from pydrake.geometry import Box, Cylinder, Rgba, Sphere
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
 
 from drake_vrb.math.layouts import VRB_EULER, VRB_POSITION
@@ -43,66 +42,120 @@ def cloud_colors(num_quads):
     return np.array(colormaps["viridis"](np.linspace(0.0, 0.8, num_quads)))[:, :3]
 
 
+class MeshBuilder:
+    """Accumulates boxes, prisms and octahedra with per-vertex colours into ONE triangle mesh
+    (``Meshcat.SetTriangleColorMesh``): one message and one draw call where separate
+    primitives would cost one of each per part (a software-rendered page slows with every
+    object, and digests every message between two frames)."""
+
+    def __init__(self):
+        self.vertices, self.faces, self.colors = [], [], []
+        self.count = 0
+
+    def _add(self, vertices, faces, rgb):
+        self.vertices.append(vertices)
+        self.faces.append(np.asarray(faces) + self.count)
+        self.colors.append(np.tile(np.asarray(rgb[:3], dtype=float), (len(vertices), 1)))
+        self.count += len(vertices)
+
+    def box(self, size, center=(0.0, 0.0, 0.0), yaw=0.0, rgb=(1.0, 1.0, 1.0)):
+        """A box of ``size`` (3,) (m), rotated by ``yaw`` about z, at ``center``; four vertices
+        per face, so that every face is shaded flat."""
+        half = 0.5 * np.asarray(size, dtype=float)
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        vertices, faces = [], []
+        for axis in range(3):
+            for sign in (-1.0, 1.0):
+                u, v = (axis + 1) % 3, (axis + 2) % 3
+                corners = []
+                for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                    corner = np.zeros(3)
+                    corner[axis], corner[u], corner[v] = sign * half[axis], a * half[u], b * half[v]
+                    corners.append(corner)
+                k = len(vertices)
+                vertices.extend(corners)
+                faces.extend([[k, k + 1, k + 2], [k, k + 2, k + 3]] if sign > 0 else
+                             [[k, k + 2, k + 1], [k, k + 3, k + 2]])
+        self._add(np.asarray(vertices) @ R.T + center, faces, rgb)
+
+    def prism(self, radius, height, center, sides=12, rgb=(1.0, 1.0, 1.0)):
+        """A vertical ``sides``-gon prism (a low-poly cylinder) at ``center``."""
+        angles = 2.0 * np.pi * np.arange(sides) / sides
+        ring = np.column_stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(sides)])
+        bottom, top = ring - [0.0, 0.0, 0.5 * height], ring + [0.0, 0.0, 0.5 * height]
+        vertices = np.concatenate([bottom, top, [[0.0, 0.0, -0.5 * height], [0.0, 0.0, 0.5 * height]]])
+        k = np.arange(sides)
+        n = (k + 1) % sides
+        faces = np.concatenate([np.column_stack([k, n, sides + n]), np.column_stack([k, sides + n, sides + k]),
+                                np.column_stack([np.full(sides, 2 * sides), n, k]),
+                                np.column_stack([np.full(sides, 2 * sides + 1), sides + k, sides + n])])
+        self._add(vertices + center, faces, rgb)
+
+    def octahedron(self, radius, center, rgb=(1.0, 1.0, 1.0)):
+        vertices = radius * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+        faces = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
+        self._add(vertices + center, faces, rgb)
+
+    def send(self, meshcat, path):
+        """``SetTriangleColorMesh(path, ...)`` of everything added."""
+        meshcat.SetTriangleColorMesh(
+            path, np.asfortranarray(np.concatenate(self.vertices).T),
+            np.asfortranarray(np.concatenate(self.faces).T.astype(np.int32)),
+            np.asfortranarray(np.concatenate(self.colors).T))
+
+
 def add_quadrotor_geometry(meshcat, path, arm_length, rgba):
-    """Quadrotor made of Meshcat primitives under ``path`` (its body frame), scaled by
-    ``arm_length`` (m): body box, four arm boxes along +-x and +-y, four rotor discs at the arm
-    tips, and a white nose sphere on +x so the heading is visible. ``rgba`` colours the body
-    and arms."""
+    """A quadrotor at ``path`` (its body frame) as one mesh, scaled by ``arm_length`` (m): body
+    box, four arms along +-x and +-y, four rotor discs at the arm tips ("+" layout, rotor k at
+    k * 90 deg as in Drake's QuadrotorPlant) and a white nose on +x so the heading shows.
+    ``rgba`` colours the body and arms."""
     L = float(arm_length)
-    color = Rgba(*rgba)
-    meshcat.SetObject(f"{path}/body", Box(0.55 * L, 0.55 * L, 0.22 * L), color)
-    arm = Box(L, 0.09 * L, 0.06 * L)
-    rotor = Cylinder(0.42 * L, 0.03 * L)
-    rotor_color = Rgba(0.15, 0.15, 0.15, 0.55)
-    # "+" layout, rotor k at angle k * 90 deg (Drake QuadrotorPlant: 0 on +x, 1 on +y, ...).
+    mesh = MeshBuilder()
+    mesh.box([0.55 * L, 0.55 * L, 0.22 * L], rgb=rgba)
     for k in range(4):
         angle = 0.5 * np.pi * k
         direction = np.array([np.cos(angle), np.sin(angle), 0.0])
-        arm_pose = RigidTransform(RollPitchYaw(0.0, 0.0, angle), 0.5 * L * direction)
-        meshcat.SetObject(f"{path}/arm{k}", arm, color)
-        meshcat.SetTransform(f"{path}/arm{k}", arm_pose)
-        meshcat.SetObject(f"{path}/rotor{k}", rotor, rotor_color)
-        meshcat.SetTransform(f"{path}/rotor{k}",
-                             RigidTransform(L * direction + np.array([0.0, 0.0, 0.08 * L])))
-    meshcat.SetObject(f"{path}/nose", Sphere(0.12 * L), Rgba(1.0, 1.0, 1.0, 1.0))
-    meshcat.SetTransform(f"{path}/nose", RigidTransform([0.42 * L, 0.0, 0.05 * L]))
+        mesh.box([L, 0.09 * L, 0.06 * L], 0.5 * L * direction, yaw=angle, rgb=rgba)
+        mesh.prism(0.42 * L, 0.03 * L, L * direction + [0.0, 0.0, 0.08 * L], rgb=(0.15, 0.15, 0.15))
+    mesh.octahedron(0.14 * L, [0.42 * L, 0.0, 0.05 * L])
+    mesh.send(meshcat, f"{path}/mesh")
 
 
 def add_low_margin_mark(meshcat, path, arm_length):
     """A flat orange plate under a full-geometry quad at ``path``, hidden; shown while the
     quad's safety margin is low."""
     L = float(arm_length)
-    meshcat.SetObject(path, Box(2.6 * L, 2.6 * L, 0.04 * L), Rgba(*LOW_MARGIN_RGB, 0.7))
-    meshcat.SetTransform(path, RigidTransform([0.0, 0.0, -0.25 * L]))
+    mesh = MeshBuilder()
+    mesh.box([2.6 * L, 2.6 * L, 0.04 * L], [0.0, 0.0, -0.25 * L], rgb=LOW_MARGIN_RGB)
+    mesh.send(meshcat, path)
     meshcat.SetProperty(path, "visible", False)
 
 
-def add_triad(meshcat, path, length=0.5, radius=0.01, opacity=1.0):
-    """Frame triad under ``path``: x red, y green, z blue thin boxes of ``length`` (m)
+def add_triad(meshcat, path, length=0.5, radius=0.01):
+    """Frame triad at ``path`` as one mesh: x red, y green, z blue bars of ``length`` (m)
     (pydrake 1.51's Meshcat has no SetTriad)."""
-    axes = (("x", (1, 0, 0)), ("y", (0, 1, 0)), ("z", (0, 0, 1)))
-    for name, axis in axes:
+    mesh = MeshBuilder()
+    for axis in range(3):
         size = np.full(3, 2.0 * radius)
-        size[np.argmax(axis)] = length
-        meshcat.SetObject(f"{path}/{name}", Box(*size), Rgba(*axis, opacity))
-        meshcat.SetTransform(f"{path}/{name}", RigidTransform(0.5 * length * np.array(axis, float)))
+        size[axis] = length
+        center = np.zeros(3)
+        center[axis] = 0.5 * length
+        mesh.box(size, center, rgb=np.eye(3)[axis])
+    mesh.send(meshcat, path)
 
 
 def add_arrow(meshcat, path, rgba):
-    """A unit arrow along +x under ``path`` (a shaft and a two-bar head, 1 m long, thickness
-    4 % of the length): scale ``path`` uniformly to set its length; hidden until shown."""
-    color = Rgba(*rgba)
+    """A unit arrow along +x at ``path`` as one mesh (a shaft and a two-bar head, 1 m long,
+    thickness 4 % of the length): scale ``path`` uniformly to set its length."""
     width = 0.04
-    meshcat.SetObject(f"{path}/shaft", Box(0.85, width, width), color)
-    meshcat.SetTransform(f"{path}/shaft", RigidTransform([0.425, 0.0, 0.0]))
-    for side, sign in (("left", 1.0), ("right", -1.0)):
+    mesh = MeshBuilder()
+    mesh.box([0.85, width, width], [0.425, 0.0, 0.0], rgb=rgba)
+    for sign in (1.0, -1.0):
         angle = sign * 0.8 * np.pi
-        tip = np.array([1.0, 0.0, 0.0])
-        direction = np.array([math.cos(angle), math.sin(angle), 0.0])
-        meshcat.SetObject(f"{path}/{side}", Box(0.25, width, width), color)
-        meshcat.SetTransform(f"{path}/{side}", RigidTransform(RollPitchYaw(0.0, 0.0, angle),
-                                                              tip + 0.125 * direction))
-    meshcat.SetProperty(path, "visible", False)
+        mesh.box([0.25, width, width], [1.0 + 0.125 * math.cos(angle), 0.125 * math.sin(angle), 0.0],
+                 yaw=angle, rgb=rgba)
+    mesh.send(meshcat, path)
 
 
 def arrow_pose(vector, length_per_unit):

@@ -250,6 +250,7 @@ class SceneWriter:
                   radius=0.015 * self.triad_length / 0.5)
         for name, path in self.arrow_paths.items():
             add_arrow(meshcat, f"{path}/arrow", VELOCITY_RGBA if name == "velocity" else COMMAND_RGBA)
+            meshcat.SetProperty(path, "visible", False)  # until the arrow has a length
         for path, rgba in zip(self.quad_paths, quad_colors(len(self.quad_paths))):
             add_quadrotor_geometry(meshcat, path, self.arm_length, rgba)
         for path in self.mark_paths:

@@ -102,11 +102,12 @@ class SwarmVisualizer(LeafSystem):
         camera: ``(camera_in_world, target_in_world)`` set on the live view and the replay.
         show_vrb: draw the VRB triad and the velocity arrows.
         prefix: Meshcat path prefix.
+        triad_length: m (default: 15 % of the largest formation's extent, at least 0.5).
     """
 
     def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
                  edges=None, transformation_duration=None, vrb_dynamics=None, camera=None,
-                 show_vrb=True, prefix="drake_vrb", triad_length=0.5, obstacle_height=3.0,
+                 show_vrb=True, prefix="drake_vrb", triad_length=None, obstacle_height=3.0,
                  period=None, trails=None):
         super().__init__()
         n = self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
@@ -124,7 +125,6 @@ class SwarmVisualizer(LeafSystem):
         self.transformation_duration = transformation_duration
         self._obstacle_height = float(obstacle_height)
         self._camera = camera
-        self._triad_length = float(triad_length)
         self._fixed_edges = np.zeros((0, 2), dtype=int)
         if edges is not None:
             self.set_edges(edges)
@@ -137,6 +137,7 @@ class SwarmVisualizer(LeafSystem):
             if library is not None else 1.0
         max_speed = vrb_dynamics.max_speed if vrb_dynamics is not None and vrb_dynamics.max_speed > 0 else 1.0
         self._arrow_scale = max(1.0, 0.5 * extent) / max_speed  # full stick: half the formation's size
+        self._triad_length = max(0.5, 0.15 * extent) if triad_length is None else float(triad_length)
 
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)

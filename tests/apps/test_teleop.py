@@ -141,12 +141,12 @@ def test_live_view_shows_the_pilot_the_input_and_its_loss(scenario, inject_gamep
     simulator.AdvanceTo(1.0)
     names = meshcat.GetButtonNames()
     assert "Input: live" in names and "Formation: Trapezoid" in names
-    assert any(name.startswith("VRB speed") and "commanded 0.9 m/s" in name for name in names)
+    assert any(name.startswith("VRB ") and "command 0.9 m/s" in name for name in names)
     assert msgpack.unpackb(meshcat._GetPackedProperty("drake_vrb/vrb/command", "visible"))["value"] is True
     inject_gamepad(meshcat, None, None)  # unplugged
     simulator.AdvanceTo(2.0)
     assert any(name.startswith("INPUT STALE") for name in meshcat.GetButtonNames())
-    top = msgpack.unpackb(meshcat._GetPackedProperty("/Background", "top_color"))["value"]
+    top = msgpack.unpackb(meshcat._GetPackedProperty("/Background/<object>", "top_color"))["value"]
     assert top[0] > 0.9 and top[2] < 0.6
     source.close()
 

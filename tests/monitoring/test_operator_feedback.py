@@ -77,7 +77,7 @@ def frame(t=0.0, **kwargs):
 
 
 def background(meshcat):
-    return [msgpack.unpackb(meshcat._GetPackedProperty("/Background", name))["value"]
+    return [msgpack.unpackb(meshcat._GetPackedProperty("/Background/<object>", name))["value"]
             for name in ("top_color", "bottom_color")]
 
 
@@ -89,11 +89,10 @@ def test_live_status_lines_and_warnings_follow_the_inputs():
     lines = status.lines(frame(formation=0, requested=1, input_status=np.array([1.0, 0.0, 3.0]),
                                margins_fn=lambda: margins, vrb_velocity=np.array([0.3, 0.4, 0.0]),
                                command_velocity=np.array([1.0, 0.0, 0.0])))
-    assert lines == ["View: test", "Formation: A", "Requested: B (not accepted yet)", "Input: live, 3 samples rejected",
-                     "LOW SAFETY MARGIN: 1 quads below 0.25 m (min 0.10 m)", None,
-                     "VRB speed 0.5 m/s, commanded 1.0 m/s"]
+    assert lines == ["View: test", "Formation: A", "Requested: B (pending)", "Input: live, 3 rejected",
+                     "LOW MARGIN: 1 quads, min 0.10 m", None, "VRB 0.5 m/s, command 1.0 m/s"]
     # The planner switched: transforming for its duration, then settled.
-    assert status.lines(frame(1.0, formation=1, requested=1))[1:3] == ["Formation: A -> B (transforming)", None]
+    assert status.lines(frame(1.0, formation=1, requested=1))[1:3] == ["Formation: A -> B", None]
     assert status.lines(frame(3.5, formation=1, requested=1))[1] == "Formation: B"
     # Stale input and a slow simulation: warning lines and a red background, once each.
     wall = 0.0
@@ -101,7 +100,7 @@ def test_live_status_lines_and_warnings_follow_the_inputs():
         wall = 0.1 * k
         status.update(frame(0.05 * k, formation=1, input_status=np.array([0.0, 0.7, 0.0])), wall)
     names = meshcat.GetButtonNames()
-    assert "INPUT STALE: no valid input for 0.5 s, braking to a hover" in names
+    assert "INPUT STALE 0.5 s: braking" in names
     assert "BEHIND REAL TIME: 0.50x" in names
     np.testing.assert_allclose(background(meshcat), WARNING_BACKGROUND)
     assert status.tints == 1
@@ -109,7 +108,7 @@ def test_live_status_lines_and_warnings_follow_the_inputs():
         wall = 0.1 * k
         status.update(frame(2.0 + 0.1 * (k - 40), formation=1, input_status=np.array([1.0, 0.0, 0.0])), wall)
     names = meshcat.GetButtonNames()
-    assert "Input: live" in names and "Simulation: 1.00x real time" in names
+    assert "Input: live" in names and "Real time: 1.00x" in names
     np.testing.assert_allclose(background(meshcat), BACKGROUND)
     assert status.tints == 2
     # At most two recompositions per second of wall clock.

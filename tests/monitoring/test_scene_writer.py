@@ -53,7 +53,7 @@ def test_full_view_replay_keys_every_quad_and_snapshots_the_edges(tmp_path, libr
         np.testing.assert_allclose(positions, [f[1][i] for f in frames], atol=1e-12)
         _, quaternions = tracks[f"/drake/full/quads/{i}"][".quaternion"]
         assert len(quaternions) == len(frames)
-        assert f"/drake/full/quads/{i}/body" in objects
+        assert f"/drake/full/quads/{i}/mesh" in objects
     # The VRB frame is keyed every frame too; edges are line segments in its coordinates,
     # snapshotted while the formation changes shape and shown one at a time.
     vrb_times, vrb_positions = tracks["/drake/full/vrb"][".position"]

@@ -69,7 +69,7 @@ def test_ports_in_a_diagram_pose_the_quads_and_the_vrb_frame():
     frame = packed_transform(meshcat, "ports/vrb")
     np.testing.assert_allclose(frame[:3, 3], [1.0, 2.0, 3.0])
     np.testing.assert_allclose(frame[:3, :3], RollPitchYaw(jet[1, 0]).ToRotationMatrix().matrix(), atol=1e-12)
-    assert meshcat.HasPath("ports/vrb/triad/x")
+    assert meshcat.HasPath("ports/vrb/triad") and meshcat.HasPath("ports/quads/0/mesh")
 
 
 def test_velocity_arrows_follow_the_vrb_and_the_command():
@@ -119,9 +119,9 @@ def test_requested_formation_ghost_labels_and_warnings(library_of):
     packed = msgpack.unpackb(meshcat._GetPackedObject(ghost), raw=False, strict_map_key=False)
     points, _ = cloud_points(packed["object"])
     np.testing.assert_allclose(points, library[1].positions, atol=1e-5)
-    assert "Requested: Disk (not accepted yet)" in meshcat.GetButtonNames()
+    assert "Requested: Disk (pending)" in meshcat.GetButtonNames()
     draw(1.0, 1.0, 1, [1.0, 1.0])  # switched: transforming for 2 s
-    assert "Formation: Grid -> Disk (transforming)" in meshcat.GetButtonNames()
+    assert "Formation: Grid -> Disk" in meshcat.GetButtonNames()
     assert packed_property(meshcat, ghost, "visible") is True
     # Settled; and now the input goes stale and the simulation runs at half real time.
     for k in range(8):
@@ -131,9 +131,9 @@ def test_requested_formation_ghost_labels_and_warnings(library_of):
     assert "Formation: Disk" in names
     assert any(name.startswith("INPUT STALE") for name in names)
     assert "BEHIND REAL TIME: 0.50x" in names
-    assert packed_property(meshcat, "/Background", "top_color")[0] > 0.9  # tinted red
+    assert packed_property(meshcat, "/Background/<object>", "top_color")[0] > 0.9  # tinted red
     # The grid's nearest neighbours are 1 m apart (gap 1 - 2 radius): no low margin.
-    assert any(name.startswith("Safety margin: min 0.55 m") for name in names)
+    assert any(name.startswith("Margin: min 0.55 m") for name in names)
 
 
 def test_safety_margin_input_overrides_the_computed_margins(library_of):

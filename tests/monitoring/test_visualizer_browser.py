@@ -85,8 +85,8 @@ def test_live_page_takes_a_key_and_lists_the_status_lines_in_order(browser, libr
                     request=[1.0, 1.0])
     time.sleep(0.5)
     labels = page.evaluate("Array.from(document.querySelectorAll('.dg .property-name')).map(e => e.textContent)")
-    status = [label for label in labels if label.startswith(("View:", "Formation:", "Requested:", "Safety"))]
-    assert status == ["View: cloud, 300 quads", "Formation: Grid", "Requested: Disk (not accepted yet)",
-                      "Safety margin: min 0.55 m"]
+    status = [label for label in labels if label.startswith(("View:", "Formation:", "Requested:", "Margin"))]
+    assert status == ["View: cloud, 300 quads", "Formation: Grid", "Requested: Disk (pending)",
+                      "Margin: min 0.55 m"]
     assert labels.index("Forward (W)") < labels.index("View: cloud, 300 quads")
     page.close()
