@@ -39,5 +39,5 @@ vrb_dynamics: {e1: 6.0, a: 3.0, alpha: 3.0}   # top speed e1 / a = 2 m/s
 # run): 0 collisions, min obstacle clearance 0.93 m, min separation 0.52 m (> 0.45 m contact).
 fields: {obstacle_gain: 7.0, obstacle_parting: true, smoothing_rate: 12.0, swarm_gain: 5.0,
          swarm_clearance: 0.5, swarm_guard_smoothed: true}
-visualization: {edges: false, period: 0.0625}   # letters read without edges; 16 fps keeps the replay ~20 MB
+visualization: {edges: false}   # the letters read better without their edges
 rates: {controller: 0.015625, planning: 0.015625}   # 64 Hz: 6x faster than 128 Hz, stable (docs)

@@ -145,7 +145,10 @@ def test_swarm_plant_and_drake_plants_fly_the_same(tmp_path):
 def test_cli_simulate_writes_outputs(tmp_path, capsys):
     assert cli_main(["simulate", str(REPO / "diagrams" / "paper_exp2_obstacles.yaml"),
                      "--duration", "0.5", "--out", str(tmp_path), "--no-progress"]) == 0
-    assert "real time" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "real time" in printed
+    size = (tmp_path / "replay.html").stat().st_size / 1e6
+    assert f"replay (full view): {size:.1f} MB" in printed
     check_outputs(tmp_path, 5)
 
 

@@ -58,5 +58,11 @@ def print_summary(summary, out_dir):
     print(f"  min obstacle clearance {summary['min_obstacle_clearance']:.3f} m, min separation "
           f"{summary['min_separation']:.3f} m, collisions {summary['collisions']}, RMS tracking error "
           f"{summary['rms_tracking_error'] * 100:.2f} cm, rotor saturation steps {summary['rotor_saturation_steps']}")
+    replay = summary.get("replay")
+    if replay:
+        deferred = replay["cloud_updates_deferred"] + replay["edge_updates_deferred"]
+        print(f"  replay ({replay['plan']} view): {replay.get('html_bytes', 0) / 1e6:.1f} MB, "
+              f"{replay['cloud_updates']} cloud and {replay['edge_updates']} edge snapshots"
+              + (f", {deferred} more deferred by visualization.replay_mb_per_s" if deferred else ""))
     for name in OUTPUT_FILES:
         print(f"  wrote {pathlib.Path(out_dir) / name}")

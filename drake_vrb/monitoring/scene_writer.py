@@ -107,6 +107,7 @@ class LiveChannel:
     """Sends to a live Meshcat; counts messages and object bytes."""
 
     keyframes = False
+    expansion = 1.0  # bytes counted per byte of an object
 
     def __init__(self, meshcat):
         self.meshcat = meshcat
@@ -141,6 +142,7 @@ class ReplayChannel:
     ``period`` s; shapes become snapshots ``{path}_snapshots/{k}``."""
 
     keyframes = True
+    expansion = HTML_EXPANSION  # an object is base64 text in the replay
 
     def __init__(self, recorder, period):
         self.recorder = recorder
@@ -178,7 +180,7 @@ class ReplayChannel:
             previous = f"{path}_snapshots/{k - 1}"
             self.animation.SetProperty(self.frame, previous, "visible", False)
             self.recorder.SetProperty(previous, "visible", False)  # the page's state without playing
-        self.bytes += size * HTML_EXPANSION
+        self.bytes += size * self.expansion
 
 
 class SceneWriter:
@@ -217,11 +219,11 @@ class SceneWriter:
         self.pose_gate = Gate(every * period, 0.5 * period)
         self.shape_gate = Gate(plan.shape_every * period, 0.5 * period)
         self.feedback_gate = Gate(plan.feedback_every * period, 0.5 * period)
-        scale = HTML_EXPANSION if channel.keyframes else 1.0
-        self.cloud_bucket = ByteBucket(plan.replay_cloud_bytes_per_s / scale if channel.keyframes
-                                       else plan.live_cloud_bytes_per_s)
-        self.edge_bucket = ByteBucket(plan.replay_edge_bytes_per_s / scale if channel.keyframes
-                                      else plan.live_edge_bytes_per_s)
+        if channel.keyframes:
+            rates = plan.replay_cloud_bytes_per_s, plan.replay_edge_bytes_per_s
+        else:
+            rates = plan.live_cloud_bytes_per_s, plan.live_edge_bytes_per_s
+        self.cloud_bucket, self.edge_bucket = ByteBucket(rates[0]), ByteBucket(rates[1])
         self.frames = 0
         self.skipped_poses = 0
         self.sends = {"cloud": 0, "edges": 0}
@@ -321,7 +323,7 @@ class SceneWriter:
             if (self._sent_relative is None or self._moved(relative, self._sent_relative) > tolerance
                     or not np.array_equal(classes, self._sent_classes)):
                 size = object_bytes(len(relative))
-                if self.cloud_bucket.spend(now, size):
+                if self.cloud_bucket.spend(now, size * self.channel.expansion):
                     colors = self.colors.copy()
                     colors[classes == LOW] = LOW_MARGIN_RGB
                     colors[classes == NONE] = NO_MARGIN_RGB
@@ -341,7 +343,7 @@ class SceneWriter:
         if (frame.edges_key != self._edges_key or self._edges_hidden
                 or self._moved(relative, self._edges_relative) > tolerance):
             size = object_bytes(len(edges))
-            if self.edge_bucket.spend(now, size):
+            if self.edge_bucket.spend(now, size * self.channel.expansion):
                 start = np.asfortranarray(relative[edges[:, 0]].T)
                 end = np.asfortranarray(relative[edges[:, 1]].T)
                 width = 2.0

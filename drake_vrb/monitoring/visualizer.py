@@ -299,15 +299,16 @@ class SwarmVisualizer(LeafSystem):
 
     def _ghost(self, formation, requested, t):
         """The formation whose slots are drawn: a requested one not yet accepted, else the one
-        being transformed into (for ``transformation_duration`` after the planner switched)."""
+        being transformed into (for ``transformation_duration`` after the planner switched, if
+        that is known)."""
         current, previous, since = self._formation_change
         if formation != current:
             self._formation_change = (formation, current, t)
             current, previous, since = self._formation_change
         if requested is not None and requested != formation:
             return requested
-        if previous is not None and formation is not None and (
-                self.transformation_duration is None or t - since < self.transformation_duration):
+        if (previous is not None and formation is not None and self.transformation_duration is not None
+                and t - since < self.transformation_duration):
             return formation
         return None
 
