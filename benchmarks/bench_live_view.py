@@ -6,18 +6,22 @@ time with a ``MeshcatKeyboardSource`` and the scenario's viewer); a child proces
 Chromium with Playwright (the ``playwright`` package, the system's ``/usr/bin/chromium``,
 software WebGL) and presses W every 100 ms from the moment it opens the page. Reported:
 
-* TTI: time to interactive, from opening the page to the first key press that changes the
-  operator command (the source's own poll sees a non-neutral command);
-* page fps: ``requestAnimationFrame`` callbacks per second, over 5 s starting 1 s after TTI
-  (an empty Meshcat page reaches about 15 here at 1280x720: software rasterisation);
+* TTI: time to interactive, from opening the page (once the simulation runs) to the first key
+  press that changes the operator command (the source's own poll sees a non-neutral command);
+  "bind" is when the page received its first key binding;
+* page fps: ``requestAnimationFrame`` callbacks per second, over 5 s starting 1 s after TTI;
+  first measured for an empty Meshcat page, the ceiling of software rasterisation (12-17 on
+  the 2-core development machine at 1280x720);
 * ws kB/s and msgs/s: websocket traffic that reached the page in that window;
 * lag: how old the view is (a stamp sent twice a second from the simulation loop, read by
   the page), median and growth per second (a growing lag = an unbounded server queue);
 * RTF: simulated / wall seconds over the same window (target 1.0);
-* replay: the session's replay (MB per simulated second), and a 60 s synthetic flight through
+* replay: the session's replay (MB, simulated seconds), and a 60 s synthetic flight through
   the same ``SwarmVisualizer`` (the formation morphs between two letters every 20 s while the
   VRB flies a circle): MB, and the time Chromium needs to load it and the frames per second it
-  plays at.
+  plays at;
+* view ms/s: Python time the viewer takes per simulated second (live view and replay, in that
+  synthetic flight paced as real time): its cost on the simulation side.
 
 Run:  python benchmarks/bench_live_view.py [--sizes 5 200 1000 5000] [--window 5]
       [--replay-seconds 60] [--width 1280 --height 720]
@@ -213,6 +217,30 @@ def window_rate(times, t0, t1):
     return sum(1 for x in times if t0 <= x <= t1) / (t1 - t0)
 
 
+def empty_page(folder, args):
+    """The reference: Meshcat's page with nothing but a key binding, redrawn 32 times a second
+    (an empty path is posed; Meshcat renders a frame only after a message)."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+    from pydrake.math import RigidTransform
+
+    meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+    meshcat.AddButton("Forward (W)", "KeyW")
+    flag, result = folder / "flag_empty", folder / "browser_empty.json"
+    child = subprocess.Popen([sys.executable, __file__, "--browser", "--url", meshcat.web_url(), "--flag", str(flag),
+                              "--result", str(result), "--window", str(args.window), "--tti-timeout",
+                              str(args.tti_timeout), "--width", str(args.width), "--height", str(args.height),
+                              "--chromium", args.chromium])
+    while child.poll() is None:
+        if not flag.exists() and meshcat.GetButtonClicks("Forward (W)"):
+            flag.write_text(repr(time.time()))
+        meshcat.SetTransform("/drake/__bench_empty", RigidTransform([0.0, 0.0, time.time() % 1.0]))
+        time.sleep(1.0 / 32.0)
+    browser = json.loads(result.read_text())
+    t_first, page = browser["t_interactive"], browser["page"]
+    return {"n": 0, "view": "empty", "tti_s": t_first - browser["t_nav"],
+            "page_fps": window_rate([x / 1000 for x in page["raf"]], t_first + 1.0, t_first + 1.0 + args.window)}
+
+
 def live_session(n, scenario, folder, args):
     """One teleop session with the browser child; returns the row's live figures."""
     from pydrake.geometry import Meshcat, MeshcatParams
@@ -225,12 +253,19 @@ def live_session(n, scenario, folder, args):
     meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=0))
     flag, result = folder / f"flag_{n}", folder / f"browser_{n}.json"
     samples = []  # (wall, simulated time) from the source's polls
+    stamps, child = [], []
+    command = [sys.executable, __file__, "--browser", "--url", meshcat.web_url(), "--flag", str(flag),
+               "--result", str(result), "--window", str(args.window), "--tti-timeout", str(args.tti_timeout),
+               "--width", str(args.width), "--height", str(args.height), "--chromium", args.chromium]
 
     class TimedKeyboard(MeshcatKeyboardSource):
-        """Marks the first poll whose command is not neutral, stamps the view twice a second."""
+        """Opens the page once the simulation runs (its first poll), marks the first poll whose
+        command is not neutral, stamps the view every 0.5 s of wall clock."""
 
         def _poll(self, t):
-            if child.poll() is not None:
+            if not child:
+                child.append(subprocess.Popen(command))
+            elif child[0].poll() is not None:
                 # The page is done: end the session as Ctrl-C does, from a discrete update (so
                 # every log has the same samples).
                 raise KeyboardInterrupt
@@ -239,15 +274,12 @@ def live_session(n, scenario, folder, args):
             samples.append((wall, t))
             if poll.command is not None and np.any(poll.command != 0) and not flag.exists():
                 flag.write_text(repr(wall))
-            if len(samples) % 32 == 1:
+            if not stamps or wall - stamps[-1] >= 0.5:
                 meshcat.SetProperty(STAMP, "renderOrder", wall * 1000.0)
+                stamps.append(wall)
             return poll
 
     source = TimedKeyboard(meshcat, scenario.library.names, period=scenario.config.rates.planning)
-    child = subprocess.Popen([sys.executable, __file__, "--browser", "--url", meshcat.web_url(),
-                              "--flag", str(flag), "--result", str(result), "--window", str(args.window),
-                              "--tti-timeout", str(args.tti_timeout), "--width", str(args.width),
-                              "--height", str(args.height), "--chromium", args.chromium])
     out_dir = folder / f"session_{n}"
     try:
         summary = run_simulation(scenario, out_dir, meshcat=meshcat, realtime=True, duration=1e6,
@@ -279,7 +311,9 @@ def live_session(n, scenario, folder, args):
 def synthetic_replay(scenario, folder, seconds):
     """A ``seconds`` flight through the scenario's SwarmVisualizer: the VRB circles at 1 m/s
     and yaws with its heading, the formation morphs between the library's first two
-    formations over 4 s every 20 s, each quad wobbles 3 cm; returns the replay's path."""
+    formations over 4 s every 20 s, each quad wobbles 3 cm (so the shape changes all the time:
+    the worst case for the replay's size); returns the replay's path, its counters and the
+    viewer's cost (ms of Python per simulated second, live view and replay)."""
     from drake_vrb.monitoring.visualizer import SwarmVisualizer, private_meshcat
 
     library, n = scenario.library, scenario.num_quads
@@ -290,10 +324,13 @@ def synthetic_replay(scenario, folder, seconds):
     rng = np.random.default_rng(0)
     phase, frequency = rng.uniform(0, 2 * np.pi, (n, 3)), rng.uniform(0.3, 0.7, (n, 3))
     radius = 20.0 + float(np.abs(a).max())
-    visualizer.start_recording(live=False)
+    now = [0.0]
+    visualizer.clock = lambda: now[0]  # the live view paced as if in real time
+    visualizer.start_recording(live=True)  # as teleop: live view and replay
     period = visualizer.period
+    cost = 0.0
     for k in range(int(round(seconds / period)) + 1):
-        t = k * period
+        t = now[0] = k * period
         cycle, local = divmod(t, 20.0)
         s = float(np.clip((local - 16.0) / 4.0, 0.0, 1.0))
         s = s * s * (3 - 2 * s)
@@ -309,10 +346,12 @@ def synthetic_replay(scenario, folder, seconds):
         euler = np.zeros((n, 3))
         euler[:, 2] = yaw
         formation = (0 if s < 0.5 else 1) if int(cycle) % 2 == 0 else (1 if s < 0.5 else 0)
-        visualizer.draw(center + relative @ R.T, euler, t, vrb=jet, formation=formation,
-                        assignment=np.arange(n))
+        positions = center + relative @ R.T
+        start = time.perf_counter()
+        visualizer.draw(positions, euler, t, vrb=jet, formation=formation, assignment=np.arange(n))
+        cost += time.perf_counter() - start
     path = visualizer.finish_recording(folder / f"synthetic_{n}.html")
-    return path, visualizer.replay_stats
+    return path, visualizer.replay_stats, 1e3 * cost / seconds
 
 
 def fmt(value, spec):
@@ -343,15 +382,23 @@ def main():
         print(f"bench_live_view: skipped: {missing}")
         return 0
     print(f"{'N':>5} {'view':>5} {'TTI s':>6} {'bind s':>6} {'page fps':>8} {'ws kB/s':>8} {'msgs/s':>6} {'lag s':>6} "
-          f"{'lag s/s':>7} {'RTF':>5} | {'session MB/s':>12} | {'replay MB':>9} {'load s':>6} {'play fps':>8}")
+          f"{'lag s/s':>7} {'RTF':>5} | {'session replay':>16} | {'replay MB':>9} {'load s':>6} {'play fps':>8} "
+          f"{'view ms/s':>9}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
+        empty = empty_page(folder, args)
+        print(f"empty page (reference): TTI {empty['tti_s']:.2f} s, {empty['page_fps']:.1f} fps", flush=True)
+        if args.json:
+            with open(args.json, "a") as f:
+                f.write(json.dumps(empty) + "\n")
         for n in args.sizes:
             row, summary, out_dir = live_session(n, scenario_for(n, folder, args.set), folder, args)
             html = out_dir / "replay.html"
-            row["session_mb_per_s"] = html.stat().st_size / 1e6 / max(summary["simulated_time"], 1e-9)
+            row["session_replay_mb"] = html.stat().st_size / 1e6
+            row["session_s"] = summary["simulated_time"]
             if args.replay_seconds > 0:
-                path, stats = synthetic_replay(scenario_for(n, folder, args.set), folder, args.replay_seconds)
+                path, stats, row["view_ms_per_s"] = synthetic_replay(scenario_for(n, folder, args.set), folder,
+                                                                     args.replay_seconds)
                 row["replay_mb"] = path.stat().st_size / 1e6
                 row["replay_load_s"], row["replay_play_fps"] = open_replay(path, args)
                 row["replay_stats"] = stats
@@ -361,8 +408,10 @@ def main():
                   f"{fmt(row.get('ws_kB_s'), '8.1f')} {fmt(row.get('ws_msgs_s'), '6.0f')} "
                   f"{fmt(row.get('lag_s'), '6.2f')} {fmt(row.get('lag_growth'), '7.2f')} "
                   f"{fmt(row.get('rtf'), '5.2f')} | "
-                  f"{row['session_mb_per_s']:>12.2f} | {fmt(row.get('replay_mb'), '9.1f')} "
-                  f"{fmt(row.get('replay_load_s'), '6.1f')} {fmt(row.get('replay_play_fps'), '8.1f')}", flush=True)
+                  f"{row['session_replay_mb']:>6.1f} MB {row['session_s']:>5.1f} s | "
+                  f"{fmt(row.get('replay_mb'), '9.1f')} "
+                  f"{fmt(row.get('replay_load_s'), '6.1f')} {fmt(row.get('replay_play_fps'), '8.1f')} "
+                  f"{fmt(row.get('view_ms_per_s'), '9.1f')}", flush=True)
             if args.json:
                 with open(args.json, "a") as f:
                     f.write(json.dumps(row, default=float) + "\n")
