@@ -21,10 +21,12 @@ software WebGL) and presses W every 100 ms from the moment it opens the page. Re
   VRB flies a circle): MB, and the time Chromium needs to load it and the frames per second it
   plays at;
 * view ms/s: Python time the viewer takes per simulated second (live view and replay, in that
-  synthetic flight paced as real time): its cost on the simulation side.
+  synthetic flight paced as real time): its cost on the simulation side;
+* with ``--synthetic``, rows marked * stream that synthetic flight live at real time without a
+  simulation: the view alone, at sizes the simulation cannot yet fly in real time.
 
 Run:  python benchmarks/bench_live_view.py [--sizes 5 200 1000 5000] [--window 5]
-      [--replay-seconds 60] [--width 1280 --height 720]
+      [--replay-seconds 60] [--synthetic] [--set KEY=VALUE] [--width 1280 --height 720]
 Needs ``pip install playwright`` (not Playwright's own browsers) and Chromium at
 ``/usr/bin/chromium`` (or ``--chromium PATH``); without them it says so and exits.
 """
@@ -286,13 +288,19 @@ def live_session(n, scenario, folder, args):
                                  operator_source=source, progress=False)
     finally:
         source.close()
+    row = page_row(result, samples, args, n=n, view=summary["replay"]["plan"])
+    return row, summary, out_dir
+
+
+def page_row(result, samples, args, **row):
+    """The page's figures from the browser child's ``result`` file; ``samples`` are ``(wall,
+    simulated time)`` pairs of the stream."""
     browser = json.loads(result.read_text()) if result.exists() else {}
     page = browser.get("page") or {}
-    row = {"n": n, "view": summary["replay"]["plan"] if summary.get("replay") else "?"}
     t_nav, t_first = browser.get("t_nav"), browser.get("t_interactive")
     if not t_first:
         row["tti_s"] = None
-        return row, summary, out_dir
+        return row
     w0, w1 = t_first + 1.0, t_first + 1.0 + args.window
     row["tti_s"] = t_first - t_nav
     row["bind_s"] = page["set_control"] / 1000 - t_nav if page.get("set_control") else None
@@ -305,32 +313,21 @@ def live_session(n, scenario, folder, args):
     row["lag_growth"] = (lag[-1][1] - lag[0][1]) / (lag[-1][0] - lag[0][0]) if len(lag) > 2 else None
     inside = [s for s in samples if w0 <= s[0] <= w1]
     row["rtf"] = (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0]) if len(inside) > 2 else None
-    return row, summary, out_dir
+    return row
 
 
-def synthetic_replay(scenario, folder, seconds):
-    """A ``seconds`` flight through the scenario's SwarmVisualizer: the VRB circles at 1 m/s
-    and yaws with its heading, the formation morphs between the library's first two
-    formations over 4 s every 20 s, each quad wobbles 3 cm (so the shape changes all the time:
-    the worst case for the replay's size); returns the replay's path, its counters and the
-    viewer's cost (ms of Python per simulated second, live view and replay)."""
-    from drake_vrb.monitoring.visualizer import SwarmVisualizer, private_meshcat
-
+def synthetic_frames(scenario, seconds, period):
+    """A synthetic flight of the scenario's swarm: the VRB circles at 1 m/s and yaws with its
+    heading, the formation morphs between the library's first two formations over 4 s every
+    20 s, each quad wobbles 3 cm (so the shape changes all the time: the worst case for the
+    replay's size). Yields ``(t, positions, euler, vrb jet, formation index)``."""
     library, n = scenario.library, scenario.num_quads
     a, b = (library[name].positions for name in library.names[:2])
-    visualizer = SwarmVisualizer(private_meshcat(), n, scenario.params, scenario.obstacles,
-                                 config=scenario.config.visualization, library=library,
-                                 transformation_duration=4.0)
     rng = np.random.default_rng(0)
     phase, frequency = rng.uniform(0, 2 * np.pi, (n, 3)), rng.uniform(0.3, 0.7, (n, 3))
     radius = 20.0 + float(np.abs(a).max())
-    now = [0.0]
-    visualizer.clock = lambda: now[0]  # the live view paced as if in real time
-    visualizer.start_recording(live=True)  # as teleop: live view and replay
-    period = visualizer.period
-    cost = 0.0
     for k in range(int(round(seconds / period)) + 1):
-        t = now[0] = k * period
+        t = k * period
         cycle, local = divmod(t, 20.0)
         s = float(np.clip((local - 16.0) / 4.0, 0.0, 1.0))
         s = s * s * (3 - 2 * s)
@@ -346,7 +343,30 @@ def synthetic_replay(scenario, folder, seconds):
         euler = np.zeros((n, 3))
         euler[:, 2] = yaw
         formation = (0 if s < 0.5 else 1) if int(cycle) % 2 == 0 else (1 if s < 0.5 else 0)
-        positions = center + relative @ R.T
+        yield t, center + relative @ R.T, euler, jet, formation
+
+
+def synthetic_visualizer(scenario, meshcat):
+    from drake_vrb.monitoring.visualizer import SwarmVisualizer
+    return SwarmVisualizer(meshcat, scenario.num_quads, scenario.params, scenario.obstacles,
+                           config=scenario.config.visualization, library=scenario.library,
+                           transformation_duration=4.0)
+
+
+def synthetic_replay(scenario, folder, seconds):
+    """``seconds`` of :func:`synthetic_frames` through the scenario's SwarmVisualizer, live view
+    and replay as in teleop; returns the replay's path, its counters and the viewer's cost (ms
+    of Python per simulated second, the live view paced as if in real time)."""
+    from drake_vrb.monitoring.visualizer import private_meshcat
+
+    n = scenario.num_quads
+    visualizer = synthetic_visualizer(scenario, private_meshcat())
+    now = [0.0]
+    visualizer.clock = lambda: now[0]
+    visualizer.start_recording(live=True)
+    cost = 0.0
+    for t, positions, euler, jet, formation in synthetic_frames(scenario, seconds, visualizer.period):
+        now[0] = t
         start = time.perf_counter()
         visualizer.draw(positions, euler, t, vrb=jet, formation=formation, assignment=np.arange(n))
         cost += time.perf_counter() - start
@@ -354,8 +374,54 @@ def synthetic_replay(scenario, folder, seconds):
     return path, visualizer.replay_stats, 1e3 * cost / seconds
 
 
+def synthetic_session(n, scenario, folder, args):
+    """The live page of :func:`synthetic_frames` streamed at real time (no simulation): the
+    view alone, at any size, whatever the simulation's own speed."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+    meshcat.AddButton("Forward (W)", "KeyW")
+    visualizer = synthetic_visualizer(scenario, meshcat)
+    visualizer.set_target_realtime_rate(1.0)
+    flag, result = folder / f"flag_synthetic_{n}", folder / f"browser_synthetic_{n}.json"
+    child = subprocess.Popen([sys.executable, __file__, "--browser", "--url", meshcat.web_url(), "--flag", str(flag),
+                              "--result", str(result), "--window", str(args.window), "--tti-timeout",
+                              str(args.tti_timeout), "--width", str(args.width), "--height", str(args.height),
+                              "--chromium", args.chromium])
+    samples, stamps = [], []
+    start = time.time()
+    for t, positions, euler, jet, formation in synthetic_frames(scenario, 1e6, visualizer.period):
+        wait = start + t - time.time()
+        if wait > 0:
+            time.sleep(wait)
+        if child.poll() is not None:
+            break
+        visualizer.draw(positions, euler, t, vrb=jet, formation=formation, assignment=np.arange(n))
+        wall = time.time()
+        samples.append((wall, t))
+        if not flag.exists() and meshcat.GetButtonClicks("Forward (W)"):
+            flag.write_text(repr(wall))
+        if not stamps or wall - stamps[-1] >= 0.5:
+            meshcat.SetProperty(STAMP, "renderOrder", wall * 1000.0)
+            stamps.append(wall)
+    return page_row(result, samples, args, n=n, view=visualizer.plan.representation + "*")
+
+
 def fmt(value, spec):
     return "-" if value is None else format(value, spec)
+
+
+def print_row(row, json_path):
+    session = (f"{row['session_replay_mb']:>6.1f} MB {row['session_s']:>5.1f} s" if "session_s" in row
+               else f"{'-':>16}")
+    print(f"{row['n']:>5} {row['view']:>6} {fmt(row['tti_s'], '6.2f')} {fmt(row.get('bind_s'), '6.2f')} "
+          f"{fmt(row.get('page_fps'), '8.1f')} {fmt(row.get('ws_kB_s'), '8.1f')} {fmt(row.get('ws_msgs_s'), '6.0f')} "
+          f"{fmt(row.get('lag_s'), '6.2f')} {fmt(row.get('lag_growth'), '7.2f')} {fmt(row.get('rtf'), '5.2f')} | "
+          f"{session} | {fmt(row.get('replay_mb'), '9.1f')} {fmt(row.get('replay_load_s'), '6.1f')} "
+          f"{fmt(row.get('replay_play_fps'), '8.1f')} {fmt(row.get('view_ms_per_s'), '9.1f')}", flush=True)
+    if json_path:
+        with open(json_path, "a") as f:
+            f.write(json.dumps(row, default=float) + "\n")
 
 
 def main():
@@ -367,6 +433,8 @@ def main():
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)
     parser.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
+    parser.add_argument("--synthetic", action="store_true",
+                        help="also stream a synthetic flight at real time (the view alone, rows marked *)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a visualization key, e.g. --set representation=full")
     parser.add_argument("--json", help="also append the rows to this JSON-lines file")
@@ -381,7 +449,7 @@ def main():
     if missing:
         print(f"bench_live_view: skipped: {missing}")
         return 0
-    print(f"{'N':>5} {'view':>5} {'TTI s':>6} {'bind s':>6} {'page fps':>8} {'ws kB/s':>8} {'msgs/s':>6} {'lag s':>6} "
+    print(f"{'N':>5} {'view':>6} {'TTI s':>6} {'bind s':>6} {'page fps':>8} {'ws kB/s':>8} {'msgs/s':>6} {'lag s':>6} "
           f"{'lag s/s':>7} {'RTF':>5} | {'session replay':>16} | {'replay MB':>9} {'load s':>6} {'play fps':>8} "
           f"{'view ms/s':>9}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -403,18 +471,9 @@ def main():
                 row["replay_load_s"], row["replay_play_fps"] = open_replay(path, args)
                 row["replay_stats"] = stats
                 path.unlink()
-            print(f"{n:>5} {row['view']:>5} {fmt(row['tti_s'], '6.2f')} {fmt(row.get('bind_s'), '6.2f')} "
-                  f"{fmt(row.get('page_fps'), '8.1f')} "
-                  f"{fmt(row.get('ws_kB_s'), '8.1f')} {fmt(row.get('ws_msgs_s'), '6.0f')} "
-                  f"{fmt(row.get('lag_s'), '6.2f')} {fmt(row.get('lag_growth'), '7.2f')} "
-                  f"{fmt(row.get('rtf'), '5.2f')} | "
-                  f"{row['session_replay_mb']:>6.1f} MB {row['session_s']:>5.1f} s | "
-                  f"{fmt(row.get('replay_mb'), '9.1f')} "
-                  f"{fmt(row.get('replay_load_s'), '6.1f')} {fmt(row.get('replay_play_fps'), '8.1f')} "
-                  f"{fmt(row.get('view_ms_per_s'), '9.1f')}", flush=True)
-            if args.json:
-                with open(args.json, "a") as f:
-                    f.write(json.dumps(row, default=float) + "\n")
+            print_row(row, args.json)
+            if args.synthetic:
+                print_row(synthetic_session(n, scenario_for(n, folder, args.set), folder, args), args.json)
     return 0
 
 

@@ -194,15 +194,18 @@ class SceneWriter:
             ghost of the formation being flown to.
         arrow_scale: m of arrow per m/s.
         triad_length: m.
+        show_vrb: draw the VRB frame's triad and the velocity arrows.
     """
 
     def __init__(self, plan, channel, arm_length, formations=(), arrow_scale=1.0, triad_length=0.5,
-                 prefix="drake_vrb"):
+                 prefix="drake_vrb", show_vrb=True):
         self.plan, self.channel = plan, channel
         n = plan.num_quads
         self.vrb_path = f"{prefix}/vrb"
         self.cloud_path, self.edges_path = f"{self.vrb_path}/cloud", f"{self.vrb_path}/edges"
-        self.arrow_paths = {"velocity": f"{self.vrb_path}/velocity", "command": f"{self.vrb_path}/command"}
+        self.show_vrb = bool(show_vrb)
+        self.arrow_paths = ({"velocity": f"{self.vrb_path}/velocity", "command": f"{self.vrb_path}/command"}
+                            if self.show_vrb else {})
         self.arm_length = float(arm_length)
         self.point_size = 2.5 * self.arm_length
         self.formations = list(formations)
@@ -248,8 +251,9 @@ class SceneWriter:
             path = f"{self.obstacles_path}/{k}"
             meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
             meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
-        add_triad(meshcat, f"{self.vrb_path}/triad", length=self.triad_length,
-                  radius=0.015 * self.triad_length / 0.5)
+        if self.show_vrb:
+            add_triad(meshcat, f"{self.vrb_path}/triad", length=self.triad_length,
+                      radius=0.015 * self.triad_length / 0.5)
         for name, path in self.arrow_paths.items():
             add_arrow(meshcat, f"{path}/arrow", VELOCITY_RGBA if name == "velocity" else COMMAND_RGBA)
             meshcat.SetProperty(path, "visible", False)  # until the arrow has a length

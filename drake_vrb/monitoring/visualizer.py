@@ -173,11 +173,8 @@ class SwarmVisualizer(LeafSystem):
 
     def _writer(self, channel):
         formations = [self.library[name].positions for name in self.library.names] if self.library else []
-        writer = SceneWriter(self.plan, channel, self.params.arm_length, formations, self._arrow_scale,
-                             self._triad_length, self.prefix)
-        if not self.show_vrb:
-            writer.arrow_paths = {}
-        return writer
+        return SceneWriter(self.plan, channel, self.params.arm_length, formations, self._arrow_scale,
+                           self._triad_length, self.prefix, self.show_vrb)
 
     # ---- ports -----------------------------------------------------------------------------
 
