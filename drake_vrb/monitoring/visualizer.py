@@ -103,6 +103,10 @@ class SwarmVisualizer(LeafSystem):
         show_vrb: draw the VRB triad and the velocity arrows.
         prefix: Meshcat path prefix.
         triad_length: m (default: 15 % of the largest formation's extent, at least 0.5).
+
+    Cost on the simulation side, live view and replay together (``benchmarks/bench_live_view.py``
+    on the 2-core development machine): 10-20 ms of Python per simulated second for N = 5 to
+    1000, 50-75 ms at N = 5000 (mostly the margins' KD-tree and the cloud snapshots).
     """
 
     def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
