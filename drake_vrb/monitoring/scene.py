@@ -189,21 +189,15 @@ def pose_matrix(rotation, translation):
     return np.concatenate([rotation, np.asarray(translation, dtype=float)[:, None]], axis=1)
 
 
-def set_poses(set_transform, paths, poses, rows=None):
-    """``set_transform(paths[i], X_i)`` for every i (or every i in ``rows``).
-
-    ``poses`` ``(M, 3, 4)``: ``[R | p]`` per path, R a rotation matrix. They are passed with
-    ``RigidTransform.MakeUnchecked`` (the one copy pydrake needs, no validation: every R here
-    is built from angles or orthonormal axes), which costs less than half of
-    ``RigidTransform(RotationMatrix(R), p)`` -- this loop is most of a full-geometry frame.
-    """
+def set_poses(set_transform, paths, poses):
+    """``set_transform(paths[i], X_i)`` for every i; ``poses`` ``(M, 3, 4)``: ``[R | p]`` per
+    path, R a rotation matrix. They are passed with ``RigidTransform.MakeUnchecked`` (the one
+    copy pydrake needs, no validation: every R here is built from angles or orthonormal axes),
+    which costs less than half of ``RigidTransform(RotationMatrix(R), p)`` -- this loop is most
+    of a full-geometry frame."""
     make = RigidTransform.MakeUnchecked
-    if rows is None:
-        for path, pose in zip(paths, poses):
-            set_transform(path, make(pose))
-    else:
-        for k in rows.tolist():
-            set_transform(paths[k], make(poses[k]))
+    for path, pose in zip(paths, poses):
+        set_transform(path, make(pose))
 
 
 def quad_edges(slot_edges, slot_of_quad):

@@ -156,12 +156,15 @@ class ViewPlan:
     def describe(self):
         """One paragraph for the console: what is drawn, how often, within which budgets."""
         n, pose = self.num_quads, self.rate(self.live_pose_every)
+        limit = self.config.full_geometry_max
+        why = ("set by visualization.representation" if self.config.representation != "auto" else
+               f"{n} {'<=' if self.full else '>'} visualization.full_geometry_max = {limit}")
         if self.full:
-            text = f"view: {n} quads in full geometry, posed at {pose:.3g} Hz"
+            text = f"view ({why}): {n} quads in full geometry, posed at {pose:.3g} Hz"
         else:
             chosen = (f"quads {list(self.highlight)}" if self.highlight else
                       f"the {self.num_highlighted} quads with the lowest safety margin")
-            text = (f"view: {n} quads as one point cloud in the VRB frame (posed at {pose:.3g} Hz), "
+            text = (f"view ({why}): {n} quads as one point cloud in the VRB frame (posed at {pose:.3g} Hz), "
                     f"re-sent when a quad moves more than {100 * self.shape_tolerance:.3g} cm "
                     f"relative to it, at most {self.rate(self.shape_every):.3g} Hz and "
                     f"{self.live_cloud_bytes_per_s / 1e6:.2g} MB/s; "
