@@ -58,7 +58,6 @@ from drake_vrb.monitoring.log import (
 from drake_vrb.monitoring.outputs import RunOutputs
 from drake_vrb.monitoring.resources import available_memory, check_memory, fitting_duration, gigabytes
 from drake_vrb.monitoring.tracking import TrackingMonitor
-from drake_vrb.monitoring.visualizer import write_static_html
 from drake_vrb.operator_input.live import LiveOperatorSource
 from drake_vrb.operator_input.scripted import record_session, write_operator_yaml
 from drake_vrb.quadrotor.controller import FlightFault
@@ -166,6 +165,10 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     context = simulator.get_mutable_context()
     initialize_context(swarm, context, scenario)
     visualizer = swarm.GetSubsystemByName("visualizer") if meshcat is not None else None
+    if visualizer is not None:
+        visualizer.set_target_realtime_rate(1.0 if realtime else 0.0)
+        if progress:
+            sys.stderr.write(f"  {visualizer.describe()}\n")
 
     bar = _Progress(duration, progress)
     failure = None
@@ -255,8 +258,8 @@ def write_outputs(outputs, summary, log, scenario, script=None, visualizer=None,
         for name, draw in writers.items():
             outputs.write(name, draw)
     if visualizer is not None:
-        visualizer.finish_recording()
-        outputs.write("replay.html", lambda path: write_static_html(visualizer.meshcat, path))
+        outputs.write("replay.html", visualizer.finish_recording)
+        summary["replay"] = visualizer.replay_stats
     summary.update(outputs=list(outputs.written), write_errors=dict(outputs.errors),
                    outputs_complete=not outputs.errors)
     outputs.write_json("summary.json", json_safe(summary))

@@ -125,3 +125,16 @@ def test_numbers_without_a_decimal_point_load_and_duplicate_keys_are_refused(tmp
     with pytest.raises(ScenarioError, match=r"scenario\.yaml: line 8: duplicate key 'duration' \(first given on "
                                             r"line 6\)"):
         load_scenario(write(tmp_path, "plant: swarm_rk4\nduration: 3.0\n"))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("visualization: {representation: mesh}", r"bad\.yaml: visualization: representation: expected one of"),
+    ("visualization: {highlight: [2, 5]}", r"bad\.yaml: visualization: highlight: quad indices must be in \[0, 4\]"),
+    ("visualization: {replay_mb_per_s: 0.0}", r"bad\.yaml: visualization: replay_mb_per_s: expected a positive"),
+    ("visualization: {highlight_count: -1}", r"bad\.yaml: visualization: highlight_count"),
+])
+def test_visualization_keys_are_checked(tmp_path, text, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(write(tmp_path, text + "\n", "bad.yaml"))
+    good = load_scenario(write(tmp_path, "visualization: {representation: cloud, highlight: [1]}\n"))
+    assert good.config.visualization.highlight == [1]

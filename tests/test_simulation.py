@@ -12,7 +12,7 @@ import pytest
 
 from drake_vrb.apps.cli import main as cli_main
 from drake_vrb.monitoring.clearance import obstacle_surface_distances
-from drake_vrb.monitoring.visualizer import static_html_paths
+from drake_vrb.monitoring.visualizer import static_html_commands
 from drake_vrb.scenario import PlantKind, load_scenario
 from drake_vrb.simulation import exit_code, run_simulation
 
@@ -78,9 +78,16 @@ def test_exp2_passes_both_obstacles_without_collision(exp2):
 
 
 def replay_quads(html):
-    """Indices of the quads that the replay draws (Meshcat's commands are base64 in the page)."""
-    objects, _ = static_html_paths(html)
-    return {int(m.group(1)) for path in objects for m in [re.search(r"/quads/(\d+)/", path)] if m}
+    """Indices of the quads that the replay draws (Meshcat's commands are base64 in the page):
+    in full geometry, or as the points of every cloud snapshot (the cloud view)."""
+    objects = {c["path"]: c["object"] for c in static_html_commands(html) if c["type"] == "set_object"}
+    full = {int(m.group(1)) for path in objects for m in [re.search(r"/quads/(\d+)/", path)] if m}
+    clouds = [obj["geometries"][0]["data"]["attributes"]["position"]["array"].data
+              for path, obj in objects.items() if "/cloud_snapshots/" in path]
+    assert not (full and clouds)
+    sizes = {len(data) // 12 for data in clouds}  # float32 xyz
+    assert len(sizes) <= 1
+    return full or set(range(sizes.pop() if sizes else 0))
 
 
 def test_replay_is_self_contained_and_holds_every_quad(exp2):
@@ -144,7 +151,10 @@ def test_swarm_plant_and_drake_plants_fly_the_same(tmp_path):
 def test_cli_simulate_writes_outputs(tmp_path, capsys):
     assert cli_main(["simulate", str(REPO / "diagrams" / "paper_exp2_obstacles.yaml"),
                      "--duration", "0.5", "--out", str(tmp_path), "--no-progress"]) == 0
-    assert "real time" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "real time" in printed
+    size = (tmp_path / "replay.html").stat().st_size / 1e6
+    assert f"replay (full view): {size:.1f} MB" in printed
     check_outputs(tmp_path, 5)
 
 
@@ -181,7 +191,7 @@ def test_a_stop_signal_ends_the_run_at_the_next_step_and_everything_is_written(t
 def test_a_second_signal_quits_without_waiting_and_leaves_no_partial_file(tmp_path, monkeypatch):
     """SIGTERM at t = 0.5 s stops the run; a second one while the replay is being written quits
     at once: what was written before is complete, the replay is absent (no partial file)."""
-    from drake_vrb import simulation
+    from drake_vrb.monitoring import visualizer as visualizer_module
     from drake_vrb.monitoring.interrupts import RunInterrupted
     from drake_vrb.operator_input.scripted import ScriptedOperator
 
@@ -197,8 +207,9 @@ def test_a_second_signal_quits_without_waiting_and_leaves_no_partial_file(tmp_pa
     def write_replay_then_signal(meshcat, path):
         pathlib.Path(path).write_text("<html>half a page")
         os.kill(os.getpid(), signal.SIGTERM)
+        return pathlib.Path(path)
 
-    monkeypatch.setattr(simulation, "write_static_html", write_replay_then_signal)
+    monkeypatch.setattr(visualizer_module, "write_static_html", write_replay_then_signal)
     with pytest.raises(RunInterrupted) as raised:
         run_simulation(scenario, tmp_path, progress=False,
                        operator_source=SignallingOnce(scenario.config.operator, scenario.library.names))

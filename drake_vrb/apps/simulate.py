@@ -72,6 +72,19 @@ def print_summary(summary, out_dir):
           f"{_metres(summary['min_separation'])}, collisions {summary['collisions']}, RMS "
           f"tracking error {summary['rms_tracking_error'] * 100:.2f} cm, rotor saturation steps "
           f"{summary['rotor_saturation_steps']}")
+    safety = summary.get("safety")
+    if safety:
+        print(f"  safety layer: intervened {100 * safety['intervening_share']:.1f} % of the time (largest "
+              f"correction {safety['largest_correction']:.2f} m); references at least "
+              f"{_metres(summary['reference_min_separation'])} apart (D = {safety['separation']:g} m) and "
+              f"{_metres(summary['reference_min_obstacle_distance'])} off the cylinders (margin "
+              f"{safety['margin']:.3g} m)")
+    replay = summary.get("replay")
+    if replay:
+        deferred = replay["cloud_updates_deferred"] + replay["edge_updates_deferred"]
+        print(f"  replay ({replay['plan']} view): {replay.get('html_bytes', 0) / 1e6:.1f} MB, "
+              f"{replay['cloud_updates']} cloud and {replay['edge_updates']} edge snapshots"
+              + (f", {deferred} more deferred by visualization.replay_mb_per_s" if deferred else ""))
     for name in summary["outputs"]:
         print(f"  wrote {pathlib.Path(out_dir) / name}")
     for name, problem in summary["write_errors"].items():
