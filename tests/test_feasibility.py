@@ -37,7 +37,7 @@ operator:
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]
   formation_requests: [{{time: 1.0, formation: Line}}]
   formation_buttons: [0, 1, 2, 3]
-visualization: {highlight: [1]}
+visualization: {{highlight: [1]}}
 """
 KEYFRAMES = "keyframes: [{time: 0.0, position: [0, 0, 1.5]}, {time: 5.0, position: [1, 0, 1.5], euler: [0, 0, 0.5]}]"
 
