@@ -217,8 +217,9 @@ def least_values(X, Y, prices, out):
 
 
 @compiled.kernel()
-def _cell_key(cx, cy, cz, mask):
-    return ((cx * 73856093) ^ (cy * 19349663) ^ (cz * 83492791)) & mask
+def _cell_key(cx, cy, cz, nx, ny, mask):
+    """Table slot of cell (cx, cy, cz) >= -1 of a box nx x ny x ... cells (one cell of border)."""
+    return ((cx + 1) + nx * ((cy + 1) + ny * (cz + 1))) & mask
 
 
 @compiled.kernel()
@@ -235,24 +236,53 @@ def _insert(keys, code):
         slot = (slot + 1) & mask
 
 
-@compiled.kernel(INT2(compiled.IN3, compiled.IN1, types.float64, types.int64))
-def window_candidates(coeffs, speed, thr, windows):
-    """Pairs ``(P, 2)`` (i < j, sorted) whose distance at the middle of some window of
-    ``windows`` equal windows of [0, 1] is at most ``thr + (speed_i + speed_j) h / 2``.
+@compiled.kernel()
+def window_reach(coeffs, speed_matrix, half_width, reach):
+    """``reach[i]``: how far quad i can get from its mid-window position in a window of
+    half-width ``half_width``: that times the largest of its velocity's Bernstein control points
+    on the window (``speed_matrix`` ``(D, D)``: derivative coefficients -> control points)."""
+    n = coeffs.shape[0]
+    degree = speed_matrix.shape[0]
+    for i in range(n):
+        top = 0.0
+        for k in range(degree):
+            norm = 0.0
+            for a in range(3):
+                value = 0.0
+                for m in range(degree):
+                    value += speed_matrix[k, m] * (m + 1) * coeffs[i, a, m + 1]
+                norm += value * value
+            top = max(top, norm)
+        reach[i] = half_width * np.sqrt(top)
 
-    ``coeffs`` ``(N, 3, D + 1)``: monomial coefficients in u; ``speed`` ``(N,)``: bounds on
-    |dr/du|. Per window the quads go into a hashed grid of cells ``thr + 2 max reach`` wide, so
-    every such pair is in neighbouring cells: O(N) per window.
+
+@compiled.kernel(INT2(compiled.IN3, compiled.IN3, compiled.IN1, compiled.IN1, types.float64,
+                     types.Array(types.boolean, 1, "C", readonly=True)))
+def window_candidates(coeffs, speed_matrices, edges, lift, thr, query):
+    """Pairs ``(P, 2)`` (i < j, sorted), at least one side with ``query`` set, that can come
+    within ``thr`` in some window ``[edges[w], edges[w + 1]]`` of u: quad i stays within
+    ``reach_i`` of its mid-window position (``window_reach``; ``speed_matrices[w]`` maps
+    velocity coefficients to Bernstein control points on window w), plus ``lift_i`` in z (a
+    bound on a vertical change of the path, for layering). A pair is kept if its mid-window
+    distance is at most ``thr + reach_i + reach_j``, or (with a lift) its boxes come within
+    ``thr``.
+
+    ``coeffs`` ``(N, 3, D + 1)``: monomial coefficients in u. Per window the quads go into a
+    hashed grid of cells ``thr + 2 r`` wide (r: the 90th percentile of reach); a quad scans the
+    cells within ``thr + reach_i + max(reach)`` of it if its reach is above r (or if not every
+    quad scans), else its neighbouring cells for the pairs with reach <= r: O(N) per window.
     """
     n = coeffs.shape[0]
     degree = coeffs.shape[2] - 1
-    h = 1.0 / windows
-    reach = np.empty(n)
-    largest = 0.0
+    windows = edges.shape[0] - 1
+    every = True
+    highest = 0.0
     for i in range(n):
-        reach[i] = 0.5 * h * speed[i]
-        largest = max(largest, reach[i])
-    cell = thr + 2.0 * largest
+        every = every and query[i]
+        highest = max(highest, lift[i])
+    reach = np.empty(n)
+    span = np.empty(n, dtype=np.int64)
+    span_z = np.empty(n, dtype=np.int64)
     size = 1
     while size < 2 * n:
         size *= 2
@@ -263,9 +293,22 @@ def window_candidates(coeffs, speed, thr, windows):
     position = np.empty((n, 3))
     keys = np.full(1024, -1, dtype=np.int64)
     count = 0
+    low = np.empty(3, dtype=np.int64)
+    high = np.empty(3, dtype=np.int64)
     for w in range(windows):
-        u = (w + 0.5) * h
+        u = 0.5 * (edges[w] + edges[w + 1])
+        window_reach(coeffs, speed_matrices[w], 0.5 * (edges[w + 1] - edges[w]), reach)
+        ordered = np.sort(reach)
+        typical = ordered[int(0.9 * (n - 1))]
+        largest = ordered[n - 1]
+        cell = thr + 2.0 * typical
+        for i in range(n):  # 1 for a slow quad (when every quad scans), else a scan wide enough
+            wide = np.int64(np.ceil((thr + reach[i] + largest) / cell))
+            span[i] = 1 if every and reach[i] <= typical and highest == 0.0 else max(wide, 1)
+            span_z[i] = max(span[i], np.int64(np.ceil((thr + reach[i] + largest + lift[i] + highest) / cell)))
         head[:] = -1
+        low[:] = np.iinfo(np.int64).max
+        high[:] = np.iinfo(np.int64).min
         for i in range(n):
             for a in range(3):
                 value = coeffs[i, a, degree]
@@ -273,23 +316,40 @@ def window_candidates(coeffs, speed, thr, windows):
                     value = value * u + coeffs[i, a, m]
                 position[i, a] = value
                 cells[i, a] = np.int64(np.floor(value / cell))
-            key = _cell_key(cells[i, 0], cells[i, 1], cells[i, 2], mask)
+                low[a] = min(low[a], cells[i, a])
+                high[a] = max(high[a], cells[i, a])
+        # Cell keys in row-major order over the occupied box (wrapped into the table): no
+        # collisions while the box has fewer cells than the table, and neighbours in x adjacent.
+        nx = high[0] - low[0] + 3
+        ny = high[1] - low[1] + 3
+        for i in range(n):
+            key = _cell_key(cells[i, 0] - low[0], cells[i, 1] - low[1], cells[i, 2] - low[2], nx, ny, mask)
             chain[i] = head[key]
             head[key] = i
         for i in range(n):
-            for dx in range(-1, 2):
-                for dy in range(-1, 2):
-                    for dz in range(-1, 2):
-                        key = _cell_key(cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz, mask)
-                        j = head[key]
+            if not query[i]:
+                continue
+            r = span[i]
+            slow = span[i] == 1 and every and reach[i] <= typical and highest == 0.0
+            for cx in range(max(cells[i, 0] - r, low[0]), min(cells[i, 0] + r, high[0]) + 1):
+                for cy in range(max(cells[i, 1] - r, low[1]), min(cells[i, 1] + r, high[1]) + 1):
+                    for cz in range(max(cells[i, 2] - span_z[i], low[2]), min(cells[i, 2] + span_z[i], high[2]) + 1):
+                        j = head[_cell_key(cx - low[0], cy - low[1], cz - low[2], nx, ny, mask)]
                         while j >= 0:
-                            if j > i:
+                            # A slow quad leaves the pairs with fast quads to their wider scans.
+                            if j != i and (not slow or (j > i and reach[j] <= typical)):
                                 d0 = position[i, 0] - position[j, 0]
                                 d1 = position[i, 1] - position[j, 1]
                                 d2 = position[i, 2] - position[j, 2]
                                 limit = thr + reach[i] + reach[j]
-                                if d0 * d0 + d1 * d1 + d2 * d2 <= limit * limit:
-                                    if _insert(keys, i * n + j):
+                                near = d0 * d0 + d1 * d1 + d2 * d2 <= limit * limit
+                                if not near and (lift[i] > 0.0 or lift[j] > 0.0):
+                                    g0 = max(abs(d0) - reach[i] - reach[j], 0.0)
+                                    g1 = max(abs(d1) - reach[i] - reach[j], 0.0)
+                                    g2 = max(abs(d2) - reach[i] - reach[j] - lift[i] - lift[j], 0.0)
+                                    near = g0 * g0 + g1 * g1 + g2 * g2 <= thr * thr
+                                if near:
+                                    if _insert(keys, min(i, j) * n + max(i, j)):
                                         count += 1
                                         if 2 * count > keys.shape[0]:
                                             grown = np.full(2 * keys.shape[0], -1, dtype=np.int64)

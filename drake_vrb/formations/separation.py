@@ -34,6 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from drake_vrb.formations import kernels
+from drake_vrb.formations.assignment import morton_order
 from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.math import compiled
 from drake_vrb.math.checks import RTOL
@@ -224,41 +225,112 @@ def _separation_of_pairs(coeffs, pairs, thr, required):
 
 # ----------------------------------------------------------------------------------- curved paths
 
-def window_count(speed, thr):
-    """Windows so that the fastest quad moves at most thr / 2 within one (at least 4)."""
-    return int(max(4, np.ceil(2.0 * float(speed.max()) / thr)))
+def window_edges(coeffs, thr, samples=65):
+    """Window edges in u over [0, 1]: about thr / 2 of travel per window for 3 quads in 4, from
+    their sampled speeds (the windows need not be exact: each quad's reach in a window is
+    bounded rigorously afterwards); at least 4 windows."""
+    u = np.linspace(0.0, 1.0, samples)
+    velocity = np.einsum("nkm,sm->snk", coeffs[..., 1:] * np.arange(1, coeffs.shape[-1]),
+                         u[:, None] ** np.arange(coeffs.shape[-1] - 1))
+    speed = np.quantile(np.linalg.norm(velocity, axis=2), 0.75, axis=1)
+    length = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
+    windows = int(max(4, np.ceil(length[-1] / (0.5 * thr))))
+    # Equal travel per window (plus a uniform part, so that still stretches are not one window).
+    share = 0.5 * length / max(length[-1], 1e-300) + 0.5 * u
+    return np.interp(np.linspace(0.0, 1.0, windows + 1), share, u)
 
 
-def window_candidates_numpy(coeffs, speed, thr, windows):
-    """Pairs ``(P, 2)`` (i < j) whose mid-window distance is within ``thr + (V_i + V_j) h / 2``
-    on some window (a KD-tree per window; the kernel's twin)."""
+def _speed_matrices(edges, degree):
+    """``(W, D, D)``: velocity coefficients (degree D - 1) -> Bernstein control points per window."""
+    return np.stack([_window_matrix(lo, hi, degree - 1) for lo, hi in zip(edges[:-1], edges[1:])])
+
+
+def window_reach_numpy(coeffs, speed_matrix, half_width):
+    """``kernels.window_reach``: the reach of every quad in one window."""
+    velocity = coeffs[..., 1:] * np.arange(1, coeffs.shape[-1])
+    return half_width * np.linalg.norm(velocity @ speed_matrix.T, axis=1).max(axis=1)
+
+
+def window_candidates_numpy(coeffs, speed_matrices, edges, lift, thr, query):
+    """The kernel's pairs (``kernels.window_candidates``) from a KD-tree per window."""
     n = len(coeffs)
-    h = 1.0 / windows
-    mids = (np.arange(windows) + 0.5) * h
+    mids = 0.5 * (edges[1:] + edges[:-1])
     positions = np.einsum("nkm,sm->snk", coeffs, mids[:, None] ** np.arange(coeffs.shape[-1]))
-    reach = 0.5 * h * speed
     codes = [np.zeros(0, dtype=np.int64)]
-    for p in positions:
-        pairs = cKDTree(p).query_pairs(thr + 2 * float(reach.max()), output_type="ndarray").astype(np.int64)
-        gap = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-        pairs = pairs[gap <= thr + reach[pairs[:, 0]] + reach[pairs[:, 1]]]
+    for w, p in enumerate(positions):
+        reach = window_reach_numpy(coeffs, speed_matrices[w], 0.5 * (edges[w + 1] - edges[w]))
+        radius = thr + 2 * float(reach.max()) + 2 * float(lift.max())
+        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray").astype(np.int64).reshape(-1, 2)
+        i, j = pairs[:, 0], pairs[:, 1]
+        delta = np.abs(p[i] - p[j])
+        near = np.linalg.norm(delta, axis=1) <= thr + reach[i] + reach[j]
+        gap = np.maximum(delta - (reach[i] + reach[j])[:, None], 0.0)
+        gap[:, 2] = np.maximum(delta[:, 2] - reach[i] - reach[j] - lift[i] - lift[j], 0.0)
+        near |= ((lift[i] > 0) | (lift[j] > 0)) & (np.linalg.norm(gap, axis=1) <= thr)
+        pairs = pairs[near & (query[i] | query[j])]
         codes.append(np.minimum(pairs[:, 0], pairs[:, 1]) * n + np.maximum(pairs[:, 0], pairs[:, 1]))
     codes = np.unique(np.concatenate(codes))
     return np.stack([codes // n, codes % n], axis=1)
 
 
-def polynomial_separation(coeffs, required):
-    """Exact minimum pairwise distance of quads on polynomials ``(N, 3, 11)`` in u (module doc)."""
+def candidate_pairs(coeffs, thr, lift=None, query=None):
+    """Every pair (i < j, ``query`` set on one side) that can come within ``thr`` of each other
+    on paths ``(N, 3, 11)`` that may differ from ``coeffs`` by up to ``lift`` ``(N,)`` in z only
+    (module doc)."""
+    n = len(coeffs)
+    edges = window_edges(coeffs, thr)
+    matrices = _speed_matrices(edges, coeffs.shape[-1] - 1)
+    lift = np.zeros(n) if lift is None else np.asarray(lift, dtype=float)
+    query = np.ones(n, dtype=bool) if query is None else np.ascontiguousarray(query, dtype=bool)
+    if not compiled.ENABLED:
+        return window_candidates_numpy(coeffs, matrices, edges, lift, thr, query)
+    # Quads in space-filling order at mid-move: neighbours are near in memory too.
+    order = morton_order(np.einsum("nkm,m->nk", coeffs, 0.5 ** np.arange(coeffs.shape[-1])))
+    pairs = order[kernels.window_candidates(np.ascontiguousarray(coeffs[order]), matrices, edges,
+                                            np.ascontiguousarray(lift[order]), thr,
+                                            np.ascontiguousarray(query[order]))]
+    return np.sort(pairs, axis=1)
+
+
+def _closest_sampled(coeffs):
+    """The closest pair at 9 times ``(distance, (i, j), u)``: an upper bound on the minimum."""
     u = np.linspace(0.0, 1.0, 9)
     positions = np.einsum("nkm,sm->snk", coeffs, u[:, None] ** np.arange(coeffs.shape[-1]))
-    thr = max(float(required), min(min_pairwise_distance(p)[0] for p in positions))
-    speed = speed_bounds(coeffs)
-    windows = window_count(speed, thr)
-    if compiled.ENABLED:
-        pairs = kernels.window_candidates(np.ascontiguousarray(coeffs), speed, thr, windows)
-    else:
-        pairs = window_candidates_numpy(coeffs, speed, thr, windows)
-    return _separation_of_pairs(coeffs, pairs, thr, required)
+    distance, i, j, k = min(min_pairwise_distance(p) + (k,) for k, p in enumerate(positions))
+    return distance, (i, j), float(u[k])
+
+
+def polynomial_separation(coeffs, required, base=None):
+    """Exact minimum pairwise distance of quads on polynomials ``(N, 3, 11)`` in u (module doc).
+
+    ``base``: ``(base_coeffs, base_pairs, thr)`` of an earlier check (layering: the same paths
+    but for some quads): then only the changed quads are swept (with a bound on the change as
+    margin) and the pairs of unchanged quads are ``base_pairs``'. Every pair that comes within
+    that ``thr`` is still found and refined exactly; if none does, the distance reported is
+    the closest sampled pair's (achieved) and the lower bound is ``thr``.
+    Returns ``(Separation, (coeffs, pairs, thr))``.
+    """
+    if base is None:
+        thr = max(float(required), _closest_sampled(coeffs)[0])
+        pairs = candidate_pairs(coeffs, thr)
+        return _separation_of_pairs(coeffs, pairs, thr, required), (coeffs, pairs, thr)
+    base_coeffs, base_pairs, thr = base
+    change = coeffs - base_coeffs
+    if np.abs(change[:, :2]).max() > 0:
+        raise ValueError("polynomial_separation: a base check covers paths that differ in z only")
+    # Bound on the change over u in [0, 1]: its Bernstein control points (convex hull).
+    lift = np.abs(change[:, 2] @ _to_bernstein_matrix(coeffs.shape[-1] - 1).T).max(axis=1)
+    moved = lift > 0
+    pairs = base_pairs
+    if moved.any():
+        extra = candidate_pairs(base_coeffs, thr, lift=lift, query=moved)
+        n = len(coeffs)
+        codes = np.unique(np.concatenate([base_pairs[:, 0] * n + base_pairs[:, 1], extra[:, 0] * n + extra[:, 1]]))
+        pairs = np.stack([codes // n, codes % n], axis=1)
+    separation = _separation_of_pairs(coeffs, pairs, thr, required)
+    if separation.pair == (-1, -1):  # no pair within thr: report an achieved distance
+        separation.distance, separation.pair, separation.u = _closest_sampled(coeffs)
+    return separation, base
 
 
 def layered_straight_separation(coeffs, start, goal, offsets, required, tau):

@@ -277,7 +277,7 @@ def plan_transformation(start, target, duration, safety_diameter=None, resolve=T
     elif at_rest:
         separation = sep.straight_all_pairs(start_positions, goal, required)
     else:
-        separation = sep.polynomial_separation(base, required)
+        separation, swept = sep.polynomial_separation(base, required)
     info["check_s"] = time.perf_counter() - clock
     coefficients = base
     offsets = np.zeros(n)
@@ -295,7 +295,7 @@ def plan_transformation(start, target, duration, safety_diameter=None, resolve=T
             separation = sep.layered_straight_separation(coefficients, start_positions, goal, offsets, required,
                                                          assigned.tau)
         else:
-            separation = sep.polynomial_separation(coefficients, required)
+            separation, _ = sep.polynomial_separation(coefficients, required, base=swept)
         conflicts.append(separation.conflicts)
     info.update(layering_s=time.perf_counter() - clock, rounds=rounds)
     num_conflicts = len(np.unique(np.sort(np.concatenate(conflicts), axis=1), axis=0))

@@ -200,9 +200,14 @@ def test_interrupted_large_swarm_check_matches_dense_sampling():
     jets = first.jet(2.0)
     second = F.plan_transformation(jets, F.sphere(60, 1.0, safety_diameter=0.6), 5.0)
     dense = dense_min_separation(second, 8001)
-    assert second.min_separation >= 0.6
-    assert second.min_separation <= dense + 1e-12 and dense - second.min_separation < 1e-4
-    assert second.min_separation_lower_bound <= second.min_separation
+    assert second.min_separation_lower_bound >= 0.6
+    # The proof holds and the reported distance is achieved; both are the exact minimum unless
+    # the layered re-check found every pair beyond its threshold (then the closest sampled pair).
+    assert second.min_separation_lower_bound <= dense + 1e-12 <= second.min_separation + 2e-12
+    if second.min_separation_lower_bound < second.min_separation - 1e-9:
+        assert second.planning_info["rounds"] > 0
+    else:
+        assert dense - second.min_separation < 1e-4
 
 
 def test_speed_bound_is_a_bound():
