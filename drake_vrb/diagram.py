@@ -205,6 +205,7 @@ def diagnostics(diagram, context):
         "formation_requests_accepted": int(accepted),
         "formation_requests_ignored": int(ignored),
         "formation_requests_failed": [vars(f) for f in planner.failed_requests(planner_context)],
+        "formation_plans_late": [{"apply_time": t, "waited": w} for t, w in planner.late_plans(planner_context)],
     }
     if diagram.HasSubsystemNamed("joystick_filter"):
         joystick = diagram.GetSubsystemByName("joystick_filter")

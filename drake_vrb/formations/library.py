@@ -11,6 +11,9 @@ YAML schema (one library per file; loaded with Drake's ``pydrake.common.yaml.yam
     num_quads: 5                 # N, every formation must have exactly N points
     safety_diameter: 0.6         # m, minimum distance between any two quads
     transformation_duration: 4.0 # s, default T for library.transformation (optional, 5.0)
+    planning_latency: 2.0        # s from a request to its transformation's start, planned
+                                 # meanwhile off the simulation loop (optional; default by
+                                 # size: 0 below 1000 quads, 0.4 ms per quad above)
     formations:
       - name: Trapezoid          # unique
         positions: [[x, y, z], ...]   # OR generator: {...} OR points_file: file.csv
@@ -59,7 +62,7 @@ _GENERATORS = {
     "pyramid": pyramid,
     "sphere": sphere,
 }
-_LIBRARY_KEYS = {"num_quads", "safety_diameter", "transformation_duration", "formations"}
+_LIBRARY_KEYS = {"num_quads", "safety_diameter", "transformation_duration", "planning_latency", "formations"}
 _FORMATION_KEYS = {"name", "positions", "generator", "points_file", "edges", "recenter"}
 
 
@@ -70,6 +73,8 @@ class FormationLibrary:
         formations: list of ``Formation`` with the same N and unique names.
         transformation_duration: default T (s) for ``transformation``.
         source: where it came from (file path), for messages.
+        planning_latency: s, or None (the planner's default by size); see
+            ``planner.FormationPlanner``.
 
     ``names`` (list, library order; ``formation_index`` on the planner's port indexes it),
     ``library[name]`` or ``library[index]``, ``len``, iteration over formations,
@@ -77,7 +82,8 @@ class FormationLibrary:
     ``transformation(a, b, duration=None)`` (cached), ``transformations(duration=None)``.
     """
 
-    def __init__(self, formations, transformation_duration=DEFAULT_TRANSFORMATION_DURATION, source="<memory>"):
+    def __init__(self, formations, transformation_duration=DEFAULT_TRANSFORMATION_DURATION, source="<memory>",
+                 planning_latency=None):
         formations = list(formations)
         if not formations:
             raise FormationError(f"{source}: a formation library needs at least one formation")
@@ -95,6 +101,12 @@ class FormationLibrary:
         duration = float(transformation_duration)
         if not np.isfinite(duration) or duration <= 0:
             raise FormationError(f"{source}: transformation_duration must be positive, got {transformation_duration!r}")
+        if planning_latency is not None and not (
+                isinstance(planning_latency, (int, float)) and not isinstance(planning_latency, bool)
+                and np.isfinite(planning_latency) and planning_latency >= 0):
+            raise FormationError(f"{source}: planning_latency must be a number of seconds >= 0, "
+                                 f"got {planning_latency!r}")
+        self.planning_latency = None if planning_latency is None else float(planning_latency)
         self._formations = formations
         self._index = seen
         self.transformation_duration = duration
@@ -218,7 +230,7 @@ class FormationLibrary:
                 formations.append(Formation(name, positions, safety, edges=entry.get("edges"), recenter=recenter))
             except FormationError as e:
                 raise FormationError(f"{source}: {e}") from None
-        return cls(formations, duration, source)
+        return cls(formations, duration, source, planning_latency=data.get("planning_latency"))
 
 
 def _number(value, where):

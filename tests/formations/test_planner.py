@@ -1,13 +1,16 @@
 """FormationPlanner: C4 slot targets across formation switches (also a replan mid-transformation),
 ignored / failed requests counted without stopping the run, final slots = target formation."""
 
+import threading
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from drake_vrb.formations import Formation, FormationLibrary, line, polygon
-from drake_vrb.formations.planner import FormationPlanner
+from drake_vrb.formations import planner as planner_module
+from drake_vrb.formations.planner import FormationPlanner, automatic_planning_latency
 
 PERIOD = 1.0 / 128.0
 DURATION = 2.0
@@ -35,11 +38,12 @@ def five_quad_library():
                              Formation("Square", square, 0.6)], transformation_duration=DURATION)
 
 
-def build(schedule, library=None):
+def build(schedule, library=None, planning_latency=None):
     library = five_quad_library() if library is None else library
     builder = DiagramBuilder()
     requests = builder.AddSystem(RequestSchedule(schedule))
-    planner = builder.AddSystem(FormationPlanner(library, "Line", duration=DURATION, period=PERIOD))
+    planner = builder.AddSystem(FormationPlanner(library, "Line", duration=DURATION, period=PERIOD,
+                                                 planning_latency=planning_latency))
     builder.Connect(requests.get_output_port(), planner.GetInputPort("formation_request"))
     simulator = Simulator(builder.Build())
     simulator.Initialize()
@@ -116,3 +120,75 @@ def test_bad_construction_arguments():
         FormationPlanner(five_quad_library(), "Hexagon")
     with pytest.raises(ValueError, match="duration"):
         FormationPlanner(five_quad_library(), "Line", duration=-1.0)
+
+
+LATENCY = 0.25  # s, a whole number of planner periods
+
+
+def test_latency_starts_the_plan_at_the_apply_tick_as_if_requested_there():
+    """With a latency the swarm keeps its formation until the apply tick; the transformation then
+    is exactly the one a request at that tick would have started (also for a replan)."""
+    late, planner, _ = build([(0.5, 1), (1.5, 2)], planning_latency=LATENCY)
+    now, reference, _ = build([(0.5 + LATENCY, 1), (1.5 + LATENCY, 2)], planning_latency=0.0)
+    held = slots_at(late, planner, 0.0)
+    for t in (0.5, 0.6, 0.5 + LATENCY - PERIOD):
+        np.testing.assert_array_equal(slots_at(late, planner, t), held)
+    for t in (0.5 + LATENCY, 1.0, 1.5 + LATENCY - 1e-3, 1.5 + LATENCY, 2.2, 4.0):
+        np.testing.assert_array_equal(slots_at(late, planner, t), slots_at(now, reference, t))
+    context = planner.GetMyContextFromRoot(late.get_context())
+    assert planner.planner_state(context).accepted == 2
+
+
+def test_newer_request_supersedes_the_pending_one():
+    simulator, planner, _ = build([(0.5, 1), (0.6, 2)], planning_latency=LATENCY)
+    simulator.AdvanceTo(2.0)
+    context = planner.GetMyContextFromRoot(simulator.get_context())
+    state = planner.planner_state(context)
+    assert (state.accepted, state.ignored, state.formation_index) == (1, 1, 2)
+    sampled = np.ceil(0.6 / PERIOD) * PERIOD  # the first planner tick at or after the request
+    assert state.start_time == pytest.approx(sampled + LATENCY)
+
+
+class Gate:
+    """Stands in for plan_transformation: waits until opened, then plans."""
+
+    def __init__(self):
+        self.open, self.started = threading.Event(), threading.Event()
+        self.plan = planner_module.plan_transformation
+
+    def __call__(self, *args, **kwargs):
+        self.started.set()
+        assert self.open.wait(30)
+        return self.plan(*args, **kwargs)
+
+
+def test_planning_runs_beside_the_simulation_and_a_late_plan_waits(monkeypatch):
+    gate = Gate()
+    monkeypatch.setattr(planner_module, "plan_transformation", gate)
+    simulator, planner, _ = build([(0.5, 1)], planning_latency=LATENCY)
+    simulator.AdvanceTo(0.5 + LATENCY - PERIOD)  # the plan is not done: the loop went on anyway
+    assert gate.started.wait(30) and not gate.open.is_set()
+    context = planner.GetMyContextFromRoot(simulator.get_context())
+    assert planner.planner_state(context).pending is not None
+    threading.Timer(0.2, gate.open.set).start()
+    simulator.AdvanceTo(1.0)  # the apply tick waits for the worker
+    state = planner.planner_state(context)
+    assert state.pending is None and state.accepted == 1 and state.start_time == pytest.approx(0.5 + LATENCY)
+    (apply_time, waited), = planner.late_plans(context)
+    assert apply_time == pytest.approx(0.5 + LATENCY) and waited > 0.05
+
+
+def test_a_context_without_its_worker_plans_at_the_apply_tick():
+    simulator, planner, _ = build([(0.5, 1)], planning_latency=LATENCY)
+    simulator.AdvanceTo(0.6)
+    planner._futures.clear()  # as for a copied or restored Context: no worker for its request
+    simulator.AdvanceTo(1.5)
+    reference, other, _ = build([(0.5, 1)], planning_latency=LATENCY)
+    np.testing.assert_array_equal(slots_at(simulator, planner, 1.5), slots_at(reference, other, 1.5))
+
+
+def test_automatic_latency_and_bad_latency():
+    assert automatic_planning_latency(200) == 0 and automatic_planning_latency(5000) == pytest.approx(2.0)
+    assert FormationPlanner(five_quad_library(), "Line").planning_latency == 0
+    with pytest.raises(ValueError, match="planning_latency"):
+        FormationPlanner(five_quad_library(), "Line", planning_latency=-1.0)
