@@ -237,32 +237,28 @@ def _insert(keys, code):
 
 
 @compiled.kernel()
-def window_reach(coeffs, speed_matrix, half_width, reach):
-    """``reach[i]``: how far quad i can get from its mid-window position in a window of
-    half-width ``half_width``: that times the largest of its velocity's Bernstein control points
-    on the window (``speed_matrix`` ``(D, D)``: derivative coefficients -> control points)."""
+def window_reach(coeffs, accel, u, half_width, reach):
+    """``reach[i]``: how far quad i can get from its position at ``u`` within ``half_width`` of
+    it: ``h |r'(u)| + h^2 / 2 accel_i`` (``accel``: bounds on |r''| over [0, 1])."""
     n = coeffs.shape[0]
-    degree = speed_matrix.shape[0]
+    degree = coeffs.shape[2] - 1
     for i in range(n):
-        top = 0.0
-        for k in range(degree):
-            norm = 0.0
-            for a in range(3):
-                value = 0.0
-                for m in range(degree):
-                    value += speed_matrix[k, m] * (m + 1) * coeffs[i, a, m + 1]
-                norm += value * value
-            top = max(top, norm)
-        reach[i] = half_width * np.sqrt(top)
+        norm = 0.0
+        for a in range(3):
+            value = degree * coeffs[i, a, degree]
+            for m in range(degree - 1, 0, -1):
+                value = value * u + m * coeffs[i, a, m]
+            norm += value * value
+        reach[i] = half_width * np.sqrt(norm) + 0.5 * half_width * half_width * accel[i]
 
 
-@compiled.kernel(INT2(compiled.IN3, compiled.IN3, compiled.IN1, compiled.IN1, types.float64,
+@compiled.kernel(INT2(compiled.IN3, compiled.IN1, compiled.IN1, compiled.IN1, types.float64,
                      types.Array(types.boolean, 1, "C", readonly=True)))
-def window_candidates(coeffs, speed_matrices, edges, lift, thr, query):
+def window_candidates(coeffs, accel, edges, lift, thr, query):
     """Pairs ``(P, 2)`` (i < j, sorted), at least one side with ``query`` set, that can come
     within ``thr`` in some window ``[edges[w], edges[w + 1]]`` of u: quad i stays within
-    ``reach_i`` of its mid-window position (``window_reach``; ``speed_matrices[w]`` maps
-    velocity coefficients to Bernstein control points on window w), plus ``lift_i`` in z (a
+    ``reach_i`` of its mid-window position (``window_reach``, with ``accel`` the bounds on
+    |r''| over [0, 1]), plus ``lift_i`` in z (a
     bound on a vertical change of the path, for layering). A pair is kept if its mid-window
     distance is at most ``thr + reach_i + reach_j``, or (with a lift) its boxes come within
     ``thr``.
@@ -297,10 +293,9 @@ def window_candidates(coeffs, speed_matrices, edges, lift, thr, query):
     high = np.empty(3, dtype=np.int64)
     for w in range(windows):
         u = 0.5 * (edges[w] + edges[w + 1])
-        window_reach(coeffs, speed_matrices[w], 0.5 * (edges[w + 1] - edges[w]), reach)
-        ordered = np.sort(reach)
-        typical = ordered[int(0.9 * (n - 1))]
-        largest = ordered[n - 1]
+        window_reach(coeffs, accel, u, 0.5 * (edges[w + 1] - edges[w]), reach)
+        typical = np.partition(reach, int(0.9 * (n - 1)))[int(0.9 * (n - 1))]
+        largest = reach.max()
         cell = thr + 2.0 * typical
         for i in range(n):  # 1 for a slow quad (when every quad scans), else a scan wide enough
             wide = np.int64(np.ceil((thr + reach[i] + largest) / cell))
@@ -364,3 +359,93 @@ def window_candidates(coeffs, speed_matrices, edges, lift, thr, query):
         pairs[p, 0] = codes[p] // n
         pairs[p, 1] = codes[p] % n
     return pairs
+
+
+@compiled.kernel()
+def _squared_norm_bernstein(control, weights, f):
+    """Bernstein coefficients ``f`` (2D + 1) of |d(u)|^2 from the control points ``control``
+    (3, D + 1) of d: ``f_k = sum_{i + j = k} weights[i, j] b_i . b_j``."""
+    size = control.shape[1]
+    f[:] = 0.0
+    for i in range(size):
+        for j in range(size):
+            f[i + j] += weights[i, j] * (control[0, i] * control[0, j] + control[1, i] * control[1, j]
+                                         + control[2, i] * control[2, j])
+
+
+@compiled.kernel(types.float64(compiled.IN3, compiled.IN3, compiled.IN1, compiled.IN2, types.float64,
+                               types.float64, types.float64, compiled.OUT1, compiled.OUT1))
+def pair_minimum(difference, window_matrices, edges, weights, thr, required, tol, pair_sq, pair_u):
+    """Branch and bound of |d(u)|^2 over [0, 1] per pair (``separation.pair_minimum``'s twin).
+
+    ``difference`` ``(P, 3, D + 1)``: monomial coefficients of each pair's d = r_i - r_j;
+    ``window_matrices`` ``(W, D + 1, D + 1)``: monomial -> Bernstein on the first windows
+    ``edges``; ``weights`` ``(D + 1, D + 1)``: the product weights of |d|^2. Writes each pair's
+    least achieved squared distance (inf if it never comes within ``thr``) and its u into
+    ``pair_sq``, ``pair_u``; returns a proven lower bound on the least squared distance. A box
+    is split (de Casteljau) while it may hold the least distance below ``thr`` or decide its
+    pair's status against ``required``, until its bound is within ``tol`` (relative to thr^2).
+    """
+    num_pairs, _, size = difference.shape
+    windows = window_matrices.shape[0]
+    thr2 = thr * thr
+    req2 = (required * (1.0 - 1e-9)) ** 2
+    atol = tol * max(thr2, 1e-300)
+    best = np.inf
+    lower = np.inf
+    depth = 64
+    stack = np.empty((depth * 2 + windows, 3, size))
+    stack_lo = np.empty(depth * 2 + windows)
+    stack_hi = np.empty(depth * 2 + windows)
+    f = np.empty(2 * size - 1)
+    work = np.empty((3, size))
+    for p in range(num_pairs):
+        pair_sq[p] = np.inf
+        pair_u[p] = 0.0
+        top = 0
+        for w in range(windows - 1, -1, -1):
+            for a in range(3):
+                for k in range(size):
+                    value = 0.0
+                    for m in range(size):
+                        value += window_matrices[w, k, m] * difference[p, a, m]
+                    stack[top, a, k] = value
+            stack_lo[top] = edges[w]
+            stack_hi[top] = edges[w + 1]
+            top += 1
+        while top > 0:
+            top -= 1
+            control = stack[top]
+            lo = stack_lo[top]
+            hi = stack_hi[top]
+            _squared_norm_bernstein(control, weights, f)
+            low = f.min()
+            for end, u in ((f[0], lo), (f[2 * size - 2], hi)):
+                if end < pair_sq[p]:
+                    pair_sq[p] = end
+                    pair_u[p] = u
+            best = min(best, pair_sq[p])
+            converged = min(f[0], f[2 * size - 2]) - low <= atol
+            useful = low < min(best, thr2) - atol or (pair_sq[p] >= req2 and low < req2)
+            if converged or not useful or top + 2 > stack.shape[0]:
+                lower = min(lower, max(low, 0.0))
+                continue
+            # de Casteljau halves: the right half replaces this box, the left one goes on top.
+            work[:, :] = control
+            mid = 0.5 * (lo + hi)
+            right = stack[top]
+            for a in range(3):
+                right[a, size - 1] = work[a, size - 1]
+            left = stack[top + 1]
+            for a in range(3):
+                left[a, 0] = work[a, 0]
+            for r in range(1, size):
+                for a in range(3):
+                    for k in range(size - r):
+                        work[a, k] = 0.5 * (work[a, k] + work[a, k + 1])
+                    left[a, r] = work[a, 0]
+                    right[a, size - 1 - r] = work[a, size - 1 - r]
+            stack_lo[top], stack_hi[top] = mid, hi
+            stack_lo[top + 1], stack_hi[top + 1] = lo, mid
+            top += 2
+    return lower

@@ -162,16 +162,28 @@ def _split(control):
     return left, right
 
 
-def pair_minimum(coeff_diff, thr, required, tol=1e-10, max_levels=60, windows=8):
+_WEIGHTS = _PRODUCT.sum(axis=1).reshape(DEGREE + 1, DEGREE + 1)  # C(10,i) C(10,j) / C(20,i+j)
+
+
+def pair_minimum(coeff_diff, thr, required, tol=1e-10, windows=8):
     """Branch and bound of ``|d(u)|^2`` over [0, 1] for pair differences ``(P, 3, 11)``.
 
     Returns ``(pair_min (P,), pair_u (P,), lower_bound)``: each pair's least achieved distance
     (inf if it never comes within ``thr``, an upper bound on the global minimum) with its u, and
     a proven lower bound on the minimum over all pairs (within ``tol`` relative of the least
-    ``pair_min``). A pair's conflict status (below ``required``) is always decided.
+    ``pair_min``). A pair's conflict status (below ``required``) is always decided. Compiled:
+    ``kernels.pair_minimum`` (depth first per pair); else level by level over all pairs.
     """
+    coeff_diff = np.ascontiguousarray(coeff_diff, dtype=float)
     num_pairs = len(coeff_diff)
     edges = np.linspace(0.0, 1.0, windows + 1)
+    if compiled.ENABLED:
+        pair_sq, pair_u = np.empty(num_pairs), np.empty(num_pairs)
+        matrices = np.stack([_window_matrix(edges[w], edges[w + 1]) for w in range(windows)])
+        lower = kernels.pair_minimum(coeff_diff, matrices, edges, _WEIGHTS, float(thr), float(required), tol,
+                                     pair_sq, pair_u)
+        return np.sqrt(pair_sq), pair_u, np.sqrt(lower) if np.isfinite(lower) else np.inf
+    max_levels = 60
     control = np.concatenate([coeff_diff @ _window_matrix(edges[w], edges[w + 1]).T for w in range(windows)])
     lo, hi = np.repeat(edges[:-1], num_pairs), np.repeat(edges[1:], num_pairs)
     pid = np.tile(np.arange(num_pairs), windows)
@@ -183,7 +195,7 @@ def pair_minimum(coeff_diff, thr, required, tol=1e-10, max_levels=60, windows=8)
     for _ in range(max_levels):
         if len(control) == 0:
             break
-        f = np.einsum("pai,paj->pij", control, control).reshape(len(control), -1) @ _PRODUCT  # (E, 21)
+        f = np.matmul(control.transpose(0, 2, 1), control).reshape(len(control), -1) @ _PRODUCT  # (E, 21)
         low = f.min(axis=1)
         for column, u in ((0, lo), (2 * DEGREE, hi)):  # achieved values at both window ends
             value = f[:, column]
@@ -206,7 +218,7 @@ def pair_minimum(coeff_diff, thr, required, tol=1e-10, max_levels=60, windows=8)
         control, lo, hi = np.concatenate([left, right]), np.concatenate([lo, mid]), np.concatenate([mid, hi])
         pid = np.concatenate([pid, pid])
     if len(control):  # not converged within max_levels: the remaining boxes' bound still holds
-        f = np.einsum("pai,paj->pij", control, control).reshape(len(control), -1) @ _PRODUCT
+        f = np.matmul(control.transpose(0, 2, 1), control).reshape(len(control), -1) @ _PRODUCT
         lower_bound = min(lower_bound, float(np.maximum(f.min(), 0.0)))
     return np.sqrt(pair_sq), pair_u, np.sqrt(lower_bound) if np.isfinite(lower_bound) else np.inf
 
@@ -240,25 +252,27 @@ def window_edges(coeffs, thr, samples=65):
     return np.interp(np.linspace(0.0, 1.0, windows + 1), share, u)
 
 
-def _speed_matrices(edges, degree):
-    """``(W, D, D)``: velocity coefficients (degree D - 1) -> Bernstein control points per window."""
-    return np.stack([_window_matrix(lo, hi, degree - 1) for lo, hi in zip(edges[:-1], edges[1:])])
+def acceleration_bounds(coeffs):
+    """Per-quad bound ``(N,)`` on |d^2 r / du^2| over u in [0, 1] (Bernstein control-point hull)."""
+    return speed_bounds(coeffs[..., 1:] * np.arange(1, coeffs.shape[-1]))
 
 
-def window_reach_numpy(coeffs, speed_matrix, half_width):
-    """``kernels.window_reach``: the reach of every quad in one window."""
-    velocity = coeffs[..., 1:] * np.arange(1, coeffs.shape[-1])
-    return half_width * np.linalg.norm(velocity @ speed_matrix.T, axis=1).max(axis=1)
+def window_reach_numpy(coeffs, accel, u, half_width):
+    """``kernels.window_reach``: how far every quad can get from its position at ``u`` within
+    ``half_width`` of it, ``h |r'(u)| + h^2 / 2 accel_i``."""
+    velocity = np.einsum("nkm,m->nk", coeffs[..., 1:] * np.arange(1, coeffs.shape[-1]),
+                         u ** np.arange(coeffs.shape[-1] - 1))
+    return half_width * np.linalg.norm(velocity, axis=1) + 0.5 * half_width ** 2 * accel
 
 
-def window_candidates_numpy(coeffs, speed_matrices, edges, lift, thr, query):
+def window_candidates_numpy(coeffs, accel, edges, lift, thr, query):
     """The kernel's pairs (``kernels.window_candidates``) from a KD-tree per window."""
     n = len(coeffs)
     mids = 0.5 * (edges[1:] + edges[:-1])
     positions = np.einsum("nkm,sm->snk", coeffs, mids[:, None] ** np.arange(coeffs.shape[-1]))
     codes = [np.zeros(0, dtype=np.int64)]
     for w, p in enumerate(positions):
-        reach = window_reach_numpy(coeffs, speed_matrices[w], 0.5 * (edges[w + 1] - edges[w]))
+        reach = window_reach_numpy(coeffs, accel, mids[w], 0.5 * (edges[w + 1] - edges[w]))
         radius = thr + 2 * float(reach.max()) + 2 * float(lift.max())
         pairs = cKDTree(p).query_pairs(radius, output_type="ndarray").astype(np.int64).reshape(-1, 2)
         i, j = pairs[:, 0], pairs[:, 1]
@@ -279,14 +293,14 @@ def candidate_pairs(coeffs, thr, lift=None, query=None):
     (module doc)."""
     n = len(coeffs)
     edges = window_edges(coeffs, thr)
-    matrices = _speed_matrices(edges, coeffs.shape[-1] - 1)
+    accel = acceleration_bounds(coeffs)
     lift = np.zeros(n) if lift is None else np.asarray(lift, dtype=float)
     query = np.ones(n, dtype=bool) if query is None else np.ascontiguousarray(query, dtype=bool)
     if not compiled.ENABLED:
-        return window_candidates_numpy(coeffs, matrices, edges, lift, thr, query)
+        return window_candidates_numpy(coeffs, accel, edges, lift, thr, query)
     # Quads in space-filling order at mid-move: neighbours are near in memory too.
     order = morton_order(np.einsum("nkm,m->nk", coeffs, 0.5 ** np.arange(coeffs.shape[-1])))
-    pairs = order[kernels.window_candidates(np.ascontiguousarray(coeffs[order]), matrices, edges,
+    pairs = order[kernels.window_candidates(np.ascontiguousarray(coeffs[order]), np.ascontiguousarray(accel[order]), edges,
                                             np.ascontiguousarray(lift[order]), thr,
                                             np.ascontiguousarray(query[order]))]
     return np.sort(pairs, axis=1)

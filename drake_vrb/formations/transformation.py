@@ -272,6 +272,7 @@ def plan_transformation(start, target, duration, safety_diameter=None, resolve=T
     certified = np.isfinite(assigned.tau)
     base = hermite_coefficients(jets, goal, duration)
     clock = time.perf_counter()
+    swept = None  # the curved check's candidate sweep, reused by the layering rounds
     if at_rest and certified:
         separation = sep.straight_pruned(start_positions, goal, required, assigned.tau)
     elif at_rest:
@@ -283,12 +284,17 @@ def plan_transformation(start, target, duration, safety_diameter=None, resolve=T
     offsets = np.zeros(n)
     conflicts = [separation.conflicts]
     rounds = 0
+    # Level height per quad, in multiples of the required separation: 1.5 at first, then x 1.6
+    # each round for the quads still in conflict (a pair that meets late in the move, where the
+    # bump is low, needs more height; the quads already clear keep theirs).
+    height = np.full(n, 1.5)
     clock = time.perf_counter()
     while separation.lower_bound < required * (1 - RTOL) and resolve and rounds < max_layering_rounds:
         rounds += 1
+        if rounds > 1:
+            height[np.unique(separation.conflicts)] *= 1.6
         pairs = np.unique(np.sort(np.concatenate(conflicts), axis=1), axis=0)
-        # Levels are 1.5 required apart at mid-move, growing each round.
-        offsets = oriented_levels(base, greedy_levels(n, pairs), pairs, required) * (1.5 + 0.5 * (rounds - 1))
+        offsets = oriented_levels(base, greedy_levels(n, pairs), pairs, required) * height
         coefficients = base.copy()
         coefficients[:, 2, :] += offsets[:, None] * BUMP
         if at_rest and certified:

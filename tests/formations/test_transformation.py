@@ -208,13 +208,3 @@ def test_interrupted_large_swarm_check_matches_dense_sampling():
         assert second.planning_info["rounds"] > 0
     else:
         assert dense - second.min_separation < 1e-4
-
-
-def test_speed_bound_is_a_bound():
-    rng = np.random.default_rng(3)
-    coeffs = rng.normal(size=(8, 3, 11))
-    bound = F.separation.speed_bounds(coeffs)
-    u = np.linspace(0, 1, 5001)
-    velocity = np.einsum("nkm,sm->snk", coeffs[..., 1:] * np.arange(1, 11), u[:, None] ** np.arange(10))
-    sampled = np.linalg.norm(velocity, axis=2).max(axis=0)
-    assert np.all(bound >= sampled - 1e-12) and np.all(bound < 20 * sampled)
