@@ -300,9 +300,9 @@ def candidate_pairs(coeffs, thr, lift=None, query=None):
         return window_candidates_numpy(coeffs, accel, edges, lift, thr, query)
     # Quads in space-filling order at mid-move: neighbours are near in memory too.
     order = morton_order(np.einsum("nkm,m->nk", coeffs, 0.5 ** np.arange(coeffs.shape[-1])))
-    pairs = order[kernels.window_candidates(np.ascontiguousarray(coeffs[order]), np.ascontiguousarray(accel[order]), edges,
-                                            np.ascontiguousarray(lift[order]), thr,
-                                            np.ascontiguousarray(query[order]))]
+    pairs = kernels.window_candidates(np.ascontiguousarray(coeffs[order]), np.ascontiguousarray(accel[order]), edges,
+                                      np.ascontiguousarray(lift[order]), thr, np.ascontiguousarray(query[order]))
+    pairs = order[pairs]
     return np.sort(pairs, axis=1)
 
 
