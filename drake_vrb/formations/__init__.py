@@ -5,6 +5,7 @@ The subpackage's public API is re-exported here (``from drake_vrb.formations imp
 FormationLibrary``).
 """
 
+from drake_vrb.formations.assignment import Assignment, assign_min_sum
 from drake_vrb.formations.formation import (
                                             Formation,
                                             FormationError,
@@ -29,8 +30,8 @@ from drake_vrb.formations.transformation import (
                                             plan_transformation,
 )
 
-__all__ = ["BUMP", "DEFAULT_TRANSFORMATION_DURATION", "FailedRequest", "Formation",
+__all__ = ["Assignment", "BUMP", "DEFAULT_TRANSFORMATION_DURATION", "FailedRequest", "Formation",
            "FormationError", "FormationLibrary", "FormationPlanner", "PlannerState", "SMOOTHSTEP",
-           "Transformation", "TransformationError", "circle", "from_points", "from_text", "grid",
+           "Transformation", "TransformationError", "assign_min_sum", "circle", "from_points", "from_text", "grid",
            "hermite_coefficients", "line", "load_points", "plan_transformation", "polygon",
            "pyramid", "sphere"]

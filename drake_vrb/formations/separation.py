@@ -18,7 +18,7 @@ required separation (the conflicts, for the layering). Paths are polynomials in 
   most ``thr / 2`` in one (per-quad speed bounds V_i from the Bernstein control points): a pair
   can only come within ``thr`` on a window if its mid-window distance is at most
   ``thr + (V_i + V_j) h / 2``. The sweep is complete (no sampling error): a hashed grid per
-  window in ``kernels.window_candidates``, or a KD-tree per window (pure path). Each candidate
+  window (``check_kernels.window_candidates``), or a KD-tree per window (pure path). Each candidate
   pair then gets a branch and bound on the Bernstein form of ``|d(u)|^2`` (degree 20, de
   Casteljau halving, ``pair_minimum``) which returns an achieved value and a PROVEN lower bound
   within a relative ``1e-10``; every pair's conflict status is decided against ``required``.
@@ -33,7 +33,7 @@ from math import comb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from drake_vrb.formations import kernels
+from drake_vrb.formations import check_kernels
 from drake_vrb.formations.assignment import morton_order
 from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.math import compiled
@@ -172,7 +172,7 @@ def pair_minimum(coeff_diff, thr, required, tol=1e-10, windows=8):
     (inf if it never comes within ``thr``, an upper bound on the global minimum) with its u, and
     a proven lower bound on the minimum over all pairs (within ``tol`` relative of the least
     ``pair_min``). A pair's conflict status (below ``required``) is always decided. Compiled:
-    ``kernels.pair_minimum`` (depth first per pair); else level by level over all pairs.
+    ``check_kernels.pair_minimum`` (depth first per pair); else level by level over all pairs.
     """
     coeff_diff = np.ascontiguousarray(coeff_diff, dtype=float)
     num_pairs = len(coeff_diff)
@@ -180,8 +180,8 @@ def pair_minimum(coeff_diff, thr, required, tol=1e-10, windows=8):
     if compiled.ENABLED:
         pair_sq, pair_u = np.empty(num_pairs), np.empty(num_pairs)
         matrices = np.stack([_window_matrix(edges[w], edges[w + 1]) for w in range(windows)])
-        lower = kernels.pair_minimum(coeff_diff, matrices, edges, _WEIGHTS, float(thr), float(required), tol,
-                                     pair_sq, pair_u)
+        lower = check_kernels.pair_minimum(coeff_diff, matrices, edges, _WEIGHTS, float(thr), float(required),
+                                           tol, pair_sq, pair_u)
         return np.sqrt(pair_sq), pair_u, np.sqrt(lower) if np.isfinite(lower) else np.inf
     max_levels = 60
     control = np.concatenate([coeff_diff @ _window_matrix(edges[w], edges[w + 1]).T for w in range(windows)])
@@ -258,15 +258,15 @@ def acceleration_bounds(coeffs):
 
 
 def window_reach_numpy(coeffs, accel, u, half_width):
-    """``kernels.window_reach``: how far every quad can get from its position at ``u`` within
-    ``half_width`` of it, ``h |r'(u)| + h^2 / 2 accel_i``."""
+    """``check_kernels.window_reach``: how far every quad can get from its position at ``u``
+    within ``half_width`` of it, ``h |r'(u)| + h^2 / 2 accel_i``."""
     velocity = np.einsum("nkm,m->nk", coeffs[..., 1:] * np.arange(1, coeffs.shape[-1]),
                          u ** np.arange(coeffs.shape[-1] - 1))
     return half_width * np.linalg.norm(velocity, axis=1) + 0.5 * half_width ** 2 * accel
 
 
 def window_candidates_numpy(coeffs, accel, edges, lift, thr, query):
-    """The kernel's pairs (``kernels.window_candidates``) from a KD-tree per window."""
+    """The kernel's pairs (``check_kernels.window_candidates``) from a KD-tree per window."""
     n = len(coeffs)
     mids = 0.5 * (edges[1:] + edges[:-1])
     positions = np.einsum("nkm,sm->snk", coeffs, mids[:, None] ** np.arange(coeffs.shape[-1]))
@@ -300,9 +300,8 @@ def candidate_pairs(coeffs, thr, lift=None, query=None):
         return window_candidates_numpy(coeffs, accel, edges, lift, thr, query)
     # Quads in space-filling order at mid-move: neighbours are near in memory too.
     order = morton_order(np.einsum("nkm,m->nk", coeffs, 0.5 ** np.arange(coeffs.shape[-1])))
-    pairs = kernels.window_candidates(np.ascontiguousarray(coeffs[order]), np.ascontiguousarray(accel[order]), edges,
-                                      np.ascontiguousarray(lift[order]), thr, np.ascontiguousarray(query[order]))
-    pairs = order[pairs]
+    coeffs, accel, lift, query = (np.ascontiguousarray(x[order]) for x in (coeffs, accel, lift, query))
+    pairs = order[check_kernels.window_candidates(coeffs, accel, edges, lift, thr, query)]
     return np.sort(pairs, axis=1)
 
 

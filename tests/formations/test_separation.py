@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.distance import pdist, squareform
 
 from drake_vrb import formations as F
-from drake_vrb.formations import kernels
+from drake_vrb.formations import check_kernels
 from drake_vrb.formations import separation as S
 from drake_vrb.formations.assignment import assign_min_sum
 from drake_vrb.math import compiled
@@ -90,7 +90,7 @@ def test_window_reach_kernel_matches_numpy_and_bounds_the_motion():
     for w in (0, len(edges) // 2, len(edges) - 2):
         half, mid = 0.5 * (edges[w + 1] - edges[w]), 0.5 * (edges[w + 1] + edges[w])
         reach = np.empty(len(coeffs))
-        kernels.window_reach(coeffs, accel, mid, half, reach)
+        check_kernels.window_reach(coeffs, accel, mid, half, reach)
         np.testing.assert_allclose(reach, S.window_reach_numpy(coeffs, accel, mid, half), rtol=1e-12)
         u = np.linspace(edges[w], edges[w + 1], 201)
         path = np.einsum("nkm,sm->snk", coeffs, u[:, None] ** np.arange(11))
