@@ -3,10 +3,11 @@
 ``assign_min_sum(start, target)`` -> ``Assignment``: quad i goes to ``target[slot[i]]``.
 
 * Compiled path (``compiled.ENABLED``): Bertsekas' forward auction with epsilon scaling,
-  coarse to fine. The problem is subsampled (every ``ratio``-th point of each set along a
+  coarse to fine. The problem is subsampled (every ``RATIO``-th point of each set along a
   Z-order curve) down to ``BASE_SIZE`` points; each level's prices start from the coarser
   level's by a c-transform, ``p(y) = max_i (u_i - |x_i - y|^2)``, and its epsilon phases run in
-  ``kernels.auction_phase`` (costs from the positions, no N x N matrix; memory O(N k)). The
+  ``kernels.auction_phase`` (costs from the positions, no N x N matrix; memory O(N k), k =
+  ``CANDIDATES``). The
   result is epsilon-optimal: every quad satisfies epsilon-complementary slackness
   ``c_i,slot(i) + p_slot(i) <= min_j (c_ij + p_j) + epsilon`` with the final epsilon
   ``FINAL_EPSILON`` x (median nearest-neighbour distance of the targets)^2, so the total cost is
@@ -31,7 +32,7 @@ from drake_vrb.formations import kernels
 from drake_vrb.math import compiled
 
 BASE_SIZE = 500          # the coarsest level of the compiled path
-RATIO = 4                # points per level: N, N / 3, N / 9, ... (measured best of 2, 3, 4, 8)
+RATIO = 4                # points per level: N, N / 4, N / 16, ... (2, 3, 4, 8 measured: about even)
 CANDIDATES = 32          # targets kept per quad between full rebuilds
 BLOCK = 64               # targets per spatial block of the rebuild search
 EPSILON_FACTOR = 4.0     # epsilon divided by this per phase

@@ -43,7 +43,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_vrb.formations.transformation import TransformationError, plan_transformation
-from drake_vrb.math.checks import check_positive
+from drake_vrb.math.checks import check_non_negative, check_positive
 from drake_vrb.math.layouts import (
     DEFAULT_PERIOD,
     FORMATION_REQUEST_SIZE,
@@ -170,13 +170,10 @@ class FormationPlanner(LeafSystem):
         self.period = check_positive(period, "FormationPlanner period")
         self.num_quads = n = library.num_quads
         if planning_latency is None:
-            planning_latency = getattr(library, "planning_latency", None)
+            planning_latency = library.planning_latency
         if planning_latency is None:
             planning_latency = automatic_planning_latency(n)
-        self.planning_latency = float(planning_latency)
-        if not (np.isfinite(self.planning_latency) and self.planning_latency >= 0):
-            raise ValueError(f"FormationPlanner planning_latency: expected a non-negative number of seconds, "
-                             f"got {planning_latency!r}")
+        self.planning_latency = check_non_negative(planning_latency, "FormationPlanner planning_latency")
         self._futures = {}  # id(PendingRequest) -> (PendingRequest, Future): a cache, see module doc
         self._futures_lock = threading.Lock()
         self._executor = None

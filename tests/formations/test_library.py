@@ -132,3 +132,14 @@ def test_library_caches_and_validates_requests(five):
         F.plan_transformation(five["Line"], five["Square"], -1.0)
     with pytest.raises(F.TransformationError, match="start has 3 quads"):
         F.plan_transformation(np.zeros((3, 5, 3)), five["Square"], 1.0)
+
+
+def test_file_planning_latency(tmp_path):
+    body = "  - {name: A, positions: [[-1, 0, 0], [0, 0, 0], [1, 0, 0]]}\n"
+    path = write(tmp_path, "planning_latency: 1.5\n" + GOOD_HEAD + body)
+    library = F.FormationLibrary.load(path)
+    assert library.planning_latency == 1.5
+    assert F.FormationPlanner(library, "A").planning_latency == 1.5
+    assert F.FormationLibrary.load(write(tmp_path, GOOD_HEAD + body, "default.yaml")).planning_latency is None
+    with pytest.raises(F.FormationError, match=r"bad.yaml: planning_latency must be a number of seconds >= 0, got -2"):
+        F.FormationLibrary.load(write(tmp_path, "planning_latency: -2\n" + GOOD_HEAD + body, "bad.yaml"))
