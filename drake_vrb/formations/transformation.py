@@ -129,22 +129,22 @@ def greedy_levels(n, conflict_pairs):
     return np.where(colour % 2 == 1, (colour + 1) // 2, -(colour // 2))
 
 
-def oriented_levels(base, levels, pairs, required):
-    """``levels x required``, with each connected group of conflicting quads turned up or down,
-    whichever keeps its conflicting pairs farther apart (raising a quad that passes below
-    another brings them closer)."""
-    n = len(levels)
+def oriented_levels(base, heights, pairs, required):
+    """``heights`` ``(N,)`` (m at mid-move), with each connected group of conflicting quads
+    turned up or down, whichever keeps its conflicting pairs farther apart (raising a quad that
+    passes below another brings them closer)."""
+    n = len(heights)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, group = connected_components(graph, directed=False)
     worst = []
     for sign in (1.0, -1.0):
         layered = base.copy()
-        layered[:, 2, :] += (sign * levels * required)[:, None] * BUMP
-        distance, _, _ = sep.pair_minimum(layered[pairs[:, 0]] - layered[pairs[:, 1]], np.inf, required)
+        layered[:, 2, :] += (sign * heights)[:, None] * BUMP
+        distance, _, _ = sep.pair_minimum(layered[pairs[:, 0]] - layered[pairs[:, 1]], 2.0 * required, required)
         per_group = np.full(n, np.inf)
         np.minimum.at(per_group, group[pairs[:, 0]], distance)
         worst.append(per_group)
-    return np.where(worst[1][group] > worst[0][group], -1.0, 1.0) * levels * required
+    return np.where(worst[1][group] > worst[0][group], -1.0, 1.0) * heights
 
 
 class Transformation:
@@ -294,7 +294,7 @@ def plan_transformation(start, target, duration, safety_diameter=None, resolve=T
         if rounds > 1:
             height[np.unique(separation.conflicts)] *= 1.6
         pairs = np.unique(np.sort(np.concatenate(conflicts), axis=1), axis=0)
-        offsets = oriented_levels(base, greedy_levels(n, pairs), pairs, required) * height
+        offsets = oriented_levels(base, greedy_levels(n, pairs) * height * required, pairs, required)
         coefficients = base.copy()
         coefficients[:, 2, :] += offsets[:, None] * BUMP
         if at_rest and certified:
