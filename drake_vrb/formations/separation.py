@@ -14,14 +14,16 @@ required separation (the conflicts, for the layering). Paths are polynomials in 
   start or at the end can come below ``thr`` = max(required, closest pair at either end), an
   upper bound on the minimum. Two KD-tree range queries find them; each gets the closed form.
 * ``polynomial_separation``: any polynomial paths (Hermite from moving jets, layered paths).
-  Candidate pairs come from a sweep over time windows short enough that each quad moves at
-  most ``thr / 2`` in one (per-quad speed bounds V_i from the Bernstein control points): a pair
-  can only come within ``thr`` on a window if its mid-window distance is at most
-  ``thr + (V_i + V_j) h / 2``. The sweep is complete (no sampling error): a hashed grid per
-  window (``check_kernels.window_candidates``), or a KD-tree per window (pure path). Each candidate
-  pair then gets a branch and bound on the Bernstein form of ``|d(u)|^2`` (degree 20, de
-  Casteljau halving, ``pair_minimum``) which returns an achieved value and a PROVEN lower bound
-  within a relative ``1e-10``; every pair's conflict status is decided against ``required``.
+  Candidate pairs come from a sweep over time windows (``window_edges``: about thr / 2 of
+  travel per window for 3 quads in 4), with a rigorous bound on how far each quad gets from its
+  mid-window position, ``reach_i = h |r_i'(mid)| + h^2 / 2 max |r_i''|`` (the latter from
+  Bernstein control points): a pair can only come within ``thr`` on a window if its
+  mid-window distance is at most ``thr + reach_i + reach_j``. The sweep is complete (no
+  sampling error): a hashed grid per window (``check_kernels.window_candidates``), or a
+  KD-tree per window (pure path). Each candidate pair then gets a branch and bound on the
+  Bernstein form of ``|d(u)|^2`` (degree 20, de Casteljau halving, ``pair_minimum``) which
+  returns an achieved value and a PROVEN lower bound; every pair's conflict status is decided
+  against ``required``. A layering re-check reuses the sweep (``base``).
 * ``layered_straight_separation``: straight paths plus vertical bumps: the certificate pruning
   (a vertical offset only adds distance to a planar move; otherwise the radius grows by the
   largest level difference), then the branch and bound on the candidates.
