@@ -130,8 +130,8 @@ def test_numbers_without_a_decimal_point_load_and_duplicate_keys_are_refused(tmp
 @pytest.mark.parametrize("text, message", [
     ("visualization: {representation: mesh}", r"bad\.yaml: visualization: representation: expected one of"),
     ("visualization: {highlight: [2, 5]}", r"bad\.yaml: visualization: highlight: quad indices must be in \[0, 4\]"),
-    ("visualization: {replay_mb_per_s: 0.0}", r"bad\.yaml: visualization: replay_mb_per_s: expected a positive"),
-    ("visualization: {highlight_count: -1}", r"bad\.yaml: visualization: highlight_count"),
+    ("visualization: {replay_mb_per_s: 0.0}", r"bad\.yaml: visualization\.replay_mb_per_s: expected a value in"),
+    ("visualization: {highlight_count: -1}", r"bad\.yaml: visualization\.highlight_count: expected a value in"),
 ])
 def test_visualization_keys_are_checked(tmp_path, text, message):
     with pytest.raises(ScenarioError, match=message):
