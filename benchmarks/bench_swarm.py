@@ -70,7 +70,7 @@ visualization: {{edges: false, period: {frame_period}}}
 LIBRARY = """
 num_quads: {n}
 safety_diameter: 0.6
-transformation_duration: 10.0
+transformation_duration: {duration}
 formations:
   - {{name: M, generator: {{kind: text, text: M, spacing: 1.0}}}}
   - {{name: S, generator: {{kind: text, text: S, spacing: 1.0}}}}
@@ -162,11 +162,21 @@ class StageTimers:
 def generated_scenario(n, folder, switch=True, frame_period=0.0625):
     """The letters scenario of ``n`` quads (files written into ``folder``); obstacles sized and
     placed from the generated M."""
+    from drake_vrb.feasibility import SMOOTHSTEP_PEAK_SPEED, farthest_moves
     from drake_vrb.formations.library import FormationLibrary
+    from drake_vrb.quadrotor.params import QuadrotorParams
+    from drake_vrb.safety.filter import SafetyParams
 
     library_path = folder / f"library_{n}.yaml"
-    library_path.write_text(LIBRARY.format(n=n))
-    letter = FormationLibrary.load(library_path)["M"].positions
+    library_path.write_text(LIBRARY.format(n=n, duration=10.0))
+    library = FormationLibrary.load(library_path)
+    # The switch no faster than the safety layer brakes from (as the loader's note advises),
+    # at least 10 s: a faster one is flown held back by the safety layer, not as planned.
+    limit = SafetyParams().certifiable_speed(QuadrotorParams.drake_default())
+    longest = max(move[0] for move in farthest_moves(library))
+    duration = max(10.0, round(1.05 * SMOOTHSTEP_PEAK_SPEED * longest / limit))
+    library_path.write_text(LIBRARY.format(n=n, duration=duration))
+    letter = library["M"].positions
     lo, hi = letter.min(axis=0), letter.max(axis=0)
     height = hi[1] - lo[1]
     r1, r2 = 0.06 * height, 0.08 * height

@@ -116,9 +116,10 @@ def _recall(codes, store_codes, store_n):
     return found, n
 
 
-def _stats(x, nom, mode, c, **counts):
-    dev = np.sqrt(np.einsum("nd,nd->n", x[:, 0] - nom[:, 0], x[:, 0] - nom[:, 0]))
-    largest = float(dev.max()) if len(dev) else 0.0
+def _stats(x, nom, mode, c, on_nominal=False, **counts):
+    largest = 0.0
+    if not on_nominal and len(x):
+        largest = float(np.sqrt(np.einsum("nd,nd->n", x[:, 0] - nom[:, 0], x[:, 0] - nom[:, 0]).max()))
     stats = {"entry_violations": 0, "unresolved": 0, "accel_unresolved": 0, "rounds": 0, "accel_brakes": 0,
              "num_pairs": 0, "num_obstacle_entries": 0,
              "min_obstacle_certificate": np.inf, "min_pair_certificate": np.inf}
@@ -130,11 +131,11 @@ def _stats(x, nom, mode, c, **counts):
     return stats
 
 
-def _free_step(x_free, q, nom, obstacles, c):
+def _free_step(x_free, q, nom, obstacles, c, on_nominal=False):
     """The step when the free candidate itself is certified: every (quad, cylinder) entry and
     every pair either passes the ball bound at x_free (its braking path cannot reach the
     constraint) or its radial certificate at x_free, and the acceleration certificate holds.
-    Then nothing is braked and the output is x_free (the nominal, when nothing deviated).
+    Then nothing is braked and the output is x_free (the nominal itself when ``on_nominal``).
     Returns the step's result, or None when something must be braked."""
     if (accel_certificate(x_free, c) < 0).any():
         return None
@@ -144,8 +145,9 @@ def _free_step(x_free, q, nom, obstacles, c):
     N = x_free.shape[0]
     memory = initial_memory(N)
     memory["q"] = q
+    memory["on_nominal"] = on_nominal     # the next tick's free candidate is its nominal
     mode = np.full(N, MODE_FREE)
-    stats = _stats(x_free, nom, mode, c, num_pairs=num_pairs, num_obstacle_entries=entries,
+    stats = _stats(x_free, nom, mode, c, on_nominal, num_pairs=num_pairs, num_obstacle_entries=entries,
                    min_obstacle_certificate=min_obstacle, min_pair_certificate=min_pair)
     return x_free, mode, stats, memory
 
@@ -205,10 +207,15 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     if entry:
         memory = initial_memory(N)
 
-    # ---- free candidate: the re-joining chain toward the (saturated, detoured) target
-    x_free, q = free_candidate(x_prev, nom_prev, nom, memory, c)
+    # ---- free candidate: the re-joining chain toward the (saturated, detoured) target; a
+    # reference that was its nominal with nothing held back continues as the nominal
+    if memory.get("on_nominal"):
+        x_free, q = nom, memory["q"]
+    else:
+        x_free, q = free_candidate(x_prev, nom_prev, nom, memory, c)
     if not entry:    # (the entry tick also checks x_prev, below)
-        free = _free_step(x_free, q, nom, obstacles, c)
+        free = _free_step(x_free, q, nom, obstacles, c, on_nominal=x_free is nom or not (
+            q.any() or np.any(x_free != nom)))
         if free is not None:
             return free
     stats = {"entry_violations": 0, "rounds": 0, "unresolved": 0, "accel_brakes": 0}
