@@ -60,7 +60,7 @@ operator:
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.8, 0.0, 0.0]]
   formation_requests: [{requests}]
 duration: 10.0
-vrb_dynamics: {{e1: 6.0}}
+vrb_dynamics: {{e1: 6.0, e3: {e3}}}
 # The 200-quad scenario's rates (and, as it, the default fields), so that the sizes compare
 # like for like.
 rates: {{controller: 0.015625, planning: 0.015625}}
@@ -187,6 +187,9 @@ def generated_scenario(n, folder, switch=True, frame_period=0.0625):
     path = folder / f"scenario_{n}.yaml"
     path.write_text(GENERATED.format(n=n, library=library_path, x1=x1, y1=y1, r1=r1, x2=x2, y2=y2, r2=r2,
                                      requests="{time: 0.5, formation: S}" if switch else "",
+                                     # a full yaw stick must not swing the outermost quads beyond
+                                     # the thrust envelope (the loader checks it)
+                                     e3=1.5 if n <= 5000 else 0.18,
                                      frame_period=frame_period))
     return path
 
