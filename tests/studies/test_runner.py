@@ -132,8 +132,9 @@ def test_a_rows_scenario_replays_with_simulate_to_the_same_figures(swept, tmp_pa
     assert code == (1 if family == "unstable" else 0)
     replay = flatten(json.loads((tmp_path / "summary.json").read_text()))
     assert (tmp_path / "replay.html").exists()  # simulate records the replay; the sweep did not
-    # (the files written differ by design: the sweep kept no plots and no replay)
-    compared = [name for name in replay if name not in TIMINGS | {"scenario", "error", "outputs"}]
+    # (the files written differ by design: the sweep kept no plots and no replay, so no replay figures)
+    compared = [name for name in replay
+                if name not in TIMINGS | {"scenario", "error", "outputs"} and not name.startswith("replay.")]
     assert len(compared) > 15
     assert {name: replay[name] for name in compared} == {name: row[name] for name in compared}
 
