@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from drake_vrb.math import compiled
 from drake_vrb.safety.braking import brake_accel_range, brake_dip
-from drake_vrb.safety.kernels import accel_kernel, certificate_kernel, sweep_pairs
+from drake_vrb.safety.kernels import accel_kernel, certificate_kernel, pair_certificate_kernel, sweep_pairs
 
 
 def unit_rows(v, fallback):
@@ -72,11 +72,22 @@ def obstacle_certificate(x, obstacles, c, alt=None, has_alt=None):
     return _better(certificate_value(pos, z, c), radial, alt, has_alt)
 
 
-def pair_certificate(dx, c, alt=None, has_alt=None):
-    """``(g (M,), n (M, 3))``: the directional pair certificate of the jet differences
-    ``dx = x_i - x_j`` ``(M, 5, 3)`` along the radial direction or, where ``has_alt`` is set and
-    it does better, along ``alt`` ``(M, 3)`` (unit directions in the separation metric's space)."""
+def pair_certificate(x, pairs, c, alt=None, has_alt=None):
+    """``(g (M,), n (M, 3))``: the directional pair certificate of the pairs ``(M, 2)`` (i, j) of
+    jets x ``(N, 5, 3)`` (of ``x_i - x_j``) along the radial direction or, where ``has_alt``
+    ``(M,)`` is set and it does better, along ``alt`` ``(M, 3)`` (unit directions in the
+    separation metric's space). Compiled (``kernels.pair_certificate_kernel``) when kernels
+    are enabled."""
     s = c.metric
+    if compiled.ENABLED:
+        M = len(pairs)
+        g, n = np.empty(M), np.empty((M, 3))
+        use_alt = np.zeros(M) if has_alt is None else has_alt.astype(float)
+        pair_certificate_kernel(np.ascontiguousarray(x), np.ascontiguousarray(pairs, np.int64),
+                                np.zeros((M, 3)) if alt is None else np.ascontiguousarray(alt), use_alt, s,
+                                c.separation, c.brake.P, c.brake.nu, c.brake.disp_gain, c.brake.omega, g, n)
+        return g, n
+    dx = x[pairs[:, 0]] - x[pairs[:, 1]]
     dp = dx[:, 0] * s
     radial, _ = unit_rows(dp, np.array([1.0, 0.0, 0.0]))
     rows = np.flatnonzero(has_alt) if has_alt is not None else np.zeros(0, np.intp)

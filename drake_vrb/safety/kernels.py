@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import types
 
-from drake_vrb.math.compiled import F8, IN1, IN2, IN3, OUT1, kernel
+from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX2, OUT1, OUT2, kernel
 
 
 @kernel()
@@ -117,6 +117,46 @@ def certificate_kernel(pos, z, P, nu, disp_gain, omega, out):
     roots = np.empty(3)
     for m in range(pos.shape[0]):
         out[m] = _certificate(pos[m], z[m, 0], z[m, 1], z[m, 2], z[m, 3], P, nu, disp_gain, omega, roots)
+
+
+@kernel(types.void(IN3, INDEX2, IN2, IN1, IN1, F8, IN2, F8, IN1, F8, OUT1, OUT2))
+def pair_certificate_kernel(x, pairs, alt, has_alt, metric, D, P, nu, disp_gain, omega, g, n):
+    """``pair_certificate``: jets ``x`` ``(N, 5, 3)``, pairs ``(M, 2)`` (i, j), alternative
+    directions ``alt`` ``(M, 3)`` used where ``has_alt`` ``(M,)`` is nonzero, the metric ``(3,)``
+    and D; writes the better certificate ``g`` ``(M,)`` and its direction ``n`` ``(M, 3)``."""
+    roots = np.empty(3)
+    dp = np.empty(3)
+    for m in range(pairs.shape[0]):
+        i, j = pairs[m, 0], pairs[m, 1]
+        length = 0.0
+        for d in range(3):
+            dp[d] = (x[i, 0, d] - x[j, 0, d]) * metric[d]
+            length += dp[d] * dp[d]
+        length = math.sqrt(length)
+        for d in range(3):
+            n[m, d] = dp[d] / length if length > 1e-12 else (1.0 if d == 0 else 0.0)
+        for pick in range(2 if has_alt[m] != 0.0 else 1):
+            u0, u1, u2 = (n[m, 0], n[m, 1], n[m, 2]) if pick == 0 else (alt[m, 0], alt[m, 1], alt[m, 2])
+            z0 = z1 = z2 = z3 = 0.0
+            for k in range(4):
+                value = ((x[i, 1 + k, 0] - x[j, 1 + k, 0]) * u0 * metric[0]
+                         + (x[i, 1 + k, 1] - x[j, 1 + k, 1]) * u1 * metric[1]
+                         + (x[i, 1 + k, 2] - x[j, 1 + k, 2]) * u2 * metric[2])
+                if k == 0:
+                    z0 = value
+                elif k == 1:
+                    z1 = value
+                elif k == 2:
+                    z2 = value
+                else:
+                    z3 = value
+            value = _certificate(u0 * dp[0] + u1 * dp[1] + u2 * dp[2] - D, z0, z1, z2, z3, P, nu, disp_gain,
+                                 omega, roots)
+            if pick == 0:
+                g[m] = value
+            elif value > g[m]:
+                g[m] = value
+                n[m, 0], n[m, 1], n[m, 2] = u0, u1, u2
 
 
 @kernel(types.void(IN3, IN1, F8, F8, F8, F8, OUT1))

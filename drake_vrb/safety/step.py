@@ -175,7 +175,7 @@ def free_certificates(x, obstacles, c):
         radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
         pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
         if pairs.size:
-            g_p, _ = pair_certificate(x[pairs[:, 0]] - x[pairs[:, 1]], c)
+            g_p, _ = pair_certificate(x, pairs, c)
     certified = not ((g_o < 0).any() or (g_p < 0).any())
     return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
             float(g_p.min()) if g_p.size else np.inf)
@@ -248,11 +248,10 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
         g0, obs_n = obstacle_certificate(x_prev[o_row], o_obs, c, stored, found)
         stats["entry_violations"] += int((g0 < -c.tolerance).sum())
 
-    # ---- candidate pairs (S-space KD-tree): a pair farther apart than D + r_i + r_j at
+    # ---- candidate pairs (in S-space): a pair farther apart than D + r_i + r_j at
     # x_free has g_ball >= 0 for every choice in the family (position moves <= |delta_p|,
     # B(S(y - ybar)) <= B(S(y_free - ybar)) + B(delta_y))
     pairs = np.zeros((0, 2), np.intp)
-    pair_n = np.zeros((0, 3))
     if N > 1:
         ybar = np.median(x_free[:, 1:], axis=0)
         rad = brake.path_bound((x_free[:, 1:] - ybar) * s) + B_delta + delta_p
@@ -268,15 +267,21 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
                                pairs_prev[:, 0].astype(np.int64) * N + pairs_prev[:, 1])
             pairs = np.stack(np.divmod(codes, N), 1).astype(np.intp)
     p_codes = pairs[:, 0].astype(np.int64) * N + pairs[:, 1] if pairs.size else empty_codes
-    if p_codes.size:                     # sorted, for the memory look-ups (searchsorted)
-        order = np.argsort(p_codes)
-        p_codes, pairs = p_codes[order], pairs[order]
-    if pairs.size:
-        pi_, pj_ = pairs[:, 0], pairs[:, 1]
-        dx_prev = x_prev[pi_] - x_prev[pj_]
-        found, stored = _recall(p_codes, memory["pair_codes"], memory["pair_n"])
-        g0, pair_n = pair_certificate(dx_prev, c, stored, found)
-        stats["entry_violations"] += int((g0 < -c.tolerance).sum())
+    # the certifying direction of a pair at x_prev (the better of the stored and the radial) is
+    # needed only where the radial direction fails at some member of the family: found lazily
+    pair_n = np.zeros((len(pairs), 3))
+    has_n = np.zeros(len(pairs), bool)
+
+    def fallback_directions(sel):
+        sel = sel[~has_n[sel]]
+        if sel.size:
+            found, stored = _recall(p_codes[sel], memory["pair_codes"], memory["pair_n"])
+            g0, pair_n[sel] = pair_certificate(x_prev, pairs[sel], c, stored, found)
+            has_n[sel] = True
+            stats["entry_violations"] += int((g0 < -c.tolerance).sum())
+
+    if entry:
+        fallback_directions(np.arange(len(pairs)))
 
     stats["accel_entry_violations"] = int((accel_certificate(x_prev, c) < -c.tolerance).sum())
 
@@ -307,8 +312,12 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
                                                          np.ones(sel_o.size, bool))
             g_o[sel_o] = go
         if sel_p.size:
-            gp, best_pair_n[sel_p] = pair_certificate(x[pairs[sel_p, 0]] - x[pairs[sel_p, 1]], c, pair_n[sel_p],
-                                                      np.ones(sel_p.size, bool))
+            gp, best_pair_n[sel_p] = pair_certificate(x, pairs[sel_p], c)
+            fails = np.flatnonzero(gp < 0)
+            if fails.size:          # where the radial direction fails, also try the fallback
+                fallback_directions(sel_p[fails])
+                gp[fails], best_pair_n[sel_p[fails]] = pair_certificate(
+                    x, pairs[sel_p[fails]], c, pair_n[sel_p[fails]], np.ones(fails.size, bool))
             g_p[sel_p] = gp
         return go, gp
 
@@ -393,7 +402,12 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     new_mem = {"q": q,
                "contact_owner": np.concatenate(c_owner) if c_owner else np.zeros(0, np.intp),
                "contact_normal": np.concatenate(c_normal) if c_normal else np.zeros((0, 3)),
-               "obs_codes": o_codes, "obs_n": best_obs_n, "pair_codes": p_codes, "pair_n": best_pair_n}
+               "obs_codes": o_codes, "obs_n": best_obs_n}
+    # only pairs certified along another than the radial direction need theirs remembered (the
+    # radial direction at x is the next tick's radial direction at x_prev)
+    keep = np.flatnonzero(has_n)
+    order = np.argsort(p_codes[keep])
+    new_mem["pair_codes"], new_mem["pair_n"] = p_codes[keep][order], best_pair_n[keep][order]
     stats["unresolved"] += int((g_o < -c.tolerance).sum() + (g_p < -c.tolerance).sum())
     stats["min_obstacle_certificate"] = float(g_o.min()) if g_o.size else np.inf
     stats["min_pair_certificate"] = float(g_p.min()) if g_p.size else np.inf

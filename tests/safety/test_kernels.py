@@ -5,7 +5,7 @@ import pytest
 
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.safety.certificates import accel_certificate, certificate_value
+from drake_vrb.safety.certificates import accel_certificate, certificate_value, pair_certificate
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import free_certificates
 
@@ -67,3 +67,24 @@ def test_free_certificates_kernel_matches_numpy(constants):
         np.testing.assert_allclose(fast[3:], reference[3:], rtol=0, atol=1e-12)
         decided.add(reference[0])
     assert decided == {True, False}
+
+
+def test_pair_certificate_kernel_matches_numpy(constants):
+    """The compiled pair certificate picks the same direction and value as the numpy path,
+    radial or the alternative where it does better."""
+    rng = np.random.default_rng(6)
+    x = _jets(rng, 400, np.array([1.5, 1.0, 3.0, 20.0, 100.0])[None, :, None])
+    pairs = np.stack([rng.integers(0, 200, 3000), rng.integers(200, 400, 3000)], 1)
+    pairs[:20, 1] = pairs[:20, 0] = 7                           # coincident: the fallback direction
+    alt = rng.normal(size=(3000, 3))
+    alt /= np.linalg.norm(alt, axis=1, keepdims=True)
+    has_alt = rng.random(3000) < 0.5
+    for args in ((), (alt, has_alt)):
+        with compiled.use_kernels(False):
+            g_ref, n_ref = pair_certificate(x, pairs, constants, *args)
+        with compiled.use_kernels(True):
+            g, n = pair_certificate(x, pairs, constants, *args)
+        assert (g_ref < 0).sum() > 100 and (g_ref >= 0).sum() > 100
+        np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(n, n_ref, rtol=0, atol=1e-12)
+    assert not np.allclose(n, pair_certificate(x, pairs, constants)[1])  # some alternatives won
