@@ -16,7 +16,13 @@ from scipy.spatial import cKDTree
 
 from drake_vrb.math import compiled
 from drake_vrb.safety.braking import brake_accel_range, brake_dip
-from drake_vrb.safety.kernels import accel_kernel, certificate_kernel, pair_certificate_kernel, sweep_pairs
+from drake_vrb.safety.kernels import (
+    accel_kernel,
+    certificate_kernel,
+    pair_certificate_kernel,
+    pairs_touching,
+    sweep_pairs,
+)
 
 
 def unit_rows(v, fallback):
@@ -136,6 +142,23 @@ def candidate_pairs(points, radii, D, quantile=0.9):
         keep = np.einsum("md,md->m", dp, dp) < (D + radii[pairs[:, 0]] + radii[pairs[:, 1]]) ** 2
         pairs = pairs[keep]
     return pairs.reshape(-1, 2).astype(np.intp)
+
+
+def candidate_pairs_of(points, radii, D, quads):
+    """The pairs of :func:`candidate_pairs` with a member in ``quads`` (M,) ``(P, 2)``, at cost
+    M N (a safety tick brakes few quads)."""
+    if compiled.ENABLED:
+        return pairs_touching(points, radii, D, quads).astype(np.intp, copy=False)
+    quads = np.asarray(quads, np.intp)
+    dp = points[quads, None] - points[None]
+    hit = np.einsum("mnd,mnd->mn", dp, dp) < (D + radii[quads, None] + radii[None]) ** 2
+    listed = np.zeros(len(points), bool)
+    listed[quads] = True
+    hit[np.arange(quads.size), quads] = False
+    hit &= ~(listed[None] & (np.arange(len(points))[None] < quads[:, None]))   # each listed pair once
+    row, j = np.nonzero(hit)
+    i = quads[row]
+    return np.stack([np.minimum(i, j), np.maximum(i, j)], 1).astype(np.intp)
 
 
 def accel_certificate(x, c):

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import types
 
-from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX2, OUT1, OUT2, kernel
+from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX1, INDEX2, OUT1, OUT2, OUT_BOOL1, OUT_INDEX2, kernel
 
 
 @kernel()
@@ -196,8 +196,8 @@ def accel_kernel(x, acc_gain, omega, horizontal, up, down, out):
 
 @kernel()
 def _sweep(points, radii, D, order, axis, out):
-    """Sweep along ``axis`` over ``order`` (points sorted along it); fills ``out`` when given,
-    and returns the number of pairs (i < j) with |p_i - p_j| < D + r_i + r_j."""
+    """Sweep along ``axis`` over ``order`` (points sorted along it); fills ``out`` while it has
+    room, and returns the number of pairs (i < j) with |p_i - p_j| < D + r_i + r_j."""
     n = points.shape[0]
     r_max = 0.0
     for i in range(n):
@@ -215,7 +215,7 @@ def _sweep(points, radii, D, order, axis, out):
             dz = points[j, 2] - points[i, 2]
             limit = D + radii[i] + radii[j]
             if dx * dx + dy * dy + dz * dz < limit * limit:
-                if out.shape[0]:
+                if count < out.shape[0]:
                     out[count, 0] = min(i, j)
                     out[count, 1] = max(i, j)
                 count += 1
@@ -230,10 +230,12 @@ def sweep_pairs(points, radii, D):
     radii = np.ascontiguousarray(radii, float)
     axis = int(np.argmax(np.ptp(points, axis=0)))
     order = np.argsort(points[:, axis], kind="stable")
-    count = _sweep(points, radii, float(D), order, axis, np.zeros((0, 2), np.int64))
-    out = np.empty((count, 2), np.int64)
-    _sweep(points, radii, float(D), order, axis, out)
-    return out
+    out = np.empty((16 * points.shape[0], 2), np.int64)
+    count = _sweep(points, radii, float(D), order, axis, out)
+    if count > out.shape[0]:          # (a second pass only for crowds of more than 16 per quad)
+        out = np.empty((count, 2), np.int64)
+        _sweep(points, radii, float(D), order, axis, out)
+    return out[:count]
 
 
 @kernel()
@@ -250,18 +252,65 @@ def _path_bound(x, i, P, nu, axes, offset, scale):
     return math.sqrt(max(quad, 0.0)) / nu
 
 
-@kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1))
-def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, metric, ybar, out):
+@kernel()
+def _cell_grid(points, size):
+    """A uniform grid of square cells (side >= ``size``) over the two axes of widest spread of
+    ``points`` (N, 3), at most 4 N cells: ``(cell of each point, first member of each cell
+    (cells + 1), members by cell, (cells along each axis), grid origin, side, the two axes)``."""
+    n = points.shape[0]
+    spread = np.empty(3)
+    for d in range(3):
+        spread[d] = points[:, d].max() - points[:, d].min()
+    order = np.argsort(-spread)
+    axes = np.array([order[0], order[1]])
+    low = np.array([points[:, axes[0]].min(), points[:, axes[1]].min()])
+    size = max(size, math.sqrt(spread[axes[0]] * spread[axes[1]] / (4.0 * n)), 1e-9)
+    shape = np.array([int(spread[axes[0]] / size) + 1, int(spread[axes[1]] / size) + 1])
+    while shape[0] * shape[1] > 4 * n + 4:
+        size *= 1.5
+        shape[0], shape[1] = int(spread[axes[0]] / size) + 1, int(spread[axes[1]] / size) + 1
+    cells = np.empty(n, np.int64)
+    first = np.zeros(shape[0] * shape[1] + 1, np.int64)
+    for i in range(n):
+        cells[i] = (_cell_of(points[i, axes[0]] - low[0], size, shape[0]) * shape[1]
+                    + _cell_of(points[i, axes[1]] - low[1], size, shape[1]))
+        first[cells[i] + 1] += 1
+    for k in range(shape[0] * shape[1]):
+        first[k + 1] += first[k]
+    members = np.empty(n, np.int64)
+    fill = first[:-1].copy()
+    for i in range(n):
+        members[fill[cells[i]]] = i
+        fill[cells[i]] += 1
+    return cells, first, members, shape, low, size, axes
+
+
+@kernel()
+def _cell_of(offset, size, count):
+    """The cell along one axis of a point ``offset`` from the origin (0 for NaN)."""
+    v = offset / size
+    return int(v) if 0.0 <= v < count else (count - 1 if v >= count else 0)
+
+
+@kernel()
+def _cell_range(offset, reach, size, count):
+    """The cells (lo, hi) along one axis within ``reach`` of a point ``offset`` from the origin."""
+    return _cell_of(offset - reach, size, count), _cell_of(offset + reach, size, count)
+
+
+@kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2))
+def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, metric, ybar, out, failing):
     """The obstacle and pair tests of ``step._free_step`` in one pass: jets ``x``
     ``(N, 5, 3)``, cylinders ``(K, 3)``, the brake's ``P, nu, disp_gain, omega``, the margin
     and separation D (m), the metric ``(3,)`` and the reference velocity jet ``ybar`` ``(4, 3)``.
-    Writes ``out`` (5,): [every certificate holds (1/0), (quad, cylinder) entries checked,
-    pairs checked, smallest obstacle certificate, smallest pair certificate]."""
+    Writes ``out`` (6,): [every certificate holds (1/0), (quad, cylinder) entries checked,
+    pairs checked, smallest obstacle certificate, smallest pair certificate that holds, pairs
+    failing], and the first ``len(failing)`` failing pairs (i < j) into ``failing``."""
     n_quads, n_obstacles = x.shape[0], obstacles.shape[0]
     roots = np.empty(3)
     zero = np.zeros((4, 3))
     unit = np.ones(3)
-    ok, entries, pairs = 1.0, 0, 0
+    ok, entries, pairs, fails = 1.0, 0, 0, 0
     min_obstacle, min_pair = np.inf, np.inf
     for i in range(n_quads):
         reach = margin + _path_bound(x, i, P, nu, 2, zero, unit)
@@ -285,41 +334,83 @@ def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, m
             for d in range(3):
                 points[i, d] = x[i, 0, d] * metric[d]
             radii[i] = _path_bound(x, i, P, nu, 3, ybar, metric)
-        axis, spread = 0, -1.0
-        for d in range(3):
-            extent = points[:, d].max() - points[:, d].min()
-            if extent > spread:
-                axis, spread = d, extent
-        order = np.argsort(points[:, axis], kind="mergesort")
-        r_max = radii.max()
+        cells, first, members, shape, low, size, axes = _cell_grid(points, D + 2.0 * radii.mean())
         dz = np.empty(4)
-        for a in range(n_quads):
-            i = order[a]
-            reach = D + radii[i] + r_max
-            for b in range(a + 1, n_quads):
-                j = order[b]
-                if points[j, axis] - points[i, axis] >= reach:
-                    break
-                lo, hi = min(i, j), max(i, j)
-                dpx = points[lo, 0] - points[hi, 0]
-                dpy = points[lo, 1] - points[hi, 1]
-                dpz = points[lo, 2] - points[hi, 2]
-                limit = D + radii[i] + radii[j]
-                distance = math.sqrt(dpx * dpx + dpy * dpy + dpz * dpz)
-                if distance * distance >= limit * limit:
-                    continue
-                pairs += 1
-                if distance > 1e-12:
-                    nx, ny, nz = dpx / distance, dpy / distance, dpz / distance
-                else:
-                    nx, ny, nz = 1.0, 0.0, 0.0
-                for k in range(4):
-                    dz[k] = ((x[lo, 1 + k, 0] - x[hi, 1 + k, 0]) * nx * metric[0]
-                             + (x[lo, 1 + k, 1] - x[hi, 1 + k, 1]) * ny * metric[1]
-                             + (x[lo, 1 + k, 2] - x[hi, 1 + k, 2]) * nz * metric[2])
-                g = _certificate(nx * dpx + ny * dpy + nz * dpz - D, dz[0], dz[1], dz[2], dz[3],
-                                 P, nu, disp_gain, omega, roots)
-                min_pair = min(min_pair, g)
-                if g < 0:
-                    ok = 0.0
-    out[0], out[1], out[2], out[3], out[4] = ok, entries, pairs, min_obstacle, min_pair
+        for i in range(n_quads):
+            # a pair is found from its member of larger radius r (ties: the lower index),
+            # among the cells within D + 2 r of it
+            reach = D + 2.0 * radii[i]
+            c0_lo, c0_hi = _cell_range(points[i, axes[0]] - low[0], reach, size, shape[0])
+            c1_lo, c1_hi = _cell_range(points[i, axes[1]] - low[1], reach, size, shape[1])
+            for c0 in range(c0_lo, c0_hi + 1):
+                for c1 in range(c1_lo, c1_hi + 1):
+                    cell = c0 * shape[1] + c1
+                    for m in range(first[cell], first[cell + 1]):
+                        j = members[m]
+                        if radii[j] > radii[i] or (radii[j] == radii[i] and j <= i):
+                            continue
+                        lo, hi = min(i, j), max(i, j)
+                        dpx = points[lo, 0] - points[hi, 0]
+                        dpy = points[lo, 1] - points[hi, 1]
+                        dpz = points[lo, 2] - points[hi, 2]
+                        limit = D + radii[i] + radii[j]
+                        distance = math.sqrt(dpx * dpx + dpy * dpy + dpz * dpz)
+                        if distance * distance >= limit * limit:
+                            continue
+                        pairs += 1
+                        if distance > 1e-12:
+                            nx, ny, nz = dpx / distance, dpy / distance, dpz / distance
+                        else:
+                            nx, ny, nz = 1.0, 0.0, 0.0
+                        for k in range(4):
+                            dz[k] = ((x[lo, 1 + k, 0] - x[hi, 1 + k, 0]) * nx * metric[0]
+                                     + (x[lo, 1 + k, 1] - x[hi, 1 + k, 1]) * ny * metric[1]
+                                     + (x[lo, 1 + k, 2] - x[hi, 1 + k, 2]) * nz * metric[2])
+                        g = _certificate(nx * dpx + ny * dpy + nz * dpz - D, dz[0], dz[1], dz[2], dz[3],
+                                         P, nu, disp_gain, omega, roots)
+                        if g < 0:
+                            ok = 0.0
+                            if fails < failing.shape[0]:
+                                failing[fails, 0], failing[fails, 1] = lo, hi
+                            fails += 1
+                        else:
+                            min_pair = min(min_pair, g)
+    out[0], out[1], out[2], out[3], out[4], out[5] = ok, entries, pairs, min_obstacle, min_pair, fails
+
+
+@kernel(types.int64(IN2, IN1, F8, INDEX1, OUT_BOOL1, OUT_INDEX2))
+def _pairs_touching(points, radii, D, quads, listed, out):
+    """Pairs (i < j) with |p_i - p_j| < D + r_i + r_j and i or j in ``quads`` (``listed`` (N,)
+    is set for them, in and out); fills ``out`` when it has room, returns the count."""
+    count = 0
+    for a in range(quads.shape[0]):
+        i = quads[a]
+        for j in range(points.shape[0]):
+            if j == i or (listed[j] and j < i):
+                continue
+            dx = points[j, 0] - points[i, 0]
+            dy = points[j, 1] - points[i, 1]
+            dz = points[j, 2] - points[i, 2]
+            limit = D + radii[i] + radii[j]
+            if dx * dx + dy * dy + dz * dz < limit * limit:
+                if count < out.shape[0]:
+                    out[count, 0], out[count, 1] = min(i, j), max(i, j)
+                count += 1
+    return count
+
+
+def pairs_touching(points, radii, D, quads):
+    """``candidate_pairs`` restricted to the pairs with a member in ``quads`` (M,): ``(P, 2)``
+    pairs (i < j) of ``points`` ``(N, 3)`` with ``|p_i - p_j| < D + radii_i + radii_j``. Cost
+    M N: for the few quads a safety tick brakes."""
+    points = np.ascontiguousarray(points, float)
+    radii = np.ascontiguousarray(radii, float)
+    quads = np.ascontiguousarray(quads, np.int64)
+    listed = np.zeros(points.shape[0], np.bool_)
+    listed[quads] = True
+    out = np.empty((16 * quads.size, 2), np.int64)
+    count = _pairs_touching(points, radii, float(D), quads, listed, out)
+    if count > out.shape[0]:
+        out = np.empty((count, 2), np.int64)
+        _pairs_touching(points, radii, float(D), quads, listed, out)
+    return out[:count]

@@ -30,7 +30,13 @@ import numpy as np
 
 from drake_vrb.math import compiled
 from drake_vrb.safety.braking import BrakeDesign
-from drake_vrb.safety.certificates import accel_certificate, candidate_pairs, obstacle_certificate, pair_certificate
+from drake_vrb.safety.certificates import (
+    accel_certificate,
+    candidate_pairs,
+    candidate_pairs_of,
+    obstacle_certificate,
+    pair_certificate,
+)
 from drake_vrb.safety.kernels import free_certificates_kernel
 from drake_vrb.safety.rejoin import free_candidate
 
@@ -131,16 +137,15 @@ def _stats(x, nom, mode, c, on_nominal=False, **counts):
     return stats
 
 
-def _free_step(x_free, q, nom, obstacles, c, on_nominal=False):
+def _free_step(x_free, q, nom, certificates, c, on_nominal=False):
     """The step when the free candidate itself is certified: every (quad, cylinder) entry and
     every pair either passes the ball bound at x_free (its braking path cannot reach the
-    constraint) or its radial certificate at x_free, and the acceleration certificate holds.
-    Then nothing is braked and the output is x_free (the nominal itself when ``on_nominal``).
-    Returns the step's result, or None when something must be braked."""
-    if (accel_certificate(x_free, c) < 0).any():
-        return None
-    certified, entries, num_pairs, min_obstacle, min_pair = free_certificates(x_free, obstacles, c)
-    if not certified:
+    constraint) or its radial certificate at x_free (``certificates``, what
+    :func:`free_certificates` found), and the acceleration certificate holds. Then nothing is
+    braked and the output is x_free (the nominal itself when ``on_nominal``). Returns the step's
+    result, or None when something must be braked."""
+    certified, entries, num_pairs, min_obstacle, min_pair, _ = certificates
+    if not certified or (accel_certificate(x_free, c) < 0).any():
         return None
     N = x_free.shape[0]
     memory = initial_memory(N)
@@ -155,16 +160,25 @@ def _free_step(x_free, q, nom, obstacles, c, on_nominal=False):
 def free_certificates(x, obstacles, c):
     """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, cylinder) entry and
     every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
-    smallest obstacle certificate, smallest pair certificate)``. Compiled
-    (``kernels.free_certificates_kernel``) when kernels are enabled."""
+    smallest obstacle certificate, smallest pair certificate that holds, the failing pairs
+    (F, 2) (i < j))``. Compiled (``kernels.free_certificates_kernel``) when kernels are
+    enabled."""
     brake = c.brake
     ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
     if compiled.ENABLED:
-        figures = np.empty(5)
-        free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
-                                 brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures)
-        return bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4])
+        figures = np.empty(6)
+        failing = np.empty((64, 2), np.int64)
+        while True:
+            free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
+                                     brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures,
+                                     failing)
+            if figures[5] <= len(failing):
+                break
+            failing = np.empty((int(figures[5]), 2), np.int64)
+        return (bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4]),
+                failing[:int(figures[5])].astype(np.intp, copy=False))
     g_o = g_p = np.zeros(0)
+    pairs = np.zeros((0, 2), np.intp)
     if obstacles.shape[0]:
         off = x[:, None, 0, :2] - obstacles[None, :, :2]
         surface = np.sqrt(np.einsum("nkd,nkd->nk", off, off)) - obstacles[None, :, 2]
@@ -176,9 +190,10 @@ def free_certificates(x, obstacles, c):
         pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
         if pairs.size:
             g_p, _ = pair_certificate(x, pairs, c)
-    certified = not ((g_o < 0).any() or (g_p < 0).any())
+    holds = g_p >= 0
+    certified = not ((g_o < 0).any() or (~holds).any())
     return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
-            float(g_p.min()) if g_p.size else np.inf)
+            float(g_p[holds].min()) if holds.any() else np.inf, pairs[~holds])
 
 
 def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
@@ -214,7 +229,8 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     else:
         x_free, q = free_candidate(x_prev, nom_prev, nom, memory, c)
     if not entry:    # (the entry tick also checks x_prev, below)
-        free = _free_step(x_free, q, nom, obstacles, c, on_nominal=x_free is nom or not (
+        certificates = free_certificates(x_free, obstacles, c)
+        free = _free_step(x_free, q, nom, certificates, c, on_nominal=x_free is nom or not (
             q.any() or np.any(x_free != nom)))
         if free is not None:
             return free
@@ -248,40 +264,52 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
         g0, obs_n = obstacle_certificate(x_prev[o_row], o_obs, c, stored, found)
         stats["entry_violations"] += int((g0 < -c.tolerance).sum())
 
-    # ---- candidate pairs (in S-space): a pair farther apart than D + r_i + r_j at
-    # x_free has g_ball >= 0 for every choice in the family (position moves <= |delta_p|,
-    # B(S(y - ybar)) <= B(S(y_free - ybar)) + B(delta_y))
+    # ---- pairs (in S-space): a pair farther apart than D + r_i + r_j at x_free (r the family
+    # radii) has g_ball >= 0 for every choice in the family (position moves <= |delta_p|,
+    # B(S(y - ybar)) <= B(S(y_free - ybar)) + B(delta_y)). Listed: at the entry tick every
+    # such pair and every pair the ball bound does not certify at x_prev; later ticks the pairs
+    # failing radially at x_free (every other pair holds there), and all pairs of a quad once
+    # the rounds move it off x_free.
+    points = x_free[:, 0] * s
+    rad = np.zeros(N)
     pairs = np.zeros((0, 2), np.intp)
     if N > 1:
         ybar = np.median(x_free[:, 1:], axis=0)
         rad = brake.path_bound((x_free[:, 1:] - ybar) * s) + B_delta + delta_p
-        pairs = candidate_pairs(x_free[:, 0] * s, rad, c.separation)
-        # at the entry tick (no memory) also check every pair the ball bound does not
-        # certify at x_prev (later ticks: such pairs were last tick's candidates, in memory)
-        pairs_prev = np.zeros((0, 2), np.intp)
         if entry:
             ybp = np.median(x_prev[:, 1:], axis=0)
-            pairs_prev = candidate_pairs(x_prev[:, 0] * s, brake.path_bound((x_prev[:, 1:] - ybp) * s), c.separation)
-        if pairs_prev.size:
-            codes = np.union1d(pairs[:, 0].astype(np.int64) * N + pairs[:, 1],
-                               pairs_prev[:, 0].astype(np.int64) * N + pairs_prev[:, 1])
-            pairs = np.stack(np.divmod(codes, N), 1).astype(np.intp)
-    p_codes = pairs[:, 0].astype(np.int64) * N + pairs[:, 1] if pairs.size else empty_codes
-    # the certifying direction of a pair at x_prev (the better of the stored and the radial) is
-    # needed only where the radial direction fails at some member of the family: found lazily
-    pair_n = np.zeros((len(pairs), 3))
-    has_n = np.zeros(len(pairs), bool)
+            pairs = np.concatenate([candidate_pairs(points, rad, c.separation), candidate_pairs(
+                x_prev[:, 0] * s, brake.path_bound((x_prev[:, 1:] - ybp) * s), c.separation)])
+        else:
+            pairs = certificates[5]
+    listed = np.full(N, entry)      # quads all of whose pairs are listed
+    # per listed pair: its code, its running certificate at x with the direction achieving it,
+    # and its certifying direction at x_prev (the better of the stored and the radial), found
+    # only where the radial direction fails at some member of the family
+    pl = {"pairs": np.zeros((0, 2), np.intp), "codes": empty_codes, "g": np.zeros(0), "best": np.zeros((0, 3)),
+          "n": np.zeros((0, 3)), "has_n": np.zeros(0, bool)}
+
+    def add_pairs(new):
+        codes = new[:, 0].astype(np.int64) * N + new[:, 1]
+        codes, first = np.unique(codes, return_index=True)
+        fresh = ~np.isin(codes, pl["codes"], assume_unique=True)
+        if fresh.any():
+            M = int(fresh.sum())
+            for key, value in (("pairs", new[first[fresh]]), ("codes", codes[fresh]), ("g", np.full(M, np.inf)),
+                               ("best", np.zeros((M, 3))), ("n", np.zeros((M, 3))), ("has_n", np.zeros(M, bool))):
+                pl[key] = np.concatenate([pl[key], value])
 
     def fallback_directions(sel):
-        sel = sel[~has_n[sel]]
+        sel = sel[~pl["has_n"][sel]]
         if sel.size:
-            found, stored = _recall(p_codes[sel], memory["pair_codes"], memory["pair_n"])
-            g0, pair_n[sel] = pair_certificate(x_prev, pairs[sel], c, stored, found)
-            has_n[sel] = True
+            found, stored = _recall(pl["codes"][sel], memory["pair_codes"], memory["pair_n"])
+            g0, pl["n"][sel] = pair_certificate(x_prev, pl["pairs"][sel], c, stored, found)
+            pl["has_n"][sel] = True
             stats["entry_violations"] += int((g0 < -c.tolerance).sum())
 
+    add_pairs(pairs)
     if entry:
-        fallback_directions(np.arange(len(pairs)))
+        fallback_directions(np.arange(len(pl["pairs"])))
 
     stats["accel_entry_violations"] = int((accel_certificate(x_prev, c) < -c.tolerance).sum())
 
@@ -303,7 +331,6 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     # running certificates at x (the better of radial and fallback direction) and the direction
     # achieving each, updated for the entries of every quad whose x changed
     g_o, best_obs_n = np.full(o_row.size, np.inf), obs_n.copy()
-    g_p, best_pair_n = np.full(len(pairs), np.inf), pair_n.copy()
 
     def certified(sel_o, sel_p):
         go = gp = None
@@ -312,20 +339,20 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
                                                          np.ones(sel_o.size, bool))
             g_o[sel_o] = go
         if sel_p.size:
-            gp, best_pair_n[sel_p] = pair_certificate(x, pairs[sel_p], c)
-            fails = np.flatnonzero(gp < 0)
+            gp, pl["best"][sel_p] = pair_certificate(x, pl["pairs"][sel_p], c)
+            fails = sel_p[gp < 0]
             if fails.size:          # where the radial direction fails, also try the fallback
-                fallback_directions(sel_p[fails])
-                gp[fails], best_pair_n[sel_p[fails]] = pair_certificate(
-                    x, pairs[sel_p[fails]], c, pair_n[sel_p[fails]], np.ones(fails.size, bool))
-            g_p[sel_p] = gp
+                fallback_directions(fails)
+                gp[gp < 0], pl["best"][fails] = pair_certificate(x, pl["pairs"][fails], c, pl["n"][fails],
+                                                                 np.ones(fails.size, bool))
+            pl["g"][sel_p] = gp
         return go, gp
 
     converged = False
     for rounds in range(max(c.max_rounds, 4 * N + 8)):
         sel_o = np.flatnonzero(active[o_row]) if o_row.size else np.zeros(0, np.intp)
-        sel_p = (np.flatnonzero(active[pairs[:, 0]] | active[pairs[:, 1]]) if pairs.size
-                 else np.zeros(0, np.intp))
+        pairs = pl["pairs"]
+        sel_p = np.flatnonzero(active[pairs[:, 0]] | active[pairs[:, 1]])
         go, gp = certified(sel_o, sel_p)
         changed = np.zeros(N, bool)
         sel_a = np.flatnonzero(active & (rank_of(Pi) < 3))
@@ -351,7 +378,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
             # behind keeps its sideways escape instead of being pinned).
             bad = sel_p[gp < 0]
             i, j = pairs[bad, 0], pairs[bad, 1]
-            m = pair_n[bad] * s
+            m = pl["n"][bad] * s
             m = m / np.linalg.norm(m, axis=1, keepdims=True)
             in_i = np.abs(m - (Pi[i] @ m[:, :, None])[..., 0]).max(1) < 1e-9
             in_j = np.abs(m - (Pi[j] @ m[:, :, None])[..., 0]).max(1) < 1e-9
@@ -385,6 +412,10 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
             changed[stuck[full]] = False
             idx = np.flatnonzero(changed)
         x[idx] = x_free[idx] + _project(Pi[idx], delta[idx])
+        fresh = idx[~listed[idx]]
+        if fresh.size and N > 1:    # the moved quads' pairs, to be checked next round
+            add_pairs(candidate_pairs_of(points, rad, c.separation, fresh))
+            listed[fresh] = True
         active = changed
         if not active.any():
             converged = True
@@ -393,7 +424,9 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
         Pi[:] = np.eye(3)
         x = x_brake.copy()
         stats["all_brake_fallback"] = True
-        certified(np.arange(o_row.size), np.arange(len(pairs)))
+        if N > 1:
+            add_pairs(candidate_pairs(points, rad, c.separation))
+        certified(np.arange(o_row.size), np.arange(len(pl["pairs"])))
 
     # ---- outputs, memory
     rank = np.rint(np.einsum("naa->n", Pi)).astype(int)
@@ -405,11 +438,16 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
                "obs_codes": o_codes, "obs_n": best_obs_n}
     # only pairs certified along another than the radial direction need theirs remembered (the
     # radial direction at x is the next tick's radial direction at x_prev)
-    keep = np.flatnonzero(has_n)
-    order = np.argsort(p_codes[keep])
-    new_mem["pair_codes"], new_mem["pair_n"] = p_codes[keep][order], best_pair_n[keep][order]
+    keep = np.flatnonzero(pl["has_n"])
+    order = np.argsort(pl["codes"][keep])
+    new_mem["pair_codes"], new_mem["pair_n"] = pl["codes"][keep][order], pl["best"][keep][order]
+    g_p = pl["g"]
     stats["unresolved"] += int((g_o < -c.tolerance).sum() + (g_p < -c.tolerance).sum())
     stats["min_obstacle_certificate"] = float(g_o.min()) if g_o.size else np.inf
-    stats["min_pair_certificate"] = float(g_p.min()) if g_p.size else np.inf
+    # (pairs left unlisted hold at x_free, where they stay: the free check's smallest of them
+    # bounds theirs from below)
+    stats["min_pair_certificate"] = min(float(g_p.min()) if g_p.size else np.inf,
+                                        np.inf if entry else certificates[4])
+    num_pairs = len(g_p) + (0 if entry else certificates[2] - len(certificates[5]))
     return x, mode, _stats(x, nom, mode, c, accel_unresolved=int((accel_certificate(x, c) < -c.tolerance).sum()),
-                           num_pairs=int(len(pairs)), num_obstacle_entries=int(o_row.size), **stats), new_mem
+                           num_pairs=int(num_pairs), num_obstacle_entries=int(o_row.size), **stats), new_mem

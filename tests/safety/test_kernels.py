@@ -5,7 +5,13 @@ import pytest
 
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.safety.certificates import accel_certificate, certificate_value, pair_certificate
+from drake_vrb.safety.certificates import (
+    accel_certificate,
+    candidate_pairs,
+    candidate_pairs_of,
+    certificate_value,
+    pair_certificate,
+)
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import free_certificates
 
@@ -50,8 +56,9 @@ def test_accel_kernel_matches_numpy(constants):
 
 
 def test_free_certificates_kernel_matches_numpy(constants):
-    """The free step's one-pass kernel finds the same entries and pairs and the same smallest
-    certificates as the numpy path (KD-tree candidates, batched certificates)."""
+    """The free step's one-pass kernel finds the same entries and pairs, the same failing pairs
+    and the same smallest certificates as the numpy path (KD-tree candidates, batched
+    certificates)."""
     rng = np.random.default_rng(5)
     xs, ys = np.meshgrid(np.arange(12) * 0.9, np.arange(12) * 0.9, indexing="ij")
     obstacles = np.array([[11.5, 4.0, 0.8], [-1.5, 6.0, 0.5], [5.0, 11.3, 0.6]])  # just off the grid
@@ -64,7 +71,9 @@ def test_free_certificates_kernel_matches_numpy(constants):
         with compiled.use_kernels(True):
             fast = free_certificates(x, obstacles, constants)
         assert fast[:3] == reference[:3]
-        np.testing.assert_allclose(fast[3:], reference[3:], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast[3:5], reference[3:5], rtol=0, atol=1e-12)
+        assert sorted(map(tuple, fast[5])) == sorted(map(tuple, reference[5]))   # the failing pairs
+        assert reference[0] == (len(reference[5]) == 0 and reference[3] >= 0)
         decided.add(reference[0])
     assert decided == {True, False}
 
@@ -88,3 +97,17 @@ def test_pair_certificate_kernel_matches_numpy(constants):
         np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(n, n_ref, rtol=0, atol=1e-12)
     assert not np.allclose(n, pair_certificate(x, pairs, constants)[1])  # some alternatives won
+
+
+def test_pairs_of_given_quads_match_the_full_candidate_list():
+    rng = np.random.default_rng(7)
+    points = rng.uniform(0, 12, size=(300, 3)) * np.array([1, 1, 0.2])
+    radii = rng.uniform(0, 0.8, 300)
+    full = {tuple(p) for p in candidate_pairs(points, radii, 0.6)}
+    for quads in (np.array([3]), rng.choice(300, 40, replace=False), np.arange(300)):
+        expected = {p for p in full if p[0] in set(quads) or p[1] in set(quads)}
+        for enabled in (False, True):
+            with compiled.use_kernels(enabled):
+                found = [tuple(p) for p in candidate_pairs_of(points, radii, 0.6, quads)]
+            assert len(found) == len(set(found)) and set(found) == expected
+    assert len(expected) > 300
