@@ -146,14 +146,17 @@ def candidate_pairs(points, radii, D, quantile=0.9):
 
 def candidate_pairs_of(points, radii, D, quads):
     """The pairs of :func:`candidate_pairs` with a member in ``quads`` (M,) ``(P, 2)``, at cost
-    M N (a safety tick brakes few quads)."""
-    if compiled.ENABLED:
-        return pairs_touching(points, radii, D, quads).astype(np.intp, copy=False)
+    M N (a safety tick brakes few quads; for many, the full list filtered)."""
     quads = np.asarray(quads, np.intp)
-    dp = points[quads, None] - points[None]
-    hit = np.einsum("mnd,mnd->mn", dp, dp) < (D + radii[quads, None] + radii[None]) ** 2
     listed = np.zeros(len(points), bool)
     listed[quads] = True
+    if quads.size * len(points) > 4_000_000:
+        pairs = candidate_pairs(points, radii, D)
+        return pairs[listed[pairs[:, 0]] | listed[pairs[:, 1]]]
+    if compiled.ENABLED:
+        return pairs_touching(points, radii, D, quads).astype(np.intp, copy=False)
+    dp = points[quads, None] - points[None]
+    hit = np.einsum("mnd,mnd->mn", dp, dp) < (D + radii[quads, None] + radii[None]) ** 2
     hit[np.arange(quads.size), quads] = False
     hit &= ~(listed[None] & (np.arange(len(points))[None] < quads[:, None]))   # each listed pair once
     row, j = np.nonzero(hit)

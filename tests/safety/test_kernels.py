@@ -104,7 +104,7 @@ def test_pairs_of_given_quads_match_the_full_candidate_list():
     points = rng.uniform(0, 12, size=(300, 3)) * np.array([1, 1, 0.2])
     radii = rng.uniform(0, 0.8, 300)
     full = {tuple(p) for p in candidate_pairs(points, radii, 0.6)}
-    for quads in (np.array([3]), rng.choice(300, 40, replace=False), np.arange(300)):
+    for quads in (np.array([3]), rng.choice(300, 40, replace=False), np.arange(300), np.arange(0, 300, 2)):
         expected = {p for p in full if p[0] in set(quads) or p[1] in set(quads)}
         for enabled in (False, True):
             with compiled.use_kernels(enabled):
