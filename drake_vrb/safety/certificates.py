@@ -19,6 +19,7 @@ from drake_vrb.safety.braking import brake_accel_range, brake_dip
 from drake_vrb.safety.kernels import (
     accel_kernel,
     certificate_kernel,
+    near_entries,
     pair_certificate_kernel,
     pairs_touching,
     sweep_pairs,
@@ -162,6 +163,19 @@ def candidate_pairs_of(points, radii, D, quads):
     row, j = np.nonzero(hit)
     i = quads[row]
     return np.stack([np.minimum(i, j), np.maximum(i, j)], 1).astype(np.intp)
+
+
+def near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles):
+    """``(rows, cols)``: the (quad, cylinder) entries whose surface distance at ``p_prev`` or
+    at ``p_next`` (N, 3) is below the quad's ``reach_prev`` or ``reach_next`` (N,), ordered
+    by quad then cylinder."""
+    if compiled.ENABLED:
+        return near_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
+
+    def surface(p):
+        off = p[:, None, :2] - obstacles[None, :, :2]
+        return np.sqrt((off * off).sum(-1)) - obstacles[None, :, 2]
+    return np.nonzero((surface(p_prev) < reach_prev[:, None]) | (surface(p_next) < reach_next[:, None]))
 
 
 def accel_certificate(x, c):

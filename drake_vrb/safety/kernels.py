@@ -414,3 +414,32 @@ def pairs_touching(points, radii, D, quads):
         out = np.empty((count, 2), np.int64)
         _pairs_touching(points, radii, float(D), quads, listed, out)
     return out[:count]
+
+
+@kernel(types.int64(IN2, IN1, IN2, IN1, IN2, OUT_INDEX2))
+def _near_entries(p_prev, reach_prev, p_next, reach_next, obstacles, out):
+    """(quad, cylinder) entries whose surface distance at ``p_prev`` or ``p_next`` (N, 3) is
+    below that quad's reach; fills ``out`` while it has room, returns the count."""
+    count = 0
+    for i in range(p_prev.shape[0]):
+        for k in range(obstacles.shape[0]):
+            dx, dy = p_prev[i, 0] - obstacles[k, 0], p_prev[i, 1] - obstacles[k, 1]
+            near = math.sqrt(dx * dx + dy * dy) - obstacles[k, 2] < reach_prev[i]
+            dx, dy = p_next[i, 0] - obstacles[k, 0], p_next[i, 1] - obstacles[k, 1]
+            if near or math.sqrt(dx * dx + dy * dy) - obstacles[k, 2] < reach_next[i]:
+                if count < out.shape[0]:
+                    out[count, 0], out[count, 1] = i, k
+                count += 1
+    return count
+
+
+def near_entries(p_prev, reach_prev, p_next, reach_next, obstacles):
+    """``(rows, cols)`` of the (quad, cylinder) entries near at either position (see
+    ``_near_entries``), ordered by quad then cylinder."""
+    args = [np.ascontiguousarray(a, float) for a in (p_prev, reach_prev, p_next, reach_next, obstacles)]
+    out = np.empty((4 * args[0].shape[0], 2), np.int64)
+    count = _near_entries(*args, out)
+    if count > out.shape[0]:
+        out = np.empty((count, 2), np.int64)
+        _near_entries(*args, out)
+    return out[:count, 0].astype(np.intp), out[:count, 1].astype(np.intp)

@@ -34,6 +34,7 @@ from drake_vrb.safety.certificates import (
     accel_certificate,
     candidate_pairs,
     candidate_pairs_of,
+    near_obstacle_entries,
     obstacle_certificate,
     pair_certificate,
 )
@@ -244,15 +245,9 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     # ---- near (quad, obstacle) entries: every entry left out is certified by the ball
     # bound at x_prev and at every member of the family (so also by its radial direction)
     if K:
-        def hball(x):
-            return brake.path_bound(x[:, 1:, :2])
-        def surface(p):
-            off = p[:, None, :2] - obstacles[None, :, :2]
-            return np.sqrt((off * off).sum(-1)) - obstacles[None, :, 2]
-        reach_prev = c.margin + hball(x_prev)
-        reach_next = c.margin + hball(x_free) + B_delta + delta_p
-        near = (surface(x_prev[:, 0]) < reach_prev[:, None]) | (surface(x_free[:, 0]) < reach_next[:, None])
-        o_row, o_col = np.nonzero(near)
+        reach_prev = c.margin + brake.path_bound(x_prev[:, 1:, :2])
+        reach_next = c.margin + brake.path_bound(x_free[:, 1:, :2]) + B_delta + delta_p
+        o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, obstacles)
     else:
         o_row = o_col = np.zeros(0, np.intp)
     o_codes = o_row.astype(np.int64) * max(K, 1) + o_col

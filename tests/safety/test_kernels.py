@@ -10,6 +10,7 @@ from drake_vrb.safety.certificates import (
     candidate_pairs,
     candidate_pairs_of,
     certificate_value,
+    near_obstacle_entries,
     pair_certificate,
 )
 from drake_vrb.safety.filter import SafetyParams, safety_constants
@@ -111,3 +112,17 @@ def test_pairs_of_given_quads_match_the_full_candidate_list():
                 found = [tuple(p) for p in candidate_pairs_of(points, radii, 0.6, quads)]
             assert len(found) == len(set(found)) and set(found) == expected
     assert len(expected) > 300
+
+
+def test_near_obstacle_entries_match_numpy():
+    rng = np.random.default_rng(8)
+    p_prev = rng.uniform(0, 30, size=(2000, 3))
+    p_next = p_prev + rng.normal(scale=0.5, size=(2000, 3))
+    reach_prev, reach_next = rng.uniform(0, 12, 2000), rng.uniform(0, 12, 2000)
+    obstacles = np.column_stack([rng.uniform(0, 30, (25, 2)), rng.uniform(0.3, 2.0, 25)])
+    with compiled.use_kernels(False):
+        reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
+    with compiled.use_kernels(True):
+        fast = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
+    assert len(reference[0]) > 8000                      # more than the first buffer holds
+    assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
