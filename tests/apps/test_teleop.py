@@ -285,4 +285,6 @@ def test_mavlink_session_counters_in_summary_match_the_console(scenario_file, tm
     printed = dict((name, int(count)) for name, count in (part.rsplit(" ", 1) for part in line.group(3).split(", ")))
     assert printed == {name: report[name] for name in live_mavlink.REJECTION_REASONS if report[name]}
     assert {"other_sender", "own_system_id", "out_of_range", "malformed"} <= set(printed)
-    assert report["owner"]["system_id"] == 255 and report["rejected"] == sum(printed.values())
+    # the first sender heard owns the session: either ground station (which one's first packet
+    # lands first after the socket binds is a race), never the spoofed swarm id
+    assert report["owner"]["system_id"] in (255, 200) and report["rejected"] == sum(printed.values())
