@@ -18,10 +18,12 @@ brake): braking the certifying normal restores that certificate exactly
 (:mod:`drake_vrb.safety.certificates`), so the quad slides along the constraint. A resolution
 loop adds failing directions (for a failing pair, first only to the member approaching faster)
 until every certificate holds; braking everything is always valid, so the loop ends with a
-certified state. Each (quad, cylinder) entry and each close pair keeps the direction that
-certified it (the memory), which is what keeps the induction sound while directions rotate.
-Entries outside the near lists are certified by the rotation-invariant path bound for every
-state the loop can choose (the search radii are sized for that).
+certified state. Each (quad, cylinder) entry and each close pair not certified along its
+radial direction keeps the direction that certified it (the memory), which is what keeps the
+induction sound while directions rotate. Entries outside the near lists are certified by the
+rotation-invariant path bound for every state the loop can choose (the search radii are sized
+for that). The loop starts from the certificates the free candidate fails and looks at a quad's
+other pairs only once it moves that quad, so its cost follows the quads it brakes.
 """
 
 import dataclasses
