@@ -1,6 +1,5 @@
 """Formation generators: exactly N points at least the spacing apart, text that fills its glyphs."""
 
-import os
 
 import numpy as np
 import pytest
@@ -9,11 +8,6 @@ from scipy.spatial.distance import pdist
 from drake_vrb import formations as F
 from drake_vrb.formations import generators as gen
 from drake_vrb.math import compiled
-
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-FIVE = os.path.join(REPO, "formations", "five_quads.yaml")
-MSL = os.path.join(REPO, "formations", "msl_200.yaml")
-
 
 # ----------------------------------------------------------------------------------- generators
 
@@ -32,13 +26,6 @@ GENERATOR_CASES = [  # (label, expected N, builder)
     ("text relax", 60, lambda: F.from_text("Hi", 60, 0.8)),
     ("text lattice", 300, lambda: F.from_text("MSL", 300, 0.8, method="lattice")),
 ]
-
-
-GOOD_HEAD = """\
-num_quads: 3
-safety_diameter: 0.5
-formations:
-"""
 
 
 @pytest.mark.parametrize("label,expected_n,build", GENERATOR_CASES, ids=[c[0] for c in GENERATOR_CASES])

@@ -1,36 +1,11 @@
 """Formation library files: every mistake is named with the file, the formation and the key."""
 
-import os
 import textwrap
 
 import numpy as np
 import pytest
 
 from drake_vrb import formations as F
-
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-FIVE = os.path.join(REPO, "formations", "five_quads.yaml")
-MSL = os.path.join(REPO, "formations", "msl_200.yaml")
-
-
-# ----------------------------------------------------------------------------------- generators
-
-GENERATOR_CASES = [  # (label, expected N, builder)
-    ("line", 7, lambda: F.line(7, 1.1)),
-    ("polygon", 6, lambda: F.polygon(6, 1.3)),
-    ("polygon perimeter", 13, lambda: F.polygon(13, 0.9, num_sides=4)),
-    ("polygon centre", 5, lambda: F.polygon(5, 1.2, num_sides=4, center=True, rotation_deg=45)),
-    ("circle", 24, lambda: F.circle(24, spacing=0.8)),
-    ("grid", 23, lambda: F.grid(23, 1.0)),
-    ("grid columns", 23, lambda: F.grid(23, 1.0, columns=5)),
-    ("pyramid", 5, lambda: F.pyramid(5, 1.2)),
-    ("pyramid 30", 30, lambda: F.pyramid(30, 1.0)),
-    ("pyramid shell", 40, lambda: F.pyramid(40, 1.0, hollow=True)),
-    ("sphere", 100, lambda: F.sphere(100, 0.7)),
-    ("text relax", 60, lambda: F.from_text("Hi", 60, 0.8)),
-    ("text lattice", 300, lambda: F.from_text("MSL", 300, 0.8, method="lattice")),
-]
-
 
 GOOD_HEAD = """\
 num_quads: 3
