@@ -36,6 +36,12 @@ _COMMON_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.
                         | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                         | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                         | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+# ... and what both autopilots add (each also names its parameter encoding)
+_AUTOPILOT_CAPABILITIES = (_COMMON_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                           | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                           | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+                           | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                           | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 
 class Autopilot:
@@ -288,11 +294,7 @@ class Px4(Autopilot):
     name = "px4"
     autopilot = modes.AUTOPILOT_PX4
     table = parameters.PX4_TABLE
-    capabilities = (_COMMON_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+    capabilities = _AUTOPILOT_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     flight_sw_version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0, official release
     MODE_PARTS = {C.Mode.HOLD: (4, 3), C.Mode.TAKEOFF: (4, 2), C.Mode.LAND: (4, 6), C.Mode.RETURN: (4, 5),
                   C.Mode.OFFBOARD: (6, 0), C.Mode.POSITION: (3, 0)}
@@ -342,11 +344,7 @@ class ArduPilot(Autopilot):
     name = "ardupilot"
     autopilot = modes.AUTOPILOT_ARDUPILOTMEGA
     table = parameters.ARDUPILOT_TABLE
-    capabilities = (_COMMON_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+    capabilities = _AUTOPILOT_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     flight_sw_version = (4 << 24) | (5 << 16) | (7 << 8) | 255  # Copter 4.5.7
     per_axis_targets = False
     COPTER = modes.COPTER_MODES
