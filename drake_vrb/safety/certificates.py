@@ -19,10 +19,10 @@ from drake_vrb.safety.braking import brake_accel_range, brake_dip
 from drake_vrb.safety.kernels import (
     accel_kernel,
     certificate_kernel,
+    grid_pairs,
     near_entries,
     pair_certificate_kernel,
     pairs_touching,
-    sweep_pairs,
 )
 
 
@@ -107,13 +107,13 @@ def pair_certificate(x, pairs, c, alt=None, has_alt=None):
 
 def candidate_pairs(points, radii, D, quantile=0.9):
     """All pairs (i<j) with |points_i - points_j| < D + radii_i + radii_j (M,2). Compiled: a
-    sort and sweep along x; numpy: one KD-tree query_pairs at the common radius D + 2 r_q
+    cell grid (``kernels.grid_pairs``); numpy: one KD-tree query_pairs at the common radius D + 2 r_q
     (r_q = quantile of radii) plus per-point queries for the points with radius above r_q."""
     n = len(points)
     if n < 2:
         return np.zeros((0, 2), np.intp)
     if compiled.ENABLED:
-        return sweep_pairs(points, radii, D).astype(np.intp, copy=False)
+        return grid_pairs(points, radii, D).astype(np.intp, copy=False)
     if n <= 64:  # brute force costs fewer numpy calls than a tree at small N
         i, j = np.triu_indices(n, 1)
         dp = points[i] - points[j]

@@ -195,50 +195,6 @@ def accel_kernel(x, acc_gain, omega, horizontal, up, down, out):
 
 
 @kernel()
-def _sweep(points, radii, D, order, axis, out):
-    """Sweep along ``axis`` over ``order`` (points sorted along it); fills ``out`` while it has
-    room, and returns the number of pairs (i < j) with |p_i - p_j| < D + r_i + r_j."""
-    n = points.shape[0]
-    r_max = 0.0
-    for i in range(n):
-        r_max = max(r_max, radii[i])
-    count = 0
-    for a in range(n):
-        i = order[a]
-        reach = D + radii[i] + r_max
-        for b in range(a + 1, n):
-            j = order[b]
-            if points[j, axis] - points[i, axis] >= reach:
-                break
-            dx = points[j, 0] - points[i, 0]
-            dy = points[j, 1] - points[i, 1]
-            dz = points[j, 2] - points[i, 2]
-            limit = D + radii[i] + radii[j]
-            if dx * dx + dy * dy + dz * dz < limit * limit:
-                if count < out.shape[0]:
-                    out[count, 0] = min(i, j)
-                    out[count, 1] = max(i, j)
-                count += 1
-    return count
-
-
-def sweep_pairs(points, radii, D):
-    """``candidate_pairs`` by sort and sweep along the axis of widest spread: ``(M, 2)`` pairs
-    (i < j) of ``points`` ``(N, 3)`` with ``|p_i - p_j| < D + radii_i + radii_j``, in sweep
-    order. Cost N log N plus the pairs within D + 2 max(radii) along that axis."""
-    points = np.ascontiguousarray(points, float)
-    radii = np.ascontiguousarray(radii, float)
-    axis = int(np.argmax(np.ptp(points, axis=0)))
-    order = np.argsort(points[:, axis], kind="stable")
-    out = np.empty((16 * points.shape[0], 2), np.int64)
-    count = _sweep(points, radii, float(D), order, axis, out)
-    if count > out.shape[0]:          # (a second pass only for crowds of more than 16 per quad)
-        out = np.empty((count, 2), np.int64)
-        _sweep(points, radii, float(D), order, axis, out)
-    return out[:count]
-
-
-@kernel()
 def _path_bound(x, i, P, nu, axes, offset, scale):
     """The braking path bound of quad i's components ``(x[i, 1:, d] - offset[:, d]) scale[d]``
     summed over the first ``axes`` axes (``BrakeDesign.path_bound``)."""
@@ -296,6 +252,45 @@ def _cell_of(offset, size, count):
 def _cell_range(offset, reach, size, count):
     """The cells (lo, hi) along one axis within ``reach`` of a point ``offset`` from the origin."""
     return _cell_of(offset - reach, size, count), _cell_of(offset + reach, size, count)
+
+
+@kernel()
+def _grid_pairs(points, radii, D):
+    """``(M, 2)`` pairs (i < j) with |p_i - p_j| < D + r_i + r_j. Each pair is found from its
+    member of larger radius r (ties: the lower index), among the cells within D + 2 r of it
+    (``free_certificates_kernel`` enumerates the same way, inline)."""
+    cells, first, members, shape, low, size, axes = _cell_grid(points, D + 2.0 * radii.mean())
+    out = np.empty((8 * points.shape[0] + 8, 2), np.int64)
+    count = 0
+    for i in range(points.shape[0]):
+        reach = D + 2.0 * radii[i]
+        c0_lo, c0_hi = _cell_range(points[i, axes[0]] - low[0], reach, size, shape[0])
+        c1_lo, c1_hi = _cell_range(points[i, axes[1]] - low[1], reach, size, shape[1])
+        for c0 in range(c0_lo, c0_hi + 1):
+            for c1 in range(c1_lo, c1_hi + 1):
+                cell = c0 * shape[1] + c1
+                for m in range(first[cell], first[cell + 1]):
+                    j = members[m]
+                    if radii[j] > radii[i] or (radii[j] == radii[i] and j <= i):
+                        continue
+                    dx = points[j, 0] - points[i, 0]
+                    dy = points[j, 1] - points[i, 1]
+                    dz = points[j, 2] - points[i, 2]
+                    limit = D + radii[i] + radii[j]
+                    if dx * dx + dy * dy + dz * dz < limit * limit:
+                        if count == out.shape[0]:          # grow by doubling
+                            grown = np.empty((2 * count, 2), np.int64)
+                            grown[:count] = out
+                            out = grown
+                        out[count, 0], out[count, 1] = min(i, j), max(i, j)
+                        count += 1
+    return out[:count]
+
+
+def grid_pairs(points, radii, D):
+    """``candidate_pairs`` on a cell grid: ``(M, 2)`` pairs (i < j) of ``points`` ``(N, 3)``
+    with ``|p_i - p_j| < D + radii_i + radii_j``. Cost N plus the neighbours within D + 2 r."""
+    return _grid_pairs(np.ascontiguousarray(points, float), np.ascontiguousarray(radii, float), float(D))
 
 
 @kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2))

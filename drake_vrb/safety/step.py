@@ -170,7 +170,7 @@ def free_certificates(x, obstacles, c):
     ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
     if compiled.ENABLED:
         figures = np.empty(6)
-        failing = np.empty((64, 2), np.int64)
+        failing = np.empty((max(64, x.shape[0]), 2), np.int64)   # (more: the kernel runs again)
         while True:
             free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
                                      brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures,
