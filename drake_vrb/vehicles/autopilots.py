@@ -13,6 +13,13 @@ Every COMMAND_LONG / COMMAND_INT addressed to the vehicle is answered with a COM
 ACCEPTED, DENIED with a STATUSTEXT that gives the reason, or UNSUPPORTED. What each client
 needs (MAVSDK's AUTOPILOT_VERSION / HOME_POSITION requests and PINGs, MAVProxy's MAVLink-FTP
 probe and mission list) is answered so that they connect at once.
+
+Targets: SET_POSITION_TARGET_LOCAL_NED (position, velocity, acceleration, yaw, yaw rate; every
+local frame) and SET_ATTITUDE_TARGET (an attitude or body rates with a collective thrust; for
+ArduCopter the thrust is a climb rate, 0.5 = hold, its GUIDED default). Missions are not
+simulated: a mission, fence or rally upload is answered at once with MISSION_ACK
+MAV_MISSION_UNSUPPORTED and a STATUSTEXT, the vehicle reports an empty mission, and AUTO.MISSION
+/ MAV_CMD_MISSION_START are refused (UNSUPPORTED).
 """
 
 import math
@@ -28,6 +35,13 @@ from drake_vrb.vehicles import parameters, telemetry
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (arm or disarm in the air)
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
+# ATTITUDE_TARGET_TYPEMASK bits (set = ignored, except THRUST_BODY_SET)
+RATE_BITS = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+             mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+             mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+RATES_IGNORE = sum(RATE_BITS)
+ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+THRUST_BODY_SET = 32  # ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (common.xml; not in this pymavlink)
 
 # Commands that ask for one message, and the message (REQUEST_MESSAGE names it in param1).
 REQUESTED_MESSAGE = {mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
@@ -164,11 +178,42 @@ class Autopilot:
         return [mavlink.MAVLink_file_transfer_protocol_message(0, message.get_srcSystem(), message.get_srcComponent(),
                                                                list(reply + bytes(251 - len(reply))))]
 
+    def on_SET_ATTITUDE_TARGET(self, view, message, streams):
+        if not self.for_me(view, message.target_system, message.target_component):
+            return []
+        target = self.decode_attitude_target(view, message)
+        if target is not None and self.accepts_target(view):
+            C.offboard_target(view.row, target, view.t)
+            view.stats["targets accepted"] += 1
+        else:
+            view.stats["targets refused"] += 1
+        return []
+
     def on_MISSION_REQUEST_LIST(self, view, message, streams):
         if not self.for_me(view, message.target_system, message.target_component):
             return []
         return [mavlink.MAVLink_mission_count_message(message.get_srcSystem(), message.get_srcComponent(), 0,
                                                       message.mission_type)]
+
+    def on_MISSION_COUNT(self, view, message, streams):
+        """An upload: refused at once (missions are not simulated), except an empty one, which is
+        what the vehicle holds."""
+        if not self.for_me(view, message.target_system, message.target_component):
+            return []
+        if message.count == 0:
+            return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]
+        view.stats["mission uploads refused"] += 1
+        view.events.append((mavlink.MAV_SEVERITY_WARNING, "Mission upload rejected: missions not simulated"))
+        return [self.mission_ack(message, mavlink.MAV_MISSION_UNSUPPORTED)]
+
+    def on_MISSION_CLEAR_ALL(self, view, message, streams):
+        if not self.for_me(view, message.target_system, message.target_component):
+            return []
+        return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]  # there is nothing to clear
+
+    def mission_ack(self, message, result):
+        return mavlink.MAVLink_mission_ack_message(message.get_srcSystem(), message.get_srcComponent(), result,
+                                                   message.mission_type)
 
     def on_REQUEST_DATA_STREAM(self, view, message, streams):
         return []  # the legacy stream request: these vehicles stream by default
@@ -245,8 +290,40 @@ class Autopilot:
         return None if maker is None else maker(view)
 
     # -- targets ------------------------------------------------------------------------------
+    def decode_attitude_target(self, view, message):
+        """SET_ATTITUDE_TARGET -> ``(TARGET_SIZE,)`` world-frame target: the attitude (or, with
+        the attitude ignored, the body rates) and the collective thrust (PX4's
+        ``handle_message_set_attitude_target``: thrust_body's -z for a multicopter when
+        THRUST_BODY_SET, else ``thrust``); None if it controls nothing or is not finite."""
+        mask = message.type_mask
+        target = np.full(C.TARGET_SIZE, np.nan)
+        if not mask & ATTITUDE_IGNORE:
+            q = np.asarray(message.q, dtype=float)
+            if not (np.all(np.isfinite(q)) and np.dot(q, q) > 0.5):
+                return None
+            roll, pitch, yaw = frames.enu_rpy_from_ned_quaternion(q[None])[0]
+            target[C.T_ATTITUDE], target[9] = (roll, pitch), yaw
+            if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE:
+                target[10] = -message.body_yaw_rate  # FRD z down -> FLU z up
+        elif mask & RATES_IGNORE != RATES_IGNORE:
+            rates = np.array([message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate])
+            rates[[bool(mask & bit) for bit in RATE_BITS]] = 0.0
+            target[C.T_BODY_RATES] = frames.flu_to_frd(rates)  # the same reflection both ways
+        else:
+            return None
+        if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
+            thrust = -message.thrust_body[2] if mask & THRUST_BODY_SET else message.thrust
+            target[C.T_THRUST] = thrust
+        if np.any(np.isinf(target)):
+            return None
+        return self.collective_thrust(view, target)
+
+    def collective_thrust(self, view, target):
+        """PX4: the thrust is a fraction of the maximum (kept as is)."""
+        return target
+
     def decode_target(self, view, message):
-        """SET_POSITION_TARGET_LOCAL_NED -> ``(11,)`` world-frame target (NaN = not
+        """SET_POSITION_TARGET_LOCAL_NED -> ``(TARGET_SIZE,)`` world-frame target (NaN = not
         controlled), or None when it controls nothing this autopilot uses or its frame is not
         a local one."""
         if message.coordinate_frame not in modes.LOCAL_FRAMES:
@@ -266,7 +343,7 @@ class Autopilot:
             p = _rotate_by_heading(p, heading) + here
         elif message.coordinate_frame == modes.FRAME_LOCAL_OFFSET_NED:
             p = p + here
-        target = np.empty(C.TARGET_SIZE)
+        target = np.full(C.TARGET_SIZE, np.nan)
         target[0:3] = view.origin + frames.ned_to_enu(p)
         target[3:6] = frames.ned_to_enu(v)
         target[6:9] = frames.ned_to_enu(a)
@@ -397,6 +474,17 @@ class ArduPilot(Autopilot):
 
     def accepts_target(self, view):
         return view.row[C.C_MODE] == C.Mode.OFFBOARD  # ArduCopter takes guided targets in GUIDED only
+
+    def collective_thrust(self, view, target):
+        """ArduCopter GUIDED (GUID_OPTIONS bit 3 clear): the thrust is a climb rate, 0 = full
+        descent speed, 0.5 = hold, 1 = full climb speed (WPNAV_SPEED_DN / _UP)."""
+        thrust = target[C.T_THRUST]
+        if np.isnan(thrust):
+            thrust = 0.5
+        speed = view.settings[C.S_MAX_CLIMB] if thrust >= 0.5 else view.settings[C.S_MAX_DESCENT]
+        target[5] = 2.0 * (min(max(thrust, 0.0), 1.0) - 0.5) * speed
+        target[C.T_THRUST] = np.nan
+        return target
 
 
 AUTOPILOTS = {"px4": Px4, "ardupilot": ArduPilot}

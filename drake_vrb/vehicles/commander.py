@@ -13,6 +13,13 @@ Settings (``S_*``, one row per vehicle) are the flavour-free values the commande
 autopilot flavour computes them from its parameters (PX4's COM_OF_LOSS_T, ArduPilot's
 GUID_TIMEOUT, ...).
 
+Offboard entry follows current PX4 (``commander/HealthAndArmingChecks/checks/offboardCheck.cpp``
+and ``commander/UserModeIntention.cpp``): offboard is available while the last setpoint is
+younger than COM_OF_LOSS_T (one setpoint is enough: MAVSDK's ``set_position_ned`` then
+``start``), a switch is refused only while armed (disarmed, any mode may be selected, and
+arming in OFFBOARD then needs the stream). The "more than a second of setpoints above 2 Hz"
+of PX4's older documentation is not what the autopilot checks.
+
 Actions (:func:`arm`, :func:`disarm`, :func:`set_mode`, :func:`takeoff`, :func:`land`,
 :func:`offboard_target`) change one row and return ``(accepted, reason)``; :func:`step`
 advances all rows at once from the airframes' states; :func:`onboard_setpoints` gives the
@@ -23,7 +30,7 @@ import enum
 
 import numpy as np
 
-from drake_vrb.vehicles.onboard_control import SETPOINT_SIZE
+from drake_vrb.vehicles.onboard_control import SETPOINT_SIZE, SP_ATTITUDE
 
 
 class Mode(enum.IntEnum):
@@ -61,21 +68,23 @@ HOLD, TAKEOFF, LAND, RETURN, OFFBOARD, POSITION = (int(m) for m in Mode)
 ON_GROUND, IN_AIR, TAKING_OFF, LANDING = (int(Landed.ON_GROUND), int(Landed.IN_AIR), int(Landed.TAKEOFF),
                                           int(Landed.LANDING))
 
-TARGET_SIZE = 11  # p (3), v (3), a (3), yaw, yaw_rate
-(C_ARMED, C_MODE, C_LANDED, C_TOOK_OFF, C_ARMED_AT, C_GROUND_SINCE, C_TARGET_TIME, C_STREAM_START,
+# A target: p (3), v (3), a (3), yaw, yaw_rate, then an attitude target's roll and pitch (ZYX
+# with the yaw above), body rates (FLU, 3) and collective thrust (a fraction of the maximum).
+TARGET_SIZE = 17
+T_ATTITUDE, T_BODY_RATES, T_THRUST = slice(11, 13), slice(13, 16), 16
+(C_ARMED, C_MODE, C_LANDED, C_TOOK_OFF, C_ARMED_AT, C_GROUND_SINCE, C_TARGET_TIME,
  C_TAKEOFF_Z, C_HOME_X, C_HOME_Y, C_HOME_Z, C_BOOT_TIME, C_FAILSAFES, C_TARGET_TIMEOUTS,
- C_MODE_VARIANT) = range(16)
-C_TARGET = slice(16, 16 + TARGET_SIZE)  # the last offboard target received
+ C_MODE_VARIANT) = range(15)
+C_TARGET = slice(15, 15 + TARGET_SIZE)  # the last offboard target received
 C_ACTIVE = slice(C_TARGET.stop, C_TARGET.stop + TARGET_SIZE)  # what the controller tracks now
 C_HOLD = slice(C_ACTIVE.stop, C_ACTIVE.stop + 4)  # x, y, z, yaw of HOLD / LAND / TAKEOFF
 STATE_SIZE = C_HOLD.stop
 
-(S_LOSS_TIMEOUT, S_LOSS_ACTION, S_VELOCITY_TIMEOUT, S_ENTRY_STREAM, S_TAKEOFF_SPEED, S_LAND_SPEED,
+(S_LOSS_TIMEOUT, S_LOSS_ACTION, S_VELOCITY_TIMEOUT, S_NEEDS_STREAM, S_TAKEOFF_SPEED, S_LAND_SPEED,
  S_DISARM_AFTER_LANDING, S_DISARM_PREFLIGHT, S_MAX_SPEED, S_CRUISE_SPEED, S_MAX_CLIMB, S_MAX_DESCENT,
- S_RETURN_ALTITUDE, S_TAKEOFF_ALTITUDE, S_AFTER_TAKEOFF, S_WARMUP, S_HOLD_ON_ENTRY) = range(17)
-SETTINGS_SIZE = 17
+ S_RETURN_ALTITUDE, S_TAKEOFF_ALTITUDE, S_AFTER_TAKEOFF, S_WARMUP, S_HOLD_ON_ENTRY, S_CLIMB_ON_TARGETS) = range(18)
+SETTINGS_SIZE = 18
 
-STREAM_GAP = 0.5  # s: a stream "above 2 Hz" has no gap longer than this
 LANDED_AFTER = 0.3  # s on the ground before a landing is detected
 ON_GROUND_HEIGHT = 0.05  # m above the ground
 CLIMB_DEMAND = 0.2  # m: a target this far above the ground spools the motors up
@@ -106,15 +115,10 @@ def _hold_here(row, airframe_state):
     row[C_HOLD] = [*airframe_state[0:3], airframe_state[5]]
 
 
-def stream_ok(row, t, settings, entering=False):
-    """The offboard stream is alive (last target younger than the loss timeout) and, when
-    ``entering``, has run for ``S_ENTRY_STREAM`` s without a gap over :data:`STREAM_GAP`."""
-    age = t - row[C_TARGET_TIME]
-    if not age < settings[S_LOSS_TIMEOUT]:  # NaN (never) is not ok
-        return False
-    if entering and settings[S_ENTRY_STREAM] > 0:
-        return age <= STREAM_GAP and t - row[C_STREAM_START] >= settings[S_ENTRY_STREAM]
-    return True
+def stream_ok(row, t, settings):
+    """The offboard stream is alive: the last target is younger than the loss timeout (PX4's
+    offboardCheck: ``now < timestamp + COM_OF_LOSS_T``)."""
+    return t - row[C_TARGET_TIME] < settings[S_LOSS_TIMEOUT]  # NaN (never) is not alive
 
 
 def arm(row, t, settings, force=False):
@@ -147,10 +151,12 @@ def set_mode(row, mode, t, settings, airframe_state):
     """Switch to ``mode`` (a :class:`Mode`); returns ``(accepted, reason)``."""
     mode = Mode(mode)
     if mode == Mode.OFFBOARD:
-        if not is_healthy(row, t, settings):
-            return False, "Switching to Offboard denied: no position estimate"
-        if settings[S_ENTRY_STREAM] > 0 and not stream_ok(row, t, settings, entering=True):
-            return False, "Switching to Offboard denied: no setpoint stream for 1 s above 2 Hz"
+        # PX4 lets any mode be selected while disarmed; armed, the mode must be able to run.
+        if settings[S_NEEDS_STREAM] and row[C_ARMED] and row[C_MODE] != Mode.OFFBOARD \
+                and not (is_healthy(row, t, settings) and stream_ok(row, t, settings)):
+            return False, "Switching to Offboard is currently not available"
+        if not settings[S_NEEDS_STREAM] and not is_healthy(row, t, settings):
+            return False, "Mode change failed: GUIDED requires position"
         if settings[S_HOLD_ON_ENTRY] and row[C_MODE] != Mode.OFFBOARD:
             # ArduCopter GUIDED starts by holding where it is.
             row[C_TARGET] = np.nan
@@ -187,9 +193,7 @@ def land(row, airframe_state):
 
 
 def offboard_target(row, target, t):
-    """Store a streamed target (``(11,)`` world frame, NaN = not controlled)."""
-    if not t - row[C_TARGET_TIME] <= STREAM_GAP:  # NaN (first) or a gap: a new stream
-        row[C_STREAM_START] = t
+    """Store a streamed target (``(TARGET_SIZE,)`` world frame, NaN = not controlled)."""
     row[C_TARGET] = target
     row[C_TARGET_TIME] = t
 
@@ -309,21 +313,26 @@ def step(x, airframe_state, settings, t, dt):
 
 
 def onboard_setpoints(x, settings):
-    """``(N, 15)`` onboard controller setpoints (``drake_vrb.vehicles.onboard_control``) of
-    commander rows ``x``: the active target, speed limits (cruise speed outside offboard), and
+    """``(N, SETPOINT_SIZE)`` onboard controller setpoints (``drake_vrb.vehicles.onboard_control``)
+    of commander rows ``x``: the active target, speed limits (cruise speed outside offboard), and
     the motors spinning while armed unless the vehicle sits on the ground with no target
-    above it (PX4's takeoff handling: idle on the ground until asked to climb)."""
+    above it (PX4's takeoff handling: idle on the ground until asked to climb; attitude and
+    rate targets spin them whenever armed). Without ``S_CLIMB_ON_TARGETS`` (ArduCopter: a
+    landed vehicle in GUIDED stays on the ground until MAV_CMD_NAV_TAKEOFF) only a takeoff
+    lifts a landed vehicle."""
     n = x.shape[0]
     out = np.full((n, SETPOINT_SIZE), np.nan)
     active = x[:, C_ACTIVE]
-    out[:, 1:12] = active
+    out[:, 1:12] = active[:, 0:11]
+    out[:, SP_ATTITUDE.start:] = active[:, T_ATTITUDE.start:]
     offboard = x[:, C_MODE] == OFFBOARD
     out[:, 12] = np.where(offboard, settings[:, S_MAX_SPEED], settings[:, S_CRUISE_SPEED])
     out[:, 13] = np.where(x[:, C_MODE] == TAKEOFF, settings[:, S_TAKEOFF_SPEED], settings[:, S_MAX_CLIMB])
     out[:, 14] = np.maximum(settings[:, S_MAX_DESCENT], np.where(x[:, C_MODE] == LAND, settings[:, S_LAND_SPEED], 0))
     ground = x[:, C_HOME_Z]
     climb = ((active[:, 2] > ground + CLIMB_DEMAND) | (np.isnan(active[:, 2]) & (active[:, 5] > 0.3))
-             | (x[:, C_MODE] == TAKEOFF))
+             | ~np.isnan(active[:, T_ATTITUDE.start]) | ~np.isnan(active[:, T_BODY_RATES.start]))
+    climb = (climb & (settings[:, S_CLIMB_ON_TARGETS] > 0)) | (x[:, C_MODE] == TAKEOFF)
     parked = x[:, C_LANDED] == ON_GROUND
     out[:, 0] = ((x[:, C_ARMED] > 0.5) & (~parked | climb)).astype(float)
     return out

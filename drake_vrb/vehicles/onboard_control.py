@@ -12,7 +12,10 @@ Per vehicle, in the world frame (ENU, z up; the MAVLink edge converts from NED):
    ``tilt_max`` from vertical, magnitude at most the maximum thrust with vertical priority;
 4. attitude P: the commanded attitude has body z along F and the setpoint's heading (the current
    heading when the yaw is NaN); ``w_sp = -K_att e_R + R^T e3 yaw_rate_ff`` (body rates,
-   clamped to the rate limits), with ``e_R = vee(R_sp^T R - R^T R_sp) / 2``;
+   clamped to the rate limits), with PX4's quaternion error ``e_R = 2 Im(q)``, q the unit
+   quaternion (w >= 0) of ``R_sp^T R``: ``2 sin(theta / 2)`` about the error's axis, which is
+   Lee's ``vee(R_sp^T R - R^T R_sp) / 2 = sin(theta)`` to third order but, unlike it, does not
+   vanish at theta = 180 deg (a heading reversal, as MAVSDK's examples command, turns at once);
 5. rate P: ``tau = J K_rate (w_sp - w) + w x J w``; thrust ``F . R e3``; rotors from Drake's
    "+" allocation, clamped and counted (``drake_vrb.quadrotor.se3.allocate_rotors_rows``).
 
@@ -24,9 +27,17 @@ accelerate at up to 4 m/s^2 with 22 m/s^3 of jerk round the cylinders, is tracke
 worst and two quads touch; with these to 11 cm (3.7 and 1.8 cm RMS). PX4's rate gains are
 normalized per airframe, so the rate loop is given as a bandwidth (1/s).
 
-Onboard setpoint layout (15 per vehicle, :data:`SETPOINT_SIZE`): ``[motors (1 spinning / 0
+Attitude and rate targets (MAVLink SET_ATTITUDE_TARGET) enter below the position loops, as in
+PX4's ``mc_att_control`` / ``mc_rate_control``: with a roll and pitch the commanded attitude is
+their ZYX rotation with the setpoint's heading (step 4 unchanged; no tilt limit), with body rates
+only they are the rate setpoint (step 5); the collective thrust is the given fraction of the
+maximum (at least the minimum thrust), or -- without one (ArduCopter's climb-rate convention) --
+what the vertical velocity loop asks for, divided by the cosine of the tilt.
+
+Onboard setpoint layout (21 per vehicle, :data:`SETPOINT_SIZE`): ``[motors (1 spinning / 0
 off), p (3), v (3), a (3), yaw, yaw_rate, max horizontal speed, max climb rate, max descent
-rate]``; world frame, m, m/s, m/s^2, rad (ENU yaw), rad/s; NaN = not controlled.
+rate, roll, pitch, body rates (3, FLU), thrust (fraction of the maximum)]``; world frame, m,
+m/s, m/s^2, rad (ENU ZYX angles), rad/s; NaN = not controlled.
 """
 
 import dataclasses
@@ -49,7 +60,10 @@ SP_ACCELERATION = slice(7, 10)
 SP_YAW = 10
 SP_YAW_RATE = 11
 SP_MAX_HORIZONTAL_SPEED, SP_MAX_CLIMB_RATE, SP_MAX_DESCENT_RATE = 12, 13, 14
-SETPOINT_SIZE = 15
+SP_ATTITUDE = slice(15, 17)  # roll, pitch
+SP_BODY_RATES = slice(17, 20)
+SP_THRUST = 20
+SETPOINT_SIZE = 21
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +104,7 @@ def cascade_control(setpoint, state, integral, params, gains):
     """One evaluation of the cascade for N vehicles (module docstring, steps 1-5).
 
     Args:
-        setpoint: ``(N, 15)`` onboard setpoints (layout in the module docstring).
+        setpoint: ``(N, 21)`` onboard setpoints (layout in the module docstring).
         state: ``(N, 12)`` Drake quadrotor states.
         integral: ``(N, 3)`` velocity-error integrals (m).
         params: QuadrotorParams; gains: CascadeGains.
@@ -106,7 +120,7 @@ def cascade_control(setpoint, state, integral, params, gains):
 
 
 def cascade_control_rows(S, X, integral, params, gains, columns):
-    """:func:`cascade_control` COMPONENT-MAJOR: ``S`` (15, N), ``X`` (12, N), ``integral``
+    """:func:`cascade_control` COMPONENT-MAJOR: ``S`` (21, N), ``X`` (12, N), ``integral``
     (3, N), ``columns`` = ``gain_columns(gains)``; returns wrench rows (4, N) and the velocity
     error (3, N). One numpy call serves every vehicle (the per-call cost dominates)."""
     kp, kv, ki, k_att, k_rate, max_rates = columns
@@ -146,25 +160,67 @@ def cascade_control_rows(S, X, integral, params, gains, columns):
     allowed = np.minimum(force[2] * math.tan(gains.tilt_max), np.sqrt(f_max ** 2 - force[2] ** 2))
     force[:2] *= np.where(horizontal_force > allowed, allowed / np.maximum(horizontal_force, 1e-12), 1.0)
 
+    # Attitude or rate targets: body z and the collective thrust as commanded.
+    yaw = np.where(np.isnan(S[SP_YAW]), X[5], S[SP_YAW])
+    attitude_target = ~np.isnan(S[SP_ATTITUDE.start])
+    direct = attitude_target | ~np.isnan(S[SP_BODY_RATES.start])
+    if direct.any():
+        roll, pitch = np.where(attitude_target, S[SP_ATTITUDE], 0.0)
+        z_target = np.array([np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll),
+                             np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll),
+                             np.cos(pitch) * np.cos(roll)])  # R_z(yaw) R_y(pitch) R_x(roll) e3
+        z_target = np.where(attitude_target, z_target, R[:, 2])
+        thrust_given = np.clip(S[SP_THRUST], gains.thrust_min_fraction, 1.0) * f_max
+        thrust_climb = np.clip(force[2] / np.maximum(z_target[2], math.cos(gains.tilt_max)),
+                               gains.thrust_min_fraction * f_max, f_max)
+        collective = np.where(np.isnan(S[SP_THRUST]), thrust_climb, thrust_given)
+        force = np.where(direct, collective * z_target, force)
+
     # 4. Attitude: body z along the force, the setpoint's heading (flatness's construction).
     b3 = force / np.sqrt((force * force).sum(axis=0))
-    yaw = np.where(np.isnan(S[SP_YAW]), X[5], S[SP_YAW])
     y_c = np.array([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)])
     b1 = cross_rows(y_c, b3)
     b1 /= np.sqrt((b1 * b1).sum(axis=0))
     axes = np.array([b1, cross_rows(b3, b1), b3])  # axes[j, i] = component i of axis j
-    E = np.einsum("jin,ikn->jkn", axes, R)  # R_sp^T R
-    e_R = 0.5 * (E[PREV, NEXT] - E[NEXT, PREV])
+    e_R = attitude_error_rows(np.einsum("jin,ikn->jkn", axes, R))  # of R_sp^T R
     yaw_rate_ff = np.where(np.isnan(S[SP_YAW_RATE]), 0.0, S[SP_YAW_RATE])
-    w_sp = np.clip(-k_att * e_R + R[2] * yaw_rate_ff, -max_rates, max_rates)  # R^T e3 = row 2 of R
+    w_sp = -k_att * e_R + R[2] * yaw_rate_ff  # R^T e3 = row 2 of R
+    rates_target = direct & ~attitude_target
+    w_sp = np.clip(np.where(rates_target, S[SP_BODY_RATES], w_sp), -max_rates, max_rates)
 
-    # 5. Rate P with the gyroscopic term; thrust along the current body z.
+    # 5. Rate P with the gyroscopic term; thrust along the current body z (the collective as
+    # commanded for attitude and rate targets).
     J = params.inertia_matrix
     torque = J @ (k_rate * (w_sp - w)) + cross_rows(w, J @ w)
     thrust = np.maximum((force * R[:, 2]).sum(axis=0), 0.0)
+    if direct.any():
+        thrust = np.where(direct, np.sqrt((force * force).sum(axis=0)), thrust)
     wrench = np.concatenate([thrust[None], torque])
     wrench[:, ~motors] = 0.0
     return wrench, velocity_error
+
+
+def attitude_error_rows(E):
+    """``(3, N)`` attitude errors ``2 Im(q)`` of rotations ``E`` ``(3, 3, N)``, q their unit
+    quaternions with w >= 0 (Shepperd's method: each from its largest component, so exact at
+    180 deg too, where either sense of rotation is returned)."""
+    antisymmetric = E[PREV, NEXT] - E[NEXT, PREV]  # 4 w (x, y, z)
+    symmetric = E + E.transpose(1, 0, 2)  # off-diagonal: 4 q_i q_j
+    trace = E[0, 0] + E[1, 1] + E[2, 2]
+    halves = 0.5 * np.sqrt(np.maximum(np.concatenate([(1.0 + trace)[None], 1.0 + 2.0 * np.diagonal(E).T - trace]),
+                                      0.0))  # |w|, |x|, |y|, |z|
+    largest = halves.argmax(axis=0)
+    q = np.empty((4, E.shape[2]))
+    for k in np.unique(largest):
+        rows = largest == k
+        scale = 1.0 / (4.0 * halves[k, rows])
+        if k == 0:
+            q[:, rows] = np.concatenate([halves[:1, rows], antisymmetric[:, rows] * scale])
+        else:
+            q[0, rows] = antisymmetric[k - 1, rows] * scale
+            q[1:, rows] = symmetric[k - 1, :, rows].T * scale
+            q[k, rows] = halves[k, rows]
+    return 2.0 * q[1:] * np.where(q[0] < 0.0, -1.0, 1.0)
 
 
 class OnboardController(LeafSystem):
@@ -179,7 +235,7 @@ class OnboardController(LeafSystem):
         output_ports:
         - rotor_thrusts
 
-    ``setpoint`` (15N): onboard setpoints ``(N, 15)`` (module docstring). ``state`` (12N):
+    ``setpoint`` (21N): onboard setpoints ``(N, 21)`` (module docstring). ``state`` (12N):
     ``(N, 12)`` Drake quadrotor states. ``rotor_thrusts`` (4N): Drake rotor inputs ``(N, 4)``,
     clamped to ``[0, max_rotor_thrust]``; zero for vehicles whose motors are off. The output is
     computed from the inputs when evaluated (direct feedthrough, as a plant stepping at

@@ -126,7 +126,7 @@ def px4_settings(values):
     s[:, C.S_LOSS_ACTION] = np.select([action == 3, action == 4], [C.LossAction.RETURN, C.LossAction.LAND],
                                       C.LossAction.HOLD)
     s[:, C.S_VELOCITY_TIMEOUT] = np.inf
-    s[:, C.S_ENTRY_STREAM] = 1.0  # > 1 s of setpoints above 2 Hz before OFFBOARD
+    s[:, C.S_NEEDS_STREAM] = 1.0  # OFFBOARD only while setpoints arrive (younger than COM_OF_LOSS_T)
     s[:, C.S_TAKEOFF_SPEED], s[:, C.S_LAND_SPEED] = tko, land
     s[:, C.S_DISARM_AFTER_LANDING], s[:, C.S_DISARM_PREFLIGHT] = disarm_land, disarm_preflight
     s[:, C.S_MAX_SPEED], s[:, C.S_CRUISE_SPEED] = vmax, cruise
@@ -135,6 +135,7 @@ def px4_settings(values):
     s[:, C.S_AFTER_TAKEOFF] = C.Mode.HOLD
     s[:, C.S_WARMUP] = WARMUP
     s[:, C.S_HOLD_ON_ENTRY] = 0.0
+    s[:, C.S_CLIMB_ON_TARGETS] = 1.0
     return s
 
 
@@ -148,7 +149,7 @@ def ardupilot_settings(values):
     s[:, C.S_LOSS_TIMEOUT] = np.inf  # GUIDED keeps its last target; velocity targets time out
     s[:, C.S_LOSS_ACTION] = C.LossAction.HOLD
     s[:, C.S_VELOCITY_TIMEOUT] = guided_timeout
-    s[:, C.S_ENTRY_STREAM] = 0.0
+    s[:, C.S_NEEDS_STREAM] = 0.0
     s[:, C.S_TAKEOFF_SPEED] = up / 100.0
     s[:, C.S_LAND_SPEED] = land / 100.0
     s[:, C.S_DISARM_AFTER_LANDING] = 1.0  # LAND disarms once landed
@@ -160,4 +161,5 @@ def ardupilot_settings(values):
     s[:, C.S_AFTER_TAKEOFF] = C.Mode.OFFBOARD  # GUIDED, holding the takeoff point
     s[:, C.S_WARMUP] = WARMUP
     s[:, C.S_HOLD_ON_ENTRY] = 1.0
+    s[:, C.S_CLIMB_ON_TARGETS] = 0.0  # landed in GUIDED, targets wait for MAV_CMD_NAV_TAKEOFF
     return s

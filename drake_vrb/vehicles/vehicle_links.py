@@ -39,7 +39,7 @@ class MavlinkVehicles(LeafSystem):
         - setpoint
 
     ``state`` (12N): the airframes' Drake states ``(N, 12)`` (world frame ENU, z up).
-    ``setpoint`` (15N): onboard setpoints ``(N, 15)`` (``drake_vrb.vehicles.onboard_control``),
+    ``setpoint`` (21N): onboard setpoints ``(N, 21)`` (``drake_vrb.vehicles.onboard_control``),
     computed from the commander rows in discrete state.
 
     Args:

@@ -1,6 +1,7 @@
 """The autopilot flavours at the message level: every COMMAND_LONG answered, parameters encoded as
 PX4 (bytewise) and ArduPilot (C cast) do, modes, takeoff altitudes, target frames and masks,
-telemetry before and after the position estimate is valid."""
+attitude targets, mission uploads refused with a MISSION_ACK, telemetry before and after the
+position estimate is valid."""
 
 import math
 import struct
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.mavlink import frames, modes
 from drake_vrb.vehicles import commander as C
 from drake_vrb.vehicles.autopilots import ArduPilot, Px4
@@ -117,10 +119,22 @@ def test_px4_modes_heartbeat_and_takeoff_altitude():
     heartbeat = autopilot.make(mavlink.MAVLINK_MSG_ID_HEARTBEAT, view)
     assert heartbeat.autopilot == modes.AUTOPILOT_PX4 and heartbeat.type == mavlink.MAV_TYPE_QUADROTOR
     assert heartbeat.custom_mode == modes.px4_custom_mode(4, 3) and not heartbeat.base_mode & 128
-    # OFFBOARD without a stream: denied with the reason.
+    # OFFBOARD without a stream: selectable while disarmed, but not armable; armed, denied.
     _, (ack,) = command(view, autopilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0)
-    assert ack.result == mavlink.MAV_RESULT_DENIED and "setpoint stream" in view.events[-1][1]
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    _, (ack,) = command(view, autopilot, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and view.events[-1][1] == "Arming denied: no offboard signal"
+    command(view, autopilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)  # AUTO.LOITER
     command(view, autopilot, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    _, (ack,) = command(view, autopilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert view.events[-1][1] == "Switching to Offboard is currently not available"
+    # One target is a live stream (PX4's offboardCheck: younger than COM_OF_LOSS_T).
+    autopilot.handle(view, target_message(modes.MASK_POSITION_YAW), Streams())
+    view.t += 0.9 * view.settings[C.S_LOSS_TIMEOUT]
+    _, (ack,) = command(view, autopilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and view.row[C.C_MODE] == C.Mode.OFFBOARD
+    command(view, autopilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)
     # Takeoff to 492 m AMSL = 4 m above home (488 m); 489 m is raised to MIS_TAKEOFF_ALT.
     command(view, autopilot, mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), 492.0)
     assert view.row[C.C_TAKEOFF_Z] == pytest.approx(4.0, abs=1e-6) and view.row[C.C_MODE] == C.Mode.TAKEOFF
@@ -213,3 +227,59 @@ def test_telemetry_waits_for_the_position_estimate_and_agrees_with_the_frames():
     assert position.relative_alt == 5000 and position.hdg == 0  # facing north
     home_ned = frames.geodetic_to_ned(home.latitude * 1e-7, home.longitude * 1e-7, home.altitude * 1e-3, REFERENCE)
     np.testing.assert_allclose(home_ned, frames.enu_to_ned(ORIGIN), atol=0.02)
+
+
+def attitude_message(mask, rpy_ned=(0.5, -0.2, 0.3), rates=(0.1, 0.2, 0.3), thrust=0.6, target=2):
+    q = frames.quaternion_from_rpy(np.array([rpy_ned]))[0]
+    return wire(mavlink.MAVLink_set_attitude_target_message(0, target, 1, mask, list(q), *rates, thrust))
+
+
+def test_attitude_targets_as_px4_and_ardupilot_read_them():
+    """SET_ATTITUDE_TARGET: MAVSDK's set_attitude (rates ignored) and set_attitude_rate
+    (attitude ignored); the NED/FRD quaternion becomes ENU ZYX angles of the same attitude,
+    FRD rates FLU rates; PX4's thrust is a fraction of the maximum, ArduCopter's a climb rate
+    (0.5 hold, 1 full WPNAV_SPEED_UP)."""
+    px4 = Px4()
+    view = vehicle(px4)
+    px4.handle(view, attitude_message(7), Streams())
+    target = view.row[C.C_TARGET]
+    R_ned = frames.rotation_from_quaternion(frames.quaternion_from_rpy(np.array([[0.5, -0.2, 0.3]])))
+    R_enu = rotation_from_rpy(np.array([[*target[C.T_ATTITUDE], target[9]]]))
+    np.testing.assert_allclose(frames.rotation_ned_to_enu(R_ned), R_enu, atol=1e-6)  # float32 on the wire
+    assert target[C.T_THRUST] == pytest.approx(0.6) and np.all(np.isnan(target[0:9]))
+    assert np.all(np.isnan(target[C.T_BODY_RATES])) and np.isnan(target[10])
+    px4.handle(view, attitude_message(128, thrust=0.3), Streams())
+    target = view.row[C.C_TARGET]
+    np.testing.assert_allclose(target[C.T_BODY_RATES], [0.1, -0.2, -0.3], rtol=1e-7)
+    assert np.all(np.isnan(target[C.T_ATTITUDE])) and target[C.T_THRUST] == pytest.approx(0.3)
+    px4.handle(view, attitude_message(7 | 128), Streams())  # controls nothing
+    px4.handle(view, attitude_message(7, target=9), Streams())  # someone else's
+    assert view.stats["targets accepted"] == 2 and view.stats["targets refused"] == 1
+    ardupilot = ArduPilot()
+    view = vehicle(ardupilot)
+    command(view, ardupilot, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0)
+    up, down = view.settings[C.S_MAX_CLIMB], view.settings[C.S_MAX_DESCENT]
+    for thrust, climb in ((0.5, 0.0), (1.0, up), (0.25, -0.5 * down)):
+        ardupilot.handle(view, attitude_message(7, thrust=thrust), Streams())
+        assert view.row[C.C_TARGET][5] == pytest.approx(climb) and np.isnan(view.row[C.C_TARGET][C.T_THRUST])
+
+
+@pytest.mark.parametrize("autopilot", [Px4(), ArduPilot()], ids=["px4", "ardupilot"])
+def test_mission_uploads_are_refused_with_a_mission_ack(autopilot):
+    """Missions are not simulated: an upload gets MISSION_ACK UNSUPPORTED at once (with the
+    reason), never silence; an empty upload and a clear are what the vehicle holds."""
+    view = vehicle(autopilot)
+    for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE):
+        (ack,) = autopilot.handle(view, wire(mavlink.MAVLink_mission_count_message(2, 1, 3, mission_type)), Streams())
+        assert (ack.get_type(), ack.type, ack.mission_type) == ("MISSION_ACK", mavlink.MAV_MISSION_UNSUPPORTED,
+                                                                mission_type)
+        assert (ack.target_system, ack.target_component) == (255, 190)
+    assert view.events[-1] == (mavlink.MAV_SEVERITY_WARNING, "Mission upload rejected: missions not simulated")
+    for message in (mavlink.MAVLink_mission_count_message(2, 1, 0, 0), mavlink.MAVLink_mission_clear_all_message(2, 1)):
+        (ack,) = autopilot.handle(view, wire(message), Streams())
+        assert ack.type == mavlink.MAV_MISSION_ACCEPTED
+    (count,) = autopilot.handle(view, wire(mavlink.MAVLink_mission_request_list_message(2, 1)), Streams())
+    assert count.count == 0
+    assert autopilot.handle(view, wire(mavlink.MAVLink_mission_count_message(9, 1, 3, 0)), Streams()) == []
+    _, (ack,) = command(view, autopilot, mavlink.MAV_CMD_MISSION_START)
+    assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED

@@ -1,5 +1,5 @@
 """The commander's rules, on its rows directly: arming only landed and healthy, PX4's offboard
-entry (> 1 s of targets above 2 Hz), the stream-loss failsafes (PX4 COM_OF_LOSS_T, ArduPilot
+entry (a target younger than COM_OF_LOSS_T), the stream-loss failsafes (PX4 COM_OF_LOSS_T, ArduPilot
 GUID_TIMEOUT), takeoff, landing detection and auto-disarm."""
 
 import numpy as np
@@ -52,22 +52,34 @@ def test_arming_needs_a_valid_position_and_the_ground():
     assert C.disarm(x, force=True) == (True, "") and x[C.C_ARMED] == 0
 
 
-def test_px4_enters_offboard_only_after_a_second_of_stream_above_2_hz():
+def test_px4_offboard_is_available_while_the_last_target_is_younger_than_com_of_loss_t():
+    """PX4's offboardCheck: one target is a live stream until COM_OF_LOSS_T has passed; the
+    check binds only armed (UserModeIntention: any mode may be selected while disarmed)."""
+    loss = PX4[C.S_LOSS_TIMEOUT]
     x = row()
-    assert C.set_mode(x, C.Mode.OFFBOARD, 2.0, PX4, GROUND)[0] is False  # no targets at all
-    stream(x, 2.0, 2.6)
-    assert C.set_mode(x, C.Mode.OFFBOARD, 2.6, PX4, GROUND)[0] is False  # 0.6 s of stream
-    stream(x, 2.6, 3.1)
-    assert C.set_mode(x, C.Mode.OFFBOARD, 3.1, PX4, GROUND) == (True, "")
-    # A gap longer than 0.5 s (below 2 Hz) restarts the stream.
+    assert C.set_mode(x, C.Mode.OFFBOARD, 2.0, PX4, GROUND) == (True, "")  # disarmed: selectable
+    assert C.arm(x, 2.0, PX4) == (False, "Arming denied: no offboard signal")
+    C.offboard_target(x, target(), 2.0)
+    assert C.arm(x, 2.0, PX4) == (True, "")
     x = row()
-    stream(x, 2.0, 2.5)
-    stream(x, 3.2, 3.8)
-    assert C.set_mode(x, C.Mode.OFFBOARD, 3.8, PX4, GROUND)[0] is False
+    C.arm(x, 2.0, PX4)
+    denied = (False, "Switching to Offboard is currently not available")
+    assert C.set_mode(x, C.Mode.OFFBOARD, 2.0, PX4, GROUND) == denied  # armed, no targets at all
+    C.offboard_target(x, target(), 2.0)
+    assert C.set_mode(x, C.Mode.OFFBOARD, 2.0 + loss + 0.01, PX4, GROUND) == denied  # too old
+    C.offboard_target(x, target(), 3.0)
+    assert C.set_mode(x, C.Mode.OFFBOARD, 3.0 + 0.99 * loss, PX4, GROUND) == (True, "")
+    # Armed before the position estimate is valid (forced): not available either.
+    x = row()
+    C.arm(x, 0.5, PX4, force=True)
+    C.offboard_target(x, target(), 0.5)
+    assert C.set_mode(x, C.Mode.OFFBOARD, 0.5, PX4, GROUND) == denied
     # ArduCopter's GUIDED needs no stream and holds where the vehicle is.
     x = row()
     assert C.set_mode(x, C.Mode.OFFBOARD, 2.0, ARDUPILOT, hovering(1.0)) == (True, "")
     np.testing.assert_array_equal(x[C.C_TARGET][0:3], [0.0, 0.0, 1.0])
+    assert C.set_mode(row(), C.Mode.OFFBOARD, 0.5, ARDUPILOT, GROUND) == (
+        False, "Mode change failed: GUIDED requires position")
 
 
 def test_px4_offboard_loss_failsafe_after_com_of_loss_t():
@@ -134,3 +146,19 @@ def test_takeoff_ramp_landing_detection_and_auto_disarm():
     x = row()
     C.arm(x, 2.0, PX4)
     assert step(x, GROUND, PX4, 2.0 + PX4[C.S_DISARM_PREFLIGHT] + 0.01) == ["Disarmed by auto preflight disarming"]
+
+
+def test_a_landed_vehicle_climbs_to_targets_on_px4_but_waits_for_a_takeoff_on_ardupilot():
+    """PX4 in OFFBOARD spools up for a target above the ground; a landed ArduCopter in GUIDED
+    ignores targets until MAV_CMD_NAV_TAKEOFF (its land-complete state holds the motors)."""
+    for settings, climbs in ((PX4, True), (ARDUPILOT, False)):
+        x = row()
+        C.offboard_target(x, target((0.0, 0.0, 3.0)), 2.0)
+        C.arm(x, 2.0, settings)
+        assert C.set_mode(x, C.Mode.OFFBOARD, 2.0, settings, GROUND)[0]
+        C.offboard_target(x, target((0.0, 0.0, 3.0)), 2.0)
+        step(x, GROUND, settings, 2.0)
+        assert C.onboard_setpoints(x[None], settings[None])[0, 0] == float(climbs)
+    assert C.takeoff(x, 2.5, 2.0, ARDUPILOT, GROUND) == (True, "")
+    step(x, GROUND, ARDUPILOT, 2.1)
+    assert C.onboard_setpoints(x[None], ARDUPILOT[None])[0, 0] == 1.0

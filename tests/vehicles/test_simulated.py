@@ -1,7 +1,11 @@
 """The simulated vehicles as third-party ground stations see them: MAVSDK flies one through its
-public API, MAVProxy shows its mode and position, a signed link obeys only signed commands, and
-PX4's stream-loss failsafe holds a vehicle whose offboard stream stops."""
+public API -- MAVSDK-Python's own examples (offboard position, velocity, body velocity and
+attitude, takeoff and land, mission upload), call for call as written upstream, their sleeps
+divided by the vehicles' speed-up -- MAVProxy shows its mode and position, a signed link obeys
+only signed commands, and PX4's stream-loss failsafe holds a vehicle whose offboard stream
+stops."""
 
+import contextlib
 import math
 import os
 import pathlib
@@ -12,9 +16,18 @@ import time
 
 import numpy as np
 import pytest
+import scipy.signal
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action, ActionError
-from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, VelocityNedYaw
+from mavsdk.plugins.mission import Mission, MissionError, MissionItem, MissionPlan, MissionResult
+from mavsdk.plugins.offboard import (
+    Attitude,
+    Offboard,
+    OffboardError,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -70,10 +83,9 @@ def test_mavsdk_flies_a_simulated_vehicle(simulated_vehicles, vehicle_base_port,
         retry(action.takeoff)
         wait_for(lambda: -telemetry.position_velocity_ned().position.down_m > 2.7, 15, "takeoff to 3 m")
         position = telemetry.position_velocity_ned().position
-        # PX4 wants a stream before OFFBOARD: MAVSDK repeats the last setpoint at 20 Hz.
+        # One setpoint, then start at once (PX4: a setpoint younger than COM_OF_LOSS_T).
         offboard.set_position_ned(PositionNedYaw(position.north_m, position.east_m, position.down_m, 0.0))
-        time.sleep(1.2 / 3.0 + 0.3)
-        retry(offboard.start)
+        offboard.start()
         wait_for(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD")
         offboard.set_position_ned(PositionNedYaw(4.0, -2.0, -4.0, 90.0))
 
@@ -95,6 +107,236 @@ def test_mavsdk_flies_a_simulated_vehicle(simulated_vehicles, vehicle_base_port,
         wait_for(lambda: not telemetry.armed(), 10, "auto-disarm after landing")
 
 
+SPEEDUP = 4.0  # the vehicles' clock runs this much faster than the wall clock
+
+
+class Drone:
+    """A MAVSDK ground station on one simulated vehicle, named as MAVSDK-Python's examples name
+    it (``drone.action``, ``drone.offboard``, ``drone.telemetry``, ``drone.mission``)."""
+
+    def __init__(self, sdk, base):
+        sdk.add_any_connection(f"udpin://127.0.0.1:{base}")
+        self.system = sdk.first_autopilot(timeout_s=10.0)
+        assert self.system is not None
+        self.action, self.offboard = Action(self.system), Offboard(self.system)
+        self.telemetry, self.mission = Telemetry(self.system), Mission(self.system)
+        self.status_texts = []
+        self.telemetry.subscribe_status_text(lambda status, _: self.status_texts.append(status.text))
+
+    def sleep(self, seconds):
+        """``asyncio.sleep(seconds)`` of the examples, in the vehicle's seconds."""
+        time.sleep(seconds / SPEEDUP)
+
+    def wait_for_global_position(self):
+        wait_for(lambda: (lambda h: h.is_global_position_ok and h.is_home_position_ok)(self.telemetry.health()),
+                 10, "a global position estimate")
+
+    def ned(self):
+        p = self.telemetry.position_velocity_ned()
+        return (np.array([p.position.north_m, p.position.east_m, p.position.down_m]),
+                np.array([p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s]))
+
+    def yaw_deg(self):
+        return self.telemetry.attitude_euler().yaw_deg
+
+
+@contextlib.contextmanager
+def drone_on(simulated_vehicles, base, autopilot="px4"):
+    thread = simulated_vehicles(1, autopilot, layout=PortLayout(base, 0), speedup=SPEEDUP)
+    with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+        yield Drone(sdk, base), thread
+
+
+def heading_error_deg(yaw_deg, expected_deg):
+    return abs((yaw_deg - expected_deg + 180.0) % 360.0 - 180.0)
+
+
+@pytest.mark.slow
+def test_mavsdk_example_offboard_position_ned(simulated_vehicles, vehicle_base_port):
+    """examples/offboard_position_ned.py: arm, one setpoint, start at once (no stream first),
+    then four position setpoints, each reached (0.3 m: the cascade settles to millimetres
+    within the example's 10-15 s) with its heading (5 deg)."""
+    with drone_on(simulated_vehicles, vehicle_base_port) as (drone, _):
+        drone.wait_for_global_position()
+        drone.action.arm()
+        drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
+        drone.offboard.start()
+        wait_for(lambda: drone.telemetry.flight_mode() == FlightMode.OFFBOARD, 3, "OFFBOARD")
+        for (north, east, down, yaw), seconds in (((0.0, 0.0, -5.0, 0.0), 10), ((5.0, 0.0, -5.0, 90.0), 10),
+                                                  ((5.0, 10.0, -5.0, 90.0), 15), ((0.0, 10.0, 0.0, 180.0), 10)):
+            drone.offboard.set_position_ned(PositionNedYaw(north, east, down, yaw))
+            drone.sleep(seconds)
+            position, _ = drone.ned()
+            assert np.linalg.norm(position - [north, east, down]) < 0.3, (north, east, down, position)
+            assert heading_error_deg(drone.yaw_deg(), yaw) < 5.0
+        drone.offboard.stop()
+        wait_for(lambda: drone.telemetry.flight_mode() == FlightMode.HOLD, 3, "HOLD after offboard.stop()")
+        wait_for(lambda: not drone.telemetry.armed(), 10, "auto-disarm on the ground")
+
+
+def velocity_loop(kp, ki):
+    """PX4's PI velocity loop on one axis (MPC_*_VEL_P_ACC, MPC_*_VEL_I_ACC), with the attitude
+    and thrust loops taken as instantaneous: v / v_sp = (kp s + ki) / (s^2 + kp s + ki)."""
+    return scipy.signal.lti([kp, ki], [1.0, kp, ki])
+
+
+HORIZONTAL_LOOP = velocity_loop(1.8, 0.4)
+
+
+@pytest.mark.slow
+def test_mavsdk_example_offboard_velocity_ned(simulated_vehicles, vehicle_base_port):
+    """examples/offboard_velocity_ned.py from the ground. The horizontal velocity at the end of
+    each 4 s step is what PX4's PI velocity loop at its default gains predicts for the setpoint
+    sequence (it overshoots 7 % 4 s after a step, so 2 m/s reads 2.14); 0.1 m/s allows for
+    the attitude loop's lag (1/12 s at 2-4 m/s^2), the telemetry's 10 Hz and the cross-coupling
+    of a 180 deg turn flown while braking (0.075 m/s). Headings to 5 deg, the climb and descent
+    rates to 0.1 m/s."""
+    with drone_on(simulated_vehicles, vehicle_base_port) as (drone, _):
+        drone.wait_for_global_position()
+        drone.action.arm()
+        drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        drone.offboard.start()
+        steps = (((0.0, 0.0, -2.0, 0.0), 4), ((2.0, 0.0, 0.0, 90.0), 4), ((-2.0, 0.0, 0.0, 270.0), 4),
+                 ((0.0, -2.0, 0.0, 90.0), 4), ((0.0, 2.0, 0.0, 90.0), 4), ((0.0, 0.0, 0.0, 180.0), 2),
+                 ((0.0, 0.0, 1.0, 0.0), 4))
+        measured, heights = [], []
+        for (north, east, down, yaw), seconds in steps:
+            drone.offboard.set_velocity_ned(VelocityNedYaw(north, east, down, yaw))
+            drone.sleep(seconds)
+            position, velocity = drone.ned()
+            measured.append(velocity)
+            heights.append(-position[2])
+            assert heading_error_deg(drone.yaw_deg(), yaw) < 5.0
+        drone.offboard.stop()
+    ends = np.cumsum([seconds for _, seconds in steps])
+    t = np.linspace(0.0, ends[-1], 4001)
+    setpoints = np.array([step[:3] for step, _ in steps])[np.searchsorted(ends, t, side="right").clip(max=6)]
+    measured = np.array(measured)
+    for axis in (0, 1):
+        _, predicted, _ = scipy.signal.lsim(HORIZONTAL_LOOP, setpoints[:, axis], t)
+        np.testing.assert_allclose(measured[:, axis], np.interp(ends, t, predicted), atol=0.1)
+    assert measured[0, 2] == pytest.approx(-2.0, abs=0.1) and measured[-1, 2] == pytest.approx(1.0, abs=0.1)
+    assert heights[-1] == pytest.approx(heights[-2] - 4.0, abs=0.5)  # 4 s down at 1 m/s
+
+
+@pytest.mark.slow
+def test_mavsdk_example_offboard_velocity_body(simulated_vehicles, vehicle_base_port):
+    """examples/offboard_velocity_body.py: climb while turning at 60 deg/s, back, then circles
+    at 5 m/s forward (and sideways) and 30 deg/s. A body-frame velocity turning at w is a
+    setpoint rotating at w for PX4's PI velocity loop, which flies it at |G(jw)| = 1.077 times
+    its speed (5.38 m/s) on a circle of that speed / w (10.3 m): speed to 0.1 m/s, turn rate to
+    3 deg/s, radius (from three positions flown) to 3 %."""
+    with drone_on(simulated_vehicles, vehicle_base_port) as (drone, _):
+        drone.wait_for_global_position()
+        drone.action.arm()
+        drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        drone.offboard.start()
+
+        def turn_rate_deg():
+            return math.degrees(drone.telemetry.attitude_angular_velocity_body().yaw_rad_s)
+
+        drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 60.0))
+        drone.sleep(5)
+        _, velocity = drone.ned()
+        assert velocity[2] == pytest.approx(-1.0, abs=0.15) and turn_rate_deg() == pytest.approx(60.0, abs=5.0)
+        drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, -60.0))
+        drone.sleep(5)
+        assert turn_rate_deg() == pytest.approx(-60.0, abs=5.0)
+        drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        drone.sleep(2)
+        for forward, right in ((5.0, 0.0), (0.0, -5.0)):
+            drone.offboard.set_velocity_body(VelocityBodyYawspeed(forward, right, 0.0, 30.0))
+            drone.sleep(6)  # of the example's 15: the turn has settled
+            track = []
+            for _ in range(12):
+                track.append(drone.ned()[0][:2])
+                drone.sleep(0.75)
+            _, velocity = drone.ned()
+            w = math.radians(30.0)
+            speed = 5.0 * abs(HORIZONTAL_LOOP.freqresp([w])[1][0])
+            assert np.hypot(*velocity[:2]) == pytest.approx(speed, abs=0.1)
+            assert turn_rate_deg() == pytest.approx(30.0, abs=3.0)
+            track = np.array(track)  # 9 s of a 12 s circle: its radius from three points
+            a, b, c = track[0], track[len(track) // 2], track[-1]
+            area = 0.5 * abs((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+            radius = np.linalg.norm(b - a) * np.linalg.norm(c - b) * np.linalg.norm(a - c) / (4.0 * area)
+            assert radius == pytest.approx(speed / w, rel=0.03)
+            drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+            drone.sleep(5)
+            assert np.linalg.norm(drone.ned()[1]) < 0.3
+        drone.offboard.stop()
+
+
+@pytest.mark.slow
+def test_mavsdk_example_offboard_attitude(simulated_vehicles, vehicle_base_port):
+    """examples/offboard_attitude.py: roll +-30 deg at 60 % thrust. The roll is tracked (3 deg)
+    and does what it must: 60 % of the maximum thrust (19 N) lifts 0.775 kg (0.4 hovers), a
+    right roll accelerates east while facing north, a left roll west."""
+    with drone_on(simulated_vehicles, vehicle_base_port) as (drone, _):
+        drone.wait_for_global_position()
+        drone.action.arm()
+        drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
+        drone.offboard.start()
+        east_speeds = []
+        for roll in (30.0, -30.0, 0.0):
+            drone.offboard.set_attitude(Attitude(roll, 0.0, 0.0, 0.6))
+            drone.sleep(2)
+            assert drone.telemetry.attitude_euler().roll_deg == pytest.approx(roll, abs=3.0)
+            east_speeds.append(drone.ned()[1][1])
+        assert east_speeds[0] > 5.0 and east_speeds[1] < east_speeds[0] - 5.0  # ~ +-g tan 30 = 5.7 m/s^2
+        assert drone.ned()[1][2] < -5.0  # climbing
+        drone.offboard.stop()
+        wait_for(lambda: drone.telemetry.flight_mode() == FlightMode.HOLD, 3, "HOLD")
+        drone.sleep(10)
+        # HOLD brakes and returns to where it began, at PX4's speed limits (MPC_Z_VEL_MAX_DN 1.5).
+        _, velocity = drone.ned()
+        assert np.hypot(*velocity[:2]) < 0.2 and 0.0 < velocity[2] <= 1.5 + 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mavsdk_example_takeoff_and_land(simulated_vehicles, vehicle_base_port, autopilot):
+    """examples/takeoff_and_land.py: up to the default takeoff altitude (PX4 MIS_TAKEOFF_ALT
+    2.5 m, MAVSDK's for ArduPilot), down, and disarmed, with the autopilot's status texts."""
+    with drone_on(simulated_vehicles, vehicle_base_port, autopilot) as (drone, _):
+        drone.wait_for_global_position()
+        drone.action.arm()
+        drone.action.takeoff()
+        drone.sleep(10)
+        altitude = drone.telemetry.position().relative_altitude_m
+        assert altitude == pytest.approx(drone.action.get_takeoff_altitude(), abs=0.2)
+        assert drone.telemetry.in_air()
+        drone.action.land()
+        wait_for(lambda: not drone.telemetry.in_air(), 30 / SPEEDUP + 5, "on the ground")
+        wait_for(lambda: not drone.telemetry.armed(), 10, "disarmed after landing")
+        assert "Landing detected" in drone.status_texts
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mavsdk_example_mission_is_refused_clearly(simulated_vehicles, vehicle_base_port, autopilot):
+    """examples/mission.py: missions are not simulated, so the upload fails at once with
+    MAVSDK's UNSUPPORTED (the vehicle's MISSION_ACK) and a status text says why, and starting
+    a mission is refused; the vehicle stays landed and disarmed."""
+    items = [MissionItem(47.398039859999997, 8.5455725400000002, 25, 10, True, math.nan, math.nan,
+                         MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan, math.nan, math.nan),
+             MissionItem(47.398036222362471, 8.5450146439425509, 25, 10, True, math.nan, math.nan,
+                         MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan, math.nan, math.nan)]
+    with drone_on(simulated_vehicles, vehicle_base_port, autopilot) as (drone, thread):
+        drone.mission.set_return_to_launch_after_mission(True)
+        started = time.monotonic()
+        with pytest.raises(MissionError) as refused:
+            drone.mission.upload_mission(MissionPlan(items))
+        assert refused.value.result == MissionResult.UNSUPPORTED and time.monotonic() - started < 2.0
+        wait_for(lambda: any("missions not simulated" in text for text in drone.status_texts), 3, "the reason")
+        drone.wait_for_global_position()
+        drone.action.arm()
+        with pytest.raises(MissionError):
+            drone.mission.start_mission()
+        assert not drone.telemetry.in_air()
+        assert thread.vehicles.vehicles.stats[0]["mission uploads refused"] == 1
+
+
 def mavproxy():
     return pathlib.Path(sys.executable).with_name("mavproxy.py")
 
@@ -103,7 +345,8 @@ def mavproxy():
 def test_mavproxy_shows_the_mode_and_the_position(simulated_vehicles, vehicle_base_port, tmp_path):
     base = vehicle_base_port
     gcs_port = base + 10
-    simulated_vehicles(1, layout=PortLayout(base, gcs_port), speedup=2.0)
+    # At real time: the takeoff (2.5 m at 1.5 m/s) outlasts a 1 Hz heartbeat, so the prompt shows it.
+    simulated_vehicles(1, layout=PortLayout(base, gcs_port), speedup=1.0)
     # MAVProxy drives the vehicle over the ground-station link itself (one-shot --cmd commands run
     # before the vehicle is known, so they are repeated).
     commands = "repeat add 1 arm throttle; repeat add 1 takeoff 5; repeat add 1 status GLOBAL_POSITION_INT"
