@@ -25,24 +25,15 @@ MAV_MISSION_UNSUPPORTED and a STATUSTEXT, the vehicle reports an empty mission, 
 import math
 import struct
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink import frames, modes
 from drake_vrb.vehicles import commander as C
-from drake_vrb.vehicles import parameters, telemetry
+from drake_vrb.vehicles import parameters, targets, telemetry
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (arm or disarm in the air)
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
-# ATTITUDE_TARGET_TYPEMASK bits (set = ignored, except THRUST_BODY_SET)
-RATE_BITS = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
-             mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
-             mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
-RATES_IGNORE = sum(RATE_BITS)
-ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-THRUST_BODY_SET = 32  # ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (common.xml; not in this pymavlink)
-
 # Commands that ask for one message, and the message (REQUEST_MESSAGE names it in param1).
 REQUESTED_MESSAGE = {mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                      mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION}
@@ -290,79 +281,18 @@ class Autopilot:
         return None if maker is None else maker(view)
 
     # -- targets ------------------------------------------------------------------------------
-    def decode_attitude_target(self, view, message):
-        """SET_ATTITUDE_TARGET -> ``(TARGET_SIZE,)`` world-frame target: the attitude (or, with
-        the attitude ignored, the body rates) and the collective thrust (PX4's
-        ``handle_message_set_attitude_target``: thrust_body's -z for a multicopter when
-        THRUST_BODY_SET, else ``thrust``); None if it controls nothing or is not finite."""
-        mask = message.type_mask
-        target = np.full(C.TARGET_SIZE, np.nan)
-        if not mask & ATTITUDE_IGNORE:
-            q = np.asarray(message.q, dtype=float)
-            if not (np.all(np.isfinite(q)) and np.dot(q, q) > 0.5):
-                return None
-            roll, pitch, yaw = frames.enu_rpy_from_ned_quaternion(q[None])[0]
-            target[C.T_ATTITUDE], target[9] = (roll, pitch), yaw
-            if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE:
-                target[10] = -message.body_yaw_rate  # FRD z down -> FLU z up
-        elif mask & RATES_IGNORE != RATES_IGNORE:
-            rates = np.array([message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate])
-            rates[[bool(mask & bit) for bit in RATE_BITS]] = 0.0
-            target[C.T_BODY_RATES] = frames.flu_to_frd(rates)  # the same reflection both ways
-        else:
-            return None
-        if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
-            thrust = -message.thrust_body[2] if mask & THRUST_BODY_SET else message.thrust
-            target[C.T_THRUST] = thrust
-        if np.any(np.isinf(target)):
-            return None
-        return self.collective_thrust(view, target)
-
-    def collective_thrust(self, view, target):
-        """PX4: the thrust is a fraction of the maximum (kept as is)."""
-        return target
-
     def decode_target(self, view, message):
-        """SET_POSITION_TARGET_LOCAL_NED -> ``(TARGET_SIZE,)`` world-frame target (NaN = not
-        controlled), or None when it controls nothing this autopilot uses or its frame is not
-        a local one."""
-        if message.coordinate_frame not in modes.LOCAL_FRAMES:
-            return None
-        p, v, a, yaw, yaw_rate = modes.masked_target(
-            message.type_mask, (message.x, message.y, message.z), (message.vx, message.vy, message.vz),
-            (message.afx, message.afy, message.afz), message.yaw, message.yaw_rate)
-        if not self.per_axis_targets:  # ArduCopter: a vector counts only with all three axes
-            p, v, a = (vector if np.all(np.isfinite(vector)) else np.full(3, np.nan) for vector in (p, v, a))
-        if np.all(np.isnan(np.concatenate([p, v, a]))):
-            return None
-        here = view.local_position()
-        heading = frames.yaw_enu_to_ned(view.airframe[5])
-        if message.coordinate_frame in (modes.FRAME_BODY_NED, modes.FRAME_BODY_OFFSET_NED):
-            v, a = _rotate_by_heading(v, heading), _rotate_by_heading(a, heading)
-        if message.coordinate_frame == modes.FRAME_BODY_OFFSET_NED:
-            p = _rotate_by_heading(p, heading) + here
-        elif message.coordinate_frame == modes.FRAME_LOCAL_OFFSET_NED:
-            p = p + here
-        target = np.full(C.TARGET_SIZE, np.nan)
-        target[0:3] = view.origin + frames.ned_to_enu(p)
-        target[3:6] = frames.ned_to_enu(v)
-        target[6:9] = frames.ned_to_enu(a)
-        target[9] = frames.yaw_ned_to_enu(yaw) if np.isfinite(yaw) else np.nan
-        target[10] = -yaw_rate
-        return target
+        """SET_POSITION_TARGET_LOCAL_NED -> world-frame target or None (``targets``)."""
+        return targets.position_target(message, view.local_position(), frames.yaw_enu_to_ned(view.airframe[5]),
+                                       view.origin, self.per_axis_targets)
+
+    def decode_attitude_target(self, view, message):
+        """SET_ATTITUDE_TARGET -> target or None (``targets``); PX4's thrust is a fraction of the
+        maximum."""
+        return targets.attitude_target(message)
 
     def accepts_target(self, view):
         return True
-
-
-def _rotate_by_heading(vector, heading):
-    """Body-aligned (forward, right, down) -> NED by the heading; an axis pair with a NaN
-    stays NaN."""
-    c, s = math.cos(heading), math.sin(heading)
-    out = np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1], vector[2]])
-    if np.isnan(vector[0]) or np.isnan(vector[1]):
-        out[:2] = np.nan
-    return out
 
 
 class Px4(Autopilot):
@@ -475,16 +405,10 @@ class ArduPilot(Autopilot):
     def accepts_target(self, view):
         return view.row[C.C_MODE] == C.Mode.OFFBOARD  # ArduCopter takes guided targets in GUIDED only
 
-    def collective_thrust(self, view, target):
-        """ArduCopter GUIDED (GUID_OPTIONS bit 3 clear): the thrust is a climb rate, 0 = full
-        descent speed, 0.5 = hold, 1 = full climb speed (WPNAV_SPEED_DN / _UP)."""
-        thrust = target[C.T_THRUST]
-        if np.isnan(thrust):
-            thrust = 0.5
-        speed = view.settings[C.S_MAX_CLIMB] if thrust >= 0.5 else view.settings[C.S_MAX_DESCENT]
-        target[5] = 2.0 * (min(max(thrust, 0.0), 1.0) - 0.5) * speed
-        target[C.T_THRUST] = np.nan
-        return target
+    def decode_attitude_target(self, view, message):
+        target = targets.attitude_target(message)
+        return None if target is None else targets.thrust_as_climb_rate(
+            target, view.settings[C.S_MAX_CLIMB], view.settings[C.S_MAX_DESCENT])
 
 
 AUTOPILOTS = {"px4": Px4, "ardupilot": ArduPilot}
