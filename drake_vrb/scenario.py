@@ -30,19 +30,8 @@ from drake_vrb.operator_input.stick_filter import JoystickFilterParams
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
 from drake_vrb.safety.filter import SafetyParams, safety_constants
+from drake_vrb.shipped import find_file, shipped_file
 from drake_vrb.vrb.sources import VrbDynamicsParams
-
-_PACKAGE = pathlib.Path(__file__).resolve().parent
-
-
-def shipped_file(relative):
-    """A file of the project's ``diagrams/`` or ``formations/`` (e.g.
-    ``"diagrams/paper_200_msl.yaml"``): in a source checkout, else in the installed package
-    (the wheel carries them as ``drake_vrb/_data/...``)."""
-    for root in (_PACKAGE.parent, _PACKAGE / "_data"):
-        if (root / relative).exists():
-            return root / relative
-    return _PACKAGE.parent / relative
 
 
 class PlantKind(enum.Enum):
@@ -305,15 +294,19 @@ def _check_finite(value, where, path=""):
 
 def resolve_path(scenario_dir, name):
     """A file named in a scenario: relative to the scenario's folder, else one of the project's
-    shipped files (``formations/five_quads.yaml``)."""
+    shipped files (``formations/five_quads.yaml``); if neither exists, the first (what an error
+    then names)."""
     candidate = pathlib.Path(scenario_dir) / name
-    if candidate.exists():
-        return candidate
-    return shipped_file(name)
+    shipped = shipped_file(name)
+    return shipped if not candidate.exists() and ".." not in pathlib.Path(name).parts and shipped.exists() \
+        else candidate
 
 
 def load_scenario(path=None, *, data=None):
-    """Load, validate and resolve a scenario from a YAML file (or a YAML string ``data``).
+    """Load, validate and resolve a scenario from a YAML file (or a YAML string ``data``). A
+    ``path`` that does not exist may name a shipped scenario (:func:`find_file`: the README's
+    ``diagrams/paper_exp2_obstacles.yaml`` from any folder, or ``paper_exp2_obstacles``); the
+    result's ``notes`` then say which file was used.
 
     Raises ScenarioError naming the file and the key for: a file that is not a small regular
     UTF-8 file, malformed YAML (duplicate keys, alias bombs), unknown keys, values of the wrong
@@ -321,8 +314,13 @@ def load_scenario(path=None, *, data=None):
     the formation file, unknown formation names), an initial formation that intersects an
     obstacle, and a flight the quadrotors cannot follow.
     """
+    notes = []
     where = str(path) if path is not None else "<string>"
     try:  # bounded: size, regular file, UTF-8, aliases, duplicate keys
+        if data is None:
+            path, note = find_file(path)
+            notes += [note] if note else []
+            where = str(path)
         text = read_text(path, MAX_YAML_BYTES, "scenario file") if data is None else data
         raw = load_yaml(data=text, source=where)
     except InputFileError as error:
@@ -335,13 +333,13 @@ def load_scenario(path=None, *, data=None):
     except (RuntimeError, ValueError, TypeError) as error:
         raise ScenarioError(f"{where}: {error}") from None
     base_dir = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
-    return resolve_scenario(config, where, base_dir)
+    return resolve_scenario(config, where, base_dir, notes)
 
 
-def resolve_scenario(config, source="<scenario>", base_dir="."):
+def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
     """Validate a ``Scenario`` and resolve it into a :class:`LoadedScenario` (see
     :func:`load_scenario`); ``source`` names it in messages, ``base_dir`` is where its relative
-    file names start."""
+    file names start; ``notes`` come first in the result's notes."""
     where = source
     config = dataclasses.replace(config)
     _check_finite(config, where)
@@ -351,7 +349,7 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
         raise ScenarioError(f"{where}: {error}") from None
     if config.plant not in PLANTS:
         raise ScenarioError(f"{where}: plant: expected one of {PLANTS}, got {config.plant!r}")
-    notes = []
+    notes = list(notes)
     if config.log.period == 0:
         config.log = dataclasses.replace(config.log, period=automatic_log_period(
             config.num_quads, config.rates.planning))

@@ -1,10 +1,13 @@
-"""Scenario files: the shipped ones load; each kind of mistake gives an error naming the key."""
+"""Scenario files: the shipped ones load, and are found by the README's names from any folder; each
+kind of mistake gives an error naming the key."""
 
 import pathlib
 
 import pytest
 
+from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.scenario import ScenarioError, load_scenario
+from drake_vrb.shipped import find_file, shipped_files
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((REPO / "diagrams").glob("*.yaml"))
@@ -138,3 +141,42 @@ def test_visualization_keys_are_checked(tmp_path, text, message):
         load_scenario(write(tmp_path, text + "\n", "bad.yaml"))
     good = load_scenario(write(tmp_path, "visualization: {representation: cloud, highlight: [1]}\n"))
     assert good.config.visualization.highlight == [1]
+
+
+def test_shipped_files_are_found_from_any_folder_by_path_or_short_name(tmp_path, monkeypatch):
+    """The README's names work wherever the user stands, with a note saying which file was used;
+    a file of that name where the user stands comes first; other names are refused with the
+    shipped names."""
+    monkeypatch.chdir(tmp_path)
+    shipped = REPO / "diagrams" / "paper_exp2_obstacles.yaml"
+    for name in ("diagrams/paper_exp2_obstacles.yaml", "./diagrams/paper_exp2_obstacles.yaml",
+                 "paper_exp2_obstacles", "paper_exp2_obstacles.yaml"):
+        path, note = find_file(name)
+        assert path.samefile(shipped), name
+        assert note.startswith(f"{name} is not in {tmp_path}") and str(path) in note
+    scenario = load_scenario("diagrams/paper_exp2_obstacles.yaml")
+    assert scenario.num_quads == 5 and pathlib.Path(scenario.source).samefile(shipped)
+    assert "using the scenario shipped with drake-vrb" in scenario.notes[0]
+    assert find_file("diagrams/sweeps/battery_5_quads.yaml")[0].samefile(REPO / "diagrams/sweeps/battery_5_quads.yaml")
+    assert find_file("safety_battery", "sweep")[0].name == "safety_battery.yaml"
+    assert find_file("formations/five_quads.yaml", "formation library")[0].samefile(REPO / "formations/five_quads.yaml")
+    # A local file wins over the shipped one of the same name.
+    (tmp_path / "diagrams").mkdir()
+    write(tmp_path, "", "diagrams/paper_exp2_obstacles.yaml")
+    assert find_file("diagrams/paper_exp2_obstacles.yaml") == (pathlib.Path("diagrams/paper_exp2_obstacles.yaml"), None)
+    mine = load_scenario("diagrams/paper_exp2_obstacles.yaml")
+    assert mine.config.duration == 2.0 and not any("shipped" in note for note in mine.notes)
+    # A copy of a shipped scenario whose library is not beside it: the error names the path it looked for.
+    (tmp_path / "copy.yaml").write_text(shipped.read_text())
+    missing = r"copy.yaml: formations: \.\./formations/five_quads.yaml: no such formation library file"
+    with pytest.raises(ScenarioError, match=missing):
+        load_scenario("copy.yaml")
+    # Not shipped, of the wrong kind, outside the shipped folders, or climbing out of them: refused.
+    for name, kind in (("nope.yaml", "scenario"), ("safety_battery", "scenario"), ("paper_exp2_obstacles", "sweep"),
+                       ("elsewhere/paper_exp2_obstacles.yaml", "scenario"),
+                       ("diagrams/../diagrams/paper_200_msl.yaml", "scenario"), ("five_quads", "scenario")):
+        with pytest.raises(InputFileError, match=f"no such {kind} file.*shipped: .*drake-vrb scenarios"):
+            find_file(name, kind)
+    assert set(shipped_files("scenario")) >= {"paper_exp1_five_quads", "paper_exp2_obstacles", "paper_200_msl",
+                                              "battery_5_quads"}
+    assert set(shipped_files("sweep")) == {"safety_battery", "speed_vs_clearance"}

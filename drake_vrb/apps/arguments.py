@@ -14,6 +14,7 @@ from pydrake.geometry import Meshcat, MeshcatParams
 from drake_vrb.math.checks import TIME_LIMIT
 from drake_vrb.mavlink.endpoints import EndpointError, check_listen_address, exposure_warning, is_loopback
 from drake_vrb.monitoring.outputs import OutputDirError, check_output_dir
+from drake_vrb.shipped import find_file
 
 
 def _number(text, what):
@@ -80,6 +81,16 @@ def listen_address(text):
         return check_listen_address(text)
     except EndpointError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def named_file(name, kind="scenario"):
+    """The file a command was given (``drake_vrb.shipped.find_file``: a file here, else the
+    shipped one of that path or short name, said on stderr). Raises InputFileError (a
+    ValueError) naming the shipped files when there is none."""
+    path, note = find_file(name, kind)
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    return path
 
 
 def add_run_arguments(parser, duration_help):

@@ -31,6 +31,7 @@ import sys
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 
+from drake_vrb.apps.arguments import named_file
 from drake_vrb.apps.teleop import INPUTS, make_source
 from drake_vrb.apps.vehicles import parse_home
 from drake_vrb.diagram import initial_plant_state
@@ -81,8 +82,8 @@ def add_arguments(parser):
 
 def run(args):
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    path = pathlib.Path(args.scenario)
     try:
+        path = named_file(args.scenario)  # a shipped one is said before the vehicles take off
         scenario = load_scenario(path)
         endpoints = parse_udp_endpoints(args.vehicles)
         origin = parse_home(args.origin) if args.origin else None

@@ -16,10 +16,11 @@ from matplotlib import colormaps
 from matplotlib.backend_bases import FigureCanvasBase
 from matplotlib.collections import EllipseCollection, LineCollection
 
-from drake_vrb.apps.arguments import integer_in, seconds
+from drake_vrb.apps.arguments import integer_in, named_file, seconds
 from drake_vrb.formations.formation import FormationError
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.formations.transformation import TransformationError
+from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.monitoring.outputs import OutputDirError, check_output_dir
 
 IMAGE_FORMATS = sorted(FigureCanvasBase.get_supported_filetypes())
@@ -166,8 +167,8 @@ def _check(args, library):
 
 def run(args):
     try:
-        library = FormationLibrary.load(args.file)
-    except (FormationError, OSError) as e:
+        library = FormationLibrary.load(named_file(args.file, "formation library"))
+    except (FormationError, InputFileError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.formations_command == "show":

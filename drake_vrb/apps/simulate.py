@@ -7,7 +7,8 @@ import math
 import pathlib
 import sys
 
-from drake_vrb.apps.arguments import add_run_arguments, open_meshcat
+from drake_vrb.apps.arguments import add_run_arguments, named_file, open_meshcat
+from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.monitoring.interrupts import EXIT_BAD_INPUT
 from drake_vrb.monitoring.outputs import OutputDirError
 from drake_vrb.monitoring.resources import RunTooLarge
@@ -35,13 +36,13 @@ def error(message):
 
 
 def run(args):
-    path = pathlib.Path(args.scenario) if args.scenario else shipped_file(DEFAULT_SCENARIO)
     try:
+        path = named_file(args.scenario) if args.scenario else shipped_file(DEFAULT_SCENARIO)
         scenario = load_scenario(path)
         if args.plant:  # validated again: e.g. Drake's plant has its own gravity
             scenario = resolve_scenario(dataclasses.replace(scenario.config, plant=args.plant),
                                         scenario.source, scenario.base_dir)
-    except ScenarioError as problem:
+    except (ScenarioError, InputFileError) as problem:
         return error(problem)
     out_dir = args.out or pathlib.Path("out") / path.stem
     if args.listen and not args.meshcat:

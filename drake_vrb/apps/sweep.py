@@ -12,7 +12,8 @@ import sys
 import threading
 import time
 
-from drake_vrb.scenario import shipped_file
+from drake_vrb.apps.arguments import named_file
+from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.studies.plan import expand
 from drake_vrb.studies.results import (
     FAILED,
@@ -67,9 +68,11 @@ def stop_requests():
 
 
 def run(args):
-    path = pathlib.Path(args.sweep)
-    if not path.exists() and shipped_file(args.sweep).exists():  # e.g. diagrams/sweeps/... when installed
-        path = shipped_file(args.sweep)
+    try:
+        path = named_file(args.sweep, "sweep")
+    except InputFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers: expected a positive number of runs at once, got {args.workers}", file=sys.stderr)
         return 2

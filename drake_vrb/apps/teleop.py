@@ -32,8 +32,9 @@ import sys
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load
 
-from drake_vrb.apps.arguments import add_run_arguments, fraction, integer_in, open_meshcat, seconds
+from drake_vrb.apps.arguments import add_run_arguments, fraction, integer_in, named_file, open_meshcat, seconds
 from drake_vrb.apps.simulate import error, print_summary
+from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.mavlink.endpoints import EndpointError, exposure_warning, listen_endpoint, parse_endpoint
 from drake_vrb.mavlink.signing import SigningKeyError, load_signing_key
 from drake_vrb.monitoring.outputs import OutputDirError
@@ -201,10 +202,10 @@ def print_input_report(summary):
 
 def run(args):
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    path = pathlib.Path(args.scenario) if args.scenario else default_scenario_path()
     try:
+        path = named_file(args.scenario) if args.scenario else default_scenario_path()
         scenario = load_scenario(path)
-    except ScenarioError as problem:
+    except (ScenarioError, InputFileError) as problem:
         return error(problem)
     mavlink_options = {"--mavlink-endpoint": args.mavlink_endpoint, "--signing-key": args.signing_key,
                        "--allow-sysid": args.allow_sysid}
