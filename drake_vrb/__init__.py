@@ -3,12 +3,16 @@
 The paper: Zhou, Wang, Schwager, "Agile Coordination and Assistive Collision Avoidance for
 Quadrotor Swarms Using Virtual Structures".
 
-The subpackages follow the diagram, each importing only from the ones before it:
-``math`` (jets, rotations, chains, layouts) -> ``quadrotor`` (params, plant, flatness, SE(3)
-control) -> ``vrb`` (Prop. 1/2, VRB sources, minimum snap) -> ``formations`` (formations,
-transformations, library, planner) -> ``fields`` (V0-V3, the safety layer) -> ``operator``
-(stick filter, scripted and live input) -> ``monitoring`` (clearance, visualizer, plots, logs)
--> ``scenario`` and ``diagram`` -> ``apps`` (the command line).
+The subpackages follow the diagram, each importing only from the ones before it
+(docs/interfaces.md): ``math`` (jets, rotations, chains, layouts, bounded YAML, the compiled
+kernels' switch) -> ``mavlink`` (endpoints, signing, frames, modes, UDP links) -> ``quadrotor``
+(params, plant, flatness, SE(3) control) -> ``vrb`` (Prop. 1/2, V1, VRB sources, minimum snap)
+-> ``formations`` (formations, assignment, transformations, library, planner) -> ``fields``
+(V0, V2, V3) -> ``safety`` (braking certificates, ``SafetyFilter``) -> ``operator_input``
+(stick filter, scripted and live input) -> ``monitoring`` (clearance, tracking, visualizer,
+plots, logs) -> ``vehicles`` (MAVLink vehicles, simulated and real) -> the modules ``shipped``,
+``feasibility``, ``scenario``, ``diagram``, ``simulation`` -> ``studies`` (sweeps on Ray) ->
+``apps`` (the command line).
 
 The public API is re-exported here; names load on first use, so that ``import drake_vrb``
 stays fast (pydrake's imports take about a second).

@@ -237,6 +237,62 @@ def _envelope_error(key, what, acceleration, envelope, advice):
             f"m/s^2 up, {envelope.gravity:.3g} m/s^2 down); {advice}")
 
 
+def stick_demands(vrb, time_constant, radius, e1, e2, e3):
+    """``(demands (2, 3), spin)``: the peak slot accelerations (world, m/s^2; climbing and
+    descending) of a full stick step with VRB gains ``e1, e2, e3`` (the other settings of
+    ``vrb``), and the part of the horizontal one that spinning a slot at ``radius`` m takes."""
+    speed = math.sqrt(2.0) * e1 / vrb.a + vrb.obstacle_field.gain
+    climb, yaw_rate = e2 / vrb.a, e3 / vrb.a
+    _, (unit_rate, unit_acceleration, *_) = stick_step_response(time_constant, vrb.a, vrb.alpha)
+    # Sticks move independently: the worst translation peak plus the worst spin of the slot
+    # (tangential r w' and centripetal r w^2 at the same instant).
+    spin = radius * np.max(np.hypot(yaw_rate * unit_acceleration, (yaw_rate * unit_rate) ** 2))
+    horizontal = speed * np.max(np.abs(unit_acceleration)) + spin
+    vertical = climb * np.max(np.abs(unit_acceleration))
+    return np.array([[horizontal, 0.0, vertical], [horizontal, 0.0, -vertical]]), float(spin)
+
+
+def round_down(x):
+    """``x`` >= 0 rounded down to 3 significant digits (a suggested value that still fits)."""
+    if x <= 0.0:
+        return 0.0
+    step = 10.0 ** (math.floor(math.log10(x)) - 2)
+    return math.floor(x / step * (1.0 + 1e-12)) * step
+
+
+def largest_fitting(fits, high):
+    """The largest ``x`` in ``[0, high]`` with ``fits(x)`` (``fits`` monotone: true below some
+    value), rounded down to 3 significant digits; None if not even 0 fits."""
+    if not fits(0.0):
+        return None
+    low = 0.0
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if fits(middle) else (low, middle)
+    return round_down(low)
+
+
+def stick_advice(vrb, time_constant, radius, envelope):
+    """What to change when a full stick asks too much: the largest e1, e2 and e3 that fit, each
+    with the other two as set, and all three scaled by one factor (computed by bisection on the
+    check itself; each demand grows with each gain, so every smaller value fits too)."""
+    gains = {"e1": vrb.e1, "e2": vrb.e2, "e3": vrb.e3}
+
+    def fits(values):
+        demands, _ = stick_demands(vrb, time_constant, radius, values["e1"], values["e2"], values["e3"])
+        return float(np.max(envelope.excess(demands))) <= 0.0
+
+    alone = [f"{key} <= {value:.3g}" for key in gains
+             if (value := largest_fitting(lambda x, key=key: fits({**gains, key: x}), gains[key])) is not None]
+    scale = largest_fitting(lambda f: fits({key: f * value for key, value in gains.items()}), 1.0)
+    scaled = {key: round_down(scale * value) for key, value in gains.items()}
+    advice = (f"it fits with {', or '.join(alone)} (the others as set), or " if alone else "it fits with ")
+    advice += f"all three scaled by {scale:.3g}: " + ", ".join(f"{k}: {v:.3g}" for k, v in scaled.items())
+    if scaled["e1"] / vrb.a <= vrb.obstacle_field.gain:
+        advice += f" (and vrb_dynamics.obstacle_field.gain below e1/a = {scaled['e1'] / vrb.a:.3g} m/s)"
+    return advice + "; or lower the poles a and alpha"
+
+
 def check_teleop_dynamics(config, envelope, radius):
     """The teleoperated VRB's top speeds and the peak slot accelerations of a full stick step
     (horizontal sticks on the diagonal, yaw spinning a slot at ``radius`` m)."""
@@ -251,16 +307,12 @@ def check_teleop_dynamics(config, envelope, radius):
     if vrb.e1 > 0 and vrb.obstacle_field.gain >= vrb.e1 / vrb.a:
         raise ValueError(f"vrb_dynamics.obstacle_field.gain: {vrb.obstacle_field.gain} m/s must be below the top "
                          f"stick speed e1/a = {vrb.e1 / vrb.a:.4g} m/s so that the operator can overcome V1")
-    _, (unit_rate, unit_acceleration, *_) = stick_step_response(config.joystick.time_constant, vrb.a, vrb.alpha)
-    # Sticks move independently: the worst translation peak plus the worst spin of the slot
-    # (tangential r w' and centripetal r w^2 at the same instant).
-    spin = radius * np.max(np.hypot(yaw_rate * unit_acceleration, (yaw_rate * unit_rate) ** 2))
-    horizontal = speed * np.max(np.abs(unit_acceleration)) + spin
-    vertical = climb * np.max(np.abs(unit_acceleration))
-    demands = np.array([[horizontal, 0.0, vertical], [horizontal, 0.0, -vertical]])
-    _envelope_error("vrb_dynamics", f"a full stick (top speed {speed:.3g} m/s, climb {climb:.3g} m/s, yaw "
-                    f"{yaw_rate:.3g} rad/s at {radius:.3g} m from the VRB origin)", demands, envelope,
-                    "lower e1, e2, e3 or the poles a and alpha")
+    time_constant = config.joystick.time_constant
+    demands, spin = stick_demands(vrb, time_constant, radius, vrb.e1, vrb.e2, vrb.e3)
+    if float(np.max(envelope.excess(demands))) > 0:
+        _envelope_error("vrb_dynamics", f"a full stick (top speed {speed:.3g} m/s, climb {climb:.3g} m/s, yaw "
+                        f"{yaw_rate:.3g} rad/s at {radius:.3g} m from the VRB origin, which alone takes "
+                        f"{spin:.3g} m/s^2)", demands, envelope, stick_advice(vrb, time_constant, radius, envelope))
 
 
 def check_keyframes(frames, envelope, slots):

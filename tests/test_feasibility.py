@@ -3,6 +3,7 @@ cannot follow is refused before it is flown."""
 
 import copy
 import dataclasses
+import math
 import pathlib
 import re
 import typing
@@ -16,6 +17,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from drake_vrb import feasibility
 from drake_vrb.feasibility import RANGES, check_ranges, stick_step_peaks, values_at
 from drake_vrb.operator_input.stick_filter import JoystickFilter
+from drake_vrb.quadrotor.limits import flight_envelope
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.braking import brake_accel_range
 from drake_vrb.safety.filter import BRAKE_PEAK
@@ -139,6 +141,51 @@ def test_a_vrb_too_fast_or_too_agile_for_the_quads_is_refused(tmp_path):
     with pytest.raises(ScenarioError, match=r"vrb_dynamics\.obstacle_field\.gain: 2\.0 m/s must be below"):
         load_scenario(write(tmp_path, "vrb_dynamics: {obstacle_field: {gain: 2.0}}\n"))
     load_scenario(write(tmp_path, "vrb_dynamics: {e1: 9.0, a: 3.0}\n"))  # 3 m/s: fine
+
+
+def suggested_gains(message, vrb):
+    """The suggestions of a full-stick refusal as VrbDynamicsParams: each gain alone, then all
+    three scaled (with the V1 gain lowered to half the bound it names, where it names one)."""
+    alone = [{key: float(value)} for key, value in re.findall(r"\b(e[123]) <= ([0-9.e+-]+)", message)]
+    scaled_part = message.split("scaled by")[1]
+    scaled = {key: float(value) for key, value in re.findall(r"\b(e[123]): ([0-9.e+-]+)", scaled_part)}
+    bound = re.search(r"obstacle_field\.gain below e1/a = ([0-9.e+-]+)", message)
+    field = vrb.obstacle_field if bound is None else dataclasses.replace(vrb.obstacle_field,
+                                                                          gain=0.5 * float(bound.group(1)))
+    return [dataclasses.replace(vrb, **gains) for gains in alone] + [
+        dataclasses.replace(vrb, obstacle_field=field, **scaled)], alone
+
+
+@pytest.mark.parametrize("gains, radius", [({"e1": 90.0, "alpha": 30.0}, None), ({"e3": 60.0}, None),
+                                           ({"e1": 3.0, "e2": 1.5, "e3": 1.5}, 78.0)],
+                         ids=["fast", "spinning", "78 m formation"])
+def test_a_refused_full_stick_suggests_gains_that_pass(tmp_path, gains, radius):
+    """The refusal names the largest e1, e2, e3 that fit (each alone, and all scaled by one
+    factor): every suggestion passes the check, and one step of its last digit more does not
+    (so it is the largest to 3 digits). The last case is a formation whose outermost slot is
+    78 m out (a 5000-quad show's letters), checked directly."""
+    vrb = VrbDynamicsParams(**{"a": 3.0, **gains})
+    config = dataclasses.replace(Scenario(num_quads=5, formations=str(FIVE)), vrb_dynamics=vrb)
+    envelope = flight_envelope(QuadrotorParams())
+
+    def check(vrb):
+        if radius is None:  # through load_scenario: every check of the scenario passes
+            lines = [f"  {key}: {getattr(vrb, key)!r}\n" for key in ("e1", "e2", "e3", "a", "alpha")]
+            lines.append(f"  obstacle_field: {{gain: {vrb.obstacle_field.gain!r}}}\n")
+            load_scenario(write(tmp_path, "vrb_dynamics:\n" + "".join(lines)))
+        else:
+            feasibility.check_teleop_dynamics(dataclasses.replace(config, vrb_dynamics=vrb), envelope, radius)
+
+    with pytest.raises(ValueError, match=r"vrb_dynamics: a full stick .* it fits with .*scaled by") as refused:
+        check(vrb)
+    suggestions, alone = suggested_gains(str(refused.value), vrb)
+    assert alone and len(suggestions) == len(alone) + 1
+    for suggestion in suggestions:
+        check(suggestion)
+    for ((key, value),) in (gains.items() for gains in alone):
+        step = 10.0 ** (math.floor(math.log10(value)) - 2)
+        with pytest.raises(ValueError, match="full stick"):
+            check(dataclasses.replace(vrb, **{key: value + step}))
 
 
 def test_keyframes_asking_for_impossible_accelerations_are_refused(tmp_path):

@@ -186,3 +186,10 @@ def test_systems_document_and_expose_their_ports(path):
         assert re.search(rf"^\s*- {port}\b", block, re.M), f"{path}: port {port} not in the block"
         accessor = f"get_{port}_{kind}_port"
         assert hasattr(cls, accessor), f"{path}: no {accessor}()"
+
+
+def test_the_package_docstring_names_the_stages_in_their_order():
+    """``drake_vrb``'s docstring lays the package out: every stage, in the order above."""
+    positions = [drake_vrb.__doc__.find(f"``{name}``") for name in STAGES]
+    assert -1 not in positions, [name for name, at in zip(STAGES, positions) if at < 0]
+    assert positions == sorted(positions)
