@@ -147,9 +147,16 @@ class Autopilot:
         return names.index(name) if name in names else None
 
     def on_SET_POSITION_TARGET_LOCAL_NED(self, view, message, streams):
+        return self.take_target(view, message, self.decode_target)
+
+    def on_SET_ATTITUDE_TARGET(self, view, message, streams):
+        return self.take_target(view, message, self.decode_attitude_target)
+
+    def take_target(self, view, message, decode):
+        """Store a target message's target where the autopilot takes it; counted either way."""
         if not self.for_me(view, message.target_system, message.target_component):
             return []
-        target = self.decode_target(view, message)
+        target = decode(view, message)
         if target is not None and self.accepts_target(view):
             C.offboard_target(view.row, target, view.t)
             view.stats["targets accepted"] += 1
@@ -168,17 +175,6 @@ class Autopilot:
         reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, 129, 1, opcode, 0, 0, 0) + bytes([error])
         return [mavlink.MAVLink_file_transfer_protocol_message(0, message.get_srcSystem(), message.get_srcComponent(),
                                                                list(reply + bytes(251 - len(reply))))]
-
-    def on_SET_ATTITUDE_TARGET(self, view, message, streams):
-        if not self.for_me(view, message.target_system, message.target_component):
-            return []
-        target = self.decode_attitude_target(view, message)
-        if target is not None and self.accepts_target(view):
-            C.offboard_target(view.row, target, view.t)
-            view.stats["targets accepted"] += 1
-        else:
-            view.stats["targets refused"] += 1
-        return []
 
     def on_MISSION_REQUEST_LIST(self, view, message, streams):
         if not self.for_me(view, message.target_system, message.target_component):
