@@ -202,12 +202,15 @@ def cascade_control_rows(S, X, integral, params, gains, columns):
 
 def attitude_error_rows(E):
     """``(3, N)`` attitude errors ``2 Im(q)`` of rotations ``E`` ``(3, 3, N)``, q their unit
-    quaternions with w >= 0 (Shepperd's method: each from its largest component, so exact at
-    180 deg too, where either sense of rotation is returned)."""
+    quaternions with w >= 0. Below 120 deg (4 w^2 = 1 + trace > 1) directly,
+    ``vee(E - E^T) / (2 w)``; beyond, by Shepperd's method (each quaternion from its largest
+    component, so exact at 180 deg too, where either sense of rotation is returned)."""
     antisymmetric = E[PREV, NEXT] - E[NEXT, PREV]  # 4 w (x, y, z)
+    four_w2 = 1.0 + E[0, 0] + E[1, 1] + E[2, 2]
+    if np.all(four_w2 > 1.0):
+        return antisymmetric / np.sqrt(four_w2)
     symmetric = E + E.transpose(1, 0, 2)  # off-diagonal: 4 q_i q_j
-    trace = E[0, 0] + E[1, 1] + E[2, 2]
-    halves = 0.5 * np.sqrt(np.maximum(np.concatenate([(1.0 + trace)[None], 1.0 + 2.0 * np.diagonal(E).T - trace]),
+    halves = 0.5 * np.sqrt(np.maximum(np.concatenate([four_w2[None], 2.0 * np.diagonal(E).T + 2.0 - four_w2]),
                                       0.0))  # |w|, |x|, |y|, |z|
     largest = halves.argmax(axis=0)
     q = np.empty((4, E.shape[2]))
