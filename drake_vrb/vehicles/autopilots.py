@@ -13,22 +13,27 @@ Every COMMAND_LONG / COMMAND_INT addressed to the vehicle is answered with a COM
 ACCEPTED, DENIED with a STATUSTEXT that gives the reason, or UNSUPPORTED. What each client
 needs (MAVSDK's AUTOPILOT_VERSION / HOME_POSITION requests and PINGs, MAVProxy's MAVLink-FTP
 probe and mission list) is answered so that they connect at once.
+
+Targets: SET_POSITION_TARGET_LOCAL_NED (position, velocity, acceleration, yaw, yaw rate; every
+local frame) and SET_ATTITUDE_TARGET (an attitude or body rates with a collective thrust; for
+ArduCopter the thrust is a climb rate, 0.5 = hold, its GUIDED default). Missions are not
+simulated: a mission, fence or rally upload is answered at once with MISSION_ACK
+MAV_MISSION_UNSUPPORTED and a STATUSTEXT, the vehicle reports an empty mission, and AUTO.MISSION
+/ MAV_CMD_MISSION_START are refused (UNSUPPORTED).
 """
 
 import math
 import struct
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink import frames, modes
 from drake_vrb.vehicles import commander as C
-from drake_vrb.vehicles import parameters, telemetry
+from drake_vrb.vehicles import parameters, targets, telemetry
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (arm or disarm in the air)
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
-
 # Commands that ask for one message, and the message (REQUEST_MESSAGE names it in param1).
 REQUESTED_MESSAGE = {mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                      mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION}
@@ -142,9 +147,16 @@ class Autopilot:
         return names.index(name) if name in names else None
 
     def on_SET_POSITION_TARGET_LOCAL_NED(self, view, message, streams):
+        return self.take_target(view, message, self.decode_target)
+
+    def on_SET_ATTITUDE_TARGET(self, view, message, streams):
+        return self.take_target(view, message, self.decode_attitude_target)
+
+    def take_target(self, view, message, decode):
+        """Store a target message's target where the autopilot takes it; counted either way."""
         if not self.for_me(view, message.target_system, message.target_component):
             return []
-        target = self.decode_target(view, message)
+        target = decode(view, message)
         if target is not None and self.accepts_target(view):
             C.offboard_target(view.row, target, view.t)
             view.stats["targets accepted"] += 1
@@ -169,6 +181,26 @@ class Autopilot:
             return []
         return [mavlink.MAVLink_mission_count_message(message.get_srcSystem(), message.get_srcComponent(), 0,
                                                       message.mission_type)]
+
+    def on_MISSION_COUNT(self, view, message, streams):
+        """An upload: refused at once (missions are not simulated), except an empty one, which is
+        what the vehicle holds."""
+        if not self.for_me(view, message.target_system, message.target_component):
+            return []
+        if message.count == 0:
+            return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]
+        view.stats["mission uploads refused"] += 1
+        view.events.append((mavlink.MAV_SEVERITY_WARNING, "Mission upload rejected: missions not simulated"))
+        return [self.mission_ack(message, mavlink.MAV_MISSION_UNSUPPORTED)]
+
+    def on_MISSION_CLEAR_ALL(self, view, message, streams):
+        if not self.for_me(view, message.target_system, message.target_component):
+            return []
+        return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]  # there is nothing to clear
+
+    def mission_ack(self, message, result):
+        return mavlink.MAVLink_mission_ack_message(message.get_srcSystem(), message.get_srcComponent(), result,
+                                                   message.mission_type)
 
     def on_REQUEST_DATA_STREAM(self, view, message, streams):
         return []  # the legacy stream request: these vehicles stream by default
@@ -246,46 +278,17 @@ class Autopilot:
 
     # -- targets ------------------------------------------------------------------------------
     def decode_target(self, view, message):
-        """SET_POSITION_TARGET_LOCAL_NED -> ``(11,)`` world-frame target (NaN = not
-        controlled), or None when it controls nothing this autopilot uses or its frame is not
-        a local one."""
-        if message.coordinate_frame not in modes.LOCAL_FRAMES:
-            return None
-        p, v, a, yaw, yaw_rate = modes.masked_target(
-            message.type_mask, (message.x, message.y, message.z), (message.vx, message.vy, message.vz),
-            (message.afx, message.afy, message.afz), message.yaw, message.yaw_rate)
-        if not self.per_axis_targets:  # ArduCopter: a vector counts only with all three axes
-            p, v, a = (vector if np.all(np.isfinite(vector)) else np.full(3, np.nan) for vector in (p, v, a))
-        if np.all(np.isnan(np.concatenate([p, v, a]))):
-            return None
-        here = view.local_position()
-        heading = frames.yaw_enu_to_ned(view.airframe[5])
-        if message.coordinate_frame in (modes.FRAME_BODY_NED, modes.FRAME_BODY_OFFSET_NED):
-            v, a = _rotate_by_heading(v, heading), _rotate_by_heading(a, heading)
-        if message.coordinate_frame == modes.FRAME_BODY_OFFSET_NED:
-            p = _rotate_by_heading(p, heading) + here
-        elif message.coordinate_frame == modes.FRAME_LOCAL_OFFSET_NED:
-            p = p + here
-        target = np.empty(C.TARGET_SIZE)
-        target[0:3] = view.origin + frames.ned_to_enu(p)
-        target[3:6] = frames.ned_to_enu(v)
-        target[6:9] = frames.ned_to_enu(a)
-        target[9] = frames.yaw_ned_to_enu(yaw) if np.isfinite(yaw) else np.nan
-        target[10] = -yaw_rate
-        return target
+        """SET_POSITION_TARGET_LOCAL_NED -> world-frame target or None (``targets``)."""
+        return targets.position_target(message, view.local_position(), frames.yaw_enu_to_ned(view.airframe[5]),
+                                       view.origin, self.per_axis_targets)
+
+    def decode_attitude_target(self, view, message):
+        """SET_ATTITUDE_TARGET -> target or None (``targets``); PX4's thrust is a fraction of the
+        maximum."""
+        return targets.attitude_target(message)
 
     def accepts_target(self, view):
         return True
-
-
-def _rotate_by_heading(vector, heading):
-    """Body-aligned (forward, right, down) -> NED by the heading; an axis pair with a NaN
-    stays NaN."""
-    c, s = math.cos(heading), math.sin(heading)
-    out = np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1], vector[2]])
-    if np.isnan(vector[0]) or np.isnan(vector[1]):
-        out[:2] = np.nan
-    return out
 
 
 class Px4(Autopilot):
@@ -397,6 +400,11 @@ class ArduPilot(Autopilot):
 
     def accepts_target(self, view):
         return view.row[C.C_MODE] == C.Mode.OFFBOARD  # ArduCopter takes guided targets in GUIDED only
+
+    def decode_attitude_target(self, view, message):
+        target = targets.attitude_target(message)
+        return None if target is None else targets.thrust_as_climb_rate(
+            target, view.settings[C.S_MAX_CLIMB], view.settings[C.S_MAX_DESCENT])
 
 
 AUTOPILOTS = {"px4": Px4, "ardupilot": ArduPilot}
