@@ -36,7 +36,7 @@ import dataclasses
 import math
 
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
+from pydrake.autodiffutils import AutoDiffXd
 from pydrake.common.value import AbstractValue
 from pydrake.examples import QuadrotorPlant
 from pydrake.systems.framework import LeafSystem_, ValueProducer
@@ -129,17 +129,11 @@ def controller_step_compiled(flat, state, params, gains):
     return rotor_thrusts, clamped, weak
 
 
-def _float_reference(values):
-    """The flat reference as floats; refuses derivatives w.r.t. the reference input."""
-    if values.dtype != object:
+def _scalar_reference(values):
+    """The flat reference: floats, or AutoDiffXd (derivatives with respect to the reference,
+    as ``Linearize`` asks for with the reference as its input)."""
+    if values.dtype != object or isinstance(values.flat[0], AutoDiffXd):
         return values
-    if isinstance(values.flat[0], AutoDiffXd):
-        gradient = ExtractGradient(values)
-        if gradient.size and np.any(gradient != 0.0):
-            raise NotImplementedError(
-                "FlatnessController<AutoDiffXd>: derivatives with respect to the "
-                "flat_reference input are not supported (feed a constant reference)")
-        return ExtractValue(values).reshape(values.shape)
     raise NotImplementedError(f"FlatnessController: unsupported scalar type {type(values.flat[0])}")
 
 
@@ -226,7 +220,7 @@ def FlatnessController_(T):
                             other.saturation_sample_period, converter=converter)
 
         def _step(self, context):
-            flat = _float_reference(vector_view(self._flat_port, context))
+            flat = _scalar_reference(vector_view(self._flat_port, context))
             state = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
             try:
                 if state.dtype == object:

@@ -93,10 +93,15 @@ class ReferenceRows(NamedTuple):
 
 
 def _check_flat(flat):
-    flat = np.asarray(flat, dtype=float)
+    """``flat`` as a float array (or as it is, an object array of AutoDiffXd: the controller's
+    derivatives with respect to its reference), checked."""
+    flat = np.asarray(flat)
+    flat = flat if flat.dtype == object else flat.astype(float, copy=False)
     if flat.ndim != 3 or flat.shape[1:] != (5, 4):
         raise ValueError(f"flat outputs: expected shape (N, 5, 4) (derivative order 0..4 of "
                          f"[x, y, z, yaw]), got {flat.shape}")
+    if flat.dtype == object:
+        return flat
     # One reduction on the fast path; a non-finite sum (or an overflowing one) is looked at.
     if not math.isfinite(flat.sum()) and not np.isfinite(flat).all():
         bad = np.unique(np.nonzero(~np.isfinite(flat))[0])

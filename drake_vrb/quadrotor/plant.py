@@ -13,6 +13,8 @@ Input per quad (4): Drake's rotor command ``u`` ("+" layout, rotor 0 on body +x,
 
 Drake models no rotor limits and no drag; neither does this plant (the controller clamps and
 counts). ``tests/quadrotor/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
+An optional ``external_force`` input (world frame, N) adds a force on each body's centre of mass,
+e.g. a disturbance; unconnected it is zero and the dynamics are Drake's exactly.
 
 One vectorized system is used instead of N Drake plants because a per-quad system costs a
 Python/C++ call chain per quad per step (200 Drake plants under one Python controller ran at
@@ -81,7 +83,7 @@ def _derivative_constants(params):
     return input_map, gyro
 
 
-def _derivative_rows(X, held, params):
+def _derivative_rows(X, held, params, acceleration=None):
     """Time derivatives of N quads, COMPONENT-MAJOR (the hot loop of the plant).
 
     Args:
@@ -90,6 +92,8 @@ def _derivative_rows(X, held, params):
         held: ``(4, N)`` = ``_derivative_constants(params)[0] @ u``: rows ``F / m`` and
             ``J^-1 M`` (body frame) of the rotor input, computed once per held input.
         params: QuadrotorParams.
+        acceleration: ``(3, N)`` world-frame acceleration of an external force (force / m),
+            or None.
     Returns:
         ``(12, N)`` state derivatives, equal to Drake's QuadrotorPlant's (to round-off).
 
@@ -113,6 +117,8 @@ def _derivative_rows(X, held, params):
     out[6] = cy * sp_cr_f + sy * sr_f
     out[7] = sy * sp_cr_f - cy * sr_f
     out[8] = cp * cr_f - params.gravity
+    if acceleration is not None:
+        out[6:9] += acceleration
 
     # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
     cr_cp, sr_cp = cr * cp, sr * cp
@@ -143,13 +149,19 @@ def _held_input(rotor_thrusts, params):
     return _derivative_constants(params)[0] @ rotor_thrusts.T
 
 
-def quadrotor_derivatives(state, rotor_thrusts, params):
+def _external_acceleration(external_force, params):
+    """``(3, N)`` acceleration rows of ``(N, 3)`` world-frame forces (N), or None."""
+    return None if external_force is None else np.asarray(external_force).T / params.mass
+
+
+def quadrotor_derivatives(state, rotor_thrusts, params, external_force=None):
     """Time derivatives of N Drake quadrotors.
 
     Args:
         state: ``(N, 12)`` Drake QuadrotorPlant states (see module docstring).
         rotor_thrusts: ``(N, 4)`` rotor inputs ``u``.
         params: QuadrotorParams.
+        external_force: ``(N, 3)`` world-frame forces on the centres of mass (N), or None.
     Returns:
         ``(N, 12)`` state derivatives, equal to ``QuadrotorPlant(m, L, I, kF, kM)``'s (a
         transposed view of the component-major result; ``reshape(-1)`` gives the flat
@@ -159,23 +171,26 @@ def quadrotor_derivatives(state, rotor_thrusts, params):
     symbolic Expression work through the same code (numpy dispatches sin/cos per element).
     """
     X = np.ascontiguousarray(np.asarray(state).T)  # strided loops cost several times more
-    return _derivative_rows(X, _held_input(np.asarray(rotor_thrusts), params), params).T
+    return _derivative_rows(X, _held_input(np.asarray(rotor_thrusts), params), params,
+                            _external_acceleration(external_force, params)).T
 
 
-def rk4_step(state, rotor_thrusts, params, time_step):
+def rk4_step(state, rotor_thrusts, params, time_step, external_force=None):
     """One classical Runge-Kutta-4 step of :func:`quadrotor_derivatives` with the input held.
 
-    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``; returns the ``(N, 12)`` state after
-    ``time_step`` s (a transposed view). The four stages share the held input's wrench and
-    run component-major on one contiguous ``(12, N)`` copy of the state.
+    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``, ``external_force`` ``(N, 3)`` (world, N)
+    or None; returns the ``(N, 12)`` state after ``time_step`` s (a transposed view). The four
+    stages share the held input's wrench and run component-major on one contiguous ``(12, N)``
+    copy of the state.
     """
     h = time_step
     held = _held_input(np.asarray(rotor_thrusts), params)
+    push = _external_acceleration(external_force, params)
     X = np.asarray(state).T.copy()
-    k1 = _derivative_rows(X, held, params)
-    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params)
-    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params)
-    k4 = _derivative_rows(X + h * k3, held, params)
+    k1 = _derivative_rows(X, held, params, push)
+    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params, push)
+    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params, push)
+    k4 = _derivative_rows(X + h * k3, held, params, push)
     return (X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)).T
 
 
@@ -218,13 +233,15 @@ def SwarmQuadrotorPlant_(T):
             name: SwarmQuadrotorPlant
             input_ports:
             - rotor_thrusts
+            - external_force (optional)
             output_ports:
             - state
 
         ``rotor_thrusts`` (4N): Drake's rotor inputs u, quad-major ``(N, 4)`` ("+" layout,
-        body frame; thrust kF u per rotor, N). ``state`` (12N): quad-major ``(N, 12)`` Drake
-        QuadrotorPlant states (world frame, z up; m, rad, m/s, Euler-angle rates rad/s); a
-        state output port, so no direct feedthrough.
+        body frame; thrust kF u per rotor, N). ``external_force`` (3N, optional): quad-major
+        ``(N, 3)`` forces on the centres of mass (world frame, N); zero when unconnected.
+        ``state`` (12N): quad-major ``(N, 12)`` Drake QuadrotorPlant states (world frame, z up;
+        m, rad, m/s, Euler-angle rates rad/s); a state output port, so no direct feedthrough.
 
         Args:
             num_quads: N >= 1.
@@ -260,6 +277,8 @@ def SwarmQuadrotorPlant_(T):
             self.time_step = None if time_step is None else float(time_step)
             n = self.num_quads
             self._input = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
+            # Optional: unconnected means no external force (the compiled fast path).
+            self._force_input = self.DeclareVectorInputPort("external_force", 3 * n)
             if self.time_step is None:
                 index = self.DeclareContinuousState(STATE_SIZE * n)
             else:
@@ -273,17 +292,25 @@ def SwarmQuadrotorPlant_(T):
         def _inputs(self, context):
             return vector_view(self._input, context).reshape(self.num_quads, ROTOR_COUNT)
 
+        def _external_force(self, context):
+            """``(N, 3)`` forces, or None when unconnected (or all zero, for floats)."""
+            if not self._force_input.HasValue(context):
+                return None
+            force = vector_view(self._force_input, context).reshape(self.num_quads, 3)
+            return None if T is float and not force.any() else force
+
         def DoCalcTimeDerivatives(self, context, derivatives):
             state = context.get_continuous_state_vector().CopyToVector()
             xdot = quadrotor_derivatives(state.reshape(self.num_quads, STATE_SIZE),
-                                         self._inputs(context), self.params)
+                                         self._inputs(context), self.params, self._external_force(context))
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
 
         def _rk4_update(self, context, discrete_state):
-            if T is not float:
+            force = self._external_force(context)
+            if T is not float or force is not None:  # (the compiled kernel has no external force)
                 state = context.get_discrete_state_vector().CopyToVector()
                 new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
-                               self.params, self.time_step)
+                               self.params, self.time_step, force)
                 discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
                 return
             state = context.get_discrete_state_vector().get_value().reshape(self.num_quads, STATE_SIZE)
@@ -293,6 +320,9 @@ def SwarmQuadrotorPlant_(T):
 
         def get_rotor_thrusts_input_port(self):
             return self._input
+
+        def get_external_force_input_port(self):
+            return self._force_input
 
         def get_state_output_port(self):
             return self._state_port

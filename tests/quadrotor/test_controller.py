@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, InitializeAutoDiff
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
@@ -146,7 +146,10 @@ def test_ports_and_feedthrough():
     assert not discrete.HasAnyDirectFeedthrough()
 
 
-def test_autodiff_instance_and_reference_derivatives_refused():
+def test_autodiff_instance_and_reference_derivatives():
+    """Derivatives with respect to the reference (AutoDiffXd) against central differences of the
+    float controller: step 1e-6 on an O(1) smooth map, so truncation ~1e-12 and round-off
+    ~1e-10 relative to the largest entry (~20)."""
     params = QuadrotorParams.drake_default()
     controller = FlatnessController(1, params).ToAutoDiffXd()
     assert isinstance(controller, FlatnessController_[AutoDiffXd])
@@ -158,9 +161,21 @@ def test_autodiff_instance_and_reference_derivatives_refused():
     controller.get_input_port(1).FixValue(context, state)
     out = controller.get_output_port(0).Eval(context)
     assert np.allclose([x.value() for x in out], params.hover_rotor_thrust)
+    flat[[4, 8, 12, 7]] = [0.5, 0.3, -0.2, 0.1]  # moving, accelerating, turning
     controller.get_input_port(0).FixValue(context, InitializeAutoDiff(flat).ravel())
-    with pytest.raises(NotImplementedError, match="flat_reference"):
-        controller.get_output_port(0).Eval(context)
+    controller.get_input_port(1).FixValue(context, hover_state([[0.0, 0.0, 1.0]])[0].astype(object) * AutoDiffXd(1.0))
+    gradient = ExtractGradient(controller.get_output_port(0).Eval(context))
+    plain = FlatnessController(1, params)
+    plain_context = plain.CreateDefaultContext()
+    plain.get_input_port(1).FixValue(plain_context, hover_state([[0.0, 0.0, 1.0]])[0])
+
+    def command(values):
+        plain.get_input_port(0).FixValue(plain_context, values)
+        return plain.get_output_port(0).Eval(plain_context).copy()
+
+    h = 1e-6
+    numeric = np.column_stack([(command(flat + h * e) - command(flat - h * e)) / (2 * h) for e in np.eye(20)])
+    assert np.abs(gradient - numeric).max() < 1e-8 * np.abs(numeric).max()
 
 
 def test_bad_arguments():

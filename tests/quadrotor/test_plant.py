@@ -197,3 +197,40 @@ def test_rk4_step_equals_textbook_rk4(params):
     assert ours.shape == state.shape
     assert np.abs(ours - state).max() > 0.1
     assert np.allclose(ours, textbook, rtol=1e-12, atol=1e-12 * np.abs(textbook).max())
+
+
+@pytest.mark.parametrize("time_step", [None, 1.0 / 128])
+def test_external_force_pushes_the_centre_of_mass(time_step):
+    """A constant world force F on a hovering quad (hover rotor input, level, at rest) moves it by
+    F t^2 / (2 m) and leaves its attitude alone: RK4 and RK3 are exact for a quadratic, so the
+    tolerance is round-off. Unconnected, the port is zero: the compiled fast path, unchanged."""
+    params = QuadrotorParams.drake_default()
+    plant = SwarmQuadrotorPlant(2, params, time_step=time_step)
+    context = plant.CreateDefaultContext()
+    start = hover_state([[0.0, 0.0, 1.0], [3.0, 0.0, 1.0]])
+    plant.set_swarm_state(context, start)
+    plant.get_rotor_thrusts_input_port().FixValue(context, np.full(8, params.hover_rotor_thrust))
+    force = np.array([[0.3, -0.2, 0.1], [0.0, 0.0, 0.0]])
+    plant.get_external_force_input_port().FixValue(context, force.reshape(-1))
+    simulator = Simulator(plant, context)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    simulator.get_mutable_integrator().set_maximum_step_size(1.0 / 128)
+    simulator.AdvanceTo(0.5)
+    state = plant.swarm_state(context)
+    assert np.allclose(state[:, :3] - start[:, :3], force * 0.5 ** 2 / (2 * params.mass), atol=1e-12)
+    assert np.allclose(state[:, 3:6], 0.0, atol=1e-12) and np.allclose(state[1], start[1], atol=1e-12)
+    assert not plant.get_external_force_input_port().HasValue(plant.CreateDefaultContext())
+
+
+def test_external_force_in_the_linearization():
+    """B of the external force is (1 / m) on the velocity rows (Drake's Linearize, AutoDiffXd)."""
+    params = QuadrotorParams.crazyflie()
+    plant = SwarmQuadrotorPlant(1, params)
+    context = plant.CreateDefaultContext()
+    plant.set_swarm_state(context, hover_state([[0.0, 0.0, 1.0]]))
+    plant.get_rotor_thrusts_input_port().FixValue(context, np.full(4, params.hover_rotor_thrust))
+    plant.get_external_force_input_port().FixValue(context, np.zeros(3))
+    linear = Linearize(plant, context, input_port_index=plant.get_external_force_input_port().get_index())
+    expected = np.zeros((12, 3))
+    expected[6:9] = np.eye(3) / params.mass
+    assert np.allclose(linear.B(), expected, rtol=1e-14, atol=0.0)
