@@ -15,25 +15,30 @@ def frequency_grid(period, low=0.01, points=160):
     return np.logspace(np.log10(low), np.log10(0.98 * np.pi / period), points)
 
 
-def response(linearization, input_name, output_matrix, omegas, columns=None, feedthrough=None):
-    """``(len(omegas), k, m)`` complex: ``output_matrix`` (k x n, sparse or dense) times the
-    state response to input ``input_name`` (its ``columns``, default all) plus ``feedthrough``
-    (k x m, or None)."""
+def responses(linearization, requests, omegas):
+    """Frequency responses for several ``requests`` with one sparse LU factorisation per
+    frequency: each request ``(input name, columns or None, output matrix k x n)`` gives a
+    ``(len(omegas), k, m)`` complex array (no feedthrough: the swarm's outputs are states)."""
     A = linearization.A.tocsc()
-    B = linearization.B[input_name].tocsc()
-    if columns is not None:
-        B = B[:, columns]
-    B = B.toarray()
-    C = sp.csr_matrix(output_matrix)
     identity = sp.identity(A.shape[0], format="csc")
-    out = np.empty((len(omegas), C.shape[0], B.shape[1]), dtype=complex)
+    inputs = [linearization.B[name].tocsc() if columns is None else linearization.B[name].tocsc()[:, columns]
+              for name, columns, _ in requests]
+    stacked = sp.hstack(inputs).toarray().astype(complex) if inputs else np.zeros((A.shape[0], 0))
+    splits = np.cumsum([b.shape[1] for b in inputs])[:-1]
+    outputs = [sp.csr_matrix(matrix) for _, _, matrix in requests]
+    out = [np.empty((len(omegas), C.shape[0], b.shape[1]), dtype=complex) for C, b in zip(outputs, inputs)]
     for i, omega in enumerate(omegas):
         z = np.exp(1j * omega * linearization.period)
-        solve = splu((z * identity - A).tocsc())
-        out[i] = C @ solve.solve(B.astype(complex))
-        if feedthrough is not None:
-            out[i] += np.asarray(feedthrough.toarray() if sp.issparse(feedthrough) else feedthrough)
+        solved = np.split(splu((z * identity - A).tocsc()).solve(stacked), splits, axis=1)
+        for k, (C, x) in enumerate(zip(outputs, solved)):
+            out[k][i] = C @ x
     return out
+
+
+def response(linearization, input_name, output_matrix, omegas, columns=None):
+    """``(len(omegas), k, m)`` complex: ``output_matrix`` (k x n) times the state response to
+    input ``input_name`` (its ``columns``, default all)."""
+    return responses(linearization, [(input_name, columns, output_matrix)], omegas)[0]
 
 
 def bandwidth(omegas, gains):

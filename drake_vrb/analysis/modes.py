@@ -4,9 +4,10 @@ The closed loop is nearly a cascade -- stick filter -> VRB -> fields -> composer
 core, with the fields coupling neighbours -- so its A matrix is block triangular up to a
 permutation: the eigenvalues are those of its strongly connected blocks (scipy's
 ``connected_components``), each small (one quad's loop, one chain, one cluster of neighbours),
-whatever N. Each eigenvalue is named by the states its eigenvector lives on (the labels'
-mode family: ``VRB``, ``stick filter``, ``formation`` -- each quad's deformation relative to its
-slot --, ``translation``, ``attitude``) and by the quads it moves.
+whatever N. Each eigenvalue is named by the states it participates in most (participation factors
+``|v_i w_i|`` of its right and left eigenvectors, which do not depend on the states' units;
+the labels' mode family: ``VRB``, ``stick filter``, ``formation`` -- each quad's deformation
+relative to its slot --, ``translation``, ``attitude``) and by the quads it moves.
 
 Repeated poles of the chains (four at the smoothing rate, three at the VRB's alpha) are
 defective: their computed eigenvalues scatter by about (eps |A|)^(1/m) for multiplicity m, so
@@ -43,13 +44,15 @@ class Mode:
 
     @property
     def damping(self):
-        """zeta = -Re(lam) / |lam|; None for an integrator (lam = 0)."""
+        """zeta = -Re(lam) / |lam|; None for an integrator (lam = 0), 1 for a one-step delay (z = 0)."""
         size = abs(self.lam)
+        if not np.isfinite(size):
+            return 1.0
         return None if size < 1e-9 else float(-self.lam.real / size)
 
     @property
     def time_constant(self):
-        """s, -1 / Re(lam); None for an integrator (or a growing mode: then negative)."""
+        """s, -1 / Re(lam) (0 for z = 0, negative for a growing mode); None for an integrator."""
         return None if abs(self.lam.real) < 1e-9 else float(-1.0 / self.lam.real)
 
     @property
@@ -71,8 +74,9 @@ def eigenvalues(linearization):
     out = []
     for block in eigen_blocks(A):
         values, vectors = np.linalg.eig(A[block][:, block].toarray())
-        for value, vector in zip(values, vectors.T):
-            weight = np.abs(vector) ** 2
+        left = np.linalg.pinv(vectors)  # rows: left eigenvectors, scaled so that w_k v_k = 1
+        for k, (value, vector) in enumerate(zip(values, vectors.T)):
+            weight = np.abs(vector * left[k])
             families = {}
             for w, index in zip(weight, block):
                 families[labels[index][0]] = families.get(labels[index][0], 0.0) + w
@@ -100,12 +104,15 @@ def grouped(modes):
                                       -abs(m.z)))
 
 
+OPERATOR_FAMILIES = ("VRB", "stick filter")
+
+
 def stability(modes):
     """``{"spectral_radius", "stable", "integrators", "slowest", "least_damped"}``: the largest
-    |z| apart from the operator's integrators (the VRB's position and yaw: eigenvalues exactly 1
-    of the VRB family), whether every other mode is inside the unit circle, and the slowest and
-    least damped of those (Modes)."""
-    integrators = [m for m in modes if m.family == "VRB" and abs(m.z - 1.0) < 1e-9]
+    |z| apart from the operator's integrators (the VRB's position and yaw and the stick filter's
+    yaw: eigenvalues exactly 1), whether every other mode is inside the unit circle, and the
+    slowest and least damped of those (Modes)."""
+    integrators = [m for m in modes if m.family in OPERATOR_FAMILIES and abs(m.z - 1.0) < 1e-9]
     rest = [m for m in modes if m not in integrators and np.isfinite(m.lam.real)]
     radius = max((abs(m.z) for m in rest), default=0.0)
     slowest = max(rest, key=lambda m: abs(m.z), default=None)

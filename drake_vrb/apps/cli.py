@@ -28,6 +28,7 @@ COMMANDS = {
     "example": ("drake_vrb.apps.example", "fly one quad along a minimum-snap trajectory"),
     "vehicles": ("drake_vrb.apps.vehicles", "serve N simulated PX4 / ArduPilot quadrotors over MAVLink"),
     "fly": ("drake_vrb.apps.fly", "fly a scenario's swarm on MAVLink vehicles (PX4 offboard, ArduPilot guided)"),
+    "analyze": ("drake_vrb.apps.analyze", "linearize the swarm loop: modes, bandwidth, disturbances, rate limits"),
 }
 
 
