@@ -165,8 +165,9 @@ def test_structure_of_the_hover_model(repo):
 
 
 def test_a_sub_diagram_named_by_its_subsystems(repo):
-    """The VRB source alone: its input becomes the filtered stick; its modes are the chain's
-    poles {0, -a, -alpha x3} per axis, sampled (exp(p H))."""
+    """The VRB source alone: its inputs become the filtered stick and the speed scale; its modes
+    are the chain's poles {0, -a, -alpha x3} per axis, sampled (exp(p H)), and z = 0 for the
+    entries it rewrites every step (roll and pitch stay 0)."""
     scenario = load_scenario(repo / SCENARIOS[5])
     diagram, context, _ = trimmed_diagram(scenario)
     H = scenario.config.rates.planning
@@ -175,7 +176,7 @@ def test_a_sub_diagram_named_by_its_subsystems(repo):
     assert sorted(linear.B) == ["joystick_filter.filtered_command", "safety.speed_scale"]
     dynamics = scenario.config.vrb_dynamics
     z = np.linalg.eigvals(linear.A.toarray())
-    expected = np.exp(np.array([0.0, -dynamics.a] + [-dynamics.alpha] * 3) * H)
+    expected = np.r_[np.exp(np.array([0.0, -dynamics.a] + [-dynamics.alpha] * 3) * H), 0.0]
     # each computed eigenvalue is one of the poles (a = alpha: a 4-fold defective pole, whose
     # computed eigenvalues scatter by ~(1e-16)^(1/4))
     assert np.min(np.abs(z[:, None] - expected[None]), axis=1).max() < 1e-3
