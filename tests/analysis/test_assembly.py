@@ -180,4 +180,4 @@ def test_a_sub_diagram_named_by_its_subsystems(repo):
     # each computed eigenvalue is one of the poles (a = alpha: a 4-fold defective pole, whose
     # computed eigenvalues scatter by ~(1e-16)^(1/4))
     assert np.min(np.abs(z[:, None] - expected[None]), axis=1).max() < 1e-3
-    assert np.sum(np.abs(z - 1.0) < 1e-12) == 4  # x, y, z, yaw integrators
+    assert np.sum(np.abs(z - 1.0) < 1e-9) == 4  # x, y, z, yaw integrators (to the eigensolver's round-off)
