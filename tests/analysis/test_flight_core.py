@@ -58,9 +58,9 @@ def test_quad_loop_matches_the_compiled_stage_while_cruising_and_turning():
     flat[8:11] = [-0.5, 0.3, 0.1]
     A, B, _ = quad_loop(PARAMS, GAINS, period, state, flat)
 
-    def step(x, r, f=np.zeros(3)):
+    def step(x, r, f=None):
         u, _, _ = controller_step_compiled(r[None], x[None], PARAMS, GAINS)
-        if np.any(f):  # the compiled step has no external force
+        if f is not None:  # the compiled step has no external force
             return rk4_step(x[None], u, PARAMS, period, f[None]).reshape(-1)
         return rk4_step_compiled(x[None], u, PARAMS, period).reshape(-1)
 

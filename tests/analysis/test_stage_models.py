@@ -75,7 +75,7 @@ def test_field_jacobians_recover_the_dense_jacobian():
     jacobians, _, colours = field_jacobians(system, slots, velocity, z, e, vrb)
     assert colours.max() + 1 > 1 and jacobians["z"].nnz > 3 * n
     h = 1e-6
-    for name, value in (("z", z), ("e", e), ("position", slots)):
+    for name in ("z", "e", "position"):
         numeric = np.zeros((3 * n, 3 * n))
         for j in range(3 * n):
             args = {"z": z, "e": e, "position": slots}
