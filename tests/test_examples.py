@@ -36,3 +36,10 @@ def test_single_quad_example_writes_its_files(capsys, monkeypatch, tmp_path):
     out = run_example("single_quad_minsnap.py", capsys, monkeypatch, "--duration", "2", "--out", str(tmp_path))
     assert (tmp_path / "replay.html").exists() and (tmp_path / "tracking.png").exists()
     assert str(tmp_path) in out
+
+
+def test_linearize_sub_diagram_names_its_inputs_and_modes(capsys, monkeypatch):
+    out = run_example("linearize_sub_diagram.py", capsys, monkeypatch)
+    assert "inputs (signals entering the sub-diagram): ['flow_disturbance', 'formation_planner.slot_targets', " \
+           "'vrb_source.vrb_jet']" in out
+    assert "formation-relative" in out and "spectral radius" in out

@@ -16,7 +16,7 @@ from drake_vrb.analysis.frequency import bandwidth, frequency_grid, low_frequenc
 from drake_vrb.analysis.modes import FAMILY_NAMES, eigenvalues, grouped, stability
 from drake_vrb.analysis.operating_point import analysis_scenario, simulated_diagram, trimmed_diagram
 from drake_vrb.analysis.string_stability import study
-from drake_vrb.math.layouts import FILTERED_NAMES, FLAT_SIZE, STATE_SIZE, VRB_EULER_OFFSET
+from drake_vrb.math.layouts import EULER_YAW, FILTERED_NAMES, FLAT_SIZE, STATE_SIZE, VRB_EULER_OFFSET
 from drake_vrb.quadrotor.linearization import sampled_closed_loop_eigenvalues
 
 # stick axis -> (its index, the filtered entry, what it commands)
@@ -153,8 +153,9 @@ def analyze(scenario, at=None, cruise=None, yaw_rate=None, min_damping=0.5, pack
     omegas = frequency_grid(H, points=100)
     figures = {"omegas": omegas, "modes": modes}
     requests = disturbance_requests(lin, sorted({0, centre}))
-    if "stick" in lin.B:
-        requests.update(operator_requests(lin, scenario.initial_vrb_pose()[1][2], centre))
+    if "stick" in lin.B:  # the sticks act in the VRB's heading frame at the operating point
+        heading = float(np.array(diagram.GetOutputPort("vrb_jet").Eval(context))[VRB_EULER_OFFSET + EULER_YAW])
+        requests.update(operator_requests(lin, heading, centre))
     results = dict(zip(requests, responses(lin, list(requests.values()), omegas)))
     if "stick" in lin.B:
         figures["operator"] = {key: G[:, 0, 0] for key, G in results.items() if key[0] in STICK_AXES}
