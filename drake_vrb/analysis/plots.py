@@ -124,9 +124,12 @@ def plot_packed(path, rows):
                    title="packed inside V3's cut-off: above 1 the formation buckles")
     axes[0, 1].set(xscale="log", xlabel="quads N", ylabel="largest gain to another quad / own gain",
                    title="spread of a flow disturbance at quad 0 (stable cases)")
+    sizes = sorted({r["num_quads"] for r in rows})
     for ax in axes.ravel():
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
+        ax.set_xticks(sizes, [str(n) for n in sizes], minor=False)
+        ax.minorticks_off()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
