@@ -96,7 +96,17 @@ class SwarmLinearization:
         return out
 
 
-def _stage_model(name, system, diagram, context, period):
+def default_outputs(diagram):
+    """:data:`DEFAULT_OUTPUTS` of ``diagram``: for each name, the first candidate it has."""
+    out = {}
+    for name, candidates in DEFAULT_OUTPUTS.items():
+        present = [c for c in candidates if diagram.HasSubsystemNamed(c[0])]
+        if present:
+            out[name] = present[0]
+    return out
+
+
+def _stage_model(name, system, context, period):
     if isinstance(system, VectorFieldSystem):
         return field_model(name, system, context)
     if isinstance(system, VrbComposer):
@@ -104,7 +114,7 @@ def _stage_model(name, system, diagram, context, period):
     if isinstance(system, SafetyFilter):
         return safety_model(name, system, context)
     if isinstance(system, FormationPlanner) or system.num_input_ports() == 0:
-        return held_model(name, system, context)
+        return held_model(name, system)
     return finite_difference_model(name, system, context, period, STATE_GROUPS.get(type(system)))
 
 
@@ -130,12 +140,7 @@ def linearize_swarm(diagram, context, period, outputs=None, subsystems=None):
         SwarmLinearization. Raises LinearizationError naming a stage that cannot be linearized.
     """
     systems = {s.get_name(): s for s in diagram.GetSystems()}
-    if outputs is None:
-        outputs = {}
-        for name, candidates in DEFAULT_OUTPUTS.items():
-            present = [c for c in candidates if c[0] in systems]
-            if present:
-                outputs[name] = present[0]
+    outputs = default_outputs(diagram) if outputs is None else outputs
     for name, (system_name, port) in outputs.items():
         if system_name not in systems or not systems[system_name].HasOutputPort(port):
             raise LinearizationError(f"output '{name}': no subsystem '{system_name}' with an output port '{port}'")
@@ -169,7 +174,7 @@ def linearize_swarm(diagram, context, period, outputs=None, subsystems=None):
                       ("plant", "external_force"): (FLIGHT_CORE, "external_force")})
         needed -= {"controller", "plant"}
     for name in sorted(needed):
-        models[name] = _stage_model(name, systems[name], diagram, context, period)
+        models[name] = _stage_model(name, systems[name], context, period)
     source_of = {alias.get(key, key): key for key in alias}  # model port -> original port
 
     offsets, start = {}, 0
@@ -219,15 +224,17 @@ def linearize_swarm(diagram, context, period, outputs=None, subsystems=None):
 
     A = sp.block_diag([m.A for m in models.values() if m.num_states], format="csr") if total else sp.csr_matrix((0, 0))
     B = {}
+    def rows(name, matrix):
+        """``matrix`` (n_model, m) as rows of that model's states in (total, m)."""
+        return sp.vstack([sp.csr_matrix((offsets[name], matrix.shape[1])), matrix,
+                          sp.csr_matrix((total - offsets[name] - matrix.shape[0], matrix.shape[1]))]).tocsr()
+
     for name, model in models.items():
-        rows = lambda matrix, name=name: sp.vstack([  # noqa: E731
-            sp.csr_matrix((offsets[name], matrix.shape[1])), matrix,
-            sp.csr_matrix((total - offsets[name] - matrix.shape[0], matrix.shape[1]))]).tocsr()
         for port, B_port in model.B.items():
             in_x, in_w = input_signal(name, port, B_port.shape[1])
-            A = A + rows(B_port @ in_x)
+            A = A + rows(name, B_port @ in_x)
             for w, matrix in in_w.items():
-                B[w] = B.get(w, 0) + rows(B_port @ matrix)
+                B[w] = B.get(w, 0) + rows(name, B_port @ matrix)
     C, D = {}, {}
     for name, (system_name, port) in outputs.items():
         model_name, model_port = alias.get((system_name, port), (system_name, port))

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from drake_vrb.analysis.stage_models import RELATIVE_STEP, StageModel, steps_for
 from drake_vrb.fields.field_system import reference_chain
 from drake_vrb.fields.fields import neighbour_pairs
-from drake_vrb.math.layouts import JET_SIZE, VRB_JET_SIZE
+from drake_vrb.math.layouts import JET_SIZE
 from drake_vrb.math.linear_chains import zoh_discretize
 
 CHAIN_NAMES = ("z", "e", "e'", "e''", "e'''")
@@ -156,8 +156,6 @@ def field_model(name, system, root_context):
     new_chain, _ = system.step(chain, slots, vrb)
     labels = [("formation", i, f"{CHAIN_NAMES[k]}.{'xyz'[a]}") for i in range(n) for k in range(JET_SIZE)
               for a in range(3)]
-    model = StageModel(name, f"chain exact, V2 + V3 by central differences ({colours.max(initial=0) + 1} "
-                             f"colours)", A, B, C, D, x0, new_chain.reshape(-1) - x0, labels,
-                       inputs={"flow_disturbance": 3 * n}, dropped={f"{name}: field magnitudes": n})
-    assert B["vrb_jet"].shape[1] == VRB_JET_SIZE
-    return model
+    return StageModel(name, f"chain exact, V2 + V3 by central differences ({colours.max(initial=0) + 1} colours)",
+                      A, B, C, D, x0, new_chain.reshape(-1) - x0, labels, inputs={"flow_disturbance": 3 * n},
+                      dropped={f"{name}: field magnitudes": n})

@@ -107,12 +107,10 @@ def flight_core_model(name, controller, plant, root_context, period):
          "external_force": sp.block_diag([b[1][:, FLAT_SIZE:] for b in blocks], format="csr")}
     labels = [("translation" if k in TRANSLATION else "attitude", i, STATE_NAMES[k])
               for i in range(n) for k in range(STATE_SIZE)]
-    model = StageModel(name, f"Drake FirstOrderTaylorApproximation, one-quad loops ({len(cache)} distinct)",
-                       A, B, {"state": sp.identity(STATE_SIZE * n, format="csr")}, {}, states.reshape(-1),
-                       np.concatenate(drift), labels, inputs={"external_force": 3 * n},
-                       dropped={f"{name}: rotor-saturation and weak-thrust counters": 2 * n})
-    model.distinct_loops = len(cache)
-    return model
+    return StageModel(name, f"Drake FirstOrderTaylorApproximation, one-quad loops ({len(cache)} distinct)",
+                      A, B, {"state": sp.identity(STATE_SIZE * n, format="csr")}, {}, states.reshape(-1),
+                      np.concatenate(drift), labels, inputs={"external_force": 3 * n},
+                      dropped={f"{name}: rotor-saturation and weak-thrust counters": 2 * n})
 
 
 # ---- sampled-data and latency margins ------------------------------------------------------

@@ -7,7 +7,8 @@ filter holds the stick, the VRB chains move at the commanded velocity or yaw rat
 higher derivative zero, the field chains are at rest (free space: checked), and every quad flies
 its slot on the flatness trajectory of that VRB motion (``flat_to_state_and_input``), so the
 controller starts with zero error; then the diagram's initialization events run (the safety
-layer starts on the nominal). Hover is an equilibrium; a cruise is one up to a translation and a
+layer starts on the nominal). In free space hover is an equilibrium (near a cylinder V1 and V2
+push the VRB and the references: the linearization's ``drift`` says how much); a cruise is one up to a translation and a
 turn up to a rotation about the vertical, whose one-period Jacobian is that of the
 instant (its drift is reported). ``at`` simulates the scenario itself to the time and takes its
 Context as it is there.
@@ -35,6 +36,10 @@ from drake_vrb.operator_input.scripted import OperatorScript, ScriptedOperator
 from drake_vrb.quadrotor.flatness import flat_to_state_and_input
 from drake_vrb.scenario import PlantKind, resolve_scenario
 from drake_vrb.vrb.kinematics import flat_outputs
+
+
+class OperatingPointError(ValueError):
+    """An operating point that cannot be reached; the message says why."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,38 +75,41 @@ def analysis_scenario(scenario):
 
 def stick_for(scenario, velocity=(0.0, 0.0, 0.0), yaw_rate=0.0):
     """The stick ``(4,)`` that holds the VRB at ``velocity`` (world, m/s) or turning at
-    ``yaw_rate`` (rad/s) from the scenario's initial heading; raises ValueError naming the limit
+    ``yaw_rate`` (rad/s) from the scenario's initial heading; raises OperatingPointError naming the limit
     when it is outside [-1, 1] (the commanded velocity is e1/a, e2/a, e3/a per unit stick)."""
     dynamics = scenario.config.vrb_dynamics
     yaw = scenario.config.initial_vrb.yaw
     vx, vy, vz = (float(v) for v in velocity)
     forward = math.cos(yaw) * vx + math.sin(yaw) * vy
     left = -math.sin(yaw) * vx + math.cos(yaw) * vy
-    scale = lambda gain, value, name: (value * dynamics.a / gain if gain > 0 else (  # noqa: E731
-        0.0 if value == 0 else math.inf))
-    command = np.array([-scale(dynamics.e1, left, "roll"), scale(dynamics.e1, forward, "pitch"),
-                        scale(dynamics.e3, yaw_rate, "yaw_rate"), scale(dynamics.e2, vz, "throttle")])
-    limits = {"horizontal speed": dynamics.e1 / dynamics.a, "climb rate": dynamics.e2 / dynamics.a,
-              "yaw rate": dynamics.e3 / dynamics.a}
-    for value, what in ((max(abs(command[0]), abs(command[1])), "horizontal speed"), (abs(command[3]), "climb rate"),
-                        (abs(command[2]), "yaw rate")):
+
+    def stick(value, gain):
+        if value == 0.0:
+            return 0.0
+        return value * dynamics.a / gain if gain > 0 else math.inf
+
+    command = np.array([-stick(left, dynamics.e1), stick(forward, dynamics.e1), stick(yaw_rate, dynamics.e3),
+                        stick(vz, dynamics.e2)])
+    for value, what, top in ((max(abs(command[0]), abs(command[1])), "horizontal speed", dynamics.e1),
+                             (abs(command[3]), "climb rate", dynamics.e2), (abs(command[2]), "yaw rate", dynamics.e3)):
         if not value <= 1.0:
-            raise ValueError(f"the {what} asked for is beyond full stick: the scenario's vrb_dynamics give at most "
-                             f"{limits[what]:.4g} (m/s or rad/s)")
+            raise OperatingPointError(f"the {what} asked for is beyond full stick: the scenario's vrb_dynamics give "
+                                      f"at most {top / dynamics.a:.4g} (m/s or rad/s)")
     return command
 
 
 def trimmed_diagram(scenario, velocity=(0.0, 0.0, 0.0), yaw_rate=0.0):
     """``(diagram, context, OperatingPoint)``: hover (default), cruise at ``velocity`` or turn
-    at ``yaw_rate`` (module docstring). Raises ValueError for a keyframed VRB (no stick) unless
-    hovering, and for both a velocity and a yaw rate (a circle is no steady state of the chains)."""
+    at ``yaw_rate`` (module docstring). Raises OperatingPointError for a keyframed VRB (no stick)
+    unless hovering, and for both a velocity and a yaw rate (a circle is no steady state of the
+    chains)."""
     velocity = np.asarray(velocity, dtype=float)
     moving, turning = bool(np.any(velocity != 0.0)), yaw_rate != 0.0
     if moving and turning:
-        raise ValueError("an operating point cruises or turns, not both (a circling VRB chain is not at rest)")
+        raise OperatingPointError("an operating point cruises or turns, not both (a circling VRB chain is not at rest)")
     keyframed = bool(scenario.config.operator.keyframes)
     if keyframed and (moving or turning):
-        raise ValueError("a keyframed VRB follows its keyframes: analyze it at a time of its flight instead")
+        raise OperatingPointError("a keyframed VRB follows its keyframes: analyze it at a time of its flight instead")
     command = np.zeros(4) if keyframed else stick_for(scenario, velocity, yaw_rate)
     script = OperatorScript(joystick=[[0.0, *command.tolist()]], interpolation="hold")
     operator = None if keyframed else ScriptedOperator(script, scenario.library.names)
@@ -142,8 +150,8 @@ def simulated_diagram(scenario, time):
     """``(diagram, context, OperatingPoint)``: the scenario's own diagram simulated to ``time``
     s (the pending updates of that tick not yet made: the state the next step starts from)."""
     if not 0.0 <= time <= scenario.config.duration:
-        raise ValueError(f"--at: expected a time in [0, {scenario.config.duration:g}] s (the scenario's duration), "
-                         f"got {time:g}")
+        raise OperatingPointError(f"--at: expected a time in [0, {scenario.config.duration:g}] s (the scenario's "
+                                  f"duration), got {time:g}")
     diagram = build_swarm_diagram(scenario)
     simulator = Simulator(diagram)
     initialize_context(diagram, simulator.get_mutable_context(), scenario)

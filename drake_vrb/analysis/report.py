@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from scipy.spatial.distance import pdist
 from threadpoolctl import threadpool_limits
 
-from drake_vrb.analysis.assembly import DEFAULT_OUTPUTS, linearize_swarm
+from drake_vrb.analysis.assembly import default_outputs, linearize_swarm
 from drake_vrb.analysis.flight_core import continuous_loop, margins
 from drake_vrb.analysis.frequency import bandwidth, frequency_grid, low_frequency_delay, peak, responses
 from drake_vrb.analysis.modes import FAMILY_NAMES, eigenvalues, grouped, stability
@@ -115,8 +115,7 @@ def analyze(scenario, at=None, cruise=None, yaw_rate=None, min_damping=0.5, pack
         diagram, context, point = trimmed_diagram(scenario, cruise if cruise is not None else (0, 0, 0),
                                                   yaw_rate or 0.0)
     log(f"operating point: {point.description}")
-    outputs = {name: c[0] for name, c in ((k, [c for c in v if diagram.HasSubsystemNamed(c[0])])
-                                           for k, v in DEFAULT_OUTPUTS.items()) if c}
+    outputs = default_outputs(diagram)
     if diagram.HasSubsystemNamed("joystick_filter"):
         outputs["filtered_command"] = ("joystick_filter", "filtered_command")
     lin = linearize_swarm(diagram, context, H, outputs=outputs)
@@ -138,6 +137,7 @@ def analyze(scenario, at=None, cruise=None, yaw_rate=None, min_damping=0.5, pack
               "period": H, "control_period": scenario.config.rates.controller, "adjustments": adjustments,
               "states": lin.num_states, "stages": lin.stages, "left_out": lin.dropped,
               "drift_per_step": float(np.abs(lin.drift).max(initial=0.0)),
+              "at_rest": point.kind == "hover" and float(np.abs(lin.drift).max(initial=0.0)) < 1e-12,
               "stability": {"spectral_radius": verdict["spectral_radius"], "stable": verdict["stable"],
                             "integrators": verdict["integrators"],
                             "slowest": mode_row(verdict["slowest"]) if verdict["slowest"] else None,

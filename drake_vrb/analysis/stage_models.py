@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.systems.framework import PortDataType
 
-from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, JET_SIZE, LOCAL_JET_SIZE, VRB_EULER, VRB_JET_SIZE
+from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, JET_SIZE, LOCAL_JET_SIZE, VRB_EULER
 from drake_vrb.safety.filter import STATUS
 from drake_vrb.vrb.kinematics import euler_zyx_rotation_jet, flat_outputs, leibniz_operator
 
@@ -80,7 +80,7 @@ class StageModel:
         return self.A.shape[0]
 
 
-def held_model(name, system, context):
+def held_model(name, system):
     """A stage whose outputs are held at their operating values (no state, no response)."""
     C = {system.get_output_port(i).get_name(): sp.csr_matrix((system.get_output_port(i).size(), 0))
          for i in range(system.num_output_ports()) if _is_vector(system.get_output_port(i))}
@@ -231,7 +231,6 @@ def composer_model(name, system, root_context):
     local = np.array(system.get_local_reference_input_port().Eval(context)).reshape(-1, JET_SIZE, 3)
     local_jacobian, vrb_jacobian = composer_jacobians(vrb, local)
     size = FLAT_SIZE * system.num_quads
-    assert vrb_jacobian.shape == (size, VRB_JET_SIZE)
     return StageModel(name, "Prop. 2 (Leibniz operator) + differences in the VRB jet", sp.csr_matrix((0, 0)), {},
                       {"flat_reference": sp.csr_matrix((size, 0))},
                       {("flat_reference", "local_reference"): local_jacobian,

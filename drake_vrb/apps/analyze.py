@@ -7,6 +7,7 @@ import argparse
 import pathlib
 import sys
 
+from drake_vrb.analysis.operating_point import OperatingPointError
 from drake_vrb.analysis.plots import plot_disturbances, plot_margins, plot_modes, plot_operator, plot_packed
 from drake_vrb.analysis.report import analyze
 from drake_vrb.analysis.stage_models import LinearizationError
@@ -71,7 +72,7 @@ def run(args):
         report, figures = analyze(scenario, at=args.at, cruise=args.cruise, yaw_rate=args.turn,
                                   min_damping=args.damping, packed=not args.no_packed,
                                   log=lambda line: print(f"  {line}", file=sys.stderr))
-    except (ScenarioError, LinearizationError, ValueError) as problem:
+    except (ScenarioError, LinearizationError, OperatingPointError) as problem:
         return error(problem)
     out_dir = args.out or pathlib.Path("out") / f"{path.stem}_analysis"
     try:
@@ -107,8 +108,11 @@ def print_report(report):
           f"{report['period'] * 1e3:.4g} ms, linearized and analyzed in {report['wall_time']:.1f} s")
     for note in report["adjustments"]:
         print(f"  note: {note}")
+    if report["operating_point"].startswith("hovering") and not report["at_rest"]:
+        print(f"  note: not at rest here: the fields push the VRB or the references (up to "
+              f"{report['drift_per_step']:.3g} per step); this is the linearization of the instant")
     s = report["stability"]
-    print(f"modes: {'stable' if s['stable'] else 'NOT stable'} (spectral radius {s['spectral_radius']:.6f} apart from "
+    print(f"modes: {'stable' if s['stable'] else 'NOT stable'} (spectral radius {s['spectral_radius']:.8f} apart from "
           f"the {s['integrators']} integrators of the VRB's position and yaw, which the operator flies)")
     print(f"  {'family':<46} {'lambda (1/s)':>22} {'damping':>8} {'tau (s)':>8} {'Hz':>7} {'count':>6}")
     for m in report["modes"]:
