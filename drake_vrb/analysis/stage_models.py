@@ -193,8 +193,9 @@ def safety_model(name, system, root_context):
     if sliding or braking or not np.array_equal(nominal, flat):
         raise LinearizationError(
             f"stage '{name}': the safety layer intervenes at this operating point ({sliding} quads sliding, "
-            f"{braking} braking, largest correction {status[STATUS['deviation']]:.3g} m); its reference is not a "
-            f"smooth function of the nominal there -- choose a time in free space")
+            f"{braking} braking, references up to {status[STATUS['deviation']]:.3g} m off the nominal, re-joining "
+            f"it); the analysis takes it as the identity, which holds in free space only -- choose a time where it "
+            f"does not act (summary.json's safety figures and safety.png of a simulation show when)")
     size = FLAT_SIZE * system.num_quads
     return StageModel(name, "identity", sp.csr_matrix((0, 0)), {},
                       {"flat_reference": sp.csr_matrix((size, 0)), "speed_scale": sp.csr_matrix((1, 0))},
