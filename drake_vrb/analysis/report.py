@@ -65,13 +65,17 @@ def operator_requests(lin, yaw, quad):
 
 
 def operator_summary(omegas, bode):
-    """Per stick axis and stage: DC gain, bandwidth (Hz), low-frequency delay (ms)."""
+    """Per stick axis and stage: DC gain, bandwidth (Hz), low-frequency delay (ms) and the part
+    of it the stage adds (the VRB's: its C4 chain, 1/a + 3/alpha)."""
     out = {axis: {"commands": meaning} for axis, (_, _, meaning) in STICK_AXES.items()}
-    for (axis, stage), gains in bode.items():
+    previous = {}
+    for (axis, stage), gains in bode.items():  # in signal order: stick filter, VRB, quad
         width = bandwidth(omegas, gains)
+        delay = 1e3 * low_frequency_delay(omegas, gains)
         out[axis][stage] = {"dc_gain": float(abs(gains[0])),
                             "bandwidth_hz": None if width is None else width / (2 * np.pi),
-                            "delay_ms": 1e3 * low_frequency_delay(omegas, gains)}
+                            "delay_ms": delay, "delay_added_ms": delay - previous.get(axis, 0.0)}
+        previous[axis] = delay
     return out
 
 

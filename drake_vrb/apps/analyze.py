@@ -122,7 +122,7 @@ def print_report(report):
     for axis, entry in report.get("operator", {}).items():
         stages = [(k, v) for k, v in entry.items() if k != "commands"]
         text = "; ".join(f"{k}: DC {v['dc_gain']:.3g}, bandwidth {_fmt(v['bandwidth_hz'], ' Hz')}, delay "
-                         f"{v['delay_ms']:.0f} ms" for k, v in stages)
+                         f"{v['delay_ms']:.0f} ms ({round(v['delay_added_ms']) + 0:+d})" for k, v in stages)
         print(f"stick {axis} -> {entry['commands']}: {text}")
     for name, entry in report["disturbances"].items():
         print(f"{name}: its own position peak {entry['self_peak']:.3g} {entry['unit']} at "
