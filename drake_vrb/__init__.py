@@ -11,8 +11,8 @@ kernels' switch) -> ``mavlink`` (endpoints, signing, frames, modes, UDP links) -
 (V0, V2, V3) -> ``safety`` (braking certificates, ``SafetyFilter``) -> ``operator_input``
 (stick filter, scripted and live input) -> ``monitoring`` (clearance, tracking, visualizer,
 plots, logs) -> ``vehicles`` (MAVLink vehicles, simulated and real) -> the modules ``shipped``,
-``feasibility``, ``scenario``, ``diagram``, ``simulation`` -> ``studies`` (sweeps on Ray) ->
-``apps`` (the command line).
+``feasibility``, ``scenario``, ``diagram``, ``simulation`` -> ``analysis`` (the swarm loop
+linearized) -> ``studies`` (sweeps on Ray) -> ``apps`` (the command line).
 
 The public API is re-exported here; names load on first use, so that ``import drake_vrb``
 stays fast (pydrake's imports take about a second).

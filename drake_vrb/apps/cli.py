@@ -29,6 +29,7 @@ COMMANDS = {
     "vehicles": ("drake_vrb.apps.vehicles", "serve N simulated PX4 / ArduPilot quadrotors over MAVLink"),
     "fly": ("drake_vrb.apps.fly", "fly a scenario's swarm on MAVLink vehicles (PX4 offboard, ArduPilot guided)"),
     "scenarios": ("drake_vrb.apps.scenarios", "list the shipped scenarios, sweeps and formation libraries"),
+    "analyze": ("drake_vrb.apps.analyze", "linearize the swarm loop: modes, bandwidth, disturbances, rate limits"),
 }
 
 
