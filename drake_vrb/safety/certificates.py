@@ -1,29 +1,42 @@
 """Braking certificates of the safety layer: numbers that are >= 0 exactly when braking keeps a
 reference safe forever.
 
-For a unit direction n, the certificate of a (quad, cylinder) entry is
-``g = n . (p_xy - o_k) - r_k - margin - W(n . x_xy)`` (n horizontal) and of a pair of quads
-``g = n . S (p_i - p_j) - D - W(n . S (x_i - x_j))`` (S = diag(1, 1, 1/gamma): a separation
-ellipsoid taller than wide when gamma > 1, against downwash), with W the exact worst future
-dip of the braked component (:func:`drake_vrb.safety.braking.brake_dip`). g >= 0 means the
-braked reference stays in a half-space that lies outside the cylinder (inflated by the margin)
-or outside the pair's separation ellipsoid, forever; g does not decrease along a brake. The
+For a unit direction n, the certificate of a (quad, shape) entry is
+``g = n . p - h_k(n) - margin - W(n . x)``, h_k the shape's support function
+(:mod:`drake_vrb.geometry.shapes`; for the paper's vertical cylinder ``n . o_k + r_k`` with n
+horizontal), and of a pair of quads ``g = n . S (p_i - p_j) - D - W(n . S (x_i - x_j))``
+(S = diag(1, 1, 1/gamma): a separation ellipsoid taller than wide when gamma > 1, against
+downwash), with W the exact worst future dip of the braked component
+(:func:`drake_vrb.safety.braking.brake_dip`). g >= 0 means the braked reference stays in a
+half-space that lies outside the shape (inflated by the margin) or outside the pair's
+separation ellipsoid, forever; g does not decrease along a brake. A shape's direction is the
+gradient of its distance (the support plane at the nearest point), or one remembered. The
 acceleration certificate says the same of the acceleration box the quads can fly.
 """
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from drake_vrb.geometry.queries import signed_distances, support
+from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, VERTICAL_CYLINDER, ShapeTable, cylinder_specs, pack
 from drake_vrb.math import compiled
 from drake_vrb.safety.braking import brake_accel_range, brake_dip
 from drake_vrb.safety.kernels import (
     accel_kernel,
     certificate_kernel,
-    grid_pairs,
     near_entries,
+    obstacle_certificate_kernel,
     pair_certificate_kernel,
-    pairs_touching,
 )
+from drake_vrb.safety.neighbours import grid_pairs, pairs_touching
+
+
+def as_shape_table(obstacles):
+    """A ShapeTable as is; vertical cylinders ``(K, 3)`` rows ``[x, y, radius]`` (or None) packed
+    into one."""
+    if isinstance(obstacles, ShapeTable):
+        return obstacles
+    return pack(cylinder_specs(np.zeros((0, 3)) if obstacles is None else obstacles))
 
 
 def unit_rows(v, fallback):
@@ -65,18 +78,34 @@ def _better(g, radial, alt, has_alt):
     return g_best, n_best
 
 
-def obstacle_certificate(x, obstacles, c, alt=None, has_alt=None):
-    """``(g (M,), n (M, 2))``: the directional obstacle certificate of M (quad, cylinder)
-    entries -- jets x ``(M, 5, 3)``, cylinders ``(M, 3)`` -- along the radial direction or, where
-    ``has_alt`` (M,) is set and it does better, along the horizontal unit ``alt`` ``(M, 2)``."""
-    off = x[:, 0, :2] - obstacles[:, :2]
-    radial, _ = unit_rows(off, np.array([1.0, 0.0]))
+def obstacle_certificate(x, shapes, cols, c, alt=None, has_alt=None):
+    """``(g (M,), n (M, 3))``: the directional certificate of M (quad, shape) entries -- jets x
+    ``(M, 5, 3)`` against the ShapeTable's shapes ``cols`` ``(M,)`` -- along the gradient of the
+    distance or, where ``has_alt`` (M,) is set and it does better, along the unit ``alt``
+    ``(M, 3)`` (horizontal for vertically infinite shapes). Compiled
+    (``kernels.obstacle_certificate_kernel``) when kernels are enabled."""
+    cols = np.asarray(cols, np.intp)
+    M = len(cols)
+    if compiled.ENABLED:
+        g, n = np.empty(M), np.empty((M, 3))
+        use_alt = np.zeros(M) if has_alt is None else has_alt.astype(float)
+        obstacle_certificate_kernel(np.ascontiguousarray(x), cols.astype(np.int64),
+                                    np.zeros((M, 3)) if alt is None else np.ascontiguousarray(alt), use_alt,
+                                    shapes.rows, shapes.vertices, shapes.triangles, shapes.planes, c.margin,
+                                    c.brake.P, c.brake.nu, c.brake.disp_gain, c.brake.omega, g, n)
+        return g, n
+    _, radial = signed_distances(shapes, x[:, 0], cols)
     rows = np.flatnonzero(has_alt) if has_alt is not None else np.zeros(0, np.intp)
     n = np.concatenate([radial, alt[rows]]) if rows.size else radial
-    every = np.concatenate([np.arange(len(off)), rows])
-    pos = np.einsum("md,md->m", n, off[every]) - obstacles[every, 2] - c.margin
-    z = np.einsum("mkd,md->mk", x[every, 1:, :2], n)
-    return _better(certificate_value(pos, z, c), radial, alt, has_alt)
+    every = np.concatenate([np.arange(M), rows])
+    k = cols[every]
+    off = x[every, 0] - shapes.rows[k, ORIGIN:ORIGIN + 3]
+    h = support(shapes, k, n)
+    # n . off as the paper's cylinder takes it (horizontal, n_z = 0 exactly), then the vertical part
+    pos = np.einsum("md,md->m", n[:, :2], off[:, :2]) + n[:, 2] * off[:, 2] - h - c.margin
+    z = np.einsum("mkd,md->mk", x[every, 1:], n)
+    g = certificate_value(np.where(np.isfinite(h), pos, -np.inf), z, c)
+    return _better(g, radial, alt, has_alt)
 
 
 def pair_certificate(x, pairs, c, alt=None, has_alt=None):
@@ -165,17 +194,19 @@ def candidate_pairs_of(points, radii, D, quads):
     return np.stack([np.minimum(i, j), np.maximum(i, j)], 1).astype(np.intp)
 
 
-def near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles):
-    """``(rows, cols)``: the (quad, cylinder) entries whose surface distance at ``p_prev`` or
-    at ``p_next`` (N, 3) is below the quad's ``reach_prev`` or ``reach_next`` (N,), ordered
-    by quad then cylinder."""
+def near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, shapes):
+    """``(rows, cols)``: the (quad, shape) entries whose signed distance at ``p_prev`` or at
+    ``p_next`` (N, 3) is below the quad's reach -- ``reach_prev``, ``reach_next`` ``(2, N)``:
+    horizontal (for vertically infinite shapes) and 3-D -- ordered by quad then shape."""
     if compiled.ENABLED:
-        return near_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
-
-    def surface(p):
-        off = p[:, None, :2] - obstacles[None, :, :2]
-        return np.sqrt((off * off).sum(-1)) - obstacles[None, :, 2]
-    return np.nonzero((surface(p_prev) < reach_prev[:, None]) | (surface(p_next) < reach_next[:, None]))
+        return near_entries(p_prev, reach_prev, p_next, reach_next, shapes)
+    N, K = len(p_prev), len(shapes)
+    vertical = np.isin(shapes.rows[:, KIND], (VERTICAL_CYLINDER, PRISM))
+    near = np.zeros((N, K), bool)
+    for p, reach in ((p_prev, reach_prev), (p_next, reach_next)):
+        d, _ = signed_distances(shapes, np.repeat(p, K, axis=0), np.tile(np.arange(K), N))
+        near |= d.reshape(N, K) < np.where(vertical[None], reach[0][:, None], reach[1][:, None])
+    return np.nonzero(near)
 
 
 def accel_certificate(x, c):

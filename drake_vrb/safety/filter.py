@@ -31,9 +31,11 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
+from drake_vrb.geometry.shapes import ShapeTable
 from drake_vrb.math.checks import as_obstacles, check_non_negative, check_num_quads, check_positive
 from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, FLAT_YAW, JET_SIZE
 from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.certificates import as_shape_table
 from drake_vrb.safety.step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
 
 # Entries of the safety_status output.
@@ -186,7 +188,7 @@ class SafetyFilter(LeafSystem):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "SafetyFilter")
         self.constants = constants
-        self.obstacles = as_obstacles(obstacles)
+        self.shapes = as_shape_table(obstacles if isinstance(obstacles, ShapeTable) else as_obstacles(obstacles))
         self._nominal_port = self.DeclareVectorInputPort("nominal_reference", FLAT_SIZE * n)
         zeros = np.zeros((n, JET_SIZE, 3))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(
@@ -238,7 +240,7 @@ class SafetyFilter(LeafSystem):
     def _calc_step(self, context, value):
         old = context.get_abstract_state(self._state_index).get_value()
         nominal, yaw = self._nominal(context)
-        x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.obstacles, self.constants,
+        x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.shapes, self.constants,
                                              old.memory)
         status = old.status.copy()
         sliding, braking = int((mode == MODE_SLIDE).sum()), int((mode == MODE_BRAKE).sum())

@@ -14,7 +14,10 @@ import math
 import numpy as np
 from numba import types
 
-from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX1, INDEX2, OUT1, OUT2, OUT_BOOL1, OUT_INDEX2, kernel
+from drake_vrb.geometry.kernels import distance_lower_bound, relative_support, signed_distance
+from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, VERTICAL_CYLINDER
+from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX1, INDEX2, OUT1, OUT2, OUT_INDEX2, kernel
+from drake_vrb.safety.neighbours import cell_grid, cell_range
 
 
 @kernel()
@@ -209,116 +212,78 @@ def _path_bound(x, i, P, nu, axes, offset, scale):
 
 
 @kernel()
-def _cell_grid(points, size):
-    """A uniform grid of square cells (side >= ``size``) over the two axes of widest spread of
-    ``points`` (N, 3), at most 4 N cells: ``(cell of each point, first member of each cell
-    (cells + 1), members by cell, (cells along each axis), grid origin, side, the two axes)``."""
-    n = points.shape[0]
-    spread = np.empty(3)
-    for d in range(3):
-        spread[d] = points[:, d].max() - points[:, d].min()
-    order = np.argsort(-spread)
-    axes = np.array([order[0], order[1]])
-    low = np.array([points[:, axes[0]].min(), points[:, axes[1]].min()])
-    size = max(size, math.sqrt(spread[axes[0]] * spread[axes[1]] / (4.0 * n)), 1e-9)
-    shape = np.array([int(spread[axes[0]] / size) + 1, int(spread[axes[1]] / size) + 1])
-    while shape[0] * shape[1] > 4 * n + 4:
-        size *= 1.5
-        shape[0], shape[1] = int(spread[axes[0]] / size) + 1, int(spread[axes[1]] / size) + 1
-    cells = np.empty(n, np.int64)
-    first = np.zeros(shape[0] * shape[1] + 1, np.int64)
-    for i in range(n):
-        cells[i] = (_cell_of(points[i, axes[0]] - low[0], size, shape[0]) * shape[1]
-                    + _cell_of(points[i, axes[1]] - low[1], size, shape[1]))
-        first[cells[i] + 1] += 1
-    for k in range(shape[0] * shape[1]):
-        first[k + 1] += first[k]
-    members = np.empty(n, np.int64)
-    fill = first[:-1].copy()
-    for i in range(n):
-        members[fill[cells[i]]] = i
-        fill[cells[i]] += 1
-    return cells, first, members, shape, low, size, axes
+def shape_certificate(x, i, rows, vertices, k, ux, uy, uz, margin, P, nu, disp_gain, omega, roots):
+    """The certificate of quad i's jet ``x[i]`` against shape k of the table along the unit u:
+    ``u . (p - p_WO) - (h(u) - u . p_WO) - margin - W(u . y)``. A vertical cylinder's is the
+    paper's cylinder's arithmetic, to the bit (u horizontal, p_WO at z = 0)."""
+    if int(rows[k, KIND]) == VERTICAL_CYLINDER:
+        ox, oy = x[i, 0, 0] - rows[k, ORIGIN], x[i, 0, 1] - rows[k, ORIGIN + 1]
+        return _certificate(ux * ox + uy * oy - relative_support(rows, vertices, k, ux, uy, uz) - margin,
+                            ux * x[i, 1, 0] + uy * x[i, 1, 1], ux * x[i, 2, 0] + uy * x[i, 2, 1],
+                            ux * x[i, 3, 0] + uy * x[i, 3, 1], ux * x[i, 4, 0] + uy * x[i, 4, 1],
+                            P, nu, disp_gain, omega, roots)
+    h = relative_support(rows, vertices, k, ux, uy, uz)
+    if not math.isfinite(h):
+        return -np.inf
+    pos = (ux * (x[i, 0, 0] - rows[k, ORIGIN]) + uy * (x[i, 0, 1] - rows[k, ORIGIN + 1])
+           + uz * (x[i, 0, 2] - rows[k, ORIGIN + 2]) - h - margin)
+    z = np.empty(4)
+    for order in range(4):
+        z[order] = ux * x[i, 1 + order, 0] + uy * x[i, 1 + order, 1] + uz * x[i, 1 + order, 2]
+    return _certificate(pos, z[0], z[1], z[2], z[3], P, nu, disp_gain, omega, roots)
 
 
-@kernel()
-def _cell_of(offset, size, count):
-    """The cell along one axis of a point ``offset`` from the origin (0 for NaN)."""
-    v = offset / size
-    return int(v) if 0.0 <= v < count else (count - 1 if v >= count else 0)
+@kernel(types.void(IN3, INDEX1, IN2, IN1, IN2, IN2, INDEX2, IN2, F8, IN2, F8, IN1, F8, OUT1, OUT2))
+def obstacle_certificate_kernel(x, shapes, alt, has_alt, rows, vertices, triangles, planes, margin, P, nu, disp_gain,
+                                omega, g, n):
+    """``obstacle_certificate``: jets ``x`` ``(M, 5, 3)`` against the table's shapes ``(M,)``
+    along the gradient of the distance, or along ``alt`` ``(M, 3)`` where ``has_alt`` is nonzero
+    and it does better; writes the certificate ``g`` ``(M,)`` and its direction ``n`` ``(M, 3)``."""
+    roots = np.empty(3)
+    for m in range(shapes.shape[0]):
+        k = shapes[m]
+        _, ux, uy, uz = signed_distance(rows, vertices, triangles, planes, k, x[m, 0, 0], x[m, 0, 1], x[m, 0, 2])
+        g[m] = shape_certificate(x, m, rows, vertices, k, ux, uy, uz, margin, P, nu, disp_gain, omega, roots)
+        n[m, 0], n[m, 1], n[m, 2] = ux, uy, uz
+        if has_alt[m] != 0.0:
+            value = shape_certificate(x, m, rows, vertices, k, alt[m, 0], alt[m, 1], alt[m, 2], margin, P, nu,
+                                      disp_gain, omega, roots)
+            if value > g[m]:
+                g[m] = value
+                n[m, 0], n[m, 1], n[m, 2] = alt[m, 0], alt[m, 1], alt[m, 2]
 
 
-@kernel()
-def _cell_range(offset, reach, size, count):
-    """The cells (lo, hi) along one axis within ``reach`` of a point ``offset`` from the origin."""
-    return _cell_of(offset - reach, size, count), _cell_of(offset + reach, size, count)
-
-
-@kernel()
-def _grid_pairs(points, radii, D):
-    """``(M, 2)`` pairs (i < j) with |p_i - p_j| < D + r_i + r_j. Each pair is found from its
-    member of larger radius r (ties: the lower index), among the cells within D + 2 r of it
-    (``free_certificates_kernel`` enumerates the same way, inline)."""
-    cells, first, members, shape, low, size, axes = _cell_grid(points, D + 2.0 * radii.mean())
-    out = np.empty((8 * points.shape[0] + 8, 2), np.int64)
-    count = 0
-    for i in range(points.shape[0]):
-        reach = D + 2.0 * radii[i]
-        c0_lo, c0_hi = _cell_range(points[i, axes[0]] - low[0], reach, size, shape[0])
-        c1_lo, c1_hi = _cell_range(points[i, axes[1]] - low[1], reach, size, shape[1])
-        for c0 in range(c0_lo, c0_hi + 1):
-            for c1 in range(c1_lo, c1_hi + 1):
-                cell = c0 * shape[1] + c1
-                for m in range(first[cell], first[cell + 1]):
-                    j = members[m]
-                    if radii[j] > radii[i] or (radii[j] == radii[i] and j <= i):
-                        continue
-                    dx = points[j, 0] - points[i, 0]
-                    dy = points[j, 1] - points[i, 1]
-                    dz = points[j, 2] - points[i, 2]
-                    limit = D + radii[i] + radii[j]
-                    if dx * dx + dy * dy + dz * dz < limit * limit:
-                        if count == out.shape[0]:          # grow by doubling
-                            grown = np.empty((2 * count, 2), np.int64)
-                            grown[:count] = out
-                            out = grown
-                        out[count, 0], out[count, 1] = min(i, j), max(i, j)
-                        count += 1
-    return out[:count]
-
-
-def grid_pairs(points, radii, D):
-    """``candidate_pairs`` on a cell grid: ``(M, 2)`` pairs (i < j) of ``points`` ``(N, 3)``
-    with ``|p_i - p_j| < D + radii_i + radii_j``. Cost N plus the neighbours within D + 2 r."""
-    return _grid_pairs(np.ascontiguousarray(points, float), np.ascontiguousarray(radii, float), float(D))
-
-
-@kernel(types.void(IN3, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2))
-def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, metric, ybar, out, failing):
+@kernel(types.void(IN3, IN2, IN2, INDEX2, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2))
+def free_certificates_kernel(x, rows, vertices, triangles, planes, P, nu, disp_gain, omega, margin, D, metric, ybar,
+                             out, failing):
     """The obstacle and pair tests of ``step._free_step`` in one pass: jets ``x``
-    ``(N, 5, 3)``, cylinders ``(K, 3)``, the brake's ``P, nu, disp_gain, omega``, the margin
-    and separation D (m), the metric ``(3,)`` and the reference velocity jet ``ybar`` ``(4, 3)``.
-    Writes ``out`` (6,): [every certificate holds (1/0), (quad, cylinder) entries checked,
-    pairs checked, smallest obstacle certificate, smallest pair certificate that holds, pairs
-    failing], and the first ``len(failing)`` failing pairs (i < j) into ``failing``."""
-    n_quads, n_obstacles = x.shape[0], obstacles.shape[0]
+    ``(N, 5, 3)``, the shape table (``rows, vertices, triangles, planes``), the brake's ``P, nu,
+    disp_gain, omega``, the margin and separation D (m), the metric ``(3,)`` and the reference
+    velocity jet ``ybar`` ``(4, 3)``. Writes ``out`` (6,): [every certificate holds (1/0),
+    (quad, shape) entries checked, pairs checked, smallest obstacle certificate, smallest pair
+    certificate that holds, pairs failing], and the first ``len(failing)`` failing pairs (i < j)
+    into ``failing``. An entry is checked when the quad's braking path can reach the shape (the
+    horizontal path for vertically infinite shapes), along the gradient of its distance."""
+    n_quads, n_obstacles = x.shape[0], rows.shape[0]
     roots = np.empty(3)
     zero = np.zeros((4, 3))
     unit = np.ones(3)
     ok, entries, pairs, fails = 1.0, 0, 0, 0
     min_obstacle, min_pair = np.inf, np.inf
     for i in range(n_quads):
-        reach = margin + _path_bound(x, i, P, nu, 2, zero, unit)
+        if n_obstacles == 0:
+            break
+        reach_horizontal = margin + _path_bound(x, i, P, nu, 2, zero, unit)
+        reach = margin + _path_bound(x, i, P, nu, 3, zero, unit)
         for k in range(n_obstacles):
-            ox, oy = x[i, 0, 0] - obstacles[k, 0], x[i, 0, 1] - obstacles[k, 1]
-            distance = math.sqrt(ox * ox + oy * oy)
-            if distance - obstacles[k, 2] < reach:
+            vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
+            limit = reach_horizontal if vertical else reach
+            if distance_lower_bound(rows, k, x[i, 0, 0], x[i, 0, 1], x[i, 0, 2]) >= limit:
+                continue
+            d, ux, uy, uz = signed_distance(rows, vertices, triangles, planes, k, x[i, 0, 0], x[i, 0, 1], x[i, 0, 2])
+            if d < limit:
                 entries += 1
-                nx, ny = (ox / distance, oy / distance) if distance > 1e-12 else (1.0, 0.0)
-                g = _certificate(nx * ox + ny * oy - obstacles[k, 2] - margin,
-                                 nx * x[i, 1, 0] + ny * x[i, 1, 1], nx * x[i, 2, 0] + ny * x[i, 2, 1],
-                                 nx * x[i, 3, 0] + ny * x[i, 3, 1], nx * x[i, 4, 0] + ny * x[i, 4, 1],
-                                 P, nu, disp_gain, omega, roots)
+                g = shape_certificate(x, i, rows, vertices, k, ux, uy, uz, margin, P, nu, disp_gain, omega, roots)
                 min_obstacle = min(min_obstacle, g)
                 if g < 0:
                     ok = 0.0
@@ -329,14 +294,14 @@ def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, m
             for d in range(3):
                 points[i, d] = x[i, 0, d] * metric[d]
             radii[i] = _path_bound(x, i, P, nu, 3, ybar, metric)
-        cells, first, members, shape, low, size, axes = _cell_grid(points, D + 2.0 * radii.mean())
+        cells, first, members, shape, low, size, axes = cell_grid(points, D + 2.0 * radii.mean())
         dz = np.empty(4)
         for i in range(n_quads):
             # a pair is found from its member of larger radius r (ties: the lower index),
             # among the cells within D + 2 r of it
             reach = D + 2.0 * radii[i]
-            c0_lo, c0_hi = _cell_range(points[i, axes[0]] - low[0], reach, size, shape[0])
-            c1_lo, c1_hi = _cell_range(points[i, axes[1]] - low[1], reach, size, shape[1])
+            c0_lo, c0_hi = cell_range(points[i, axes[0]] - low[0], reach, size, shape[0])
+            c1_lo, c1_hi = cell_range(points[i, axes[1]] - low[1], reach, size, shape[1])
             for c0 in range(c0_lo, c0_hi + 1):
                 for c1 in range(c1_lo, c1_hi + 1):
                     cell = c0 * shape[1] + c1
@@ -373,68 +338,43 @@ def free_certificates_kernel(x, obstacles, P, nu, disp_gain, omega, margin, D, m
     out[0], out[1], out[2], out[3], out[4], out[5] = ok, entries, pairs, min_obstacle, min_pair, fails
 
 
-@kernel(types.int64(IN2, IN1, F8, INDEX1, OUT_BOOL1, OUT_INDEX2))
-def _pairs_touching(points, radii, D, quads, listed, out):
-    """Pairs (i < j) with |p_i - p_j| < D + r_i + r_j and i or j in ``quads`` (``listed`` (N,)
-    is set for them, in and out); fills ``out`` when it has room, returns the count."""
-    count = 0
-    for a in range(quads.shape[0]):
-        i = quads[a]
-        for j in range(points.shape[0]):
-            if j == i or (listed[j] and j < i):
-                continue
-            dx = points[j, 0] - points[i, 0]
-            dy = points[j, 1] - points[i, 1]
-            dz = points[j, 2] - points[i, 2]
-            limit = D + radii[i] + radii[j]
-            if dx * dx + dy * dy + dz * dz < limit * limit:
-                if count < out.shape[0]:
-                    out[count, 0], out[count, 1] = min(i, j), max(i, j)
-                count += 1
-    return count
+@kernel()
+def _within(rows, vertices, triangles, planes, k, px, py, pz, reach):
+    """Whether p's signed distance to shape k is below ``reach`` (the cheap bound first)."""
+    if distance_lower_bound(rows, k, px, py, pz) >= reach:
+        return False
+    return signed_distance(rows, vertices, triangles, planes, k, px, py, pz)[0] < reach
 
 
-def pairs_touching(points, radii, D, quads):
-    """``candidate_pairs`` restricted to the pairs with a member in ``quads`` (M,): ``(P, 2)``
-    pairs (i < j) of ``points`` ``(N, 3)`` with ``|p_i - p_j| < D + radii_i + radii_j``. Cost
-    M N: for the few quads a safety tick brakes."""
-    points = np.ascontiguousarray(points, float)
-    radii = np.ascontiguousarray(radii, float)
-    quads = np.ascontiguousarray(quads, np.int64)
-    listed = np.zeros(points.shape[0], np.bool_)
-    listed[quads] = True
-    out = np.empty((16 * quads.size, 2), np.int64)
-    count = _pairs_touching(points, radii, float(D), quads, listed, out)
-    if count > out.shape[0]:
-        out = np.empty((count, 2), np.int64)
-        _pairs_touching(points, radii, float(D), quads, listed, out)
-    return out[:count]
-
-
-@kernel(types.int64(IN2, IN1, IN2, IN1, IN2, OUT_INDEX2))
-def _near_entries(p_prev, reach_prev, p_next, reach_next, obstacles, out):
-    """(quad, cylinder) entries whose surface distance at ``p_prev`` or ``p_next`` (N, 3) is
-    below that quad's reach; fills ``out`` while it has room, returns the count."""
+@kernel(types.int64(IN2, IN1, IN1, IN2, IN1, IN1, IN2, IN2, INDEX2, IN2, OUT_INDEX2))
+def _near_entries(p_prev, reach_prev, reach_prev_3d, p_next, reach_next, reach_next_3d, rows, vertices, triangles,
+                  planes, out):
+    """(quad, shape) entries whose signed distance at ``p_prev`` or ``p_next`` (N, 3) is below
+    that quad's reach (horizontal for vertically infinite shapes, else the 3-D one); fills
+    ``out`` while it has room, returns the count."""
     count = 0
     for i in range(p_prev.shape[0]):
-        for k in range(obstacles.shape[0]):
-            dx, dy = p_prev[i, 0] - obstacles[k, 0], p_prev[i, 1] - obstacles[k, 1]
-            near = math.sqrt(dx * dx + dy * dy) - obstacles[k, 2] < reach_prev[i]
-            dx, dy = p_next[i, 0] - obstacles[k, 0], p_next[i, 1] - obstacles[k, 1]
-            if near or math.sqrt(dx * dx + dy * dy) - obstacles[k, 2] < reach_next[i]:
+        for k in range(rows.shape[0]):
+            vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
+            reach = reach_prev[i] if vertical else reach_prev_3d[i]
+            near = _within(rows, vertices, triangles, planes, k, p_prev[i, 0], p_prev[i, 1], p_prev[i, 2], reach)
+            reach = reach_next[i] if vertical else reach_next_3d[i]
+            if near or _within(rows, vertices, triangles, planes, k, p_next[i, 0], p_next[i, 1], p_next[i, 2], reach):
                 if count < out.shape[0]:
                     out[count, 0], out[count, 1] = i, k
                 count += 1
     return count
 
 
-def near_entries(p_prev, reach_prev, p_next, reach_next, obstacles):
-    """``(rows, cols)`` of the (quad, cylinder) entries near at either position (see
-    ``_near_entries``), ordered by quad then cylinder."""
-    args = [np.ascontiguousarray(a, float) for a in (p_prev, reach_prev, p_next, reach_next, obstacles)]
+def near_entries(p_prev, reach_prev, p_next, reach_next, shapes):
+    """``(rows, cols)`` of the (quad, shape) entries near at either position (see
+    ``_near_entries``; ``reach_*`` ``(2, N)``: horizontal and 3-D), ordered by quad then shape."""
+    args = [np.ascontiguousarray(a, float) for a in (p_prev, reach_prev[0], reach_prev[1], p_next, reach_next[0],
+                                                     reach_next[1])]
+    tables = (shapes.rows, shapes.vertices, shapes.triangles, shapes.planes)
     out = np.empty((4 * args[0].shape[0], 2), np.int64)
-    count = _near_entries(*args, out)
+    count = _near_entries(*args, *tables, out)
     if count > out.shape[0]:
         out = np.empty((count, 2), np.int64)
-        _near_entries(*args, out)
+        _near_entries(*args, *tables, out)
     return out[:count, 0].astype(np.intp), out[:count, 1].astype(np.intp)

@@ -34,6 +34,7 @@ from drake_vrb.math import compiled
 from drake_vrb.safety.braking import BrakeDesign
 from drake_vrb.safety.certificates import (
     accel_certificate,
+    as_shape_table,
     candidate_pairs,
     candidate_pairs_of,
     near_obstacle_entries,
@@ -87,7 +88,7 @@ class SafetyConstants:
 def initial_memory(num_quads):
     """The memory of a swarm at its first tick (nothing remembered yet)."""
     empty = np.zeros(0, np.int64)
-    return {"q": np.zeros((num_quads, 3)), "obs_codes": empty, "obs_n": np.zeros((0, 2)),
+    return {"q": np.zeros((num_quads, 3)), "obs_codes": empty, "obs_n": np.zeros((0, 3)),
             "pair_codes": empty, "pair_n": np.zeros((0, 3)),
             "contact_owner": np.zeros(0, np.intp), "contact_normal": np.zeros((0, 3))}
 
@@ -160,21 +161,22 @@ def _free_step(x_free, q, nom, certificates, c, on_nominal=False):
     return x_free, mode, stats, memory
 
 
-def free_certificates(x, obstacles, c):
-    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, cylinder) entry and
+def free_certificates(x, shapes, c):
+    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, shape) entry and
     every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
     smallest obstacle certificate, smallest pair certificate that holds, the failing pairs
     (F, 2) (i < j))``. Compiled (``kernels.free_certificates_kernel``) when kernels are
     enabled."""
     brake = c.brake
+    shapes = as_shape_table(shapes)
     ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
     if compiled.ENABLED:
         figures = np.empty(6)
         failing = np.empty((max(64, x.shape[0]), 2), np.int64)   # (more: the kernel runs again)
         while True:
-            free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
-                                     brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures,
-                                     failing)
+            free_certificates_kernel(np.ascontiguousarray(x), shapes.rows, shapes.vertices, shapes.triangles,
+                                     shapes.planes, brake.P, brake.nu, brake.disp_gain, brake.omega, c.margin,
+                                     c.separation, c.metric, ybar, figures, failing)
             if figures[5] <= len(failing):
                 break
             failing = np.empty((int(figures[5]), 2), np.int64)
@@ -182,12 +184,11 @@ def free_certificates(x, obstacles, c):
                 failing[:int(figures[5])].astype(np.intp, copy=False))
     g_o = g_p = np.zeros(0)
     pairs = np.zeros((0, 2), np.intp)
-    if obstacles.shape[0]:
-        off = x[:, None, 0, :2] - obstacles[None, :, :2]
-        surface = np.sqrt(np.einsum("nkd,nkd->nk", off, off)) - obstacles[None, :, 2]
-        row, col = np.nonzero(surface < (c.margin + brake.path_bound(x[:, 1:, :2]))[:, None])
+    if len(shapes):
+        reach = c.margin + np.stack([brake.path_bound(x[:, 1:, :2]), brake.path_bound(x[:, 1:])])
+        row, col = near_obstacle_entries(x[:, 0], reach, x[:, 0], reach, shapes)
         if row.size:
-            g_o, _ = obstacle_certificate(x[row], obstacles[col], c)
+            g_o, _ = obstacle_certificate(x[row], shapes, col, c)
     if x.shape[0] > 1:
         radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
         pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
@@ -205,7 +206,8 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     Args:
         x_prev: ``(N, 5, 3)`` the previous OUTPUT jets (world; derivative order 0..4, xyz).
         nom_prev, nom: ``(N, 5, 3)`` the previous and the current nominal jets.
-        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m), vertical cylinders.
+        obstacles: a ShapeTable (:mod:`drake_vrb.geometry.shapes`), or ``(K, 3)`` rows
+            ``[x, y, radius]`` (world, m) of vertical cylinders.
         c: SafetyConstants.
         memory: what the previous tick returned (None at the first tick: x_prev is then
             checked with radial directions and any failure counted in
@@ -217,8 +219,8 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     x_prev = np.asarray(x_prev, float)
     nom_prev = np.asarray(nom_prev, float)
     nom = np.asarray(nom, float)
-    obstacles = np.asarray(obstacles, float).reshape(-1, 3)
-    N, K = x_prev.shape[0], obstacles.shape[0]
+    shapes = as_shape_table(obstacles)
+    N, K = x_prev.shape[0], len(shapes)
     s = c.metric
     empty_codes = np.zeros(0, np.int64)
     entry = memory is None
@@ -232,7 +234,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     else:
         x_free, q = free_candidate(x_prev, nom_prev, nom, memory, c)
     if not entry:    # (the entry tick also checks x_prev, below)
-        certificates = free_certificates(x_free, obstacles, c)
+        certificates = free_certificates(x_free, shapes, c)
         free = _free_step(x_free, q, nom, certificates, c, on_nominal=x_free is nom or not (
             q.any() or np.any(x_free != nom)))
         if free is not None:
@@ -244,21 +246,22 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     delta_p = np.sqrt(np.einsum("nd,nd->n", delta[:, 0], delta[:, 0]))
     B_delta = brake.path_bound(delta[:, 1:])     # B(Pi y) <= B(y) for any orthogonal projector Pi
 
-    # ---- near (quad, obstacle) entries: every entry left out is certified by the ball
-    # bound at x_prev and at every member of the family (so also by its radial direction)
+    # ---- near (quad, shape) entries: every entry left out is certified by the ball bound at
+    # x_prev and at every member of the family (so also by its radial direction); the reach is
+    # horizontal for vertically infinite shapes, 3-D for the others
     if K:
-        reach_prev = c.margin + brake.path_bound(x_prev[:, 1:, :2])
-        reach_next = c.margin + brake.path_bound(x_free[:, 1:, :2]) + B_delta + delta_p
-        o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, obstacles)
+        reach_prev = c.margin + np.stack([brake.path_bound(x_prev[:, 1:, :2]), brake.path_bound(x_prev[:, 1:])])
+        reach_next = c.margin + np.stack([brake.path_bound(x_free[:, 1:, :2]), brake.path_bound(x_free[:, 1:])])
+        reach_next += B_delta + delta_p
+        o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, shapes)
     else:
         o_row = o_col = np.zeros(0, np.intp)
     o_codes = o_row.astype(np.int64) * max(K, 1) + o_col
-    o_obs = obstacles[o_col]
     # the certifying direction of each entry at x_prev: the better of the stored and the radial
-    obs_n = np.zeros((0, 2))
+    obs_n = np.zeros((0, 3))
     if o_row.size:
         found, stored = _recall(o_codes, memory["obs_codes"], memory["obs_n"])
-        g0, obs_n = obstacle_certificate(x_prev[o_row], o_obs, c, stored, found)
+        g0, obs_n = obstacle_certificate(x_prev[o_row], shapes, o_col, c, stored, found)
         stats["entry_violations"] += int((g0 < -c.tolerance).sum())
 
     # ---- pairs (in S-space): a pair farther apart than D + r_i + r_j at x_free (r the family
@@ -332,7 +335,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     def certified(sel_o, sel_p):
         go = gp = None
         if sel_o.size:
-            go, best_obs_n[sel_o] = obstacle_certificate(x[o_row[sel_o]], o_obs[sel_o], c, obs_n[sel_o],
+            go, best_obs_n[sel_o] = obstacle_certificate(x[o_row[sel_o]], shapes, o_col[sel_o], c, obs_n[sel_o],
                                                          np.ones(sel_o.size, bool))
             g_o[sel_o] = go
         if sel_p.size:
@@ -362,8 +365,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
         if go is not None and (go < 0).any():
             bad = sel_o[go < 0]
             owner = o_row[bad]
-            m = np.zeros((bad.size, 3))
-            m[:, :2] = obs_n[bad]
+            m = obs_n[bad]
             add_dirs(owner, m)
             c_owner.append(owner)
             c_normal.append(m)

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
+from drake_vrb.geometry.shapes import ShapeSpec, cylinder_specs, pack
 from drake_vrb.math import compiled
+from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.certificates import (
     accel_certificate,
@@ -114,15 +116,29 @@ def test_pairs_of_given_quads_match_the_full_candidate_list():
     assert len(expected) > 300
 
 
+def mixed_shapes(rng):
+    """Vertical cylinders and boxes, spheres, a half-space (the ground) scattered over 30 m."""
+    specs = cylinder_specs(np.column_stack([rng.uniform(0, 30, (15, 2)), rng.uniform(0.3, 2.0, 15)]))
+    def centre():
+        return np.r_[rng.uniform(0, 30, 2), rng.uniform(0, 6)]
+    specs += [ShapeSpec("box", centre(), rotation_from_rpy(rng.normal(size=(1, 3)))[0], rng.uniform(0.3, 3.0, 3))
+              for _ in range(6)]
+    specs += [ShapeSpec("sphere", centre(), np.eye(3), np.r_[rng.uniform(0.2, 1.5), 0, 0]) for _ in range(4)]
+    specs.append(ShapeSpec("half_space", np.zeros(3), np.eye(3), np.zeros(3)))
+    return pack(specs)
+
+
 def test_near_obstacle_entries_match_numpy():
+    """Both paths decide each entry by the same compiled signed distance: the lists are equal."""
     rng = np.random.default_rng(8)
     p_prev = rng.uniform(0, 30, size=(2000, 3))
     p_next = p_prev + rng.normal(scale=0.5, size=(2000, 3))
-    reach_prev, reach_next = rng.uniform(0, 12, 2000), rng.uniform(0, 12, 2000)
-    obstacles = np.column_stack([rng.uniform(0, 30, (25, 2)), rng.uniform(0.3, 2.0, 25)])
+    reach_prev, reach_next = rng.uniform(0, 14, (2, 2000)), rng.uniform(0, 14, (2, 2000))
+    shapes = mixed_shapes(rng)
     with compiled.use_kernels(False):
-        reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
+        reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, shapes)
     with compiled.use_kernels(True):
-        fast = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
+        fast = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, shapes)
     assert len(reference[0]) > 8000                      # more than the first buffer holds
     assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
+    assert set(reference[1]) == set(range(len(shapes)))   # every kind took part

@@ -1,0 +1,52 @@
+"""Batch queries of a :class:`~drake_vrb.geometry.shapes.ShapeTable`: signed distances and
+gradients, support functions, and the (point, shape) entries within reach (compiled:
+:mod:`drake_vrb.geometry.kernels`)."""
+
+import numpy as np
+
+from drake_vrb.geometry.kernels import distances_kernel, near_kernel, support_kernel
+
+
+def signed_distances(table, points, shapes):
+    """``(d (M,), gradient (M, 3))``: signed distances (m, inflation included) of ``points``
+    ``(M, 3)`` (world) to the table's shapes ``shapes`` ``(M,)`` and the unit gradients."""
+    points = np.ascontiguousarray(points, float).reshape(-1, 3)
+    shapes = np.ascontiguousarray(np.broadcast_to(shapes, points.shape[:1]), np.int64)
+    d, gradient = np.empty(len(points)), np.empty((len(points), 3))
+    if len(points):
+        distances_kernel(table.rows, table.vertices, table.triangles, table.planes, points, shapes, d, gradient)
+    return d, gradient
+
+
+def distance_matrix(table, points):
+    """``(N, K)`` signed distances of ``points`` ``(N, 3)`` to every shape of the table."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    K = len(table)
+    d, _ = signed_distances(table, np.repeat(points, K, axis=0), np.tile(np.arange(K), len(points)))
+    return d.reshape(len(points), K)
+
+
+def support(table, shapes, directions):
+    """``(M,)`` ``h(u) - u . p_WO`` (m, inflation included; inf where unbounded) of ``shapes``
+    ``(M,)`` along the unit ``directions`` ``(M, 3)`` (world)."""
+    directions = np.ascontiguousarray(directions, float).reshape(-1, 3)
+    out = np.empty(len(directions))
+    if len(directions):
+        support_kernel(table.rows, table.vertices, np.ascontiguousarray(shapes, np.int64), directions, out)
+    return out
+
+
+def near_entries(table, points, reach):
+    """``(points (M,), shapes (M,), d (M,), gradient (M, 3))``: every (point, shape) entry whose
+    signed distance is below ``reach`` ``(N,)`` (m), ordered by point then shape."""
+    points = np.ascontiguousarray(points, float).reshape(-1, 3)
+    reach = np.ascontiguousarray(np.broadcast_to(reach, points.shape[:1]), float)
+    size = max(16, 2 * len(points))
+    while True:
+        entries, d, gradient = np.empty((size, 2), np.int64), np.empty(size), np.empty((size, 3))
+        count = 0 if len(table) == 0 else near_kernel(table.rows, table.vertices, table.triangles, table.planes,
+                                                       points, reach, entries, d, gradient)
+        if count <= size:
+            return (entries[:count, 0].astype(np.intp), entries[:count, 1].astype(np.intp), d[:count],
+                    gradient[:count])
+        size = count
