@@ -15,10 +15,12 @@ systems, log any port, or linearize a sub-diagram.
 """
 
 import numpy as np
+from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.formations.planner import FormationPlanner
+from drake_vrb.geometry.scene import register_world
 from drake_vrb.monitoring.clearance import ClearanceMonitor
 from drake_vrb.monitoring.visualizer import SwarmVisualizer
 from drake_vrb.operator_input.scripted import ScriptedOperator
@@ -47,17 +49,18 @@ EXPORTED_OUTPUTS = {
     "rotor_thrusts": ("controller", "rotor_thrusts"),
     "clearance": ("clearance", "clearance"),
     "collision_counts": ("clearance", "collision_counts"),
+    "geometry_query": ("scene_graph", "query"),
 }
 
 
 def camera_pose(scenario):
     """``(camera_in_world, target_in_world)`` that frames the scene: the initial formation and
-    every obstacle, seen from behind the start heading and above (live and in the replay)."""
+    every obstacle's centre, seen from behind the start heading and above (live and in the
+    replay)."""
     start, euler = scenario.initial_vrb_pose()
     formation = scenario.library[scenario.config.initial_formation].positions
-    obstacles = scenario.obstacles
-    points = np.concatenate([start + formation,
-                             np.c_[obstacles[:, :2], np.full(len(obstacles), start[2])]])
+    centres = np.array([spec.p_WO[:2] for spec in scenario.world.obstacle_shapes]).reshape(-1, 2)
+    points = np.concatenate([start + formation, np.c_[centres, np.full(len(centres), start[2])]])
     lo, hi = points.min(axis=0), points.max(axis=0)
     target = 0.5 * (lo + hi)
     extent = max(float(np.max(hi - lo)), 4.0)
@@ -65,6 +68,16 @@ def camera_pose(scenario):
     back = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
     side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
     return target + extent * (0.35 * back - 0.4 * side + np.array([0, 0, 0.45])), target
+
+
+def scene_extent(scenario):
+    """``(centre (2,), half-width)`` (world xy, m) of the scene: the camera's framing, at least
+    20 m across (the drawn ground and ceiling)."""
+    _, target = camera_pose(scenario)
+    start, _ = scenario.initial_vrb_pose()
+    formation = scenario.library[scenario.config.initial_formation].positions
+    reach = max(10.0, 2.0 * float(np.linalg.norm(target[:2] - start[:2])) + float(np.abs(formation).max()) + 10.0)
+    return target[:2], reach
 
 
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_override=None):
@@ -88,6 +101,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
     n = scenario.num_quads
     params = scenario.params
     obstacles = scenario.obstacles
+    world = scenario.world
     library = scenario.library
     planning = config.rates.planning
     builder = DiagramBuilder()
@@ -104,7 +118,9 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             planning, config.joystick.time_constant, initial_yaw=config.initial_vrb.yaw))
         vrb_source = builder.AddNamedSystem("vrb_source", VrbTeleopSource(
             planning, config.vrb_dynamics, obstacles, config.initial_vrb.position,
-            config.initial_vrb.yaw))
+            config.initial_vrb.yaw, shapes=world.push_table, half_spaces=world.half_spaces(),
+            slots=np.concatenate([formation.positions for formation in library]),
+            standoff=config.fields.boundary_cutoff))
         builder.Connect(operator.get_operator_command_output_port(),
                         joystick.get_operator_command_input_port())
         builder.Connect(joystick.get_filtered_command_output_port(),
@@ -112,7 +128,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
 
     planner = builder.AddNamedSystem("formation_planner", FormationPlanner(
         library, config.initial_formation, scenario.transformation_duration, planning))
-    fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, obstacles, config.fields, planning))
+    fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, world, config.fields, planning))
     composer = builder.AddNamedSystem("composer", VrbComposer(n))
     vrb_port = vrb_source.get_vrb_jet_output_port()
     builder.Connect(operator.get_formation_request_output_port(),
@@ -126,7 +142,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
     reference_port = composer.get_flat_reference_output_port()
     exports = dict(EXPORTED_OUTPUTS)
     if config.safety.enabled:
-        safety = builder.AddNamedSystem("safety", SafetyFilter(n, scenario.safety_constants(), obstacles))
+        safety = builder.AddNamedSystem("safety", SafetyFilter(n, scenario.safety_constants(), world))
         builder.Connect(reference_port, safety.get_nominal_reference_input_port())
         reference_port = safety.get_flat_reference_output_port()
         if not config.operator.keyframes:  # a keyframed VRB keeps its schedule
@@ -163,17 +179,20 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
             state_port = plant.get_state_output_port()
 
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    register_world(scene_graph, world, height=2.0 * scenario.initial_vrb_pose()[0][2] + 2.0,
+                   extent=scene_extent(scenario))
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
-        n, obstacles, params.radius, period=scenario.monitor_period))
+        n, world, params.radius, period=scenario.monitor_period))
     builder.Connect(state_port, clearance.get_state_input_port())
     if meshcat is not None:
         # Cylinders drawn well above the start altitude (they are infinitely tall in the model).
         height = 2.0 * scenario.initial_vrb_pose()[0][2] + 2.0
         visualizer = builder.AddNamedSystem("visualizer", SwarmVisualizer(
-            meshcat, n, params, obstacles, config=config.visualization, library=library,
+            meshcat, n, params, world, config=config.visualization, library=library,
             transformation_duration=scenario.transformation_duration or library.transformation_duration,
             vrb_dynamics=None if config.operator.keyframes else config.vrb_dynamics,
-            camera=camera_pose(scenario), obstacle_height=height))
+            camera=camera_pose(scenario), obstacle_height=height, scene_graph=scene_graph))
         builder.Connect(state_port, visualizer.get_state_input_port())
         builder.Connect(vrb_port, visualizer.get_vrb_jet_input_port())
         builder.Connect(planner.get_formation_index_output_port(), visualizer.get_formation_index_input_port())
@@ -225,6 +244,7 @@ def diagnostics(diagram, context):
     monitor = diagram.GetSubsystemByName("clearance")
     out = {
         "monitor_collisions": monitor.collisions(monitor.GetMyContextFromRoot(context)),
+        "monitor_counts": monitor.counts(monitor.GetMyContextFromRoot(context)),
         "formation_requests_accepted": int(accepted),
         "formation_requests_ignored": int(ignored),
         "formation_requests_failed": [vars(f) for f in planner.failed_requests(planner_context)],

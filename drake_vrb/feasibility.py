@@ -26,7 +26,6 @@ import numpy as np
 from scipy import signal
 from scipy.spatial import cKDTree
 
-from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.formations.transformation import SMOOTHSTEP
 from drake_vrb.math.checks import ANGLE_LIMIT, COORDINATE_LIMIT, MAX_QUADS, TIME_LIMIT
 from drake_vrb.quadrotor.limits import control_period_is_stable, flight_envelope, max_stable_control_period
@@ -78,7 +77,24 @@ RANGES = {
     "initial_vrb.position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
     "initial_vrb.yaw": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
     "obstacles[].center[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
-    "obstacles[].radius": _positive(COORDINATE_LIMIT, "m"),
+    "obstacles[].radius": Range(0.0, COORDINATE_LIMIT, "m"),
+    "obstacles[].length": Range(0.0, COORDINATE_LIMIT, "m"),
+    "obstacles[].scale": _positive(1e6),
+    "flight_volume.ground_height": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "flight_volume.ceiling": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m (0 = no ceiling)"),
+    "flight_volume.margin": Range(0.0, 1e3, "m"),
+    "flight_volume.inclusion.polygon[].0": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "flight_volume.inclusion.center[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "flight_volume.inclusion.radius": Range(0.0, COORDINATE_LIMIT, "m"),
+    "flight_volume.exclusions[].polygon[].0": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "flight_volume.exclusions[].center[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "flight_volume.exclusions[].radius": Range(0.0, COORDINATE_LIMIT, "m"),
+    "obstacles[].position[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
+    "obstacles[].rpy[]": Range(-ANGLE_LIMIT, ANGLE_LIMIT, "rad"),
+    "obstacles[].axis[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT),
+    "obstacles[].normal[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT),
+    "obstacles[].size[]": Range(0.0, COORDINATE_LIMIT, "m"),
+    "obstacles[].points[].0": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT, "m"),
     "operator.joystick[].0": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
     "operator.formation_requests[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
     "operator.keyframes[].time": Range(-TIME_LIMIT, TIME_LIMIT, "s"),
@@ -119,6 +135,7 @@ RANGES = {
     "fields.swarm_sigma": _LENGTH,
     "fields.swarm_clearance": Range(0.0, 1e3, "m"),
     "fields.swarm_cutoff": _LENGTH,
+    "fields.boundary_cutoff": _LENGTH,
     "safety.obstacle_margin": _LENGTH,
     "safety.downwash_ratio": Range(1.0, 100.0),
     "safety.brake_rate": _RATE,
@@ -361,33 +378,3 @@ def check_flight(config, params, library):
         check_teleop_dynamics(config, envelope, float(np.max(np.linalg.norm(slots[:, :2], axis=1))))
     if len(library) > 1:
         check_transformations(library, config.transformation_duration or library.transformation_duration, envelope)
-
-
-def check_start(config, params, library, obstacles, p_WQ):
-    """The start the safety layer builds on: the initial formation, at world positions ``p_WQ``
-    ``(N, 3)``, clears every cylinder (``obstacles`` ``(K, 3)``) and, with a downwash metric,
-    keeps the safety diameter in it; the acceleration box fits the quad. Returns the smallest
-    distance (m) from a quad to a cylinder surface (inf without cylinders); ValueError naming
-    the key."""
-    start_clearance = math.inf
-    for k, (x, y, radius) in enumerate(obstacles):
-        surface = np.hypot(p_WQ[:, 0] - x, p_WQ[:, 1] - y) - radius
-        i = int(np.argmin(surface))
-        if surface[i] < params.radius:
-            raise ValueError(f"obstacles[{k}]: the initial formation {config.initial_formation!r} at initial_vrb "
-                             f"intersects this obstacle (quad {i} is {params.radius - surface[i]:.3f} m inside it)")
-        start_clearance = min(start_clearance, float(surface[i]))
-    try:
-        config.safety.acceleration_box(params)
-    except ValueError as error:
-        raise ValueError(f"safety: {error}") from None
-    gamma = config.safety.downwash_ratio
-    initial = library[config.initial_formation]
-    if config.safety.enabled and gamma > 1.0 and initial.num_quads > 1:
-        distance, i, j = min_pairwise_distance(initial.positions * [1.0, 1.0, 1.0 / gamma])
-        separation = min(formation.safety_diameter for formation in library)
-        if distance < separation:
-            raise ValueError(f"safety.downwash_ratio: in the initial formation {config.initial_formation!r} quads "
-                             f"{i} and {j} are {distance:.3f} m apart in the downwash metric (z / {gamma:g}); the "
-                             f"safety layer needs {separation:g} m: space the layers or lower the ratio")
-    return start_clearance

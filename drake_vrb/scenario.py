@@ -18,9 +18,12 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
-from drake_vrb.feasibility import check_flight, check_ranges, check_start, safety_notes
+from drake_vrb.feasibility import check_flight, check_ranges, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
+from drake_vrb.geometry.config import Obstacle, obstacle_spec
+from drake_vrb.geometry.flight_volume import FlightVolume
+from drake_vrb.geometry.world import World
 from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.monitoring.log import BASE_LOG_PERIOD, automatic_log_period
@@ -31,6 +34,7 @@ from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.vrb.sources import VrbDynamicsParams
+from drake_vrb.world_checks import check_start, check_volume
 
 _PACKAGE = pathlib.Path(__file__).resolve().parent
 
@@ -91,14 +95,6 @@ class QuadrotorConfig:
 
 
 @dataclasses.dataclass
-class Obstacle:
-    """A vertical cylinder: ``center`` [x, y] (world, m) and ``radius`` (m)."""
-
-    center: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0])
-    radius: float = 1.0
-
-
-@dataclasses.dataclass
 class VrbPose:
     """Initial VRB pose: ``position`` [x, y, z] (world, m) and ``yaw`` (rad)."""
 
@@ -146,6 +142,7 @@ class Scenario:
     quadrotor: QuadrotorConfig = dataclasses.field(default_factory=QuadrotorConfig)
     initial_vrb: VrbPose = dataclasses.field(default_factory=VrbPose)
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
+    flight_volume: FlightVolume = dataclasses.field(default_factory=FlightVolume)
     operator: OperatorScript = dataclasses.field(default_factory=OperatorScript)
     duration: float = 10.0
     plant: str = PlantKind.SWARM_RK4.value  # a PlantKind value
@@ -169,10 +166,12 @@ class LoadedScenario:
         base_dir: folder that relative file names in it are resolved against.
         library: the ``FormationLibrary`` of ``config.formations``.
         params: the ``QuadrotorParams`` of ``config.quadrotor``.
-        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m).
+        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m) of the vertical cylinders.
         plant: the ``PlantKind``.
-        start_clearance: m, the smallest distance from a quad of the initial formation to a
-            cylinder surface (inf without cylinders).
+        world: the ``geometry.world.World``: the cylinders, every other obstacle shape and
+            the flight volume.
+        start_clearance: m, the smallest distance from a quad of the initial formation to an
+            obstacle or a boundary of the flight volume (inf without any).
         notes: lines a run prints and records in its summary (``notes``): ``log.period`` chosen
             automatically longer than 1/32 s, transformations faster than the safety layer
             can brake from.
@@ -185,6 +184,7 @@ class LoadedScenario:
     params: QuadrotorParams
     obstacles: np.ndarray
     plant: PlantKind
+    world: World = None
     start_clearance: float = math.inf
     notes: tuple = ()
 
@@ -393,10 +393,18 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
                             f"keyframes (choreographed VRB), not both")
     if len(config.initial_vrb.position) != 3:
         raise ScenarioError(f"{where}: initial_vrb.position: expected [x, y, z]")
-    for i, obstacle in enumerate(config.obstacles):
-        if len(obstacle.center) != 2 or obstacle.radius <= 0:
-            raise ScenarioError(f"{where}: obstacles[{i}]: expected center [x, y] and a positive radius")
-    obstacles = np.array([[*o.center, o.radius] for o in config.obstacles], dtype=float).reshape(-1, 3)
+    try:
+        specs = [obstacle_spec(obstacle, f"obstacles[{i}]", base_dir) for i, obstacle in enumerate(config.obstacles)]
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
+    obstacles = np.array([[*spec.p_WO[:2], spec.size[0]] for spec in specs if spec.kind == "vertical_cylinder"],
+                         dtype=float).reshape(-1, 3)
+    try:
+        config.flight_volume = revalidated(config.flight_volume)
+        world = World.make(obstacles, [spec for spec in specs if spec.kind != "vertical_cylinder"],
+                           config.flight_volume)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
     if not config.formations:
         raise ScenarioError(f"{where}: formations: expected the path of a formation library file")
     library_path = resolve_path(base_dir, config.formations)
@@ -422,13 +430,14 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
     loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
-                            library=library, params=params, obstacles=obstacles, plant=plant,
+                            library=library, params=params, obstacles=obstacles, plant=plant, world=world,
                             notes=tuple(notes + safety_notes(config, params, library)))
     # The initial formation, placed at the initial VRB pose, must clear every obstacle.
     position, euler = loaded.initial_vrb_pose()
     p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T
     try:
-        start_clearance = check_start(config, params, library, obstacles, p_WQ)
+        start_clearance = check_start(config, params, library, world, p_WQ)
+        check_volume(config, params, library, world)
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
     return dataclasses.replace(loaded, start_clearance=start_clearance)

@@ -196,6 +196,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             limits = [constants.separation, constants.margin, *constants.metric]
         log = finite_prefix(swarm_logger.arrays(swarm_logger.GetMyContextFromRoot(context), scenario.obstacles,
                                                 scenario.params.radius, limits))
+        log.update(scenario.world.log_arrays())
         summary = summarize(log, limits[2:] if safety else (1.0, 1.0, 1.0))
         summary.update({
             "scenario": str(scenario.source),

@@ -32,7 +32,15 @@ formations: {FIVE}
 duration: 2.0
 quadrotor: {{overrides: {{{', '.join(f'{name}: {getattr(QuadrotorParams(), name)}' for name in OVERRIDES)}}},
              inertia_diagonal: [0.0015, 0.0025, 0.0035]}}
-obstacles: [{{center: [20.0, 0.0], radius: 0.5}}]
+obstacles: [{{center: [20.0, 0.0], radius: 0.5}},
+            {{shape: box, position: [20.0, 4.0, 1.0], size: [1.0, 1.0, 1.0], rpy: [0.0, 0.0, 0.3]}},
+            {{shape: capsule, position: [20.0, -4.0, 1.0], radius: 0.2, length: 1.0, axis: [0.0, 1.0, 1.0]}},
+            {{shape: half_space, position: [30.0, 0.0, 0.0], normal: [-1.0, 0.0, 0.0]}},
+            {{shape: convex, position: [20.0, 8.0, 1.0], points: [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]}}]
+flight_volume:
+  ceiling: 6.0
+  inclusion: {{polygon: [[-25.0, -25.0], [25.0, -25.0], [25.0, 25.0], [-25.0, 25.0]]}}
+  exclusions: [{{polygon: [[10.0, 10.0], [12.0, 10.0], [11.0, 12.0]]}}, {{center: [-10.0, -10.0], radius: 1.0}}]
 operator:
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]
   formation_requests: [{{time: 1.0, formation: Line}}]
@@ -78,9 +86,9 @@ def test_every_range_is_documented():
     assert not missing
 
 
-def set_first(config, path, value):
-    """Set the first value at ``path`` (lists: their entry 0)."""
-    *parents, last = path.replace("[]", ".0").split(".")
+def set_first(config, key, value):
+    """Set the value at ``key`` (``obstacles[2].size[0]``)."""
+    *parents, last = key.replace("[", ".").replace("]", "").split(".")
     node = config
     for part in parents:
         node = node[int(part)] if part.isdigit() else node[part] if isinstance(node, dict) else getattr(node, part)
@@ -97,6 +105,9 @@ def test_every_range_is_enforced_at_both_ends(tmp_path, path):
     text = FULL.split("duration: 2.0\n", 1)[1]
     if path.startswith("operator.keyframes"):  # a choreographed VRB has no joystick samples
         text = text.replace("joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]", KEYFRAMES)
+    if path.startswith("flight_volume.inclusion.") and "polygon" not in path:   # a circle instead
+        text = text.replace("{polygon: [[-25.0, -25.0], [25.0, -25.0], [25.0, 25.0], [-25.0, 25.0]]}",
+                            "{center: [0.0, 0.0], radius: 30.0}")
     config = load_scenario(write(tmp_path, text)).config
     allowed = RANGES[path]
     check_ranges(config)
@@ -104,7 +115,7 @@ def test_every_range_is_enforced_at_both_ends(tmp_path, path):
     for value in (allowed.low if allowed.open_low else allowed.low - max(1.0, abs(allowed.low)),
                   allowed.high + max(1.0, abs(allowed.high))):
         broken = copy.deepcopy(config)
-        set_first(broken, path, value)
+        set_first(broken, key, value)
         with pytest.raises(ValueError, match=re.escape(f"{key}: expected a value in {allowed}, got")):
             check_ranges(broken)
 

@@ -18,7 +18,9 @@ from drake_vrb.fields.fields import (
     v2_horizontal,
     v3_pair_field,
 )
-from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
+from drake_vrb.fields.shape_fields import boundary_profile, v2_shapes
+from drake_vrb.geometry.world import OBSTACLE, as_world
+from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import (
     DEFAULT_PERIOD,
     JET_SIZE,
@@ -108,7 +110,10 @@ contact). V2 also reads the slot velocities
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "VectorFieldSystem")
         check_positive(period, "VectorFieldSystem period")
-        self.obstacles = as_obstacles(obstacles)
+        self.world = world = as_world(obstacles)
+        self.obstacles = world.cylinders
+        self._shapes = world.general_table     # every shape but the cylinders, and the boundaries
+        self._is_boundary = world.groups[len(world.cylinders):] != OBSTACLE
         self.params = VectorFieldParams() if params is None else params
         self.period = float(period)
         F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
@@ -123,6 +128,7 @@ contact). V2 also reads the slot velocities
         self._obstacle_xy = self.obstacles[None, :, :2].copy()  # (1, K, 2)
         self._obstacle_radius = self.obstacles[:, 2].copy()
         self._obstacle_profile = obstacle_profile(self.params)
+        self._boundary_profile = boundary_profile(self.params)
         # a quad farther than this from an obstacle's axis gets exactly zero V2 from it
         self._obstacle_reach_sq = (self._obstacle_radius + self._obstacle_profile.zero_beyond) ** 2
         self._swarm_profile = swarm_profile(self.params)
@@ -168,6 +174,11 @@ contact). V2 also reads the slot velocities
             if near is not None:
                 rows, field = near
                 total[rows] = field
+        if len(self._shapes) and self.params.obstacle_gain != 0.0:
+            near = self._shape_field(r, smoothed, vrb, slot_velocities)
+            if near is not None:
+                rows, field = near
+                total[rows] += field
         if self.num_quads > 1 and self.params.swarm_gain > 0:
             pairs = self._neighbours.pairs(r)
             if smoothed is not None:
@@ -196,18 +207,34 @@ contact). V2 also reads the slot velocities
             offset, distance_sq, nearest_sq, r = offset[rows], distance_sq[rows], nearest_sq[rows], r[rows]
             if slot_velocities is not None:
                 slot_velocities = slot_velocities[rows]
-        # world velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only (a
-        # teleoperated VRB is yaw-only; this only picks a side to pass on)
-        local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
-        yaw_rate = vrb[VRB_EULER, 1, 2]
-        local[:, 0] -= yaw_rate * r[:, 1]
-        local[:, 1] += yaw_rate * r[:, 0]
-        velocity = vrb[VRB_POSITION, 1] + local @ R_WV.T
+        velocity = self._slot_velocity(r, slot_velocities, vrb, R_WV)
         world = np.zeros((rows.size, 3))
         world[:, :2] = v2_horizontal(offset, np.sqrt(distance_sq), self._obstacle_radius, self.params,
                                       velocity, self._obstacle_profile,
                                       surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
+
+    def _shape_field(self, r, smoothed, vrb, slot_velocities):
+        """V2 of the shapes and the flight volume (:func:`~drake_vrb.fields.shape_fields.v2_shapes`)
+        in the VRB frame: ``(rows, V2 (len(rows), 3))`` or None."""
+        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
+        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
+        p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        near = v2_shapes(p_WQ, self._shapes, self._is_boundary, self.params, self._obstacle_profile,
+                         self._boundary_profile, self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
+        if near is None:
+            return None
+        return near[0], near[1] @ R_WV
+
+    @staticmethod
+    def _slot_velocity(r, slot_velocities, vrb, R_WV):
+        """World velocity of each slot: p_v' + R_v (omega x r + r_d'), yaw rate only (a
+        teleoperated VRB is yaw-only; this only picks a side to pass on)."""
+        local = np.zeros_like(r) if slot_velocities is None else slot_velocities.copy()
+        yaw_rate = vrb[VRB_EULER, 1, 2]
+        local[:, 0] -= yaw_rate * r[:, 1]
+        local[:, 1] += yaw_rate * r[:, 0]
+        return vrb[VRB_POSITION, 1] + local @ R_WV.T
 
     def _pair_union(self, pairs, smoothed_pairs):
         """Union of the two candidate lists sorted by (i, j) (= ``np.unique(.., axis=0)``),

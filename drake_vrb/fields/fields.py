@@ -7,7 +7,9 @@
 * :func:`v3_neighbours` -- inter-quad repulsion (Sec. V-C) over neighbour pairs found by
   :func:`neighbour_pairs` (``scipy.spatial.cKDTree.query_pairs``), so a step is O(N log N).
 
-Obstacles are ``(K, 3)`` rows ``[x, y, radius]`` (world frame, m): vertical infinite cylinders.
+Obstacles here are ``(K, 3)`` rows ``[x, y, radius]`` (world frame, m): the paper's vertical
+infinite cylinders; :mod:`drake_vrb.fields.shape_fields` gives V2 of any other shape and of the
+flight volume's boundaries.
 
 Magnitudes (a deliberate refinement of eq. 2, 4 and V3, documented here once):
 
@@ -84,6 +86,9 @@ class VectorFieldParams:
             references apart before the safety layer has to, and below the formations' slot
             spacing (1 m and more), so formations at rest are undisturbed.
         swarm_planar: zero the VRB-frame z component of V3.
+        boundary_cutoff: m from a boundary of the flight volume (ground, ceiling, fence) where
+            its V2 reaches exactly 0; the teleoperated VRB keeps its formation's slots this far
+            off every boundary, so a formation at rest near one is not deformed.
     """
 
     formation_gain: float = 1.0
@@ -99,10 +104,11 @@ class VectorFieldParams:
     swarm_cutoff: float = 0.9
     obstacle_parting_width: float = 0.5
     swarm_planar: bool = False
+    boundary_cutoff: float = 0.8
 
     def __post_init__(self):
         for name in ("formation_gain", "smoothing_rate", "obstacle_sigma", "obstacle_cutoff",
-                     "swarm_sigma", "swarm_cutoff", "obstacle_parting_width"):
+                     "swarm_sigma", "swarm_cutoff", "obstacle_parting_width", "boundary_cutoff"):
             check_positive(getattr(self, name), f"VectorFieldParams.{name}")
         for name in ("obstacle_gain", "swarm_gain", "obstacle_clearance", "swarm_clearance",
                      "obstacle_swirl"):

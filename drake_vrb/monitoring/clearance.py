@@ -1,7 +1,11 @@
-"""Clearance of the swarm: to obstacles (vertical cylinders) and between quads.
+"""Clearance of the swarm: to obstacles, to the flight volume's boundaries and between quads.
 
-Obstacles are rows ``[x, y, radius]`` (world frame, m) of infinitely tall vertical cylinders.
-Clearances are measured from logged or live positions; nothing here assumes the fields work.
+Obstacles are rows ``[x, y, radius]`` (world frame, m) of infinitely tall vertical cylinders,
+plus any other shape of a World's table (:mod:`drake_vrb.geometry.world`): obstacles, the
+ground, the ceiling and the fences. A quad's body (a sphere of ``quad_radius``) collides with
+an obstacle or touches the ground when it reaches it; a fence or the ceiling is breached when
+the quad's centre crosses it (as an autopilot's geofence counts a breach). Clearances are
+measured from logged or live positions; nothing here assumes the fields work.
 """
 
 import math
@@ -11,14 +15,19 @@ from numba import types
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
+from drake_vrb.geometry.queries import distance_matrix
+from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE, as_world
 from drake_vrb.math import compiled
-from drake_vrb.math.checks import as_obstacles, check_num_quads, check_positive
+from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import POSITION, STATE_SIZE
 from drake_vrb.math.ports import vector_view
 from drake_vrb.quadrotor.controller import FlightFault
 
 # Entries of ClearanceMonitor's collision_counts output.
-MIN_CLEARANCE, MIN_SEPARATION, OBSTACLE_COLLISIONS, QUAD_COLLISIONS = range(4)
+(MIN_CLEARANCE, MIN_SEPARATION, OBSTACLE_COLLISIONS, QUAD_COLLISIONS, MIN_VOLUME_CLEARANCE, GROUND_CONTACTS,
+ FENCE_BREACHES) = range(7)
+COUNT_NAMES = ("min_clearance", "min_separation", "obstacle_collisions", "quad_collisions", "min_volume_clearance",
+               "ground_contacts", "fence_breaches")
 
 
 def obstacle_surface_distances(positions, obstacles):
@@ -48,7 +57,33 @@ def min_pairwise_separation(positions, tree=None):
     return float(distances[i, 1]), (i, int(indices[i, 1]))
 
 
-def clearance_metrics(t, positions, obstacles, quad_radius):
+def shape_figures(positions, table, groups, quad_radius):
+    """Per sample, against the shapes of a ShapeTable (``groups`` ``(K,)``: OBSTACLE, GROUND,
+    CEILING, FENCE): ``(obstacle clearance (T,) m body to surface, obstacle collisions
+    (quad, shape) entries, volume clearance (T,) m body to the nearest boundary, ground contacts,
+    fence or ceiling breaches (quad centre beyond))``, from ``positions`` ``(T, N, 3)``."""
+    positions = np.asarray(positions, float)
+    T, N = positions.shape[:2]
+    obstacle, ground = groups == OBSTACLE, groups == GROUND
+    boundary = ~obstacle
+    crossing = (groups == CEILING) | (groups == FENCE)
+    figures = [np.full(T, np.inf), 0, np.full(T, np.inf), 0, 0]
+    chunk = max(1, 4_000_000 // max(1, N * len(groups)))
+    for start in range(0, T, chunk):
+        block = positions[start:start + chunk]
+        d = distance_matrix(table, block.reshape(-1, 3)).reshape(len(block), N, len(groups))
+        body = d - quad_radius
+        if obstacle.any():
+            figures[0][start:start + chunk] = body[..., obstacle].min(axis=(1, 2))
+            figures[1] += int(np.count_nonzero(body[..., obstacle] < 0))
+        if boundary.any():
+            figures[2][start:start + chunk] = body[..., boundary].min(axis=(1, 2))
+        figures[3] += int(np.count_nonzero(body[..., ground] < 0))
+        figures[4] += int(np.count_nonzero(d[..., crossing] < 0))
+    return tuple(figures)
+
+
+def clearance_metrics(t, positions, obstacles, quad_radius, shapes=None):
     """Summary clearances of a logged run.
 
     Args:
@@ -56,12 +91,17 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
         positions: (T, N, 3) actual world positions [m].
         obstacles: (K, 3) rows [x, y, radius].
         quad_radius: m, radius of the disc enclosing one airframe.
+        shapes: ``(ShapeTable, groups (K_s,))`` of the other obstacles and the flight volume
+            (:func:`shape_figures`), or None.
     Returns:
-        dict with ``min_obstacle_clearance`` (m, quad body to cylinder surface, i.e. centre
+        dict with ``min_obstacle_clearance`` (m, quad body to obstacle surface, i.e. centre
         distance minus quad_radius; +inf without obstacles), ``min_separation`` (m, centre to
         centre), ``obstacle_collisions`` (number of (sample, quad, obstacle) triples with
         clearance < 0), ``quad_collisions`` (number of (sample, pair) with separation <
-        2 quad_radius), ``collisions`` (their sum) and per-sample series ``clearance_series``
+        2 quad_radius), ``ground_contacts`` ((sample, quad) with the body below the ground),
+        ``collisions`` (the three together), ``fence_breaches`` ((sample, quad, boundary) with
+        the centre beyond a fence or the ceiling), ``min_volume_clearance`` (m, body to the
+        nearest boundary; +inf without a volume) and per-sample series ``clearance_series``
         (T,), ``separation_series`` (T,).
     """
     positions = np.asarray(positions, dtype=float)
@@ -74,6 +114,12 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
     else:
         clearance_series = np.full(num_samples, np.inf)
         obstacle_collisions = 0
+    volume_series, ground_contacts, fence_breaches = np.full(num_samples, np.inf), 0, 0
+    if shapes is not None and len(shapes[1]) and num_samples:
+        shape_clearance, shape_collisions, volume_series, ground_contacts, fence_breaches = shape_figures(
+            positions, shapes[0], np.asarray(shapes[1]), quad_radius)
+        clearance_series = np.minimum(clearance_series, shape_clearance)
+        obstacle_collisions += shape_collisions
     separation_series = np.empty(num_samples)
     quad_collisions = 0
     for k in range(num_samples):
@@ -86,9 +132,13 @@ def clearance_metrics(t, positions, obstacles, quad_radius):
         "min_separation": float(separation_series.min()) if num_samples else np.inf,
         "obstacle_collisions": obstacle_collisions,
         "quad_collisions": quad_collisions,
-        "collisions": obstacle_collisions + quad_collisions,
+        "ground_contacts": ground_contacts,
+        "collisions": obstacle_collisions + quad_collisions + ground_contacts,
+        "fence_breaches": fence_breaches,
+        "min_volume_clearance": float(volume_series.min()) if num_samples else np.inf,
         "clearance_series": clearance_series,
         "separation_series": separation_series,
+        "volume_series": volume_series,
     }
 
 
@@ -254,30 +304,43 @@ class ClearanceMonitor(LeafSystem):
 
     * ``clearance`` (2): [min quad-body-to-obstacle-surface clearance (m, +inf without
       obstacles), min centre-to-centre separation (m)];
-    * ``obstacle_distances`` (N K): every quad centre's distance to every cylinder surface (m),
-      quad-major ``(N, K)`` -- the paper's Fig. 7 panel.
+    * ``obstacle_distances`` (N K): every quad centre's distance to every obstacle's surface
+      (m; the cylinders, then the other shapes), quad-major ``(N, K)`` -- the paper's Fig. 7
+      panel.
 
     With a ``period``, a periodic update also keeps running totals, output ``collision_counts``
-    (4): [min clearance so far, min separation so far, (quad, obstacle) samples with clearance
-    < 0, (pair) samples closer than 2 quad_radius], sampled every ``period`` s. The separation
-    comes from a :class:`SeparationCache` (the same values as a KD-tree search per sample, at a
-    fraction of its cost for thousands of quads: about 0.13 ms per sample between rebuilds
-    instead of 4-10 ms for a KD-tree search at N = 5000).
+    (7, :data:`COUNT_NAMES`): [min clearance so far, min separation so far, (quad, obstacle)
+    samples with clearance < 0, (pair) samples closer than 2 quad_radius, min body clearance to
+    the flight volume's boundaries so far, (quad) samples with the body below the ground,
+    (quad, boundary) samples with the centre beyond a fence or the ceiling], sampled every
+    ``period`` s. The separation comes from a :class:`SeparationCache` (the same values as a
+    KD-tree search per sample, at a fraction of its cost for thousands of quads: about 0.13 ms
+    per sample between rebuilds instead of 4-10 ms for a KD-tree search at N = 5000).
+
+    Args:
+        num_quads: N.
+        obstacles: a World (its cylinders, shapes and flight volume) or cylinders ``(K, 3)``.
+        quad_radius: m, the radius of a quad's body.
+        period: s, or None (no running totals).
     """
 
     def __init__(self, num_quads, obstacles, quad_radius, period=None):
         super().__init__()
         self._num_quads = check_num_quads(num_quads, "ClearanceMonitor")
-        self._obstacles = as_obstacles(obstacles)
+        world = as_world(obstacles)
+        self._obstacles = world.cylinders
+        self._shapes = world.general_table
+        self._groups = world.groups[len(world.cylinders):]
         self._quad_radius = check_positive(quad_radius, "ClearanceMonitor quad_radius")
         self._state = self.DeclareVectorInputPort("state", STATE_SIZE * self._num_quads)
         self._clearance_port = self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
+        num_obstacles = len(self._obstacles) + int(np.count_nonzero(self._groups == OBSTACLE))
         self._distances_port = self.DeclareVectorOutputPort(
-            "obstacle_distances", self._num_quads * len(self._obstacles), self._calc_obstacle_distances)
+            "obstacle_distances", self._num_quads * num_obstacles, self._calc_obstacle_distances)
         self._counts_port = None
         self._separation = SeparationCache(2.0 * self._quad_radius)  # a cache, not state
         if period is not None:
-            totals = self.DeclareDiscreteState(np.array([np.inf, np.inf, 0.0, 0.0]))
+            totals = self.DeclareDiscreteState(np.array([np.inf, np.inf, 0.0, 0.0, np.inf, 0.0, 0.0]))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._count)
             self._counts_port = self.DeclareStateOutputPort("collision_counts", totals)
 
@@ -294,9 +357,14 @@ class ClearanceMonitor(LeafSystem):
         return self._counts_port
 
     def collisions(self, context):
-        """Samples so far with a quad inside an obstacle or two quads touching."""
+        """Samples so far with a quad inside an obstacle, two quads touching or a quad's body
+        below the ground."""
         counts = self._counts_port.Eval(context)
-        return int(counts[OBSTACLE_COLLISIONS] + counts[QUAD_COLLISIONS])
+        return int(counts[OBSTACLE_COLLISIONS] + counts[QUAD_COLLISIONS] + counts[GROUND_CONTACTS])
+
+    def counts(self, context):
+        """The running totals by name (:data:`COUNT_NAMES`)."""
+        return dict(zip(COUNT_NAMES, map(float, self._counts_port.Eval(context))))
 
     def _count(self, context, discrete_state):
         positions = self._positions(context)
@@ -308,6 +376,12 @@ class ClearanceMonitor(LeafSystem):
         if len(self._obstacles):
             distances = obstacle_surface_distances(positions, self._obstacles) - self._quad_radius
             clearance, obstacle_collisions = float(distances.min()), int(np.count_nonzero(distances < 0))
+        volume, ground, breaches = np.inf, 0, 0
+        if len(self._groups):
+            shape_clearance, shape_collisions, volume, ground, breaches = shape_figures(
+                positions[None], self._shapes, self._groups, self._quad_radius)
+            clearance, obstacle_collisions = min(clearance, shape_clearance[0]), obstacle_collisions + shape_collisions
+            volume = volume[0]
         separation, _, quad_collisions = self._separation.update(positions)
         old = context.get_discrete_state(0).get_value()
         new = old.copy()
@@ -315,18 +389,27 @@ class ClearanceMonitor(LeafSystem):
         new[MIN_SEPARATION] = min(old[MIN_SEPARATION], separation)
         new[OBSTACLE_COLLISIONS] += obstacle_collisions
         new[QUAD_COLLISIONS] += quad_collisions
+        new[MIN_VOLUME_CLEARANCE] = min(old[MIN_VOLUME_CLEARANCE], volume)
+        new[GROUND_CONTACTS] += ground
+        new[FENCE_BREACHES] += breaches
         discrete_state.get_mutable_vector(0).set_value(new)
 
     def _positions(self, context):
         return vector_view(self._state, context).reshape(self._num_quads, STATE_SIZE)[:, POSITION]
 
+    def _surface_distances(self, positions):
+        """``(N, K)`` centre distances to every obstacle: the cylinders, then the other shapes."""
+        distances = obstacle_surface_distances(positions, self._obstacles)
+        obstacle = self._groups == OBSTACLE
+        if obstacle.any():
+            distances = np.concatenate([distances, distance_matrix(self._shapes, positions)[:, obstacle]], axis=1)
+        return distances
+
     def _calc_obstacle_distances(self, context, output):
-        output.SetFromVector(obstacle_surface_distances(self._positions(context), self._obstacles).reshape(-1))
+        output.SetFromVector(self._surface_distances(self._positions(context)).reshape(-1))
 
     def _calc_clearance(self, context, output):
         positions = self._positions(context)
-        clearance = np.inf
-        if len(self._obstacles):
-            clearance = float(obstacle_surface_distances(positions, self._obstacles).min()
-                              - self._quad_radius)
+        distances = self._surface_distances(positions)
+        clearance = float(distances.min() - self._quad_radius) if distances.size else np.inf
         output.SetFromVector([clearance, min_pairwise_separation(positions)[0]])

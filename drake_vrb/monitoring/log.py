@@ -5,7 +5,9 @@ from it alone (so anyone can recompute a summary from the file).
 (T, N, 3) world, m; ``euler`` (T, N, 3) and ``yaw`` (T, N) rad; ``reference_yaw`` (T, N);
 ``vrb_position`` (T, 3), ``vrb_velocity`` (T, 3), ``vrb_euler`` (T, 3), ``vrb_yaw`` (T,);
 ``formation_index`` (T,); ``slot_assignment`` (T, N) int32 (slot of each quad in that
-formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m; with the safety layer
+formation); ``obstacles`` (K, 3) rows [x, y, radius] of the vertical cylinders and, with other
+shapes or a flight volume, their packed table ``shape_rows`` ... ``shape_names``
+(``geometry.world.World.log_arrays``); ``quad_radius`` m; with the safety layer
 ``safety_status`` (T, 13) (``safety.filter.STATUS_NAMES``) and ``safety_limits`` (5,): its
 separation D and cylinder margin (m) and the separation metric's diagonal.
 
@@ -24,6 +26,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from drake_vrb.geometry.world import LOG_ENTRIES as SHAPE_LOG_ENTRIES
+from drake_vrb.geometry.world import shapes_from_log
 from drake_vrb.math.layouts import (
     EULER_YAW,
     FLAT_OUTPUTS,
@@ -43,7 +47,7 @@ from drake_vrb.monitoring.visualizer import quad_edges
 from drake_vrb.safety.filter import STATUS_NAMES
 
 # Arrays of the log that are not time series.
-CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits")
+CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits", *SHAPE_LOG_ENTRIES)
 # Exported ports of the swarm diagram that the log is made of (SwarmLogger's inputs).
 LOGGED_PORTS = ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")
 # Bytes of one log sample per quad (SwarmLogger: 10 float64 + 1 int32).
@@ -174,19 +178,30 @@ def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
     can recompute them from the file). The references' figures are the safety layer's
     guarantee, measured: ``reference_min_separation`` (m, centre to centre in the separation
     metric ``diag(separation_metric)``) and ``reference_min_obstacle_distance`` (m, centre to
-    cylinder surface)."""
-    metrics = clearance_metrics(log["t"], log["positions"], log["obstacles"], float(log["quad_radius"]))
+    obstacle surface) and ``reference_min_volume_distance`` (m, centre to the nearest boundary of
+    the flight volume)."""
+    shapes = shapes_from_log(log)
+    metrics = clearance_metrics(log["t"], log["positions"], log["obstacles"], float(log["quad_radius"]), shapes)
     references = clearance_metrics(log["t"], log["reference_positions"] * np.asarray(separation_metric),
                                    log["obstacles"], 0.0)
+    reference_obstacle, reference_volume = references["min_obstacle_clearance"], np.inf
+    if shapes is not None:      # (in world metres: the separation metric is for pairs only)
+        reference_shapes = clearance_metrics(log["t"], log["reference_positions"], np.zeros((0, 3)), 0.0, shapes)
+        reference_obstacle = min(reference_obstacle, reference_shapes["min_obstacle_clearance"])
+        reference_volume = reference_shapes["min_volume_clearance"]
     error = np.linalg.norm(log["positions"] - log["reference_positions"], axis=-1)
     return {
         "min_obstacle_clearance": metrics["min_obstacle_clearance"],
         "min_separation": metrics["min_separation"],
+        "min_volume_clearance": metrics["min_volume_clearance"],
         "collisions": metrics["collisions"],
         "obstacle_collisions": metrics["obstacle_collisions"],
         "quad_collisions": metrics["quad_collisions"],
+        "ground_contacts": metrics["ground_contacts"],
+        "fence_breaches": metrics["fence_breaches"],
         "reference_min_separation": references["min_separation"],
-        "reference_min_obstacle_distance": references["min_obstacle_clearance"],
+        "reference_min_obstacle_distance": reference_obstacle,
+        "reference_min_volume_distance": reference_volume,
         "rms_tracking_error": float(np.sqrt(np.mean(error ** 2))) if error.size else 0.0,
         "max_tracking_error": float(error.max()) if error.size else 0.0,
         "log_samples": int(len(log["t"])),

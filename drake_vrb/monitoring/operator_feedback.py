@@ -16,6 +16,7 @@ import collections
 import numpy as np
 from scipy.spatial import cKDTree
 
+from drake_vrb.geometry.queries import distance_matrix
 from drake_vrb.monitoring.clearance import obstacle_surface_distances
 from drake_vrb.monitoring.scene import Gate
 
@@ -30,16 +31,17 @@ WARNING_BACKGROUND = ([1.0, 0.6, 0.55], [0.5, 0.05, 0.05])
 OK, LOW, NONE = 0, 1, 2  # margin classes
 
 
-def quad_margins(positions, obstacles, quad_radius):
+def quad_margins(positions, obstacles, quad_radius, shapes=None):
     """``(N,)`` safety margin of each quad (m): the smaller of its body's clearance to the
-    nearest cylinder surface (centre distance minus ``quad_radius``) and the gap between its
-    body and the nearest other quad's (centre distance minus 2 ``quad_radius``). NaN for a
-    quad whose position is not finite; +inf for a lone quad without obstacles.
+    nearest obstacle or boundary surface (centre distance minus ``quad_radius``) and the gap
+    between its body and the nearest other quad's (centre distance minus 2 ``quad_radius``).
+    NaN for a quad whose position is not finite; +inf for a lone quad without obstacles.
 
     Args:
         positions: ``(N, 3)`` world (m).
         obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (vertical cylinders).
         quad_radius: m.
+        shapes: a ShapeTable of the other obstacles and the flight volume, or None.
     """
     positions = np.asarray(positions, dtype=float)
     margins = np.full(len(positions), np.inf)
@@ -47,6 +49,8 @@ def quad_margins(positions, obstacles, quad_radius):
     points = positions[finite]
     if len(obstacles) and len(points):
         margins[finite] = obstacle_surface_distances(points, obstacles).min(axis=1) - quad_radius
+    if shapes is not None and len(shapes) and len(points):
+        margins[finite] = np.minimum(margins[finite], distance_matrix(shapes, points).min(axis=1) - quad_radius)
     if len(points) >= 2:
         distances, _ = cKDTree(points).query(points, k=2)
         margins[finite] = np.minimum(margins[finite], distances[:, 1] - 2.0 * quad_radius)

@@ -244,13 +244,21 @@ class SceneWriter:
 
     # ---- the static scene --------------------------------------------------------------
 
-    def build(self, meshcat, obstacles, obstacle_height, camera=None):
-        """Create the objects that do not change: obstacles, the triad, the arrows, the
-        full-geometry quads; frame the camera (far plane beyond the whole scene)."""
-        for k, (x, y, radius) in enumerate(obstacles):
-            path = f"{self.obstacles_path}/{k}"
-            meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
-            meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
+    def build(self, meshcat, obstacles, obstacle_height, camera=None, drawings=None):
+        """Create the objects that do not change: obstacles (``drawings``, the illustrated
+        geometries of the SceneGraph that holds them, ``geometry.scene.illustrated``; else the
+        cylinders ``obstacles``), the triad, the arrows, the full-geometry quads; frame the
+        camera (far plane beyond the whole scene)."""
+        if drawings is not None:
+            for k, (_, shape, pose, _, rgba) in enumerate(drawings):
+                path = f"{self.obstacles_path}/{k}"
+                meshcat.SetObject(path, shape, rgba)
+                meshcat.SetTransform(path, pose)
+        else:
+            for k, (x, y, radius) in enumerate(obstacles):
+                path = f"{self.obstacles_path}/{k}"
+                meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
+                meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
         if self.show_vrb:
             add_triad(meshcat, f"{self.vrb_path}/triad", length=self.triad_length,
                       radius=0.015 * self.triad_length / 0.5)

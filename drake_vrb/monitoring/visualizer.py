@@ -26,7 +26,9 @@ import numpy as np
 from pydrake.geometry import Rgba
 from pydrake.systems.framework import LeafSystem
 
-from drake_vrb.math.checks import as_obstacles, check_num_quads
+from drake_vrb.geometry.scene import illustrated
+from drake_vrb.geometry.world import as_world
+from drake_vrb.math.checks import check_num_quads
 from drake_vrb.math.layouts import (
     FILTERED_COMMAND_SIZE,
     FORMATION_REQUEST_SIZE,
@@ -91,8 +93,10 @@ class SwarmVisualizer(LeafSystem):
         meshcat: the live ``pydrake.geometry.Meshcat`` (or a private one for headless runs).
         num_quads: N.
         params: ``QuadrotorParams`` (``arm_length`` scales the geometry, ``radius`` the margins).
-        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (m), vertical cylinders drawn
-            ``obstacle_height`` tall from z = 0; or None.
+        obstacles: a World (``geometry.world``), or ``(K, 3)`` rows ``[x, y, radius]`` (m) of
+            vertical cylinders drawn ``obstacle_height`` tall from z = 0; or None.
+        scene_graph: the SceneGraph that holds the obstacles and the flight volume
+            (``geometry.scene.register_world``): what it illustrates is drawn; or None.
         config: ``view_plan.VisualizationConfig`` (the scenario's ``visualization``);
             ``period`` and ``trails`` override its fields when given.
         library: the ``FormationLibrary`` flown (names, slots and edges), or None.
@@ -112,7 +116,7 @@ class SwarmVisualizer(LeafSystem):
     def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
                  edges=None, transformation_duration=None, vrb_dynamics=None, camera=None,
                  show_vrb=True, prefix="drake_vrb", triad_length=None, obstacle_height=3.0,
-                 period=None, trails=None):
+                 period=None, trails=None, scene_graph=None):
         super().__init__()
         n = self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
         config = VisualizationConfig() if config is None else config
@@ -122,7 +126,10 @@ class SwarmVisualizer(LeafSystem):
         self.meshcat = meshcat
         self.params = params
         self.prefix = prefix.strip("/")
-        self.obstacles = as_obstacles(obstacles)
+        world = as_world(obstacles)
+        self.obstacles = world.cylinders
+        self._shapes = world.general_table if len(world.general_table) else None
+        self._drawings = None if scene_graph is None else illustrated(scene_graph.model_inspector())
         self.library = library
         self.vrb_dynamics = vrb_dynamics
         self.show_vrb = bool(show_vrb)
@@ -170,7 +177,7 @@ class SwarmVisualizer(LeafSystem):
         self._trail_points = []
         self._trail_next = (-math.inf, -math.inf)
         self._live = self._writer(LiveChannel(meshcat))
-        self._live.build(meshcat, self.obstacles, self._obstacle_height, camera)
+        self._live.build(meshcat, self.obstacles, self._obstacle_height, camera, self._drawings)
         names = library.names if library is not None else []
         self._status = LiveStatus(meshcat, names, transformation_duration, self.config.low_margin,
                                   f"View: {self.plan.representation}, {n} quads")
@@ -320,7 +327,7 @@ class SwarmVisualizer(LeafSystem):
             return np.asarray(given, dtype=float)
         last, margins = self._margins
         if margins is None or t - last >= 1.0 / FEEDBACK_RATE - 1e-9 or t < last:
-            margins = quad_margins(positions, self.obstacles, self.params.radius)
+            margins = quad_margins(positions, self.obstacles, self.params.radius, self._shapes)
             self._margins = (t, margins)
         return margins
 
@@ -406,7 +413,7 @@ class SwarmVisualizer(LeafSystem):
                 recorder.Delete(self.prefix)
             recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
             self._replay = self._writer(ReplayChannel(recorder, 1.0 / fps))
-            self._replay.build(recorder, self.obstacles, self._obstacle_height, self._camera)
+            self._replay.build(recorder, self.obstacles, self._obstacle_height, self._camera, self._drawings)
         else:
             recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
         self._recorder = recorder

@@ -24,6 +24,7 @@ from drake_vrb.safety.braking import brake_accel_range, brake_dip
 from drake_vrb.safety.kernels import (
     accel_kernel,
     certificate_kernel,
+    free_certificates_kernel,
     near_entries,
     obstacle_certificate_kernel,
     pair_certificate_kernel,
@@ -232,3 +233,42 @@ def accel_certificate(x, c):
     peak = np.maximum(np.abs(hi), np.abs(lo))
     gh = c.accel_horizontal - np.sqrt(peak[:, 0] ** 2 + peak[:, 1] ** 2)
     return np.minimum(gh, np.minimum(c.accel_up - hi[:, 2], c.accel_down + lo[:, 2]))
+
+
+def free_certificates(x, shapes, c):
+    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, shape) entry and
+    every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
+    smallest obstacle certificate, smallest pair certificate that holds, the failing pairs
+    (F, 2) (i < j))``. Compiled (``kernels.free_certificates_kernel``) when kernels are
+    enabled."""
+    brake = c.brake
+    shapes = as_shape_table(shapes)
+    ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
+    if compiled.ENABLED:
+        figures = np.empty(6)
+        failing = np.empty((max(64, x.shape[0]), 2), np.int64)   # (more: the kernel runs again)
+        while True:
+            free_certificates_kernel(np.ascontiguousarray(x), shapes.rows, shapes.vertices, shapes.triangles,
+                                     shapes.planes, brake.P, brake.nu, brake.disp_gain, brake.omega, c.margin,
+                                     c.separation, c.metric, ybar, figures, failing)
+            if figures[5] <= len(failing):
+                break
+            failing = np.empty((int(figures[5]), 2), np.int64)
+        return (bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4]),
+                failing[:int(figures[5])].astype(np.intp, copy=False))
+    g_o = g_p = np.zeros(0)
+    pairs = np.zeros((0, 2), np.intp)
+    if len(shapes):
+        reach = c.margin + np.stack([brake.path_bound(x[:, 1:, :2]), brake.path_bound(x[:, 1:])])
+        row, col = near_obstacle_entries(x[:, 0], reach, x[:, 0], reach, shapes)
+        if row.size:
+            g_o, _ = obstacle_certificate(x[row], shapes, col, c)
+    if x.shape[0] > 1:
+        radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
+        pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
+        if pairs.size:
+            g_p, _ = pair_certificate(x, pairs, c)
+    holds = g_p >= 0
+    certified = not ((g_o < 0).any() or (~holds).any())
+    return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
+            float(g_p[holds].min()) if holds.any() else np.inf, pairs[~holds])

@@ -32,10 +32,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from drake_vrb.geometry.shapes import ShapeTable
-from drake_vrb.math.checks import as_obstacles, check_non_negative, check_num_quads, check_positive
+from drake_vrb.geometry.world import as_world
+from drake_vrb.math.checks import check_non_negative, check_num_quads, check_positive
 from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, FLAT_YAW, JET_SIZE
 from drake_vrb.safety.braking import brake_design
-from drake_vrb.safety.certificates import as_shape_table
 from drake_vrb.safety.step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
 
 # Entries of the safety_status output.
@@ -188,7 +188,8 @@ class SafetyFilter(LeafSystem):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "SafetyFilter")
         self.constants = constants
-        self.shapes = as_shape_table(obstacles if isinstance(obstacles, ShapeTable) else as_obstacles(obstacles))
+        # a ShapeTable, a World (its table) or vertical cylinders (K, 3)
+        self.shapes = obstacles if isinstance(obstacles, ShapeTable) else as_world(obstacles).table
         self._nominal_port = self.DeclareVectorInputPort("nominal_reference", FLAT_SIZE * n)
         zeros = np.zeros((n, JET_SIZE, 3))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(

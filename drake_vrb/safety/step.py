@@ -30,18 +30,17 @@ import dataclasses
 
 import numpy as np
 
-from drake_vrb.math import compiled
 from drake_vrb.safety.braking import BrakeDesign
 from drake_vrb.safety.certificates import (
     accel_certificate,
     as_shape_table,
     candidate_pairs,
     candidate_pairs_of,
+    free_certificates,
     near_obstacle_entries,
     obstacle_certificate,
     pair_certificate,
 )
-from drake_vrb.safety.kernels import free_certificates_kernel
 from drake_vrb.safety.rejoin import free_candidate
 
 MODE_FREE, MODE_SLIDE, MODE_BRAKE = 0, 1, 2  # Pi = 0, 0 < rank Pi < 3, Pi = I
@@ -159,45 +158,6 @@ def _free_step(x_free, q, nom, certificates, c, on_nominal=False):
     stats = _stats(x_free, nom, mode, c, on_nominal, num_pairs=num_pairs, num_obstacle_entries=entries,
                    min_obstacle_certificate=min_obstacle, min_pair_certificate=min_pair)
     return x_free, mode, stats, memory
-
-
-def free_certificates(x, shapes, c):
-    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, shape) entry and
-    every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
-    smallest obstacle certificate, smallest pair certificate that holds, the failing pairs
-    (F, 2) (i < j))``. Compiled (``kernels.free_certificates_kernel``) when kernels are
-    enabled."""
-    brake = c.brake
-    shapes = as_shape_table(shapes)
-    ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
-    if compiled.ENABLED:
-        figures = np.empty(6)
-        failing = np.empty((max(64, x.shape[0]), 2), np.int64)   # (more: the kernel runs again)
-        while True:
-            free_certificates_kernel(np.ascontiguousarray(x), shapes.rows, shapes.vertices, shapes.triangles,
-                                     shapes.planes, brake.P, brake.nu, brake.disp_gain, brake.omega, c.margin,
-                                     c.separation, c.metric, ybar, figures, failing)
-            if figures[5] <= len(failing):
-                break
-            failing = np.empty((int(figures[5]), 2), np.int64)
-        return (bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4]),
-                failing[:int(figures[5])].astype(np.intp, copy=False))
-    g_o = g_p = np.zeros(0)
-    pairs = np.zeros((0, 2), np.intp)
-    if len(shapes):
-        reach = c.margin + np.stack([brake.path_bound(x[:, 1:, :2]), brake.path_bound(x[:, 1:])])
-        row, col = near_obstacle_entries(x[:, 0], reach, x[:, 0], reach, shapes)
-        if row.size:
-            g_o, _ = obstacle_certificate(x[row], shapes, col, c)
-    if x.shape[0] > 1:
-        radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
-        pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
-        if pairs.size:
-            g_p, _ = pair_certificate(x, pairs, c)
-    holds = g_p >= 0
-    certified = not ((g_o < 0).any() or (~holds).any())
-    return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
-            float(g_p[holds].min()) if holds.any() else np.inf, pairs[~holds])
 
 
 def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):

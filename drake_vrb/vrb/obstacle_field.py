@@ -3,7 +3,9 @@
 V1 acts on the VRB's commanded horizontal velocity (world frame) so that the operator's swarm
 slows and steers away from obstacles; the quads' own fields (V2, ``drake_vrb.fields``) keep
 them off the cylinders. Obstacles are ``(K, 3)`` rows ``[x, y, radius]`` (world, m) of
-vertical infinite cylinders.
+vertical infinite cylinders (:func:`v1_field`, the paper's horizontal field) or any other
+shape of a ShapeTable (:func:`v1_shapes`, the same field in three dimensions); the flight
+volume's planes are kept by :mod:`drake_vrb.vrb.boundary_limit`.
 """
 
 import dataclasses
@@ -11,6 +13,7 @@ import math
 
 import numpy as np
 
+from drake_vrb.geometry.queries import near_entries
 from drake_vrb.math.checks import as_obstacles, check_non_negative, check_positive
 
 
@@ -65,8 +68,9 @@ def v1_field(p_xy, velocity_xy, obstacles, params=None, heading_xy=None):
     return v1_field_unchecked(np.asarray(p_xy, dtype=float), velocity_xy, obstacles, params, heading)
 
 
-def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
-    """:func:`v1_field` without argument validation (``obstacles`` already checked)."""
+def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy, cap=True):
+    """:func:`v1_field` without argument validation (``obstacles`` already checked); ``cap``
+    False leaves the sum unlimited (to add other shapes' pushes first)."""
     if obstacles.shape[0] == 0 or params.gain == 0.0:
         return np.zeros(2)
     hx, hy = float(heading_xy[0]), float(heading_xy[1])
@@ -93,5 +97,41 @@ def v1_field_unchecked(p_xy, velocity_xy, obstacles, params, heading_xy):
     # Eq. (2) sums the obstacles' pushes: two close posts add up to nearly 2 B. The sum is
     # limited to B, which stays below the top stick speed, so the operator can always push
     # through (the paper's requirement on B_k, made to hold for the sum).
+    if not cap:
+        return field
     total = math.hypot(field[0], field[1])
     return field * (params.gain / total) if total > params.gain else field
+
+
+def v1_shapes(p, velocity, table, params, heading_xy):
+    """V1 of the shapes of a ShapeTable (any of Drake's shapes; the flight volume's fence
+    pieces other than its planes), world frame, 3-D, not limited.
+
+    The paper's eq. (2)-(3) in three dimensions: the push B exp(-d^T Sigma^-1 d) along the
+    outward normal n at the shape's nearest point, with d = (distance to the surface) n and
+    Sigma^-1 = v_hat v_hat^T / 2 sigma_1^2 + (I - v_hat v_hat^T) / 2 sigma_2^2, v_hat the
+    direction of the commanded velocity ``velocity`` ``(3,)`` (the VRB's heading
+    ``heading_xy`` when still). Shapes farther than sqrt(60) max(sigma) push less than
+    1e-13 B and are left out. ``p`` ``(3,)``: the VRB origin (world, m). Returns ``(3,)`` m/s.
+    """
+    if len(table) == 0 or params.gain == 0.0:
+        return np.zeros(3)
+    direction = np.asarray(velocity, float) + params.still_speed * np.array([heading_xy[0], heading_xy[1], 0.0])
+    speed = np.linalg.norm(direction)
+    v_hat = direction / speed if speed > 1e-12 else np.array([heading_xy[0], heading_xy[1], 0.0])
+    reach = math.sqrt(60.0) * max(params.sigma_along, params.sigma_across)
+    _, _, distance, normal = near_entries(table, np.asarray(p, float)[None], reach)
+    if distance.size == 0:
+        return np.zeros(3)
+    offset = np.maximum(distance, 0.0)[:, None] * normal
+    along = offset @ v_hat
+    across_sq = np.maximum(np.einsum("md,md->m", offset, offset) - along ** 2, 0.0)
+    exponent = along ** 2 / (2.0 * params.sigma_along ** 2) + across_sq / (2.0 * params.sigma_across ** 2)
+    return (params.gain * np.exp(-exponent)) @ normal
+
+
+def limited(field, gain):
+    """``field`` scaled down to the magnitude ``gain`` if it is longer (eq. 2's sum, limited so
+    the operator can always push through)."""
+    total = float(np.linalg.norm(field))
+    return field * (gain / total) if total > gain else field

@@ -31,10 +31,13 @@ Sign conventions (sticks act in the VRB HEADING frame, not the world frame):
     throttle > 0 -> up (world +z); throttle 0 holds altitude. Set e2 = 0 to fly at a fixed height.
 
 V1 (eq. 2-3, ``obstacle_field.v1_field``) is added to the commanded horizontal velocity, with
-the heading v_hat taken from the stick's commanded velocity (the VRB's yaw when still). Its
+the heading v_hat taken from the stick's commanded velocity (the VRB's yaw when still); for
+shapes other than the paper's cylinders it is the same field in 3-D (``v1_shapes``). Its
 gain B must stay below the top stick speed e1/a so the operator can always push through (the
 paper's requirement; checked at construction): the VRB is virtual and the quads' own V2 field
-keeps them off the obstacle.
+keeps them off the obstacle. At the flight volume's planes (ground, ceiling, fence walls) the
+command is limited instead (``boundary_limit``): the VRB stops with its formation a standoff
+short of the plane, whatever the stick, and slides along it.
 
 Keyframes (``VrbKeyframeSource``): ``min_snap.min_snap_vrb`` through keyframed positions and
 Euler angles (the Pyramid "rotates in place": keep the position, key roll/pitch/yaw), evaluated
@@ -63,8 +66,9 @@ from drake_vrb.math.layouts import (
     VRB_POSITION,
 )
 from drake_vrb.math.linear_chains import companion, zoh_discretize
+from drake_vrb.vrb.boundary_limit import BoundaryLimiter
 from drake_vrb.vrb.min_snap import min_snap_vrb
-from drake_vrb.vrb.obstacle_field import VrbFieldParams, v1_field_unchecked
+from drake_vrb.vrb.obstacle_field import VrbFieldParams, limited, v1_field_unchecked, v1_shapes
 
 
 @dataclasses.dataclass
@@ -142,13 +146,16 @@ class VrbTeleopSource(LeafSystem):
         output_ports:
         - vrb_jet
         - obstacle_field
+        - boundary_limit
 
     ``filtered_command`` (8) from the JoystickFilter (its layout). ``vrb_jet`` (30): the
     ``(2, 5, 3)`` jet of p_WV (m) and of the ZYX angles of R_WV (rad; roll = pitch = 0), the
-    state itself (no direct feedthrough). ``obstacle_field`` (2): V1 (world xy, m/s) added
-    to the commanded velocity at the last update. ``speed_scale`` (1, optional: full speed when
-    unconnected): the safety layer's factor in [0, 1] on the stick commands, which slows the
-    VRB when the swarm cannot follow.
+    state itself (no direct feedthrough). ``obstacle_field`` (3): V1 (world, m/s) added
+    to the commanded velocity at the last update. ``boundary_limit`` (2): the speed (m/s) the
+    flight volume's planes took off the command at the last update, and the updates so far at
+    which they took any. ``speed_scale`` (1, optional: full speed when unconnected): the safety
+    layer's factor in [0, 1] on the stick commands, which slows the VRB when the swarm cannot
+    follow.
 
     Args:
         period: s (default 1/128).
@@ -156,10 +163,16 @@ class VrbTeleopSource(LeafSystem):
         obstacles: ``(K, 3)`` ``[x, y, radius]`` world frame, or None.
         initial_position: ``(3,)`` world (m); the VRB starts at rest.
         initial_yaw: rad.
+        shapes: a ShapeTable of the other obstacles V1 acts from (any of Drake's shapes), or None.
+        half_spaces: ``[(normal (3,), offset)]`` of the flight volume's planes (free where
+            ``normal . p >= offset``), kept by the boundary limiter.
+        slots: ``(M, 3)`` every slot of every formation (VRB frame), for the limiter's extent.
+        standoff: m the limiter keeps the slots off each plane.
     """
 
     def __init__(self, period=DEFAULT_PERIOD, params=None, obstacles=None,
-                 initial_position=(0.0, 0.0, 0.0), initial_yaw=0.0):
+                 initial_position=(0.0, 0.0, 0.0), initial_yaw=0.0, shapes=None, half_spaces=(), slots=None,
+                 standoff=0.0):
         super().__init__()
         check_positive(period, "VrbTeleopSource period")
         self.params = VrbDynamicsParams() if params is None else params
@@ -175,6 +188,10 @@ class VrbTeleopSource(LeafSystem):
         F, G = vrb_chain(self.params.a, self.params.alpha)
         self._phi, gamma = zoh_discretize(F, G, self.period)
         self._gamma = gamma[:, 0]
+        self.shapes = shapes if shapes is not None and len(shapes) else None
+        rates = sorted((self.params.a, self.params.alpha))
+        self.limiter = BoundaryLimiter(half_spaces, np.zeros((0, 3)) if slots is None else slots, standoff, F,
+                                       self._phi, self._gamma, rates) if half_spaces else None
         # Flat indices into the (2, 5, 3) jet of the four chains (columns x, y, z, yaw; rows
         # [p, v, a, j, s]); roll and pitch stay 0.
         orders = np.arange(JET_SIZE)[:, None]
@@ -187,10 +204,12 @@ class VrbTeleopSource(LeafSystem):
         initial[VRB_POSITION, 0] = initial_position
         initial[VRB_EULER, 0, EULER_YAW] = initial_yaw
         self._jet_index = self.DeclareDiscreteState(initial.reshape(-1))
-        self._field_index = self.DeclareDiscreteState(2)
+        self._field_index = self.DeclareDiscreteState(3)
+        self._limit_index = self.DeclareDiscreteState(2)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self._vrb_port = self.DeclareStateOutputPort("vrb_jet", self._jet_index)
         self._field_port = self.DeclareStateOutputPort("obstacle_field", self._field_index)
+        self._limit_port = self.DeclareStateOutputPort("boundary_limit", self._limit_index)
 
     def get_filtered_command_input_port(self):
         return self._command_port
@@ -204,24 +223,35 @@ class VrbTeleopSource(LeafSystem):
     def get_obstacle_field_output_port(self):
         return self._field_port
 
+    def get_boundary_limit_output_port(self):
+        return self._limit_port
+
     def step(self, jet, filtered, speed_scale=1.0):
         """One exact ZOH step: ``jet`` ``(2, 5, 3)``, ``filtered`` ``(8,)``, the safety layer's
-        ``speed_scale`` in [0, 1] (on the stick commands) -> (next jet, V1 (2,))."""
+        ``speed_scale`` in [0, 1] (on the stick commands) -> (next jet, V1 (3,), the speed the
+        boundary limiter removed (m/s))."""
         flat = np.asarray(jet, dtype=float).reshape(-1)
         yaw = float(flat[VRB_EULER_OFFSET + EULER_YAW])
         command = stick_velocity_command(filtered, yaw, self.params)
         if speed_scale != 1.0:
             command *= speed_scale
-        field = np.zeros(2)
+        field = np.zeros(3)
+        heading = (math.cos(yaw), math.sin(yaw))
         if self.obstacles.shape[0]:
-            field = v1_field_unchecked(flat[:2], command[:2], self.obstacles,
-                                       self.params.obstacle_field, (math.cos(yaw), math.sin(yaw)))
-            command[:2] += field
+            field[:2] = v1_field_unchecked(flat[:2], command[:2], self.obstacles, self.params.obstacle_field,
+                                           heading, cap=self.shapes is None)
+        if self.shapes is not None:
+            field = limited(field + v1_shapes(flat[:3], command[:3], self.shapes, self.params.obstacle_field,
+                                              heading), self.params.obstacle_field.gain)
+        command[:3] += field
         chains = flat[self._chain_entries]  # (5, 4): columns x, y, z, yaw; rows [p, v, a, j, s]
+        removed = 0.0
+        if self.limiter is not None:
+            command[:3], removed = self.limiter.limit(chains[:, :3], command[:3])
         chains = self._phi @ chains + self._gamma[:, None] * command[None, :]
         out = np.zeros(VRB_JET_SIZE)
         out[self._chain_entries] = chains
-        return out.reshape(2, JET_SIZE, 3), field
+        return out.reshape(2, JET_SIZE, 3), field, removed
 
     def _update(self, context, discrete_state):
         filtered = self._command_port.Eval(context)
@@ -229,9 +259,11 @@ class VrbTeleopSource(LeafSystem):
             raise RuntimeError(f"VrbTeleopSource: non-finite value on input 'filtered_command': {filtered.tolist()}")
         jet = context.get_discrete_state(self._jet_index).get_value()
         scale = float(self._scale_port.Eval(context)[0]) if self._scale_port.HasValue(context) else 1.0
-        new_jet, field = self.step(jet, filtered, scale)
+        new_jet, field, removed = self.step(jet, filtered, scale)
         discrete_state.get_mutable_vector(self._jet_index).set_value(new_jet.reshape(-1))
         discrete_state.get_mutable_vector(self._field_index).set_value(field)
+        limited_so_far = context.get_discrete_state(self._limit_index).get_value()[1] + (removed > 0)
+        discrete_state.get_mutable_vector(self._limit_index).set_value([removed, limited_so_far])
 
 
 class VrbKeyframeSource(LeafSystem):

@@ -2,6 +2,9 @@
 
 import numpy as np
 
+from drake_vrb.geometry.flight_volume import FenceZone, FlightVolume
+from drake_vrb.geometry.shapes import ShapeSpec
+from drake_vrb.geometry.world import World
 from drake_vrb.monitoring.clearance import (
     ClearanceMonitor,
     SeparationCache,
@@ -57,6 +60,8 @@ def test_clearance_monitor_matches_the_pure_function():
 
 
 def test_running_counts_match_the_samples():
+    """The monitor's running totals are its samples' figures summed (4 samples of one state),
+    with a cylinder, a box, the ground and a fence whose edge some quads are beyond."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
@@ -65,16 +70,27 @@ def test_running_counts_match_the_samples():
     state = np.zeros((20, 12))
     state[:, :3] = rng.uniform(-2, 2, size=(20, 3))
     obstacles = np.array([[0.0, 0.0, 0.6]])
+    volume = FlightVolume(inclusion=FenceZone(polygon=[[-1.5, -5.0], [5.0, -5.0], [5.0, 5.0], [-1.5, 5.0]]))
+    box = ShapeSpec("box", np.array([1.0, 1.0, 1.0]), np.eye(3), np.array([0.8, 0.8, 0.8]))
+    world = World.make(obstacles, [box], volume)
     builder = DiagramBuilder()
     source = builder.AddSystem(ConstantVectorSource(state.reshape(-1)))
-    monitor = builder.AddSystem(ClearanceMonitor(20, obstacles, 0.2, period=0.25))
+    monitor = builder.AddSystem(ClearanceMonitor(20, world, 0.2, period=0.25))
     builder.Connect(source.get_output_port(), monitor.GetInputPort("state"))
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(1.0)  # updates at 0, 0.25, 0.5, 0.75 (the one at 1.0 comes with the next step)
     counts = monitor.GetOutputPort("collision_counts").Eval(monitor.GetMyContextFromRoot(simulator.get_context()))
-    metrics = clearance_metrics([0.0], state[None, :, :3], obstacles, 0.2)
+    metrics = clearance_metrics([0.0], state[None, :, :3], obstacles, 0.2,
+                                (world.general_table, world.groups[len(obstacles):]))
     np.testing.assert_allclose(counts, [metrics["min_obstacle_clearance"], metrics["min_separation"],
-                                        4 * metrics["obstacle_collisions"], 4 * metrics["quad_collisions"]])
+                                        4 * metrics["obstacle_collisions"], 4 * metrics["quad_collisions"],
+                                        metrics["min_volume_clearance"], 4 * metrics["ground_contacts"],
+                                        4 * metrics["fence_breaches"]])
+    z, x = state[:, 2], state[:, 0]
+    assert metrics["ground_contacts"] == np.count_nonzero(z < 0.2) > 0       # body below z = 0
+    assert metrics["fence_breaches"] == np.count_nonzero(x < -1.5) > 0       # centre beyond the fence
+    inside_box = np.all(np.abs(state[:, :3] - 1.0) < 0.4 + 0.2, axis=1)
+    assert metrics["obstacle_collisions"] >= np.count_nonzero(inside_box)
     assert metrics["collisions"] > 0
 
 

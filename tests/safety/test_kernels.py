@@ -12,11 +12,11 @@ from drake_vrb.safety.certificates import (
     candidate_pairs,
     candidate_pairs_of,
     certificate_value,
+    free_certificates,
     near_obstacle_entries,
     pair_certificate,
 )
 from drake_vrb.safety.filter import SafetyParams, safety_constants
-from drake_vrb.safety.step import free_certificates
 
 
 @pytest.fixture(scope="module")

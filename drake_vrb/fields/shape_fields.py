@@ -1,0 +1,74 @@
+"""V2 (eq. 4) of any obstacle shape and of the flight volume's boundaries, world frame.
+
+The paper's cylinder field pushes along the horizontal offset from the cylinder's axis; for a
+shape of Drake's SceneGraph the push is along the gradient of its signed distance (the outward
+normal at the nearest point, :mod:`drake_vrb.geometry`), with the same magnitude profile of the
+distance to the surface (:class:`~drake_vrb.fields.fields.ShiftedGaussian`, exactly zero beyond
+its cut-off) and, for a shape with a horizontal normal, the same parting swirl round the side
+the quad is on (seen along its velocity, with the horizontal offset from the shape's origin).
+On a vertical cylinder this is the paper's field. The flight volume's boundaries (ground,
+ceiling, fences) push with the obstacle gain over a short range of their own
+(``VectorFieldParams.boundary_cutoff``) and without swirl: they only keep quads that the
+formation or a neighbour press towards them off the boundary, and a formation that the VRB
+keeps at that distance is not deformed at all.
+"""
+
+import numpy as np
+
+from drake_vrb.fields.fields import ShiftedGaussian, parting_direction
+from drake_vrb.geometry.queries import near_entries, signed_distances
+from drake_vrb.geometry.shapes import ORIGIN
+
+
+def boundary_profile(params):
+    """The V2 magnitude of the flight volume's boundaries: the obstacle gain at the boundary,
+    a Gaussian of width ``boundary_cutoff / 2`` that is exactly zero at ``boundary_cutoff``."""
+    return ShiftedGaussian(params.obstacle_gain, 0.5 * params.boundary_cutoff, 0.0, params.boundary_cutoff)
+
+
+def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, velocity_world=None,
+              p_reference=None):
+    """V2 of every shape of a ShapeTable, world frame.
+
+    Args:
+        p_world: ``(N, 3)`` the field-flow positions (world, m).
+        table: the ShapeTable; ``is_boundary`` ``(K,)`` marks the flight volume's rows.
+        params: VectorFieldParams; ``obstacle_profile``, ``boundary``: the magnitude profiles
+            of obstacles and of boundaries.
+        velocity_world: ``(N, 3)`` slot velocities (world, m/s), which pick the side to pass on.
+        p_reference: ``(N, 3)`` or None: the smoothed references; an entry's magnitude is then
+            taken at the nearer of the two distances (its direction stays the flow's).
+    Returns:
+        ``(rows, field (len(rows), 3))``: the quads with a nonzero field and that field
+        (m/s), or None where it is zero for every quad.
+    """
+    reach = np.full(len(p_world), max(obstacle_profile.zero_beyond, boundary.zero_beyond))
+    if p_reference is not None:     # the flow is within reach + lag of whatever the reference is near
+        lag = p_reference - p_world
+        reach += np.sqrt(np.einsum("nd,nd->n", lag, lag))
+    quads, shapes, distance, normal = near_entries(table, p_world, reach)
+    if p_reference is not None and quads.size:
+        distance = np.minimum(distance, signed_distances(table, p_reference[quads], shapes)[0])
+    if quads.size == 0:
+        return None
+    boundary_entry = is_boundary[shapes]
+    magnitude = np.where(boundary_entry, boundary(distance), obstacle_profile(distance))
+    active = magnitude > 0
+    if not active.any():
+        return None
+    quads, shapes, magnitude, normal = quads[active], shapes[active], magnitude[active], normal[active]
+    boundary_entry = boundary_entry[active]
+    push = magnitude[:, None] * normal
+    if params.obstacle_swirl:
+        swirl = ~boundary_entry & (np.abs(normal[:, 2]) < 1.0 - 1e-9)
+        if swirl.any():
+            offset = (p_world[quads[swirl], :2] - table.rows[shapes[swirl], ORIGIN:ORIGIN + 2])[:, None]
+            velocity = None if velocity_world is None else velocity_world[quads[swirl]]
+            turn = parting_direction(offset, velocity, params)[:, 0]
+            tangential = params.obstacle_swirl * turn * magnitude[swirl]
+            push[swirl, 0] -= tangential * normal[swirl, 1]
+            push[swirl, 1] += tangential * normal[swirl, 0]
+    rows, inverse = np.unique(quads, return_inverse=True)
+    field = np.zeros((rows.size, 3))
+    np.add.at(field, inverse, push)
+    return rows, field
