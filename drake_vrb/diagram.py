@@ -14,13 +14,18 @@ as above and exports the output ports of :data:`EXPORTED_OUTPUTS`, so users can 
 systems, log any port, or linearize a sub-diagram.
 """
 
+import dataclasses
+
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.formations.planner import FormationPlanner
-from drake_vrb.geometry.scene import register_world
+from drake_vrb.geometry.movers import MovingObstacles
+from drake_vrb.geometry.scene import register_moving, register_world
+from drake_vrb.geometry.shapes import bounding_radius
+from drake_vrb.mavlink.obstacle_feed import MavlinkObstacleFeed
 from drake_vrb.monitoring.clearance import ClearanceMonitor
 from drake_vrb.monitoring.visualizer import SwarmVisualizer
 from drake_vrb.operator_input.scripted import ScriptedOperator
@@ -80,6 +85,28 @@ def scene_extent(scenario):
     return target[:2], reach
 
 
+def add_moving_obstacles(builder, scene_graph, source, world, period):
+    """The ``moving_obstacles`` subsystem (``geometry.movers.MovingObstacles``) posing the
+    world's movers in SceneGraph (a live one's feed opened here), or ``(None, [])`` without
+    movers; returns it and the movers' frame ids."""
+    if not world.movers:
+        return None, []
+    frames = register_moving(scene_graph, source, world)
+    movers = [mover if mover.trajectory is not None else dataclasses.replace(
+        mover, feed=MavlinkObstacleFeed(mover.motion.live, mover.spec.name)) for mover in world.movers]
+    system = builder.AddNamedSystem("moving_obstacles", MovingObstacles(
+        movers, period, [bounding_radius(mover.spec) for mover in movers], frames))
+    builder.Connect(system.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(source))
+    return system, frames
+
+
+def connect_moving(builder, moving, system):
+    """Connect the movers' ``obstacle_motion`` and ``obstacle_status`` to ``system``'s inputs."""
+    if moving is not None:
+        builder.Connect(moving.get_obstacle_motion_output_port(), system.get_obstacle_motion_input_port())
+        builder.Connect(moving.get_obstacle_status_output_port(), system.get_obstacle_status_input_port())
+
+
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_override=None):
     """The swarm diagram of ``scenario`` (a ``LoadedScenario`` from ``load_scenario``).
 
@@ -128,7 +155,13 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
 
     planner = builder.AddNamedSystem("formation_planner", FormationPlanner(
         library, config.initial_formation, scenario.transformation_duration, planning))
-    fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, world, config.fields, planning))
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    source = register_world(scene_graph, world, height=2.0 * scenario.initial_vrb_pose()[0][2] + 2.0,
+                            extent=scene_extent(scenario))
+    moving, moving_frames = add_moving_obstacles(builder, scene_graph, source, world, planning)
+    horizon = scenario.safety_constants().mover_horizon
+    fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, world, config.fields, planning, horizon))
+    connect_moving(builder, moving, fields)
     composer = builder.AddNamedSystem("composer", VrbComposer(n))
     vrb_port = vrb_source.get_vrb_jet_output_port()
     builder.Connect(operator.get_formation_request_output_port(),
@@ -144,6 +177,7 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
     if config.safety.enabled:
         safety = builder.AddNamedSystem("safety", SafetyFilter(n, scenario.safety_constants(), world))
         builder.Connect(reference_port, safety.get_nominal_reference_input_port())
+        connect_moving(builder, moving, safety)
         reference_port = safety.get_flat_reference_output_port()
         if not config.operator.keyframes:  # a keyframed VRB keeps its schedule
             builder.Connect(safety.get_speed_scale_output_port(), vrb_source.get_speed_scale_input_port())
@@ -179,12 +213,10 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
             state_port = plant.get_state_output_port()
 
-    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-    register_world(scene_graph, world, height=2.0 * scenario.initial_vrb_pose()[0][2] + 2.0,
-                   extent=scene_extent(scenario))
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
         n, world, params.radius, period=scenario.monitor_period))
     builder.Connect(state_port, clearance.get_state_input_port())
+    connect_moving(builder, moving, clearance)
     if meshcat is not None:
         # Cylinders drawn well above the start altitude (they are infinitely tall in the model).
         height = 2.0 * scenario.initial_vrb_pose()[0][2] + 2.0
@@ -192,7 +224,10 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             meshcat, n, params, world, config=config.visualization, library=library,
             transformation_duration=scenario.transformation_duration or library.transformation_duration,
             vrb_dynamics=None if config.operator.keyframes else config.vrb_dynamics,
-            camera=camera_pose(scenario), obstacle_height=height, scene_graph=scene_graph))
+            camera=camera_pose(scenario), obstacle_height=height, scene_graph=scene_graph,
+            moving_frames=moving_frames))
+        if moving is not None:
+            builder.Connect(moving.get_obstacle_motion_output_port(), visualizer.get_obstacle_motion_input_port())
         builder.Connect(state_port, visualizer.get_state_input_port())
         builder.Connect(vrb_port, visualizer.get_vrb_jet_input_port())
         builder.Connect(planner.get_formation_index_output_port(), visualizer.get_formation_index_input_port())
@@ -205,6 +240,9 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
         if hasattr(operator, "get_input_status_output_port"):  # a live source
             builder.Connect(operator.get_input_status_output_port(), visualizer.get_input_status_input_port())
 
+    if moving is not None:
+        exports["obstacle_motion"] = ("moving_obstacles", "obstacle_motion")
+        exports["obstacle_status"] = ("moving_obstacles", "obstacle_status")
     for name, (system_name, port_name) in exports.items():
         system = next(s for s in builder.GetSystems() if s.get_name() == system_name)
         builder.ExportOutput(system.GetOutputPort(port_name), name)

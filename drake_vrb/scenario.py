@@ -21,7 +21,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from drake_vrb.feasibility import check_flight, check_ranges, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
-from drake_vrb.geometry.config import Obstacle, obstacle_spec
+from drake_vrb.geometry.config import Obstacle, mover, obstacle_spec
 from drake_vrb.geometry.flight_volume import FlightVolume
 from drake_vrb.geometry.world import World
 from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
@@ -394,15 +394,16 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     if len(config.initial_vrb.position) != 3:
         raise ScenarioError(f"{where}: initial_vrb.position: expected [x, y, z]")
     try:
-        specs = [obstacle_spec(obstacle, f"obstacles[{i}]", base_dir) for i, obstacle in enumerate(config.obstacles)]
-    except ValueError as error:
-        raise ScenarioError(f"{where}: {error}") from None
-    obstacles = np.array([[*spec.p_WO[:2], spec.size[0]] for spec in specs if spec.kind == "vertical_cylinder"],
-                         dtype=float).reshape(-1, 3)
-    try:
+        specs, movers = [], []
+        for i, obstacle in enumerate(config.obstacles):
+            spec = obstacle_spec(obstacle, f"obstacles[{i}]", base_dir)
+            moving = mover(obstacle, spec, f"obstacles[{i}]", notes)
+            (specs if moving is None else movers).append(spec if moving is None else moving)
         config.flight_volume = revalidated(config.flight_volume)
-        world = World.make(obstacles, [spec for spec in specs if spec.kind != "vertical_cylinder"],
-                           config.flight_volume)
+        still = [spec for spec in specs if spec.kind != "vertical_cylinder"]
+        obstacles = np.array([[*spec.p_WO[:2], spec.size[0]] for spec in specs if spec.kind == "vertical_cylinder"],
+                             dtype=float).reshape(-1, 3)
+        world = World.make(obstacles, still, config.flight_volume, movers)
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
     if not config.formations:

@@ -36,6 +36,7 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import LogVectorOutput
 from threadpoolctl import threadpool_limits
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
@@ -145,6 +146,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         scenario, meshcat=meshcat, operator_source=operator_source, plant_override=plant_override))
     safety = config.safety.enabled
     swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
+    mover_log = (LogVectorOutput(swarm.GetOutputPort("obstacle_motion"), builder, config.log.period)
+                 if swarm.HasOutputPort("obstacle_motion") else None)
     for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
     if progress:
@@ -197,6 +200,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         log = finite_prefix(swarm_logger.arrays(swarm_logger.GetMyContextFromRoot(context), scenario.obstacles,
                                                 scenario.params.radius, limits))
         log.update(scenario.world.log_arrays())
+        if mover_log is not None:    # (same period and offset as the swarm log: the same samples)
+            data = mover_log.FindLog(context).data().T
+            log["mover_motion"] = data[:len(log["t"])].reshape(len(log["t"]), -1, 12)
         summary = summarize(log, limits[2:] if safety else (1.0, 1.0, 1.0))
         summary.update({
             "scenario": str(scenario.source),

@@ -10,6 +10,7 @@ import numpy as np
 from drake_vrb.feasibility import KEYFRAME_SAMPLES
 from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.geometry.flight_volume import check_inside
+from drake_vrb.geometry.movers import place_moving_rows
 from drake_vrb.geometry.queries import distance_matrix
 from drake_vrb.geometry.world import OBSTACLE
 from drake_vrb.vrb.boundary_limit import formation_extent
@@ -37,6 +38,20 @@ def check_start(config, params, library, world, p_WQ):
             start_clearance = min(start_clearance, float(distance[i, k]))
         if world.volume is not None:
             check_inside(world.volume, p_WQ, margin, "flight_volume")
+        if world.movers:     # the scripted movers where they start
+            motion = np.array([m.scripted_motion(0.0) if m.trajectory is not None else np.zeros(12)
+                               for m in world.movers] + [np.zeros(12)] * len(world.keep_outs))
+            seen = np.array([[m.trajectory is not None, 0.0, 0.0] for m in world.movers]
+                            + [[0.0, 0.0, 0.0]] * len(world.keep_outs))
+            rows = place_moving_rows(world.table.rows.copy(), world.first_mover, world.moving, motion, seen, 0.0, 0.0,
+                                     swept=False)
+            distance = distance_matrix(world.table.with_rows(rows), p_WQ)
+            for k in range(world.first_mover, world.first_mover + len(world.movers)):
+                i = int(np.argmin(distance[:, k]))
+                if distance[i, k] < params.radius:
+                    raise ValueError(f"obstacles[{_obstacle_index(config, world, k)}]: the moving obstacle starts on "
+                                     f"the initial formation (quad {i} is {params.radius - distance[i, k]:.3f} m "
+                                     f"inside it)")
     try:
         config.safety.acceleration_box(params)
     except ValueError as error:
@@ -91,7 +106,10 @@ def check_volume(config, params, library, world):
 
 
 def _obstacle_index(config, world, row):
-    """The ``obstacles[]`` index of a World table row (cylinders first, then the other shapes)."""
-    cylinders = [i for i, o in enumerate(config.obstacles) if o.shape == "vertical_cylinder"]
-    others = [i for i, o in enumerate(config.obstacles) if o.shape != "vertical_cylinder"]
-    return (cylinders + others)[row]
+    """The ``obstacles[]`` index of a World table row (cylinders first, then the other shapes,
+    the boundaries, then the movers)."""
+    still = [(i, o) for i, o in enumerate(config.obstacles) if not o.motion.given]
+    order = ([i for i, o in still if o.shape == "vertical_cylinder"]
+             + [i for i, o in still if o.shape != "vertical_cylinder"]
+             + [None] * len(world.boundaries) + [i for i, o in enumerate(config.obstacles) if o.motion.given])
+    return order[row]

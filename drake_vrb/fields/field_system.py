@@ -19,7 +19,8 @@ from drake_vrb.fields.fields import (
     v3_pair_field,
 )
 from drake_vrb.fields.shape_fields import boundary_profile, v2_shapes
-from drake_vrb.geometry.world import OBSTACLE, as_world
+from drake_vrb.geometry.movers import MovingRowInputs
+from drake_vrb.geometry.world import BOUNDARY_GROUPS, as_world
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import (
     DEFAULT_PERIOD,
@@ -65,12 +66,16 @@ class VectorFieldSystem(LeafSystem):
         input_ports:
         - slot_targets
         - vrb_jet
+        - obstacle_motion (with moving obstacles)
+        - obstacle_status (with moving obstacles)
         output_ports:
         - local_reference
         - field_magnitude
 
     ``slot_targets`` (15N): the planner's slot jets r_i^d ``(N, 5, 3)`` (VRB frame, m).
-    ``vrb_jet`` (30): the VRB jet ``(2, 5, 3)``. ``local_reference`` (15N): p_VQ = r_i^d + e_i,
+    ``vrb_jet`` (30): the VRB jet ``(2, 5, 3)``. ``obstacle_motion`` and ``obstacle_status``
+    place the moving obstacles' rows (``geometry.movers.MovingObstacles``' layout; V2 pushes from
+    where a mover can be within ``mover_horizon``). ``local_reference`` (15N): p_VQ = r_i^d + e_i,
     jets ``(N, 5, 3)`` (VRB frame, m). ``field_magnitude`` (N): |V2 + V3| per quad (m/s) at the
     last update.
 
@@ -106,14 +111,14 @@ contact). V2 also reads the slot velocities
     for N = 1000 (1.2 / 2.0 ms before these shortcuts).
     """
 
-    def __init__(self, num_quads, obstacles=None, params=None, period=DEFAULT_PERIOD):
+    def __init__(self, num_quads, obstacles=None, params=None, period=DEFAULT_PERIOD, mover_horizon=1.25):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "VectorFieldSystem")
         check_positive(period, "VectorFieldSystem period")
         self.world = world = as_world(obstacles)
         self.obstacles = world.cylinders
         self._shapes = world.general_table     # every shape but the cylinders, and the boundaries
-        self._is_boundary = world.groups[len(world.cylinders):] != OBSTACLE
+        self._is_boundary = np.isin(world.groups[len(world.cylinders):], BOUNDARY_GROUPS)
         self.params = VectorFieldParams() if params is None else params
         self.period = float(period)
         F, G, self._jet_map = reference_chain(self.params.formation_gain, self.params.smoothing_rate)
@@ -139,6 +144,8 @@ contact). V2 also reads the slot velocities
         self._union = None
         self._slot_port = self.DeclareVectorInputPort("slot_targets", LOCAL_JET_SIZE * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)
+        self._movers = MovingRowInputs(self, self._shapes, world.moving, world.first_mover - len(world.cylinders),
+                                       mover_horizon, self.period)
         # State (N, 5, 3): axis 1 is [z, e, e', e'', e'''] (not a jet; see _jet_map).
         self._chain_index = self.DeclareDiscreteState(LOCAL_JET_SIZE * n)
         self._magnitude_index = self.DeclareDiscreteState(n)
@@ -155,6 +162,12 @@ contact). V2 also reads the slot velocities
     def get_vrb_jet_input_port(self):
         return self._vrb_port
 
+    def get_obstacle_motion_input_port(self):
+        return self._movers.motion_port
+
+    def get_obstacle_status_input_port(self):
+        return self._movers.status_port
+
     def get_local_reference_output_port(self):
         return self._local_port
 
@@ -162,7 +175,7 @@ contact). V2 also reads the slot velocities
         return self._magnitude_port
 
     # -- pure step (also used by benchmarks) --
-    def fields(self, slot_positions, z, vrb, e=None, slot_velocities=None):
+    def fields(self, slot_positions, z, vrb, e=None, slot_velocities=None, shapes=None):
         """V2 + V3 (VRB frame, ``(N, 3)``) at the flow positions ``slot_positions + z``, or
         where the smoothed references ``slot_positions + e`` are nearer (e None: the flow
         only)."""
@@ -175,7 +188,7 @@ contact). V2 also reads the slot velocities
                 rows, field = near
                 total[rows] = field
         if len(self._shapes) and self.params.obstacle_gain != 0.0:
-            near = self._shape_field(r, smoothed, vrb, slot_velocities)
+            near = self._shape_field(r, smoothed, vrb, slot_velocities, self._shapes if shapes is None else shapes)
             if near is not None:
                 rows, field = near
                 total[rows] += field
@@ -214,13 +227,13 @@ contact). V2 also reads the slot velocities
                                       surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
 
-    def _shape_field(self, r, smoothed, vrb, slot_velocities):
+    def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes):
         """V2 of the shapes and the flight volume (:func:`~drake_vrb.fields.shape_fields.v2_shapes`)
         in the VRB frame: ``(rows, V2 (len(rows), 3))`` or None."""
         R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
         p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
         p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
-        near = v2_shapes(p_WQ, self._shapes, self._is_boundary, self.params, self._obstacle_profile,
+        near = v2_shapes(p_WQ, shapes, self._is_boundary, self.params, self._obstacle_profile,
                          self._boundary_profile, self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
         if near is None:
             return None
@@ -248,13 +261,14 @@ contact). V2 also reads the slot velocities
             self._union_of = (pairs, smoothed_pairs)
         return self._union
 
-    def step(self, chain, slots, vrb):
+    def step(self, chain, slots, vrb, shapes=None):
         """One exact ZOH step: ``chain`` ``(N, 5, 3)``, slot jets ``(N, 5, 3)`` (or positions
-        ``(N, 3)``), VRB jet ``(2, 5, 3)`` -> (next chain, field ``(N, 3)``)."""
+        ``(N, 3)``), VRB jet ``(2, 5, 3)``, the shape table with the moving rows placed (None:
+        as built) -> (next chain, field ``(N, 3)``)."""
         slots = np.asarray(slots, dtype=float)
         slot_velocities = slots[:, 1] if slots.ndim == 3 else None
         slot_positions = slots[:, 0] if slots.ndim == 3 else slots
-        field = self.fields(slot_positions, chain[:, 0], vrb, chain[:, 1], slot_velocities)
+        field = self.fields(slot_positions, chain[:, 0], vrb, chain[:, 1], slot_velocities, shapes)
         new_chain = (chain.reshape(-1, 3 * JET_SIZE) @ self._phi_rows).reshape(chain.shape)
         new_chain += self._gamma_column * field[:, None, :]
         return new_chain, field
@@ -272,7 +286,7 @@ contact). V2 also reads the slot velocities
     def _update(self, context, discrete_state):
         slots, vrb = self._inputs(context)
         chain = context.get_discrete_state(self._chain_index).get_value().reshape(self.num_quads, JET_SIZE, 3)
-        new_chain, field = self.step(chain, slots, vrb)
+        new_chain, field = self.step(chain, slots, vrb, self._movers.table(context))
         discrete_state.get_mutable_vector(self._chain_index).set_value(new_chain.reshape(-1))
         discrete_state.get_mutable_vector(self._magnitude_index).set_value(
             np.sqrt(np.einsum("nd,nd->n", field, field)))

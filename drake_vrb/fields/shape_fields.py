@@ -6,7 +6,9 @@ normal at the nearest point, :mod:`drake_vrb.geometry`), with the same magnitude
 distance to the surface (:class:`~drake_vrb.fields.fields.ShiftedGaussian`, exactly zero beyond
 its cut-off) and, for a shape with a horizontal normal, the same parting swirl round the side
 the quad is on (seen along its velocity, with the horizontal offset from the shape's origin).
-On a vertical cylinder this is the paper's field. The flight volume's boundaries (ground,
+On a vertical cylinder this is the paper's field. A moving shape pushes from the farthest it can
+reach towards the quad within its horizon (:mod:`drake_vrb.geometry.movers`), so quads make
+way before it arrives. The flight volume's boundaries (ground,
 ceiling, fences) push with the obstacle gain over a short range of their own
 (``VectorFieldParams.boundary_cutoff``) and without swirl: they only keep quads that the
 formation or a neighbour press towards them off the boundary, and a formation that the VRB
@@ -16,8 +18,8 @@ keeps at that distance is not deformed at all.
 import numpy as np
 
 from drake_vrb.fields.fields import ShiftedGaussian, parting_direction
-from drake_vrb.geometry.queries import near_entries, signed_distances
-from drake_vrb.geometry.shapes import ORIGIN
+from drake_vrb.geometry.queries import motion_reaches, near_entries, signed_distances
+from drake_vrb.geometry.shapes import HORIZON, ORIGIN
 
 
 def boundary_profile(params):
@@ -49,6 +51,9 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
     quads, shapes, distance, normal = near_entries(table, p_world, reach)
     if p_reference is not None and quads.size:
         distance = np.minimum(distance, signed_distances(table, p_reference[quads], shapes)[0])
+    if quads.size and (table.rows[shapes, HORIZON] > 0).any():
+        # a moving shape pushes from where it can be within its horizon, along the push
+        distance = distance - motion_reaches(table, shapes, normal)
     if quads.size == 0:
         return None
     boundary_entry = is_boundary[shapes]

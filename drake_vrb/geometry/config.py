@@ -22,7 +22,10 @@ prism              ``position`` [x, y] or [x, y, 0], ``points`` [[x, y], ...]: a
 =================  ===========================================================================
 
 A non-convex obstacle is several convex ones (a gate: two posts and a beam); a mesh stands for
-its convex hull.
+its convex hull. Any shape but a half-space may move: ``motion`` (:mod:`drake_vrb.geometry.movers`)
+gives scripted keyframes of its frame or a live feed, and the declared bounds ``max_speed`` and
+``max_acceleration``; ``position`` is then optional (the first keyframe's) and ``rpy`` / ``axis``
+orient the shape in the moving frame.
 """
 
 import dataclasses
@@ -32,7 +35,8 @@ import numpy as np
 from pydrake.geometry import Convex
 
 from drake_vrb.geometry.flight_volume import is_convex, self_intersects, signed_area
-from drake_vrb.geometry.shapes import KINDS, ShapeSpec, rotation_to
+from drake_vrb.geometry.movers import LIVE_MESSAGES, Mover, ObstacleMotion, keyframe_trajectory, peak_speed
+from drake_vrb.geometry.shapes import KINDS, ShapeSpec, bounding_radius, rotation_to
 from drake_vrb.math.checks import check_coordinates
 from drake_vrb.math.rotations import rotation_from_rpy
 
@@ -66,12 +70,13 @@ class Obstacle:
     points: list[list[float]] = dataclasses.field(default_factory=list)
     mesh: str = ""
     scale: float = 1.0
+    motion: ObstacleMotion = dataclasses.field(default_factory=ObstacleMotion)
 
     def given(self):
-        """The keys set away from their empty defaults."""
+        """The keys set away from their empty defaults (besides shape, name and motion)."""
         defaults = Obstacle()
         return {f.name for f in dataclasses.fields(self)
-                if f.name not in ("shape", "name") and getattr(self, f.name) != getattr(defaults, f.name)}
+                if f.name not in ("shape", "name", "motion") and getattr(self, f.name) != getattr(defaults, f.name)}
 
 
 def _vector(value, length, where, positive=False):
@@ -105,7 +110,8 @@ def obstacle_spec(obstacle, where, base_dir="."):
     extra = sorted(given - KEYS[kind])
     if extra:
         raise ValueError(f"{where}: a {kind} takes {sorted(KEYS[kind])}, not {extra}")
-    missing = sorted(REQUIRED[kind] - given)
+    moving = obstacle.motion.given
+    missing = sorted(REQUIRED[kind] - given - ({"position", "center"} if moving else set()))
     if kind == "convex" and not (given & {"points", "mesh"}):
         missing.append("points or mesh")
     if missing:
@@ -118,7 +124,7 @@ def obstacle_spec(obstacle, where, base_dir="."):
         raise ValueError(f"{where}.radius: expected a positive number, got {obstacle.radius}")
     size[0] = obstacle.radius
     if kind == "vertical_cylinder":
-        centre = _vector(obstacle.center, 2, f"{where}.center")
+        centre = _vector(obstacle.center, 2, f"{where}.center") if obstacle.center else np.zeros(2)
         return ShapeSpec(kind, np.array([*centre, 0.0]), np.eye(3), size, name=name)
     if kind in ("capsule", "cylinder"):
         if not obstacle.length > 0:
@@ -144,7 +150,7 @@ def obstacle_spec(obstacle, where, base_dir="."):
         if not is_convex(polygon):
             raise ValueError(f"{where}.points: a prism must be convex (split a concave one into several)")
         return ShapeSpec(kind, position, np.eye(3), size, polygon, name=name)
-    position = _vector(obstacle.position, 3, f"{where}.position")
+    position = _vector(obstacle.position, 3, f"{where}.position") if obstacle.position else np.zeros(3)
     if kind == "half_space":
         normal = _vector(obstacle.normal, 3, f"{where}.normal")
         if np.linalg.norm(normal) < 1e-9:
@@ -173,3 +179,42 @@ def obstacle_spec(obstacle, where, base_dir="."):
         if len(points) < 4 or np.linalg.matrix_rank(points - points.mean(axis=0), tol=1e-6) < 3:
             raise ValueError(f"{where}.points: expected points that span a volume (at least 4, not coplanar)")
     return ShapeSpec(kind, position, _rotation(obstacle, where), size, points, name=name)
+
+
+def mover(obstacle, spec, where, notes):
+    """The :class:`~drake_vrb.geometry.movers.Mover` of an obstacle with a ``motion`` (spec: its
+    ShapeSpec, placed in the moving frame), or None; a scripted path faster than its declared
+    bound is noted in ``notes`` (and counted as it flies). ValueError naming ``where``."""
+    motion = obstacle.motion
+    if not motion.given:
+        if motion.max_speed or motion.max_acceleration:
+            raise ValueError(f"{where}.motion: expected keyframes or a live feed with the bounds")
+        return None
+    where = f"{where}.motion"
+    if spec.kind == "half_space":
+        raise ValueError(f"{where}: a half_space cannot move")
+    if motion.keyframes and motion.live.endpoint:
+        raise ValueError(f"{where}: give keyframes or live, not both")
+    if not (motion.max_speed > 0 and motion.max_acceleration > 0):
+        raise ValueError(f"{where}: a moving obstacle needs positive max_speed (m/s) and max_acceleration (m/s^2), "
+                         f"the bounds the safety layer rests on; got {motion.max_speed} and {motion.max_acceleration}")
+    local = dataclasses.replace(spec, p_WO=np.zeros(3))
+    if motion.live.endpoint:
+        live = motion.live
+        if live.message not in LIVE_MESSAGES:
+            raise ValueError(f"{where}.live.message: expected one of {list(LIVE_MESSAGES)}, got {live.message!r}")
+        if not 0 < live.system_id < 256:
+            raise ValueError(f"{where}.live.system_id: expected the sender's system id (1-255), got {live.system_id}")
+        if live.message != "LOCAL_POSITION_NED" and len(live.origin) != 3:
+            raise ValueError(f"{where}.live.origin: {live.message} is geodetic: expected [lat, lon, alt] of the "
+                             f"world origin, got {live.origin}")
+        if not live.timeout > 0:
+            raise ValueError(f"{where}.live.timeout: expected a positive number of seconds, got {live.timeout}")
+        return Mover(local, motion)
+    trajectory = keyframe_trajectory(motion.keyframes, where)
+    result = Mover(local, motion, trajectory)
+    peak = peak_speed(result, bounding_radius(local))
+    if peak > motion.max_speed * 1.001:
+        notes.append(f"{where}: its keyframes move it at up to {peak:.3g} m/s, above its max_speed "
+                     f"{motion.max_speed:g} m/s: the safety layer's guarantee does not cover it there (counted)")
+    return result

@@ -18,23 +18,30 @@ import numpy as np
 from numba import types
 
 from drake_vrb.geometry.shapes import (
+    ACCELERATION,
     BOUND,
     BOX,
+    CAP,
     CAPSULE,
     CYLINDER,
     ELLIPSOID,
     HALF_SPACE,
+    HORIZON,
     INFLATION,
     KIND,
     ORIGIN,
+    PLANAR,
     PLANE_COUNT,
     PLANE_FIRST,
     PRISM,
+    REACH,
     ROTATION,
     SIZE,
     SPHERE,
+    SPREAD,
     TRIANGLE_COUNT,
     TRIANGLE_FIRST,
+    VELOCITY,
     VERTEX_COUNT,
     VERTEX_FIRST,
     VERTICAL_CYLINDER,
@@ -306,9 +313,33 @@ def signed_distance(rows, vertices, triangles, planes, k, px, py, pz):
 
 
 @kernel()
+def motion_reach(rows, k, ux, uy, uz):
+    """m: how far shape k's points can reach along the unit u over its horizon (0 for a still
+    shape): ``min(max_{0 <= s <= T} u . (v s + a s^2 / 2) + spread |u'|, cap |u'|)`` with u'
+    the horizontal part of u for a planar mover, else u."""
+    horizon = rows[k, HORIZON]
+    if horizon <= 0.0:
+        return 0.0
+    along_v = ux * rows[k, VELOCITY] + uy * rows[k, VELOCITY + 1] + uz * rows[k, VELOCITY + 2]
+    along_a = ux * rows[k, ACCELERATION] + uy * rows[k, ACCELERATION + 1] + uz * rows[k, ACCELERATION + 2]
+    best = max(0.0, along_v * horizon + 0.5 * along_a * horizon * horizon)   # the ends s = 0, T
+    if along_a < 0.0:
+        s = -along_v / along_a                                               # the vertex of the parabola
+        if 0.0 < s < horizon:
+            best = max(best, along_v * s + 0.5 * along_a * s * s)
+    scale = math.sqrt(ux * ux + uy * uy) if rows[k, PLANAR] != 0.0 else 1.0
+    return min(best + scale * rows[k, SPREAD], scale * rows[k, CAP])
+
+
+@kernel()
 def relative_support(rows, vertices, k, ux, uy, uz):
-    """``h(u) - u . p_WO`` (m) of shape k, inflation included, for the unit direction u
-    (world); inf where the shape is unbounded along u."""
+    """``h(u) - u . p_WO`` (m) of shape k, inflation and motion over its horizon included, for
+    the unit direction u (world); inf where the shape is unbounded along u."""
+    return _still_support(rows, vertices, k, ux, uy, uz) + motion_reach(rows, k, ux, uy, uz)
+
+
+@kernel()
+def _still_support(rows, vertices, k, ux, uy, uz):
     kind = int(rows[k, KIND])
     s0, s1, s2 = rows[k, SIZE], rows[k, SIZE + 1], rows[k, SIZE + 2]
     inflation = rows[k, INFLATION]
@@ -341,13 +372,14 @@ def relative_support(rows, vertices, k, ux, uy, uz):
 
 @kernel()
 def distance_lower_bound(rows, k, px, py, pz):
-    """A cheap lower bound of :func:`signed_distance` (from the bounding radius)."""
+    """A cheap lower bound of :func:`signed_distance` less the shape's motion reach (from the
+    bounding radius): below it no point of the shape can come over its horizon."""
     kind = int(rows[k, KIND])
     if kind == HALF_SPACE:
-        return _local(rows, k, px, py, pz)[2] - rows[k, INFLATION]
+        return _local(rows, k, px, py, pz)[2] - rows[k, INFLATION] - rows[k, REACH]
     dx, dy = px - rows[k, ORIGIN], py - rows[k, ORIGIN + 1]
     dz = 0.0 if kind == VERTICAL_CYLINDER or kind == PRISM else pz - rows[k, ORIGIN + 2]
-    return math.sqrt(dx * dx + dy * dy + dz * dz) - rows[k, BOUND] - rows[k, INFLATION]
+    return math.sqrt(dx * dx + dy * dy + dz * dz) - rows[k, BOUND] - rows[k, INFLATION] - rows[k, REACH]
 
 
 @kernel(types.void(IN2, IN2, INDEX2, IN2, IN2, INDEX1, OUT1, OUT2))
@@ -366,11 +398,18 @@ def support_kernel(rows, vertices, shapes, directions, out):
         out[m] = relative_support(rows, vertices, shapes[m], directions[m, 0], directions[m, 1], directions[m, 2])
 
 
+@kernel(types.void(IN2, INDEX1, IN2, OUT1))
+def reach_kernel(rows, shapes, directions, out):
+    """:func:`motion_reach` of shapes ``(M,)`` along unit directions ``(M, 3)``."""
+    for m in range(shapes.shape[0]):
+        out[m] = motion_reach(rows, shapes[m], directions[m, 0], directions[m, 1], directions[m, 2])
+
+
 @kernel(types.int64(IN2, IN2, INDEX2, IN2, IN2, IN1, OUT_INDEX2, OUT1, OUT2))
 def near_kernel(rows, vertices, triangles, planes, points, reach, entries, distance, gradient):
-    """(point, shape) entries whose signed distance is below the point's ``reach`` ``(N,)``,
-    in point-then-shape order: fills ``entries`` ``(M, 2)``, ``distance``, ``gradient`` while
-    they have room and returns the count."""
+    """(point, shape) entries whose signed distance (less a moving shape's reach) is below the
+    point's ``reach`` ``(N,)``, in point-then-shape order: fills ``entries`` ``(M, 2)``,
+    ``distance``, ``gradient`` while they have room and returns the count."""
     count = 0
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
@@ -378,7 +417,7 @@ def near_kernel(rows, vertices, triangles, planes, points, reach, entries, dista
             if distance_lower_bound(rows, k, px, py, pz) >= reach[i]:
                 continue
             d, gx, gy, gz = signed_distance(rows, vertices, triangles, planes, k, px, py, pz)
-            if d < reach[i]:
+            if d - rows[k, REACH] < reach[i]:       # (a moving shape: what it can reach)
                 if count < entries.shape[0]:
                     entries[count, 0], entries[count, 1] = i, k
                     distance[count] = d

@@ -4,7 +4,7 @@ gradients, support functions, and the (point, shape) entries within reach (compi
 
 import numpy as np
 
-from drake_vrb.geometry.kernels import distances_kernel, near_kernel, support_kernel
+from drake_vrb.geometry.kernels import distances_kernel, near_kernel, reach_kernel, support_kernel
 
 
 def signed_distances(table, points, shapes):
@@ -33,6 +33,16 @@ def support(table, shapes, directions):
     out = np.empty(len(directions))
     if len(directions):
         support_kernel(table.rows, table.vertices, np.ascontiguousarray(shapes, np.int64), directions, out)
+    return out
+
+
+def motion_reaches(table, shapes, directions):
+    """``(M,)`` m: how far each moving shape ``shapes`` ``(M,)`` can reach along the unit
+    ``directions`` ``(M, 3)`` over its horizon (0 for a still one)."""
+    directions = np.ascontiguousarray(directions, float).reshape(-1, 3)
+    out = np.empty(len(directions))
+    if len(directions):
+        reach_kernel(table.rows, np.ascontiguousarray(shapes, np.int64), directions, out)
     return out
 
 

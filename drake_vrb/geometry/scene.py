@@ -11,6 +11,7 @@ import logging
 import numpy as np
 from pydrake.geometry import (
     Box,
+    GeometryFrame,
     GeometryInstance,
     MakePhongIllustrationProperties,
     ProximityProperties,
@@ -24,6 +25,7 @@ from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE
 
 COLORS = {OBSTACLE: (0.55, 0.55, 0.6, 0.6), GROUND: (0.55, 0.65, 0.5, 0.25), CEILING: (0.55, 0.65, 0.9, 0.1),
           FENCE: (0.9, 0.35, 0.2, 0.15)}
+MOVING_COLOR = (0.85, 0.5, 0.15, 0.75)
 SLAB = 0.02   # m, thickness of the drawn ground, ceiling and fence panels
 
 
@@ -43,7 +45,8 @@ def register_world(scene_graph, world, height=20.0, extent=((0.0, 0.0), 50.0)):
     kinds ``height`` m tall, the ground and ceiling drawn as slabs of half-width ``extent[1]``
     round ``extent[0]`` (world xy, m). Returns the source id."""
     source = scene_graph.RegisterSource("obstacles")
-    for k, (spec, group) in enumerate(zip(world.specs, world.groups)):
+    still = world.obstacle_shapes + list(world.boundaries)      # (the movers get frames of their own)
+    for k, (spec, group) in enumerate(zip(still, world.groups)):
         shape, pose = drake_shape(spec, height)
         geometry = scene_graph.RegisterAnchoredGeometry(source, GeometryInstance(pose, shape, f"{k} {spec.name}"))
         _proximity(scene_graph, source, geometry)
@@ -71,6 +74,20 @@ def register_world(scene_graph, world, height=20.0, extent=((0.0, 0.0), 50.0)):
                 _drawing(scene_graph, source, f"fence edge {e} drawn", Box(float(np.hypot(*edge)), SLAB, top - bottom),
                          pose, COLORS[FENCE])
     return source
+
+
+def register_moving(scene_graph, source, world):
+    """A frame per mover of ``world`` (source ``source``), holding its shape with both roles;
+    returns the frame ids, in ``obstacle_motion``'s order."""
+    frames = []
+    for k, spec in enumerate(mover.spec for mover in world.movers):
+        frame = scene_graph.RegisterFrame(source, GeometryFrame(f"moving {k} {spec.name}"))
+        shape, pose = drake_shape(spec)
+        geometry = scene_graph.RegisterGeometry(source, frame, GeometryInstance(pose, shape, f"moving {k} {spec.name}"))
+        _proximity(scene_graph, source, geometry)
+        scene_graph.AssignRole(source, geometry, MakePhongIllustrationProperties(MOVING_COLOR))
+        frames.append(frame)
+    return frames
 
 
 def _drawing(scene_graph, source, name, shape, pose, rgba):

@@ -22,10 +22,11 @@ downwards, which the flight volume's fence polygons are made of.
 
 The table (:func:`pack`) holds one row of :data:`ROW` floats per shape: the kind, the pose
 ``X_WO`` (origin ``p_WO`` and ``R_WO``, row-major), the sizes, an inflation (m, added to the
-support function: a mover's reach, a failed quad's keep-out) and the offsets of a convex
-shape's hull in shared ``vertices`` ``(V, 3)``, ``triangles`` ``(T, 3)`` and ``planes``
-``(F, 4)`` arrays (the shape's own frame O; ``n . q <= d`` inside). Vertically infinite
-kinds are certified only along horizontal directions (their support is infinite otherwise).
+support function: a fence's margin, a failed quad's keep-out), the offsets of a convex shape's
+hull in shared ``vertices`` ``(V, 3)``, ``triangles`` ``(T, 3)`` and ``planes`` ``(F, 4)``
+arrays (the shape's own frame O; ``n . q <= d`` inside) and, for a moving shape, its motion
+over a horizon (:func:`set_motion`). Vertically infinite kinds are certified only along
+horizontal directions (their support is infinite otherwise).
 """
 
 import dataclasses
@@ -42,7 +43,12 @@ VERTICAL_KINDS = (VERTICAL_CYLINDER, PRISM)
 # Columns of a table row.
 KIND, ORIGIN, ROTATION, SIZE, INFLATION, BOUND = 0, 1, 4, 13, 16, 17
 VERTEX_FIRST, VERTEX_COUNT, TRIANGLE_FIRST, TRIANGLE_COUNT, PLANE_FIRST, PLANE_COUNT = range(18, 24)
-ROW = 24
+# A moving shape's reach over the next HORIZON seconds (:func:`set_motion`): VELOCITY v (3),
+# nominal ACCELERATION a (3), SPREAD (m, what a bounded acceleration error adds), CAP (m, the
+# most any point can travel), REACH (m, a bound of the whole motion term) and PLANAR (1: it
+# moves only horizontally, as a person or a ground vehicle).
+VELOCITY, ACCELERATION, HORIZON, SPREAD, CAP, REACH, PLANAR = 24, 27, 30, 31, 32, 33, 34
+ROW = 35
 
 # The sizes each kind takes (m), in the order of its SIZE columns.
 SIZES = {"vertical_cylinder": ("radius",), "sphere": ("radius",), "box": ("size",),
@@ -158,6 +164,18 @@ class ShapeTable:
     def with_rows(self, rows):
         """The same hulls with new rows (poses, inflations) -- for moving shapes."""
         return dataclasses.replace(self, rows=np.ascontiguousarray(rows, float))
+
+
+def set_motion(rows, k, velocity, acceleration, horizon, spread=0.0, cap=np.inf, planar=False):
+    """Give row k of ``rows`` a motion over the next ``horizon`` s: every point moves by
+    ``velocity s + acceleration s^2 / 2`` plus at most ``spread`` m (bounded error) and never
+    more than ``cap`` m -- horizontally only if ``planar``. The support function then bounds the
+    shape over the whole horizon (the swept set: ``h(u) + min(max_s u . (v s + a s^2/2) +
+    spread |u'|, cap |u'|)``, u' = u, or its horizontal part if planar)."""
+    v, a = np.asarray(velocity, float), np.asarray(acceleration, float)
+    rows[k, VELOCITY:VELOCITY + 3], rows[k, ACCELERATION:ACCELERATION + 3] = v, a
+    rows[k, HORIZON], rows[k, SPREAD], rows[k, CAP], rows[k, PLANAR] = horizon, spread, cap, float(planar)
+    rows[k, REACH] = min(np.linalg.norm(v) * horizon + 0.5 * np.linalg.norm(a) * horizon ** 2 + spread, cap)
 
 
 def pack(specs):

@@ -5,8 +5,10 @@
 * ``shapes``: every other obstacle (Drake's shapes, meshes), each a convex ShapeSpec;
 * ``boundaries``: the flight volume's pieces (ground, ceiling, fence walls and pockets,
   exclusion prisms and circles), grown by the volume's own margin;
+* ``movers``: moving obstacles (:mod:`drake_vrb.geometry.movers`), and ``keep_outs``: rows
+  held for quads that may fail (spheres, parked until a failure is detected);
 * ``table``: all of them packed for the safety layer, cylinders first (so a cylinder's index
-  is its row), then shapes, then boundaries.
+  is its row), then shapes, boundaries, movers and keep-outs.
 """
 
 import dataclasses
@@ -16,12 +18,15 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from drake_vrb.geometry.flight_volume import FlightVolume, volume_shapes
-from drake_vrb.geometry.shapes import INFLATION, ShapeTable, cylinder_specs, pack
+from drake_vrb.geometry.movers import PARKED, MovingRow
+from drake_vrb.geometry.shapes import INFLATION, ROTATION, ShapeTable, cylinder_specs, pack
 from drake_vrb.math.checks import as_obstacles
 
 # Groups of table rows (``World.groups``).
-OBSTACLE, GROUND, CEILING, FENCE = range(4)
-GROUP_NAMES = ("obstacle", "ground", "ceiling", "fence")
+OBSTACLE, GROUND, CEILING, FENCE, MOVER, KEEP_OUT = range(6)
+GROUP_NAMES = ("obstacle", "ground", "ceiling", "fence", "mover", "keep-out")
+BOUNDARY_GROUPS = (GROUND, CEILING, FENCE)
+OBSTACLE_GROUPS = (OBSTACLE, MOVER)   # (a keep-out guards a failed quad, itself counted as a quad)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -32,9 +37,13 @@ class World:
     shapes: tuple = ()
     volume: FlightVolume = None
     boundaries: tuple = ()
+    movers: tuple = ()
+    keep_outs: tuple = ()
 
     @classmethod
-    def make(cls, cylinders=None, shapes=(), volume=None):
+    def make(cls, cylinders=None, shapes=(), volume=None, movers=(), keep_outs=()):
+        """``keep_outs``: ``(ShapeSpec, MovingRow)`` of the rows held for quads that may fail
+        (parked far away until then)."""
         cylinders = np.zeros((0, 3)) if cylinders is None else np.asarray(cylinders, float).reshape(-1, 3)
         boundaries = ()
         if volume is not None:
@@ -42,7 +51,7 @@ class World:
             circles = [dataclasses.replace(spec, name=f"exclusion circle {k}")
                        for k, spec in enumerate(cylinder_specs(circles))]
             boundaries = tuple(pieces + circles)
-        return cls(cylinders, tuple(shapes), volume, boundaries)
+        return cls(cylinders, tuple(shapes), volume, boundaries, tuple(movers), tuple(keep_outs))
 
     @property
     def obstacle_shapes(self):
@@ -51,14 +60,25 @@ class World:
 
     @property
     def specs(self):
-        return self.obstacle_shapes + list(self.boundaries)
+        """Every row's ShapeSpec, movers and keep-outs at their parked or starting pose."""
+        return self.obstacle_shapes + list(self.boundaries) + self._moving_specs()
+
+    def _moving_specs(self):
+        return ([dataclasses.replace(m.spec, p_WO=np.full(3, PARKED)) for m in self.movers]
+                + [dataclasses.replace(spec, p_WO=np.full(3, PARKED)) for spec, _ in self.keep_outs])
+
+    @property
+    def first_mover(self):
+        """The table row of the first mover (keep-outs follow the movers)."""
+        return len(self.obstacle_shapes) + len(self.boundaries)
 
     @property
     def groups(self):
-        """``(rows,)`` the group (OBSTACLE, GROUND, CEILING, FENCE) of each table row."""
+        """``(rows,)`` the group (OBSTACLE, GROUND, CEILING, FENCE, MOVER, KEEP_OUT) of each row."""
         named = {"ground": GROUND, "ceiling": CEILING}
         return np.array([OBSTACLE] * len(self.obstacle_shapes)
-                        + [named.get(spec.name, FENCE) for spec in self.boundaries], int)
+                        + [named.get(spec.name, FENCE) for spec in self.boundaries]
+                        + [MOVER] * len(self.movers) + [KEEP_OUT] * len(self.keep_outs), int)
 
     @functools.cached_property
     def table(self):
@@ -76,20 +96,20 @@ class World:
         """The shapes V1 pushes the VRB from (the cylinders have the paper's own V1, the
         volume's planes the boundary limiter): the shapes and the fence pieces that are not
         planes."""
-        return self._pack(list(self.shapes), [b for b in self.boundaries if b.kind != "half_space"])
+        return self._pack(list(self.shapes), [b for b in self.boundaries if b.kind != "half_space"], moving=False)
 
-    def _pack(self, obstacles, boundaries=None):
+    def _pack(self, obstacles, boundaries=None, moving=True):
         boundaries = list(self.boundaries) if boundaries is None else boundaries
-        table = pack(obstacles + boundaries)
+        table = pack(obstacles + boundaries + (self._moving_specs() if moving else []))
         if self.volume is not None and self.volume.margin and boundaries:
             rows = table.rows.copy()
-            rows[len(obstacles):, INFLATION] = self.volume.margin
+            rows[len(obstacles):len(obstacles) + len(boundaries), INFLATION] = self.volume.margin
             table = table.with_rows(rows)
         return table
 
     @property
     def num_rows(self):
-        return len(self.cylinders) + len(self.shapes) + len(self.boundaries)
+        return len(self.cylinders) + len(self.shapes) + len(self.boundaries) + len(self.movers) + len(self.keep_outs)
 
     def half_spaces(self):
         """``[(outward normal (3,), offset)]`` of the volume's half-spaces: free where
@@ -100,6 +120,12 @@ class World:
 
     def __bool__(self):
         return self.num_rows > 0
+
+    @property
+    def moving(self):
+        """The :class:`~drake_vrb.geometry.movers.MovingRow` of each mover and keep-out, in
+        table order (the order of ``obstacle_motion``)."""
+        return [mover.moving_row() for mover in self.movers] + [row for _, row in self.keep_outs]
 
     def log_arrays(self):
         """The shapes other than the cylinders as plain arrays for ``log.npz``: ``shape_rows``
@@ -124,6 +150,17 @@ def shapes_from_log(log):
               for name in ("rows", "vertices", "triangles", "planes")]
     table = ShapeTable(*arrays, tuple(str(n) for n in log["shape_names"]))
     return table, np.asarray(log["shape_groups"], int)
+
+
+def moving_from_log(log, shapes):
+    """``(first row, MovingRows, motion (T, M, 12))`` of the movers of a log (``mover_motion``)
+    and its ``shapes_from_log`` result, or None without movers."""
+    if shapes is None or "mover_motion" not in log:
+        return None
+    table, groups = shapes
+    rows = np.flatnonzero(groups == MOVER)
+    moving = [MovingRow(table.rows[k, ROTATION:ROTATION + 9].reshape(3, 3), False, 0.0) for k in rows]
+    return int(rows[0]), moving, np.asarray(log["mover_motion"], float)
 
 
 def footprint(spec, height=None):

@@ -15,8 +15,9 @@ from numba import types
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
+from drake_vrb.geometry.movers import PARKED, MovingRowInputs, place_moving_rows
 from drake_vrb.geometry.queries import distance_matrix
-from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE, as_world
+from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE_GROUPS, as_world
 from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import POSITION, STATE_SIZE
@@ -64,8 +65,8 @@ def shape_figures(positions, table, groups, quad_radius):
     fence or ceiling breaches (quad centre beyond))``, from ``positions`` ``(T, N, 3)``."""
     positions = np.asarray(positions, float)
     T, N = positions.shape[:2]
-    obstacle, ground = groups == OBSTACLE, groups == GROUND
-    boundary = ~obstacle
+    obstacle, ground = np.isin(groups, OBSTACLE_GROUPS), groups == GROUND
+    boundary = np.isin(groups, (GROUND, CEILING, FENCE))
     crossing = (groups == CEILING) | (groups == FENCE)
     figures = [np.full(T, np.inf), 0, np.full(T, np.inf), 0, 0]
     chunk = max(1, 4_000_000 // max(1, N * len(groups)))
@@ -83,7 +84,25 @@ def shape_figures(positions, table, groups, quad_radius):
     return tuple(figures)
 
 
-def clearance_metrics(t, positions, obstacles, quad_radius, shapes=None):
+def moving_figures(positions, table, groups, first, moving, motion, quad_radius):
+    """Per sample, against the moving rows (``first`` onwards, their MovingRows ``moving``)
+    placed at ``motion`` ``(T, M, 12)``: ``(clearance (T,) m body to surface, collisions)``."""
+    T = positions.shape[0]
+    clearance, collisions = np.full(T, np.inf), 0
+    rows = np.flatnonzero(np.isin(groups[first:first + len(moving)], OBSTACLE_GROUPS)) + first
+    if not rows.size:
+        return clearance, collisions
+    seen = np.zeros((len(moving), 3))
+    for k in range(T):
+        seen[:, 0] = motion[k, :, 0] < PARKED / 2      # (a mover not seen yet is parked)
+        placed = table.with_rows(place_moving_rows(table.rows.copy(), first, moving, motion[k], seen, 0.0, 0.0,
+                                                   swept=False))
+        body = distance_matrix(placed, positions[k])[:, rows] - quad_radius
+        clearance[k], collisions = body.min(), collisions + int(np.count_nonzero(body < 0))
+    return clearance, collisions
+
+
+def clearance_metrics(t, positions, obstacles, quad_radius, shapes=None, moving=None):
     """Summary clearances of a logged run.
 
     Args:
@@ -93,6 +112,8 @@ def clearance_metrics(t, positions, obstacles, quad_radius, shapes=None):
         quad_radius: m, radius of the disc enclosing one airframe.
         shapes: ``(ShapeTable, groups (K_s,))`` of the other obstacles and the flight volume
             (:func:`shape_figures`), or None.
+        moving: ``(first row, MovingRows, motion (T, M, 12))`` of the table's moving rows
+            (:func:`moving_figures`), or None.
     Returns:
         dict with ``min_obstacle_clearance`` (m, quad body to obstacle surface, i.e. centre
         distance minus quad_radius; +inf without obstacles), ``min_separation`` (m, centre to
@@ -120,6 +141,11 @@ def clearance_metrics(t, positions, obstacles, quad_radius, shapes=None):
             positions, shapes[0], np.asarray(shapes[1]), quad_radius)
         clearance_series = np.minimum(clearance_series, shape_clearance)
         obstacle_collisions += shape_collisions
+        if moving is not None:
+            mover_clearance, mover_collisions = moving_figures(positions, shapes[0], np.asarray(shapes[1]), *moving,
+                                                               quad_radius)
+            clearance_series = np.minimum(clearance_series, mover_clearance)
+            obstacle_collisions += mover_collisions
     separation_series = np.empty(num_samples)
     quad_collisions = 0
     for k in range(num_samples):
@@ -293,12 +319,16 @@ class ClearanceMonitor(LeafSystem):
         name: ClearanceMonitor
         input_ports:
         - state
+        - obstacle_motion (with moving obstacles)
+        - obstacle_status (with moving obstacles)
         output_ports:
         - clearance
         - obstacle_distances
         - collision_counts (with a period)
 
-    Input port ``state`` (12N, Drake QuadrotorPlant convention, quad-major; world frame, m).
+    Input port ``state`` (12N, Drake QuadrotorPlant convention, quad-major; world frame, m);
+    with moving obstacles ``obstacle_motion`` and ``obstacle_status`` place them where they are
+    (``geometry.movers.MovingObstacles``' layout).
     Output ports, computed only when evaluated (e.g. by a logger at its own rate), so they cost
     nothing on steps where nobody reads them:
 
@@ -333,8 +363,10 @@ class ClearanceMonitor(LeafSystem):
         self._groups = world.groups[len(world.cylinders):]
         self._quad_radius = check_positive(quad_radius, "ClearanceMonitor quad_radius")
         self._state = self.DeclareVectorInputPort("state", STATE_SIZE * self._num_quads)
+        self._movers = MovingRowInputs(self, self._shapes, world.moving, world.first_mover - len(world.cylinders),
+                                       swept=False)
         self._clearance_port = self.DeclareVectorOutputPort("clearance", 2, self._calc_clearance)
-        num_obstacles = len(self._obstacles) + int(np.count_nonzero(self._groups == OBSTACLE))
+        num_obstacles = len(self._obstacles) + int(np.count_nonzero(np.isin(self._groups, OBSTACLE_GROUPS)))
         self._distances_port = self.DeclareVectorOutputPort(
             "obstacle_distances", self._num_quads * num_obstacles, self._calc_obstacle_distances)
         self._counts_port = None
@@ -346,6 +378,12 @@ class ClearanceMonitor(LeafSystem):
 
     def get_state_input_port(self):
         return self._state
+
+    def get_obstacle_motion_input_port(self):
+        return self._movers.motion_port
+
+    def get_obstacle_status_input_port(self):
+        return self._movers.status_port
 
     def get_clearance_output_port(self):
         return self._clearance_port
@@ -379,7 +417,7 @@ class ClearanceMonitor(LeafSystem):
         volume, ground, breaches = np.inf, 0, 0
         if len(self._groups):
             shape_clearance, shape_collisions, volume, ground, breaches = shape_figures(
-                positions[None], self._shapes, self._groups, self._quad_radius)
+                positions[None], self._movers.table(context), self._groups, self._quad_radius)
             clearance, obstacle_collisions = min(clearance, shape_clearance[0]), obstacle_collisions + shape_collisions
             volume = volume[0]
         separation, _, quad_collisions = self._separation.update(positions)
@@ -397,19 +435,20 @@ class ClearanceMonitor(LeafSystem):
     def _positions(self, context):
         return vector_view(self._state, context).reshape(self._num_quads, STATE_SIZE)[:, POSITION]
 
-    def _surface_distances(self, positions):
+    def _surface_distances(self, context, positions):
         """``(N, K)`` centre distances to every obstacle: the cylinders, then the other shapes."""
         distances = obstacle_surface_distances(positions, self._obstacles)
-        obstacle = self._groups == OBSTACLE
+        obstacle = np.isin(self._groups, OBSTACLE_GROUPS)
         if obstacle.any():
-            distances = np.concatenate([distances, distance_matrix(self._shapes, positions)[:, obstacle]], axis=1)
+            shapes = distance_matrix(self._movers.table(context), positions)[:, obstacle]
+            distances = np.concatenate([distances, shapes], axis=1)
         return distances
 
     def _calc_obstacle_distances(self, context, output):
-        output.SetFromVector(self._surface_distances(self._positions(context)).reshape(-1))
+        output.SetFromVector(self._surface_distances(context, self._positions(context)).reshape(-1))
 
     def _calc_clearance(self, context, output):
         positions = self._positions(context)
-        distances = self._surface_distances(positions)
+        distances = self._surface_distances(context, positions)
         clearance = float(distances.min() - self._quad_radius) if distances.size else np.inf
         output.SetFromVector([clearance, min_pairwise_separation(positions)[0]])

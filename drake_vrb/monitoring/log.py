@@ -27,7 +27,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from drake_vrb.geometry.world import LOG_ENTRIES as SHAPE_LOG_ENTRIES
-from drake_vrb.geometry.world import shapes_from_log
+from drake_vrb.geometry.world import moving_from_log, shapes_from_log
 from drake_vrb.math.layouts import (
     EULER_YAW,
     FLAT_OUTPUTS,
@@ -181,12 +181,15 @@ def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
     obstacle surface) and ``reference_min_volume_distance`` (m, centre to the nearest boundary of
     the flight volume)."""
     shapes = shapes_from_log(log)
-    metrics = clearance_metrics(log["t"], log["positions"], log["obstacles"], float(log["quad_radius"]), shapes)
+    moving = moving_from_log(log, shapes)
+    metrics = clearance_metrics(log["t"], log["positions"], log["obstacles"], float(log["quad_radius"]), shapes,
+                                moving)
     references = clearance_metrics(log["t"], log["reference_positions"] * np.asarray(separation_metric),
                                    log["obstacles"], 0.0)
     reference_obstacle, reference_volume = references["min_obstacle_clearance"], np.inf
     if shapes is not None:      # (in world metres: the separation metric is for pairs only)
-        reference_shapes = clearance_metrics(log["t"], log["reference_positions"], np.zeros((0, 3)), 0.0, shapes)
+        reference_shapes = clearance_metrics(log["t"], log["reference_positions"], np.zeros((0, 3)), 0.0, shapes,
+                                             moving)
         reference_obstacle = min(reference_obstacle, reference_shapes["min_obstacle_clearance"])
         reference_volume = reference_shapes["min_volume_clearance"]
     error = np.linalg.norm(log["positions"] - log["reference_positions"], axis=-1)

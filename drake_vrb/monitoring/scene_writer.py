@@ -57,12 +57,14 @@ class Frame:
     p_WV)`` or None (world frame); velocities ``(3,)`` world (m/s) or None; ``edges`` ``(E, 2)``
     quad pairs with a hashable ``edges_key``; ``formation``, ``requested``, ``ghost``: formation
     indices or None; ``input_status`` ``(3,)`` or None; ``margins_fn()`` gives ``(N,)`` margins
-    (m), evaluated only if needed; ``highlighted``: quads drawn in full geometry."""
+    (m), evaluated only if needed; ``highlighted``: quads drawn in full geometry;
+    ``obstacle_poses``: ``[(k, X_WG)]`` of the moving obstacles' drawings."""
 
     def __init__(self, time, positions, euler, *, vrb=None, vrb_velocity=None, command_velocity=None,
                  edges=None, edges_key=None, formation=None, requested=None, ghost=None,
-                 input_status=None, margins_fn=None, low_margin=0.0, highlighted=()):
+                 input_status=None, margins_fn=None, low_margin=0.0, highlighted=(), obstacle_poses=()):
         self.time = float(time)
+        self.obstacle_poses = obstacle_poses      # [(drawing index, X_WG)] of the moving obstacles
         self.positions = np.asarray(positions, dtype=float)
         self.euler = np.asarray(euler, dtype=float)
         # (a sum is finite iff every entry is, unless it overflows: then the exact test decides)
@@ -293,6 +295,8 @@ class SceneWriter:
 
     def _poses(self, frame):
         channel = self.channel
+        for k, pose in frame.obstacle_poses:
+            channel.pose(f"{self.obstacles_path}/{k}", pose)
         if frame.vrb is not None:
             channel.pose(self.vrb_path, RigidTransform.MakeUnchecked(pose_matrix(*frame.vrb)))
             self._vrb_posed = True

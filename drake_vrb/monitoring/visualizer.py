@@ -26,6 +26,7 @@ import numpy as np
 from pydrake.geometry import Rgba
 from pydrake.systems.framework import LeafSystem
 
+from drake_vrb.geometry.movers import MOTION_SIZE, frame_pose
 from drake_vrb.geometry.scene import illustrated
 from drake_vrb.geometry.world import as_world
 from drake_vrb.math.checks import check_num_quads
@@ -97,6 +98,8 @@ class SwarmVisualizer(LeafSystem):
             vertical cylinders drawn ``obstacle_height`` tall from z = 0; or None.
         scene_graph: the SceneGraph that holds the obstacles and the flight volume
             (``geometry.scene.register_world``): what it illustrates is drawn; or None.
+        moving_frames: SceneGraph frame ids of the moving obstacles (``geometry.scene.
+            register_moving``), posed from the ``obstacle_motion`` input; or None.
         config: ``view_plan.VisualizationConfig`` (the scenario's ``visualization``);
             ``period`` and ``trails`` override its fields when given.
         library: the ``FormationLibrary`` flown (names, slots and edges), or None.
@@ -116,7 +119,7 @@ class SwarmVisualizer(LeafSystem):
     def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
                  edges=None, transformation_duration=None, vrb_dynamics=None, camera=None,
                  show_vrb=True, prefix="drake_vrb", triad_length=None, obstacle_height=3.0,
-                 period=None, trails=None, scene_graph=None):
+                 period=None, trails=None, scene_graph=None, moving_frames=None):
         super().__init__()
         n = self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
         config = VisualizationConfig() if config is None else config
@@ -130,6 +133,9 @@ class SwarmVisualizer(LeafSystem):
         self.obstacles = world.cylinders
         self._shapes = world.general_table if len(world.general_table) else None
         self._drawings = None if scene_graph is None else illustrated(scene_graph.model_inspector())
+        frames = list(moving_frames or [])
+        self._moving_drawings = [(k, frames.index(frame), pose) for k, (_, _, pose, frame, _) in
+                                 enumerate(self._drawings or []) if frame in frames]
         self.library = library
         self.vrb_dynamics = vrb_dynamics
         self.show_vrb = bool(show_vrb)
@@ -158,6 +164,8 @@ class SwarmVisualizer(LeafSystem):
         self._command_port = self.DeclareVectorInputPort("filtered_command", FILTERED_COMMAND_SIZE)
         self._input_status_port = self.DeclareVectorInputPort("input_status", 3)
         self._margin_port = self.DeclareVectorInputPort("safety_margin", n)
+        self._obstacle_port = (self.DeclareVectorInputPort("obstacle_motion", MOTION_SIZE * len(frames))
+                               if frames else None)
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
@@ -210,6 +218,9 @@ class SwarmVisualizer(LeafSystem):
     def get_input_status_input_port(self):
         return self._input_status_port
 
+    def get_obstacle_motion_input_port(self):
+        return self._obstacle_port
+
     def get_safety_margin_input_port(self):
         return self._margin_port
 
@@ -250,10 +261,11 @@ class SwarmVisualizer(LeafSystem):
                   request=self._optional(self._request_port, context),
                   filtered_command=self._optional(self._command_port, context),
                   input_status=self._optional(self._input_status_port, context),
-                  margins=self._optional(self._margin_port, context))
+                  margins=self._optional(self._margin_port, context),
+                  obstacle_motion=None if self._obstacle_port is None else self._optional(self._obstacle_port, context))
 
     def draw(self, positions, euler, time, *, vrb=None, formation=None, assignment=None, request=None,
-             filtered_command=None, input_status=None, margins=None):
+             filtered_command=None, input_status=None, margins=None, obstacle_motion=None):
         """Draw one frame at simulated ``time`` (s): live, and into the replay while recording.
 
         Args:
@@ -261,11 +273,15 @@ class SwarmVisualizer(LeafSystem):
             vrb: 30-vector / ``(2, 5, 3)`` VRB jet, or None.
             formation, assignment: the planner's formation index and ``(N,)`` slot of each quad.
             request: ``[request_id, formation_index]``; filtered_command: ``(8,)``;
-            input_status: ``(3,)``; margins: ``(N,)`` m -- each optional (see the ports).
+            input_status: ``(3,)``; margins: ``(N,)`` m; obstacle_motion: the moving
+            obstacles' ``(12 M,)`` -- each optional (see the ports).
         """
         self.num_publishes += 1
         frame = self._frame(positions, euler, float(time), vrb, formation, assignment, request,
                             filtered_command, input_status, margins)
+        if self._moving_drawings and obstacle_motion is not None:
+            motion = np.asarray(obstacle_motion, float).reshape(-1, MOTION_SIZE)
+            frame.obstacle_poses = [(k, frame_pose(motion[m]).multiply(pose)) for k, m, pose in self._moving_drawings]
         if self._replay is not None:
             self._replay.draw(frame, frame.time)
         if self._live_enabled:

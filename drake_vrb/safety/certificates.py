@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from drake_vrb.geometry.queries import signed_distances, support
-from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, VERTICAL_CYLINDER, ShapeTable, cylinder_specs, pack
+from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, REACH, VERTICAL_CYLINDER, ShapeTable, cylinder_specs, pack
 from drake_vrb.math import compiled
 from drake_vrb.safety.braking import brake_accel_range, brake_dip
 from drake_vrb.safety.kernels import (
@@ -206,7 +206,7 @@ def near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, shapes):
     near = np.zeros((N, K), bool)
     for p, reach in ((p_prev, reach_prev), (p_next, reach_next)):
         d, _ = signed_distances(shapes, np.repeat(p, K, axis=0), np.tile(np.arange(K), N))
-        near |= d.reshape(N, K) < np.where(vertical[None], reach[0][:, None], reach[1][:, None])
+        near |= d.reshape(N, K) - shapes.rows[:, REACH] < np.where(vertical[None], reach[0][:, None], reach[1][:, None])
     return np.nonzero(near)
 
 

@@ -31,6 +31,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
+from drake_vrb.geometry.movers import MovingRowInputs
 from drake_vrb.geometry.shapes import ShapeTable
 from drake_vrb.geometry.world import as_world
 from drake_vrb.math.checks import check_non_negative, check_num_quads, check_positive
@@ -41,7 +42,7 @@ from drake_vrb.safety.step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filte
 # Entries of the safety_status output.
 STATUS_NAMES = ("sliding", "braking", "deviation", "speed_scale", "intervening_ticks",
                 "slide_quad_ticks", "brake_quad_ticks", "acceleration_brakes", "largest_deviation",
-                "min_obstacle_certificate", "min_pair_certificate", "violations", "ticks")
+                "min_obstacle_certificate", "min_pair_certificate", "violations", "ticks", "mover_lost")
 STATUS = {name: k for k, name in enumerate(STATUS_NAMES)}
 # Peak deceleration of the brake from cruise at v, over brake_rate v: (27 / 6) e^-3 (at t = 3 / omega).
 BRAKE_PEAK = 4.5 * math.exp(-3.0)
@@ -68,6 +69,8 @@ class SafetyParams:
         max_tilt: degrees, the horizontal acceleration limit is g tan(max_tilt).
         thrust_use: share of the thrust above hover the vertical acceleration may use.
         descent: the downward acceleration limit, as a share of g.
+        mover_horizon: s over which a moving obstacle's reach is certified against (0, the
+            default: 10 / brake_rate, by when a braked reference has shed 99 % of its speed).
     """
 
     enabled: bool = True
@@ -82,12 +85,14 @@ class SafetyParams:
     max_tilt: float = 35.0
     thrust_use: float = 0.6
     descent: float = 0.6
+    mover_horizon: float = 0.0
 
     def __post_init__(self):
         for name in ("obstacle_margin", "brake_rate", "rejoin_rate", "rejoin_error", "rejoin_speed",
                      "slow_distance", "max_tilt", "thrust_use", "descent"):
             check_positive(getattr(self, name), f"SafetyParams.{name}")
         check_non_negative(self.slow_onset, "SafetyParams.slow_onset")
+        check_non_negative(self.mover_horizon, "SafetyParams.mover_horizon")
         if not self.downwash_ratio >= 1.0:
             raise ValueError(f"SafetyParams.downwash_ratio: expected a number >= 1, got {self.downwash_ratio!r}")
         if not self.max_tilt < 80.0:
@@ -127,7 +132,8 @@ def safety_constants(settings, params, separation, period, margin=None):
         margin=float(params.radius + settings.obstacle_margin if margin is None else margin),
         accel_horizontal=horizontal, accel_up=up, accel_down=down,
         rejoin_error=settings.rejoin_error, rejoin_speed=settings.rejoin_speed,
-        slow_onset=settings.slow_onset, slow_distance=settings.slow_distance)
+        slow_onset=settings.slow_onset, slow_distance=settings.slow_distance,
+        mover_horizon=float(settings.mover_horizon or 10.0 / settings.brake_rate))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,6 +168,8 @@ class SafetyFilter(LeafSystem):
         name: SafetyFilter
         input_ports:
         - nominal_reference
+        - obstacle_motion (with moving obstacles)
+        - obstacle_status (with moving obstacles)
         output_ports:
         - flat_reference
         - speed_scale
@@ -170,10 +178,16 @@ class SafetyFilter(LeafSystem):
     ``nominal_reference`` (20N): the ``(N, 5, 4)`` flat outputs ``[x, y, z, yaw]`` (world, m and
     rad; derivative order 0..4) the composer makes. ``flat_reference`` (20N): the same layout,
     safe; yaw passes through. ``speed_scale`` (1): in [0, 1], for the VRB source's commanded
-    velocity. ``safety_status`` (13): STATUS_NAMES -- quads sliding and braking now, the
+    velocity. ``safety_status`` (14): STATUS_NAMES -- quads sliding and braking now, the
     largest deviation now (m), the speed scale, then running totals: ticks with any
     intervention, slide and brake quad-ticks, acceleration brakes, the largest deviation so
-    far (m), the smallest obstacle and pair certificates (m, >= 0), violations (0) and ticks.
+    far (m), the smallest obstacle and pair certificates (m, >= 0), violations (0), ticks, and
+    (quad, mover) entries a moving obstacle came too close to certify.
+
+    With moving obstacles (the World's movers and keep-outs), ``obstacle_motion`` (12 M) and
+    ``obstacle_status`` (3 M) (``geometry.movers.MovingObstacles``' layout) place their table
+    rows every tick: each shape swept over what it can reach within ``mover_horizon`` plus its
+    age (``geometry.movers.place_moving_rows``).
 
     One step per ``period`` (:func:`~drake_vrb.safety.step.filter_step`), computed in a
     cache entry from the stored state of the last tick and the nominal of this one, and stored
@@ -189,15 +203,20 @@ class SafetyFilter(LeafSystem):
         self.num_quads = n = check_num_quads(num_quads, "SafetyFilter")
         self.constants = constants
         # a ShapeTable, a World (its table) or vertical cylinders (K, 3)
-        self.shapes = obstacles if isinstance(obstacles, ShapeTable) else as_world(obstacles).table
+        world = None if isinstance(obstacles, ShapeTable) else as_world(obstacles)
+        self.shapes = obstacles if world is None else world.table
         self._nominal_port = self.DeclareVectorInputPort("nominal_reference", FLAT_SIZE * n)
+        self._movers = MovingRowInputs(self, self.shapes, [] if world is None else world.moving,
+                                       0 if world is None else world.first_mover, constants.mover_horizon,
+                                       constants.period)
         zeros = np.zeros((n, JET_SIZE, 3))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(
             FilterState(0.0, zeros, zeros, np.zeros((n, JET_SIZE)), None, _initial_status())))
         state_ticket = self.abstract_state_ticket(self._state_index)
+        tickets = {state_ticket, self._nominal_port.ticket()} | self._movers.tickets()
         self._step_cache = self.DeclareCacheEntry(
             "the next tick's step", ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_step),
-            {state_ticket, self._nominal_port.ticket()})
+            tickets)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(constants.period, 0.0, self._update)
         ticket = {state_ticket, self._nominal_port.ticket(), self.time_ticket()}
@@ -210,6 +229,16 @@ class SafetyFilter(LeafSystem):
 
     def get_nominal_reference_input_port(self):
         return self._nominal_port
+
+    def get_obstacle_motion_input_port(self):
+        return self._movers.motion_port
+
+    def get_obstacle_status_input_port(self):
+        return self._movers.status_port
+
+    def shapes_at(self, context):
+        """The ShapeTable of this tick: the moving rows placed from the inputs."""
+        return self._movers.table(context)
 
     def get_flat_reference_output_port(self):
         return self._flat_port
@@ -241,7 +270,7 @@ class SafetyFilter(LeafSystem):
     def _calc_step(self, context, value):
         old = context.get_abstract_state(self._state_index).get_value()
         nominal, yaw = self._nominal(context)
-        x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.shapes, self.constants,
+        x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.shapes_at(context), self.constants,
                                              old.memory)
         status = old.status.copy()
         sliding, braking = int((mode == MODE_SLIDE).sum()), int((mode == MODE_BRAKE).sum())
@@ -257,6 +286,7 @@ class SafetyFilter(LeafSystem):
             status[STATUS[name]] = min(status[STATUS[name]], stats[name])
         status[STATUS["violations"]] += stats["entry_violations"] + stats["unresolved"] + stats["accel_unresolved"]
         status[STATUS["ticks"]] += 1
+        status[STATUS["mover_lost"]] += stats.get("mover_lost", 0)
         value.set_value(FilterState(old.time + self.constants.period, x, nominal.copy(), yaw.copy(), memory, status))
 
     def _update(self, context, state):

@@ -15,7 +15,7 @@ import numpy as np
 from numba import types
 
 from drake_vrb.geometry.kernels import distance_lower_bound, relative_support, signed_distance
-from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, VERTICAL_CYLINDER
+from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, REACH, VERTICAL_CYLINDER
 from drake_vrb.math.compiled import F8, IN1, IN2, IN3, INDEX1, INDEX2, OUT1, OUT2, OUT_INDEX2, kernel
 from drake_vrb.safety.neighbours import cell_grid, cell_range
 
@@ -281,7 +281,7 @@ def free_certificates_kernel(x, rows, vertices, triangles, planes, P, nu, disp_g
             if distance_lower_bound(rows, k, x[i, 0, 0], x[i, 0, 1], x[i, 0, 2]) >= limit:
                 continue
             d, ux, uy, uz = signed_distance(rows, vertices, triangles, planes, k, x[i, 0, 0], x[i, 0, 1], x[i, 0, 2])
-            if d < limit:
+            if d - rows[k, REACH] < limit:
                 entries += 1
                 g = shape_certificate(x, i, rows, vertices, k, ux, uy, uz, margin, P, nu, disp_gain, omega, roots)
                 min_obstacle = min(min_obstacle, g)
@@ -343,7 +343,7 @@ def _within(rows, vertices, triangles, planes, k, px, py, pz, reach):
     """Whether p's signed distance to shape k is below ``reach`` (the cheap bound first)."""
     if distance_lower_bound(rows, k, px, py, pz) >= reach:
         return False
-    return signed_distance(rows, vertices, triangles, planes, k, px, py, pz)[0] < reach
+    return signed_distance(rows, vertices, triangles, planes, k, px, py, pz)[0] - rows[k, REACH] < reach
 
 
 @kernel(types.int64(IN2, IN1, IN1, IN2, IN1, IN1, IN2, IN2, INDEX2, IN2, OUT_INDEX2))

@@ -30,6 +30,7 @@ import dataclasses
 
 import numpy as np
 
+from drake_vrb.geometry.shapes import HORIZON
 from drake_vrb.safety.braking import BrakeDesign
 from drake_vrb.safety.certificates import (
     accel_certificate,
@@ -65,6 +66,8 @@ class SafetyConstants:
             below slow_onset and falls linearly to 0 over the next slow_distance.
         tolerance: m, round-off allowance in the accounting of violations.
         max_rounds: resolution rounds before braking everything (never reached in practice).
+        mover_horizon: s over which a moving shape's reach is certified against (the time a
+            braked reference takes to come to rest, near enough).
     """
 
     brake: BrakeDesign
@@ -82,6 +85,7 @@ class SafetyConstants:
     slow_distance: float = 2.0
     tolerance: float = 1e-9
     max_rounds: int = 64
+    mover_horizon: float = 1.25
 
 
 def initial_memory(num_quads):
@@ -130,6 +134,7 @@ def _stats(x, nom, mode, c, on_nominal=False, **counts):
     if not on_nominal and len(x):
         largest = float(np.sqrt(np.einsum("nd,nd->n", x[:, 0] - nom[:, 0], x[:, 0] - nom[:, 0]).max()))
     stats = {"entry_violations": 0, "unresolved": 0, "accel_unresolved": 0, "rounds": 0, "accel_brakes": 0,
+             "mover_lost": 0,
              "num_pairs": 0, "num_obstacle_entries": 0,
              "min_obstacle_certificate": np.inf, "min_pair_certificate": np.inf}
     stats.update(counts)
@@ -219,10 +224,19 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     o_codes = o_row.astype(np.int64) * max(K, 1) + o_col
     # the certifying direction of each entry at x_prev: the better of the stored and the radial
     obs_n = np.zeros((0, 3))
+    stats["mover_lost"] = 0
     if o_row.size:
         found, stored = _recall(o_codes, memory["obs_codes"], memory["obs_n"])
         g0, obs_n = obstacle_certificate(x_prev[o_row], shapes, o_col, c, stored, found)
-        stats["entry_violations"] += int((g0 < -c.tolerance).sum())
+        # a moving shape that came too close to certify (it moved beyond its bound, or a quad
+        # could not brake away in time): braking cannot restore it and would pin the quad in
+        # its way, so the quad keeps its free flow (the fields push it off) and it is counted
+        lost = (g0 < -c.tolerance) & (shapes.rows[o_col, HORIZON] > 0)
+        stats["entry_violations"] += int(np.count_nonzero((g0 < -c.tolerance) & ~lost))
+        if lost.any():
+            stats["mover_lost"] = int(np.count_nonzero(lost))
+            keep = ~lost
+            o_row, o_col, o_codes, obs_n = o_row[keep], o_col[keep], o_codes[keep], obs_n[keep]
 
     # ---- pairs (in S-space): a pair farther apart than D + r_i + r_j at x_free (r the family
     # radii) has g_ball >= 0 for every choice in the family (position moves <= |delta_p|,
