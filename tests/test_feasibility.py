@@ -38,7 +38,8 @@ obstacles: [{{center: [20.0, 0.0], radius: 0.5}},
             {{shape: half_space, position: [30.0, 0.0, 0.0], normal: [-1.0, 0.0, 0.0]}},
             {{shape: convex, position: [20.0, 8.0, 1.0], points: [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]}},
             {{shape: sphere, radius: 0.3, motion: {{max_speed: 1.0, max_acceleration: 1.0, keyframes: [
-                {{time: 0.0, position: [15.0, 0.0, 1.0], rpy: [0, 0, 0]}}, {{time: 5.0, position: [15.0, 5.0, 1.0]}}]}}}},
+                {{time: 0.0, position: [15.0, 0.0, 1.0], rpy: [0, 0, 0]}},
+                {{time: 5.0, position: [15.0, 5.0, 1.0]}}]}}}},
             {{shape: sphere, radius: 0.3, motion: {{max_speed: 1.0, max_acceleration: 1.0, live: {{
                 endpoint: "udpin:127.0.0.1:14650", system_id: 7, origin: [47.0, 8.0, 400.0]}}}}}}]
 flight_volume:
