@@ -5,13 +5,15 @@ Quadrotor Swarms Using Virtual Structures".
 
 The subpackages follow the diagram, each importing only from the ones before it
 (docs/interfaces.md): ``math`` (jets, rotations, chains, layouts, bounded YAML, the compiled
-kernels' switch) -> ``mavlink`` (endpoints, signing, frames, modes, UDP links) -> ``quadrotor``
+kernels' switch) -> ``geometry`` (obstacle shapes, the flight volume, moving obstacles, their
+distances and SceneGraph) -> ``mavlink`` (endpoints, signing, frames, modes, UDP links,
+obstacle feeds) -> ``quadrotor``
 (params, plant, flatness, SE(3) control) -> ``vrb`` (Prop. 1/2, V1, VRB sources, minimum snap)
 -> ``formations`` (formations, assignment, transformations, library, planner) -> ``fields``
 (V0, V2, V3) -> ``safety`` (braking certificates, ``SafetyFilter``) -> ``operator_input``
 (stick filter, scripted and live input) -> ``monitoring`` (clearance, tracking, visualizer,
 plots, logs) -> ``vehicles`` (MAVLink vehicles, simulated and real) -> the modules ``shipped``,
-``feasibility``, ``scenario``, ``diagram``, ``simulation`` -> ``analysis`` (the swarm loop
+``feasibility``, ``world_checks``, ``scenario``, ``diagram``, ``simulation`` -> ``analysis`` (the swarm loop
 linearized) -> ``studies`` (sweeps on Ray) -> ``apps`` (the command line).
 
 The public API is re-exported here; names load on first use, so that ``import drake_vrb``

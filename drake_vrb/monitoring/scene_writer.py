@@ -57,12 +57,14 @@ class Frame:
     p_WV)`` or None (world frame); velocities ``(3,)`` world (m/s) or None; ``edges`` ``(E, 2)``
     quad pairs with a hashable ``edges_key``; ``formation``, ``requested``, ``ghost``: formation
     indices or None; ``input_status`` ``(3,)`` or None; ``margins_fn()`` gives ``(N,)`` margins
-    (m), evaluated only if needed; ``highlighted``: quads drawn in full geometry."""
+    (m), evaluated only if needed; ``highlighted``: quads drawn in full geometry;
+    ``obstacle_poses``: ``[(k, X_WG)]`` of the moving obstacles' drawings."""
 
     def __init__(self, time, positions, euler, *, vrb=None, vrb_velocity=None, command_velocity=None,
                  edges=None, edges_key=None, formation=None, requested=None, ghost=None,
-                 input_status=None, margins_fn=None, low_margin=0.0, highlighted=()):
+                 input_status=None, margins_fn=None, low_margin=0.0, highlighted=(), obstacle_poses=()):
         self.time = float(time)
+        self.obstacle_poses = obstacle_poses      # [(drawing index, X_WG)] of the moving obstacles
         self.positions = np.asarray(positions, dtype=float)
         self.euler = np.asarray(euler, dtype=float)
         # (a sum is finite iff every entry is, unless it overflows: then the exact test decides)
@@ -244,13 +246,21 @@ class SceneWriter:
 
     # ---- the static scene --------------------------------------------------------------
 
-    def build(self, meshcat, obstacles, obstacle_height, camera=None):
-        """Create the objects that do not change: obstacles, the triad, the arrows, the
-        full-geometry quads; frame the camera (far plane beyond the whole scene)."""
-        for k, (x, y, radius) in enumerate(obstacles):
-            path = f"{self.obstacles_path}/{k}"
-            meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
-            meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
+    def build(self, meshcat, obstacles, obstacle_height, camera=None, drawings=None):
+        """Create the objects that do not change: obstacles (``drawings``, the illustrated
+        geometries of the SceneGraph that holds them, ``geometry.scene.illustrated``; else the
+        cylinders ``obstacles``), the triad, the arrows, the full-geometry quads; frame the
+        camera (far plane beyond the whole scene)."""
+        if drawings is not None:
+            for k, (_, shape, pose, _, rgba) in enumerate(drawings):
+                path = f"{self.obstacles_path}/{k}"
+                meshcat.SetObject(path, shape, rgba)
+                meshcat.SetTransform(path, pose)
+        else:
+            for k, (x, y, radius) in enumerate(obstacles):
+                path = f"{self.obstacles_path}/{k}"
+                meshcat.SetObject(path, Cylinder(radius, obstacle_height), Rgba(0.55, 0.55, 0.6, 0.6))
+                meshcat.SetTransform(path, RigidTransform([x, y, 0.5 * obstacle_height]))
         if self.show_vrb:
             add_triad(meshcat, f"{self.vrb_path}/triad", length=self.triad_length,
                       radius=0.015 * self.triad_length / 0.5)
@@ -285,6 +295,8 @@ class SceneWriter:
 
     def _poses(self, frame):
         channel = self.channel
+        for k, pose in frame.obstacle_poses:
+            channel.pose(f"{self.obstacles_path}/{k}", pose)
         if frame.vrb is not None:
             channel.pose(self.vrb_path, RigidTransform.MakeUnchecked(pose_matrix(*frame.vrb)))
             self._vrb_posed = True

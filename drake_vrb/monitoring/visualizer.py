@@ -26,7 +26,10 @@ import numpy as np
 from pydrake.geometry import Rgba
 from pydrake.systems.framework import LeafSystem
 
-from drake_vrb.math.checks import as_obstacles, check_num_quads
+from drake_vrb.geometry.movers import MOTION_SIZE, frame_pose
+from drake_vrb.geometry.scene import illustrated
+from drake_vrb.geometry.world import as_world
+from drake_vrb.math.checks import check_num_quads
 from drake_vrb.math.layouts import (
     FILTERED_COMMAND_SIZE,
     FORMATION_REQUEST_SIZE,
@@ -73,6 +76,7 @@ class SwarmVisualizer(LeafSystem):
         - filtered_command (optional)
         - input_status (optional)
         - safety_margin (optional)
+        - obstacle_motion (with moving obstacles)
 
     Input ports (all but ``state`` may stay unconnected):
 
@@ -91,8 +95,11 @@ class SwarmVisualizer(LeafSystem):
         meshcat: the live ``pydrake.geometry.Meshcat`` (or a private one for headless runs).
         num_quads: N.
         params: ``QuadrotorParams`` (``arm_length`` scales the geometry, ``radius`` the margins).
-        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (m), vertical cylinders drawn
-            ``obstacle_height`` tall from z = 0; or None.
+        obstacles: a World (``geometry.world``), or ``(K, 3)`` rows ``[x, y, radius]`` (m) of
+            vertical cylinders drawn ``obstacle_height`` tall from z = 0; or None.
+        scene_graph, moving_frames: the SceneGraph that holds the obstacles and the flight volume
+            (its illustration is drawn) and the frame ids of the movers, posed from the
+            ``obstacle_motion`` input (``geometry.scene``); or None.
         config: ``view_plan.VisualizationConfig`` (the scenario's ``visualization``);
             ``period`` and ``trails`` override its fields when given.
         library: the ``FormationLibrary`` flown (names, slots and edges), or None.
@@ -112,7 +119,7 @@ class SwarmVisualizer(LeafSystem):
     def __init__(self, meshcat, num_quads, params, obstacles=None, *, config=None, library=None,
                  edges=None, transformation_duration=None, vrb_dynamics=None, camera=None,
                  show_vrb=True, prefix="drake_vrb", triad_length=None, obstacle_height=3.0,
-                 period=None, trails=None):
+                 period=None, trails=None, scene_graph=None, moving_frames=None):
         super().__init__()
         n = self.num_quads = check_num_quads(num_quads, "SwarmVisualizer")
         config = VisualizationConfig() if config is None else config
@@ -122,7 +129,13 @@ class SwarmVisualizer(LeafSystem):
         self.meshcat = meshcat
         self.params = params
         self.prefix = prefix.strip("/")
-        self.obstacles = as_obstacles(obstacles)
+        world = as_world(obstacles)
+        self.obstacles = world.cylinders
+        self._shapes = world.general_table if len(world.general_table) else None
+        self._drawings = None if scene_graph is None else illustrated(scene_graph.model_inspector())
+        frames = list(moving_frames or [])
+        self._moving_drawings = [(k, frames.index(frame), pose) for k, (_, _, pose, frame, _) in
+                                 enumerate(self._drawings or []) if frame in frames]
         self.library = library
         self.vrb_dynamics = vrb_dynamics
         self.show_vrb = bool(show_vrb)
@@ -151,6 +164,8 @@ class SwarmVisualizer(LeafSystem):
         self._command_port = self.DeclareVectorInputPort("filtered_command", FILTERED_COMMAND_SIZE)
         self._input_status_port = self.DeclareVectorInputPort("input_status", 3)
         self._margin_port = self.DeclareVectorInputPort("safety_margin", n)
+        self._obstacle_port = (self.DeclareVectorInputPort("obstacle_motion", MOTION_SIZE * len(frames))
+                               if frames else None)
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
@@ -170,7 +185,7 @@ class SwarmVisualizer(LeafSystem):
         self._trail_points = []
         self._trail_next = (-math.inf, -math.inf)
         self._live = self._writer(LiveChannel(meshcat))
-        self._live.build(meshcat, self.obstacles, self._obstacle_height, camera)
+        self._live.build(meshcat, self.obstacles, self._obstacle_height, camera, self._drawings)
         names = library.names if library is not None else []
         self._status = LiveStatus(meshcat, names, transformation_duration, self.config.low_margin,
                                   f"View: {self.plan.representation}, {n} quads")
@@ -179,8 +194,6 @@ class SwarmVisualizer(LeafSystem):
         formations = [self.library[name].positions for name in self.library.names] if self.library else []
         return SceneWriter(self.plan, channel, self.params.arm_length, formations, self._arrow_scale,
                            self._triad_length, self.prefix, self.show_vrb)
-
-    # ---- ports -----------------------------------------------------------------------------
 
     def get_state_input_port(self):
         return self._state_port
@@ -203,10 +216,11 @@ class SwarmVisualizer(LeafSystem):
     def get_input_status_input_port(self):
         return self._input_status_port
 
+    def get_obstacle_motion_input_port(self):
+        return self._obstacle_port
+
     def get_safety_margin_input_port(self):
         return self._margin_port
-
-    # ---- configuration ---------------------------------------------------------------------
 
     def set_edges(self, edges):
         """Fixed formation edges ``(E, 2)`` (quad index pairs), drawn when no library is given."""
@@ -243,10 +257,11 @@ class SwarmVisualizer(LeafSystem):
                   request=self._optional(self._request_port, context),
                   filtered_command=self._optional(self._command_port, context),
                   input_status=self._optional(self._input_status_port, context),
-                  margins=self._optional(self._margin_port, context))
+                  margins=self._optional(self._margin_port, context),
+                  obstacle_motion=None if self._obstacle_port is None else self._optional(self._obstacle_port, context))
 
     def draw(self, positions, euler, time, *, vrb=None, formation=None, assignment=None, request=None,
-             filtered_command=None, input_status=None, margins=None):
+             filtered_command=None, input_status=None, margins=None, obstacle_motion=None):
         """Draw one frame at simulated ``time`` (s): live, and into the replay while recording.
 
         Args:
@@ -254,11 +269,15 @@ class SwarmVisualizer(LeafSystem):
             vrb: 30-vector / ``(2, 5, 3)`` VRB jet, or None.
             formation, assignment: the planner's formation index and ``(N,)`` slot of each quad.
             request: ``[request_id, formation_index]``; filtered_command: ``(8,)``;
-            input_status: ``(3,)``; margins: ``(N,)`` m -- each optional (see the ports).
+            input_status: ``(3,)``; margins: ``(N,)`` m; obstacle_motion: the moving
+            obstacles' ``(12 M,)`` -- each optional (see the ports).
         """
         self.num_publishes += 1
         frame = self._frame(positions, euler, float(time), vrb, formation, assignment, request,
                             filtered_command, input_status, margins)
+        if self._moving_drawings and obstacle_motion is not None:
+            motion = np.asarray(obstacle_motion, float).reshape(-1, MOTION_SIZE)
+            frame.obstacle_poses = [(k, frame_pose(motion[m]).multiply(pose)) for k, m, pose in self._moving_drawings]
         if self._replay is not None:
             self._replay.draw(frame, frame.time)
         if self._live_enabled:
@@ -320,7 +339,7 @@ class SwarmVisualizer(LeafSystem):
             return np.asarray(given, dtype=float)
         last, margins = self._margins
         if margins is None or t - last >= 1.0 / FEEDBACK_RATE - 1e-9 or t < last:
-            margins = quad_margins(positions, self.obstacles, self.params.radius)
+            margins = quad_margins(positions, self.obstacles, self.params.radius, self._shapes)
             self._margins = (t, margins)
         return margins
 
@@ -332,8 +351,6 @@ class SwarmVisualizer(LeafSystem):
             quads = lowest_margin_quads(frame.margins, self.plan.num_highlighted)
             self._highlight = (frame.time, quads)
         return quads
-
-    # ---- trails ----------------------------------------------------------------------------
 
     def _sample_trails(self, frame):
         next_sample, next_redraw = self._trail_next
@@ -362,8 +379,6 @@ class SwarmVisualizer(LeafSystem):
         """Forget the trail samples and delete the drawn trails."""
         self._trail_points = []
         self.meshcat.Delete(f"{self.prefix}/trails")
-
-    # ---- counters --------------------------------------------------------------------------
 
     @property
     def num_skipped_poses(self):
@@ -406,7 +421,7 @@ class SwarmVisualizer(LeafSystem):
                 recorder.Delete(self.prefix)
             recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
             self._replay = self._writer(ReplayChannel(recorder, 1.0 / fps))
-            self._replay.build(recorder, self.obstacles, self._obstacle_height, self._camera)
+            self._replay.build(recorder, self.obstacles, self._obstacle_height, self._camera, self._drawings)
         else:
             recorder.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
         self._recorder = recorder

@@ -30,17 +30,18 @@ import dataclasses
 
 import numpy as np
 
-from drake_vrb.math import compiled
+from drake_vrb.geometry.shapes import HORIZON
 from drake_vrb.safety.braking import BrakeDesign
 from drake_vrb.safety.certificates import (
     accel_certificate,
+    as_shape_table,
     candidate_pairs,
     candidate_pairs_of,
+    free_certificates,
     near_obstacle_entries,
     obstacle_certificate,
     pair_certificate,
 )
-from drake_vrb.safety.kernels import free_certificates_kernel
 from drake_vrb.safety.rejoin import free_candidate
 
 MODE_FREE, MODE_SLIDE, MODE_BRAKE = 0, 1, 2  # Pi = 0, 0 < rank Pi < 3, Pi = I
@@ -65,6 +66,8 @@ class SafetyConstants:
             below slow_onset and falls linearly to 0 over the next slow_distance.
         tolerance: m, round-off allowance in the accounting of violations.
         max_rounds: resolution rounds before braking everything (never reached in practice).
+        mover_horizon: s over which a moving shape's reach is certified against (the time a
+            braked reference takes to come to rest, near enough).
     """
 
     brake: BrakeDesign
@@ -82,12 +85,13 @@ class SafetyConstants:
     slow_distance: float = 2.0
     tolerance: float = 1e-9
     max_rounds: int = 64
+    mover_horizon: float = 1.25
 
 
 def initial_memory(num_quads):
     """The memory of a swarm at its first tick (nothing remembered yet)."""
     empty = np.zeros(0, np.int64)
-    return {"q": np.zeros((num_quads, 3)), "obs_codes": empty, "obs_n": np.zeros((0, 2)),
+    return {"q": np.zeros((num_quads, 3)), "obs_codes": empty, "obs_n": np.zeros((0, 3)),
             "pair_codes": empty, "pair_n": np.zeros((0, 3)),
             "contact_owner": np.zeros(0, np.intp), "contact_normal": np.zeros((0, 3))}
 
@@ -130,6 +134,7 @@ def _stats(x, nom, mode, c, on_nominal=False, **counts):
     if not on_nominal and len(x):
         largest = float(np.sqrt(np.einsum("nd,nd->n", x[:, 0] - nom[:, 0], x[:, 0] - nom[:, 0]).max()))
     stats = {"entry_violations": 0, "unresolved": 0, "accel_unresolved": 0, "rounds": 0, "accel_brakes": 0,
+             "mover_lost": 0,
              "num_pairs": 0, "num_obstacle_entries": 0,
              "min_obstacle_certificate": np.inf, "min_pair_certificate": np.inf}
     stats.update(counts)
@@ -160,52 +165,14 @@ def _free_step(x_free, q, nom, certificates, c, on_nominal=False):
     return x_free, mode, stats, memory
 
 
-def free_certificates(x, obstacles, c):
-    """The radial certificates of jets x ``(N, 5, 3)`` for every (quad, cylinder) entry and
-    every pair the ball bound does not clear: ``(all hold, entries checked, pairs checked,
-    smallest obstacle certificate, smallest pair certificate that holds, the failing pairs
-    (F, 2) (i < j))``. Compiled (``kernels.free_certificates_kernel``) when kernels are
-    enabled."""
-    brake = c.brake
-    ybar = x[:, 1:].mean(axis=0)             # any common velocity jet keeps the pair bound valid
-    if compiled.ENABLED:
-        figures = np.empty(6)
-        failing = np.empty((max(64, x.shape[0]), 2), np.int64)   # (more: the kernel runs again)
-        while True:
-            free_certificates_kernel(np.ascontiguousarray(x), np.ascontiguousarray(obstacles), brake.P, brake.nu,
-                                     brake.disp_gain, brake.omega, c.margin, c.separation, c.metric, ybar, figures,
-                                     failing)
-            if figures[5] <= len(failing):
-                break
-            failing = np.empty((int(figures[5]), 2), np.int64)
-        return (bool(figures[0]), int(figures[1]), int(figures[2]), float(figures[3]), float(figures[4]),
-                failing[:int(figures[5])].astype(np.intp, copy=False))
-    g_o = g_p = np.zeros(0)
-    pairs = np.zeros((0, 2), np.intp)
-    if obstacles.shape[0]:
-        off = x[:, None, 0, :2] - obstacles[None, :, :2]
-        surface = np.sqrt(np.einsum("nkd,nkd->nk", off, off)) - obstacles[None, :, 2]
-        row, col = np.nonzero(surface < (c.margin + brake.path_bound(x[:, 1:, :2]))[:, None])
-        if row.size:
-            g_o, _ = obstacle_certificate(x[row], obstacles[col], c)
-    if x.shape[0] > 1:
-        radius = brake.path_bound((x[:, 1:] - ybar) * c.metric)
-        pairs = candidate_pairs(x[:, 0] * c.metric, radius, c.separation)
-        if pairs.size:
-            g_p, _ = pair_certificate(x, pairs, c)
-    holds = g_p >= 0
-    certified = not ((g_o < 0).any() or (~holds).any())
-    return (certified, int(g_o.size), int(g_p.size), float(g_o.min()) if g_o.size else np.inf,
-            float(g_p[holds].min()) if holds.any() else np.inf, pairs[~holds])
-
-
 def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     """One tick of the safety layer.
 
     Args:
         x_prev: ``(N, 5, 3)`` the previous OUTPUT jets (world; derivative order 0..4, xyz).
         nom_prev, nom: ``(N, 5, 3)`` the previous and the current nominal jets.
-        obstacles: ``(K, 3)`` rows ``[x, y, radius]`` (world, m), vertical cylinders.
+        obstacles: a ShapeTable (:mod:`drake_vrb.geometry.shapes`), or ``(K, 3)`` rows
+            ``[x, y, radius]`` (world, m) of vertical cylinders.
         c: SafetyConstants.
         memory: what the previous tick returned (None at the first tick: x_prev is then
             checked with radial directions and any failure counted in
@@ -217,8 +184,8 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     x_prev = np.asarray(x_prev, float)
     nom_prev = np.asarray(nom_prev, float)
     nom = np.asarray(nom, float)
-    obstacles = np.asarray(obstacles, float).reshape(-1, 3)
-    N, K = x_prev.shape[0], obstacles.shape[0]
+    shapes = as_shape_table(obstacles)
+    N, K = x_prev.shape[0], len(shapes)
     s = c.metric
     empty_codes = np.zeros(0, np.int64)
     entry = memory is None
@@ -232,7 +199,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     else:
         x_free, q = free_candidate(x_prev, nom_prev, nom, memory, c)
     if not entry:    # (the entry tick also checks x_prev, below)
-        certificates = free_certificates(x_free, obstacles, c)
+        certificates = free_certificates(x_free, shapes, c)
         free = _free_step(x_free, q, nom, certificates, c, on_nominal=x_free is nom or not (
             q.any() or np.any(x_free != nom)))
         if free is not None:
@@ -244,22 +211,32 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     delta_p = np.sqrt(np.einsum("nd,nd->n", delta[:, 0], delta[:, 0]))
     B_delta = brake.path_bound(delta[:, 1:])     # B(Pi y) <= B(y) for any orthogonal projector Pi
 
-    # ---- near (quad, obstacle) entries: every entry left out is certified by the ball
-    # bound at x_prev and at every member of the family (so also by its radial direction)
+    # ---- near (quad, shape) entries: every entry left out is certified by the ball bound at
+    # x_prev and at every member of the family (so also by its radial direction); the reach is
+    # horizontal for vertically infinite shapes, 3-D for the others
     if K:
-        reach_prev = c.margin + brake.path_bound(x_prev[:, 1:, :2])
-        reach_next = c.margin + brake.path_bound(x_free[:, 1:, :2]) + B_delta + delta_p
-        o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, obstacles)
+        reach_prev = c.margin + np.stack([brake.path_bound(x_prev[:, 1:, :2]), brake.path_bound(x_prev[:, 1:])])
+        reach_next = c.margin + np.stack([brake.path_bound(x_free[:, 1:, :2]), brake.path_bound(x_free[:, 1:])])
+        reach_next += B_delta + delta_p
+        o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, shapes)
     else:
         o_row = o_col = np.zeros(0, np.intp)
     o_codes = o_row.astype(np.int64) * max(K, 1) + o_col
-    o_obs = obstacles[o_col]
     # the certifying direction of each entry at x_prev: the better of the stored and the radial
-    obs_n = np.zeros((0, 2))
+    obs_n = np.zeros((0, 3))
+    stats["mover_lost"] = 0
     if o_row.size:
         found, stored = _recall(o_codes, memory["obs_codes"], memory["obs_n"])
-        g0, obs_n = obstacle_certificate(x_prev[o_row], o_obs, c, stored, found)
-        stats["entry_violations"] += int((g0 < -c.tolerance).sum())
+        g0, obs_n = obstacle_certificate(x_prev[o_row], shapes, o_col, c, stored, found)
+        # a moving shape that came too close to certify (it moved beyond its bound, or a quad
+        # could not brake away in time): braking cannot restore it and would pin the quad in
+        # its way, so the quad keeps its free flow (the fields push it off) and it is counted
+        lost = (g0 < -c.tolerance) & (shapes.rows[o_col, HORIZON] > 0)
+        stats["entry_violations"] += int(np.count_nonzero((g0 < -c.tolerance) & ~lost))
+        if lost.any():
+            stats["mover_lost"] = int(np.count_nonzero(lost))
+            keep = ~lost
+            o_row, o_col, o_codes, obs_n = o_row[keep], o_col[keep], o_codes[keep], obs_n[keep]
 
     # ---- pairs (in S-space): a pair farther apart than D + r_i + r_j at x_free (r the family
     # radii) has g_ball >= 0 for every choice in the family (position moves <= |delta_p|,
@@ -332,7 +309,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     def certified(sel_o, sel_p):
         go = gp = None
         if sel_o.size:
-            go, best_obs_n[sel_o] = obstacle_certificate(x[o_row[sel_o]], o_obs[sel_o], c, obs_n[sel_o],
+            go, best_obs_n[sel_o] = obstacle_certificate(x[o_row[sel_o]], shapes, o_col[sel_o], c, obs_n[sel_o],
                                                          np.ones(sel_o.size, bool))
             g_o[sel_o] = go
         if sel_p.size:
@@ -362,8 +339,7 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
         if go is not None and (go < 0).any():
             bad = sel_o[go < 0]
             owner = o_row[bad]
-            m = np.zeros((bad.size, 3))
-            m[:, :2] = obs_n[bad]
+            m = obs_n[bad]
             add_dirs(owner, m)
             c_owner.append(owner)
             c_normal.append(m)
