@@ -9,14 +9,23 @@
                                                      speed_scale <──────────┘                 state <────────┘
     plant.state ─> clearance, visualizer (Meshcat)
 
+With an environment other than ``ideal`` (``scenario.environment``) the plant steps the true
+quads' model, and ``environment.wiring.add_environment`` adds the wind, the downwash and the
+sensor between the plant and the controller: the controller reads ``estimated_state``, every
+monitor the true ``state``.
+
 Every box is one LeafSystem for the whole swarm. ``build_swarm_diagram`` names the subsystems
 as above and exports the output ports of :data:`EXPORTED_OUTPUTS`, so users can add their own
 systems, log any port, or linearize a sub-diagram.
 """
 
+import dataclasses
+
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_vrb.environment.config import plant_model
+from drake_vrb.environment.wiring import add_environment, initialize_environment
 from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.formations.planner import FormationPlanner
 from drake_vrb.monitoring.clearance import ClearanceMonitor
@@ -36,6 +45,7 @@ EXPORTED_OUTPUTS = {
     "operator_command": ("operator", "operator_command"),
     "formation_request": ("operator", "formation_request"),
     "state": ("plant", "state"),
+    "estimated_state": ("plant", "state"),
     "nominal_reference": ("composer", "flat_reference"),
     "flat_reference": ("safety", "flat_reference"),
     "safety_status": ("safety", "safety_status"),
@@ -146,7 +156,8 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             # the same period would apply each command one step late). Saturation is sampled at
             # the same instants from the cached command.
             controller = FlatnessController(n, params, config.controller, saturation_sample_period=period)
-            plant = SwarmQuadrotorPlant(n, params, time_step=period)
+            model = None if scenario.ideal else plant_model(scenario.environment, params, n)
+            plant = SwarmQuadrotorPlant(n, params, time_step=period, model=model)
         else:
             controller = FlatnessController(n, params, config.controller, period=period)
             plant = SwarmQuadrotorPlant(n, params) if scenario.plant is PlantKind.SWARM else None
@@ -156,12 +167,17 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             state_port, _ = connect_drake_plants(builder, controller, n, params)
             # The Multiplexer that stacks the Drake plants' states stands in for the swarm plant.
             state_port.get_system().set_name("plant")
-            exports["state"] = ("plant", state_port.get_name())
+            exports["state"] = exports["estimated_state"] = ("plant", state_port.get_name())
         else:
             builder.AddNamedSystem("plant", plant)
             builder.Connect(controller.get_rotor_thrusts_output_port(), plant.get_rotor_thrusts_input_port())
-            builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
-            state_port = plant.get_state_output_port()
+            state_port = estimate_port = plant.get_state_output_port()
+            if not scenario.ideal:
+                estimate_port = add_environment(builder, scenario.environment, n, params, period, plant, state_port,
+                                                controller.get_rotor_thrusts_output_port())
+                if estimate_port is not state_port:
+                    exports["estimated_state"] = ("sensor", "estimated_state")
+            builder.Connect(estimate_port, controller.get_state_input_port())
 
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
         n, obstacles, params.radius, period=scenario.monitor_period))
@@ -215,6 +231,8 @@ def initialize_context(diagram, context, scenario):
     plant = diagram.GetSubsystemByName("plant")
     if isinstance(plant, SwarmQuadrotorPlant):  # a plant_override sets its own state
         plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), state)
+    if not scenario.ideal:
+        initialize_environment(diagram, context, scenario.environment, state)
 
 
 def diagnostics(diagram, context):
@@ -267,3 +285,14 @@ def safety_summary(safety, root_context):
         "min_pair_certificate": float(status[STATUS["min_pair_certificate"]]),
         "violations": int(status[STATUS["violations"]]),
     }
+
+
+def environment_summary(scenario):
+    """The environment of a run for its summary: the preset, the seed, whether it is ideal and,
+    if not, every figure (``environment`` of docs/scenarios.md) as flown."""
+    env = scenario.environment
+    out = {"preset": env.preset, "seed": env.seed, "ideal": scenario.ideal}
+    if not scenario.ideal:
+        out["figures"] = {name: value for name, value in dataclasses.asdict(env).items()
+                          if name not in ("preset", "seed")}
+    return out

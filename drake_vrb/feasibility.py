@@ -134,6 +134,40 @@ RANGES = {
     "controller.kv[]": _positive(1e6, "1/s"),
     "controller.kR[]": _positive(1e6, "1/s^2"),
     "controller.kw[]": _positive(1e6, "1/s"),
+    "environment.seed": Range(0, 1e9),
+    "environment.wind.mean[]": Range(-MAX_SPEED, MAX_SPEED, "m/s"),
+    "environment.wind.turbulence[]": Range(0.0, 50.0, "m/s"),
+    "environment.wind.altitude": Range(0.0, COORDINATE_LIMIT, "m (0 = the initial VRB altitude)"),
+    "environment.wind.length_scales[]": _positive(COORDINATE_LIMIT, "m"),
+    "environment.wind.modes": Range(1, 4096),
+    "environment.aerodynamics.parasitic_drag[]": Range(0.0, 10.0, "N/(m/s)^2"),
+    "environment.aerodynamics.rotor_drag": Range(0.0, 1.0, "N/(rad/s m/s)"),
+    "environment.aerodynamics.inflow": Range(0.0, 1.0, "N/(rad/s m/s)"),
+    "environment.aerodynamics.translational_lift": Range(0.0, 10.0, "N/(m/s)^2"),
+    "environment.aerodynamics.flapping": Range(0.0, 1.0, "N m/(rad/s m/s)"),
+    "environment.motors.thrust_coefficient": _positive(1.0, "N/(rad/s)^2"),
+    "environment.motors.time_constant": Range(0.0, 10.0, "s"),
+    "environment.motors.min_speed": Range(0.0, 1e5, "rad/s"),
+    "environment.motors.max_speed": Range(0.0, 1e5, "rad/s (0 = no limit)"),
+    "environment.motors.noise": Range(0.0, 1e4, "rad/s"),
+    **{f"environment.model_error.{name}_bias": Range(-0.5, 1.0, "(relative)", open_low=True)
+       for name in ("mass", "inertia", "thrust", "torque")},
+    **{f"environment.model_error.{name}_spread": Range(0.0, 0.5, "(relative)")
+       for name in ("mass", "inertia", "thrust", "torque")},
+    "environment.sensing.position.period": Range(0.0, 10.0, "s"),
+    "environment.sensing.position.latency": Range(0.0, 10.0, "s"),
+    "environment.sensing.position.noise[]": Range(0.0, 100.0, "m"),
+    "environment.sensing.position.drift[]": Range(0.0, 100.0, "m"),
+    "environment.sensing.position.drift_time": _positive(TIME_LIMIT, "s"),
+    "environment.sensing.onboard.latency": Range(0.0, 10.0, "s"),
+    "environment.sensing.onboard.velocity_noise[]": Range(0.0, 100.0, "m/s"),
+    "environment.sensing.onboard.attitude_noise[]": Range(0.0, 1.0, "rad"),
+    "environment.sensing.onboard.rate_noise[]": Range(0.0, 100.0, "rad/s"),
+    "environment.downwash.rotor_radius": Range(0.0, 100.0, "m (0 = half the arm length)"),
+    "environment.downwash.depth": Range(0.0, 1e3, "m (0 = 20 arm lengths)"),
+    "environment.downwash.jet_constant": _positive(100.0),
+    "environment.downwash.spreading_rate": _positive(1.0),
+    "environment.downwash.air_density": _positive(100.0, "kg/m^3"),
 }
 
 
@@ -156,7 +190,7 @@ def values_at(config, path):
         else:
             child, key = getattr(node, name), f"{key}.{name}" if key else name
         if each:
-            for i, item in enumerate(child):
+            for i, item in enumerate(child or ()):  # an unset optional list has no entries
                 yield from walk(item, rest, f"{key}[{i}]")
         else:
             yield from walk(child, rest, key)
@@ -170,7 +204,7 @@ def check_ranges(config):
         raise ValueError(f"obstacles: at most {MAX_OBSTACLES} cylinders, got {len(config.obstacles)}")
     for path, allowed in RANGES.items():
         for key, value in values_at(config, path):
-            if not allowed.contains(value):
+            if value is not None and not allowed.contains(value):
                 raise ValueError(f"{key}: expected a value in {allowed}, got {value!r}")
 
 

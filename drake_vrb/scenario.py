@@ -12,12 +12,14 @@ import dataclasses
 import enum
 import math
 import pathlib
+import types
 import typing
 
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+from drake_vrb.environment.config import EnvironmentConfig, resolve_environment
 from drake_vrb.feasibility import check_flight, check_ranges, check_start, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
@@ -157,6 +159,7 @@ class Scenario:
     fields: VectorFieldParams = dataclasses.field(default_factory=VectorFieldParams)
     safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
     controller: ControllerGains = dataclasses.field(default_factory=ControllerGains)
+    environment: EnvironmentConfig = dataclasses.field(default_factory=EnvironmentConfig)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,6 +179,8 @@ class LoadedScenario:
         notes: lines a run prints and records in its summary (``notes``): ``log.period`` chosen
             automatically longer than 1/32 s, transformations faster than the safety layer
             can brake from.
+        environment: ``config.environment`` over its preset, every figure filled in;
+            ``ideal``: True if it adds nothing (``environment.config.resolve_environment``).
     """
 
     config: Scenario
@@ -187,6 +192,8 @@ class LoadedScenario:
     plant: PlantKind
     start_clearance: float = math.inf
     notes: tuple = ()
+    environment: EnvironmentConfig = dataclasses.field(default_factory=EnvironmentConfig)
+    ideal: bool = True
 
     @property
     def num_quads(self):
@@ -258,6 +265,8 @@ def _check_keys(data, schema, where, prefix=""):
         return
     path = prefix.rstrip(".")
     origin = typing.get_origin(schema)
+    if origin in (typing.Union, types.UnionType):  # X | None: null or an X
+        return None if data is None else _check_keys(data, typing.get_args(schema)[0], where, prefix)
     if origin is list:
         if not isinstance(data, list):
             raise ScenarioError(f"{where}: '{path}': expected a list, got {data!r}")
@@ -276,6 +285,8 @@ def _check_keys(data, schema, where, prefix=""):
         raise ScenarioError(f"{where}: '{path}': expected an integer, got {data!r}")
     elif schema is str and not isinstance(data, str):
         raise ScenarioError(f"{where}: '{path}': expected a string, got {data!r}")
+    elif schema is bool and not isinstance(data, bool):
+        raise ScenarioError(f"{where}: '{path}': expected true or false, got {data!r}")
 
 
 def revalidated(value):
@@ -300,7 +311,6 @@ def _check_finite(value, where, path=""):
             _check_finite(entry, where, f"{path}[{i}]")
     elif isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{where}: {path}: expected a finite number, got {value}")
-
 
 
 def resolve_path(scenario_dir, name):
@@ -429,6 +439,11 @@ def resolve_scenario(config, source="<scenario>", base_dir="."):
     p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T
     try:
         start_clearance = check_start(config, params, library, obstacles, p_WQ)
+        environment, ideal = resolve_environment(config.environment, config.quadrotor.preset, params, position[2],
+                                                 config.rates.controller, config.num_quads)
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
-    return dataclasses.replace(loaded, start_clearance=start_clearance)
+    if not ideal and plant is not PlantKind.SWARM_RK4:
+        raise ScenarioError(f"{where}: plant: the environment ({config.environment.preset} with its figures) is "
+                            f"modelled by the swarm_rk4 plant only, got {plant.value!r}")
+    return dataclasses.replace(loaded, start_clearance=start_clearance, environment=environment, ideal=ideal)

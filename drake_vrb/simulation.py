@@ -38,7 +38,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from threadpoolctl import threadpool_limits
 
-from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
+from drake_vrb.diagram import build_swarm_diagram, diagnostics, environment_summary, initialize_context
 from drake_vrb.monitoring.interrupts import (
     EXIT_FAILED,
     EXIT_OK,
@@ -145,7 +145,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         scenario, meshcat=meshcat, operator_source=operator_source, plant_override=plant_override))
     safety = config.safety.enabled
     swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
-    for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
+    optional = (("safety_status",) if safety else ()) + (() if scenario.ideal else ("estimated_state",))
+    for name in LOGGED_PORTS + optional:
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
     if progress:
         for note in scenario.notes:
@@ -208,6 +209,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             "error": failure,
             "max_tracking_error_bound": float(scenario.max_tracking_error),
             "notes": list(scenario.notes),
+            "environment": environment_summary(scenario),
             **diagnostics(swarm, context),
         })
         script = None

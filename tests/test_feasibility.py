@@ -5,6 +5,7 @@ import copy
 import dataclasses
 import pathlib
 import re
+import types
 import typing
 
 import numpy as np
@@ -38,6 +39,23 @@ operator:
   formation_requests: [{{time: 1.0, formation: Line}}]
   formation_buttons: [0, 1, 2, 3]
 visualization: {{highlight: [1]}}
+environment:
+  preset: outdoor_gps
+  seed: 3
+  wind: {{mean: [3.0, 0.0, 0.0], turbulence: [0.5, 0.5, 0.3], altitude: 2.0, length_scales: [10.0, 10.0, 2.0],
+         modes: 16}}
+  aerodynamics: {{parasitic_drag: [0.005, 0.005, 0.01], rotor_drag: 1.0e-4, inflow: 2.0e-4,
+                 translational_lift: 0.003, flapping: 1.0e-6}}
+  motors: {{thrust_coefficient: 5.57e-6, time_constant: 0.005, min_speed: 1.0, max_speed: 1500.0, noise: 1.0}}
+  model_error: {{mass_bias: 0.01, mass_spread: 0.03, inertia_bias: 0.01, inertia_spread: 0.1, thrust_bias: 0.01,
+                thrust_spread: 0.05, torque_bias: 0.01, torque_spread: 0.05}}
+  sensing:
+    position: {{period: 0.125, latency: 0.125, noise: [0.02, 0.02, 0.02], drift: [0.1, 0.1, 0.15], drift_time: 60.0,
+               predicted: true}}
+    onboard: {{latency: 0.0078125, velocity_noise: [0.05, 0.05, 0.05], attitude_noise: [0.004, 0.004, 0.004],
+              rate_noise: [0.004, 0.004, 0.004]}}
+  downwash: {{enabled: true, rotor_radius: 0.075, depth: 3.0, jet_constant: 5.8, spreading_rate: 0.094,
+             air_density: 1.225}}
 """
 KEYFRAMES = "keyframes: [{time: 0.0, position: [0, 0, 1.5]}, {time: 5.0, position: [1, 0, 1.5], euler: [0, 0, 0.5]}]"
 
@@ -53,6 +71,8 @@ def range_paths(schema, prefix=""):
     hints = typing.get_type_hints(schema)
     for field in dataclasses.fields(schema):
         kind, path = hints[field.name], f"{prefix}{field.name}"
+        if typing.get_origin(kind) is types.UnionType:  # X | None
+            kind = next(a for a in typing.get_args(kind) if a is not type(None))
         args = typing.get_args(kind)
         if dataclasses.is_dataclass(kind):
             yield from range_paths(kind, path + ".")

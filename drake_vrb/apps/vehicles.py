@@ -4,14 +4,16 @@ MAVProxy, QGroundControl) and ``drake-vrb fly`` can fly.
     drake-vrb vehicles --count N [--autopilot px4|ardupilot] [--base-port P] [--speedup K]
                        [--home LAT,LON,ALT] [--spacing M] [--gcs-port P] [--listen ADDRESS]
                        [--param NAME=VALUE ...] [--signing-key FILE [--allow-unsigned]]
-                       [--duration S] [--out DIR]
+                       [--environment PRESET [--environment-seed N]] [--duration S] [--out DIR]
 
 Vehicle i (system id i + 1) listens on UDP P + 40 + i and sends to P + i (P + 9 for i > 9), and
 talks to ground stations from P + 4030 + i to the GCS port (PX4's SITL ports for P = 14540, the
 default); docs/vehicles.md explains the layout. Ctrl-C (or ``--duration``) stops; ``--out DIR``
 then holds ``vehicles.json`` (per vehicle: mode, arming, failsafes, messages and link counters)
 and ``vehicles_log.npz`` (the airframes' simulated true states: ``t`` (T,), ``states`` (T, N,
-12) world ENU, Drake's quadrotor state layout).
+12) world ENU, Drake's quadrotor state layout). ``--environment`` flies the airframes in one of
+the scenario presets (``indoor_mocap``, ``outdoor_gps``; docs/scenarios.md): wind, aerodynamics,
+motors and model error act on them, and their controllers and telemetry report the estimate.
 """
 
 import json
@@ -22,9 +24,19 @@ import sys
 
 import numpy as np
 
+from drake_vrb.environment.presets import PRESETS
 from drake_vrb.mavlink.link import LOOPBACK
 from drake_vrb.mavlink.link_signing import LinkSigning
-from drake_vrb.vehicles.simulated import DEFAULT_HOME, PX4_BASE_PORT, PX4_GCS_PORT, PortLayout, SimulatedVehicles
+from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.vehicles.simulated import (
+    DEFAULT_HOME,
+    PX4_BASE_PORT,
+    PX4_GCS_PORT,
+    VEHICLE_PERIOD,
+    PortLayout,
+    SimulatedVehicles,
+    vehicle_environment,
+)
 
 
 def parse_home(text):
@@ -72,6 +84,10 @@ def add_arguments(parser):
                              "unsigned, wrongly signed and replayed messages")
     parser.add_argument("--allow-unsigned", action="store_true",
                         help="with --signing-key: still accept (and count) unsigned messages")
+    parser.add_argument("--environment", choices=PRESETS, default="ideal",
+                        help="fly in this environment preset (wind, aerodynamics, motors, model error, sensing; "
+                             "default ideal)")
+    parser.add_argument("--environment-seed", type=int, default=0, help="seed of the environment (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="stop after S simulated seconds")
     parser.add_argument("--out", default=None, help="write vehicles.json and vehicles_log.npz here on exit")
 
@@ -89,15 +105,20 @@ def run(args):
         signing = None
         if args.signing_key:
             signing = LinkSigning.from_key_file(args.signing_key, allow_unsigned=args.allow_unsigned)
+        if not 0 <= args.environment_seed <= 10 ** 9:
+            raise ValueError(f"--environment-seed: expected 0..1e9, got {args.environment_seed}")
+        environment = vehicle_environment(args.environment, QuadrotorParams(), VEHICLE_PERIOD, args.count,
+                                          args.environment_seed)
         vehicles = SimulatedVehicles(
             args.count, args.autopilot, PortLayout(args.base_port, args.gcs_port), home, args.spacing,
             host=args.listen, signing=signing, parameters=parse_parameters(args.param),
-            signing_factory=lambda key: LinkSigning(key, allow_unsigned=args.allow_unsigned))
+            signing_factory=lambda key: LinkSigning(key, allow_unsigned=args.allow_unsigned), environment=environment)
     except (ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(f"drake-vrb vehicles: {args.count} simulated {args.autopilot} quadrotors at "
-          f"{args.speedup:g}x real time" + (", signed links" if signing else ""), flush=True)
+          f"{args.speedup:g}x real time" + (", signed links" if signing else "")
+          + (f", environment {args.environment}" if environment else ""), flush=True)
     for line in vehicles.port_lines():
         print("  " + line, flush=True)
     print("  Ctrl-C stops", flush=True)

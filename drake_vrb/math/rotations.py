@@ -81,6 +81,20 @@ def body_rates_to_euler_rates(rpy, body_rate):
     return columns([wx + sp * yd, cr * wy - sr * wz, yd])
 
 
+def euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha):
+    """ZYX Euler-angle accelerations ``[roll'', pitch'', yaw'']`` from the body angular
+    acceleration ``alpha`` (3 rows) at angles with sines / cosines ``sr, cr, sp, cp`` (roll,
+    pitch) and Euler rates ``rd, pd, yd``: ``d/dt (E rpy_dot) = alpha`` gives
+    ``rpy_ddot = E^-1 (alpha - E_dot rpy_dot)``. Rows (float or object), component-major."""
+    cr_cp, sr_cp = cr * cp, sr * cp
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha[0] + cp * (pd * yd)
+    by = alpha[1] + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha[2] + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    return bx + sp * yaw_dd, cr * by - sr * bz, yaw_dd
+
+
 def rotation_and_body_rate(state):
     """``(R_WB (N, 3, 3), w_B (N, 3))`` of ``(N, 12)`` Drake quadrotor states, sharing the
     trig calls."""

@@ -1,8 +1,10 @@
 """The log of a run: what ``drake-vrb simulate`` writes to ``log.npz`` and the figures computed
 from it alone (so anyone can recompute a summary from the file).
 
-``log.npz`` arrays: ``t`` (T,) s; ``positions`` (T, N, 3) flown and ``reference_positions``
-(T, N, 3) world, m; ``euler`` (T, N, 3) and ``yaw`` (T, N) rad; ``reference_yaw`` (T, N);
+``log.npz`` arrays: ``t`` (T,) s; ``positions`` (T, N, 3) flown (true), ``estimated_positions``
+(T, N, 3) what the controller was told (the estimate; the true positions where it reads the
+true state) and ``reference_positions`` (T, N, 3), world, m; ``euler`` (T, N, 3) and ``yaw``
+(T, N) rad; ``reference_yaw`` (T, N);
 ``vrb_position`` (T, 3), ``vrb_velocity`` (T, 3), ``vrb_euler`` (T, 3), ``vrb_yaw`` (T,);
 ``formation_index`` (T,); ``slot_assignment`` (T, N) int32 (slot of each quad in that
 formation); ``obstacles`` (K, 3) rows [x, y, radius]; ``quad_radius`` m; with the safety layer
@@ -46,6 +48,8 @@ from drake_vrb.safety.filter import STATUS_NAMES
 CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits")
 # Exported ports of the swarm diagram that the log is made of (SwarmLogger's inputs).
 LOGGED_PORTS = ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")
+# Percentile of the tracking and estimation errors reported beside their RMS.
+ERROR_PERCENTILE = 99.9
 # Bytes of one log sample per quad (SwarmLogger: 10 float64 + 1 int32).
 LOG_BYTES_PER_QUAD = 84
 # The automatic log period keeps the log at most this large per simulated second.
@@ -78,11 +82,14 @@ class SwarmLogger(LeafSystem):
         - formation_index
         - slot_assignment
         - safety_status
+        - estimated_state
 
     ``state`` (12N), ``flat_reference`` (20N), ``vrb_jet`` (30), ``formation_index`` (1) and
     ``slot_assignment`` (N) are the swarm diagram's exported ports of the same names
     (:data:`LOGGED_PORTS`); ``safety_status`` (13) the SafetyFilter's STATUS_NAMES, logged as
-    ``safety_status`` (T, 13) when connected (a run without the safety layer leaves it free).
+    ``safety_status`` (T, 13) when connected (a run without the safety layer leaves it free);
+    ``estimated_state`` (12N) the state the controller reads, logged as ``estimated_positions``
+    when connected (else those are the true positions).
     A periodic publish (offset 0, as Drake's ``LogVectorOutput``) copies only what the log
     keeps (positions, Euler angles, reference positions and yaws, the VRB pose and velocity,
     the formation and the slot assignment: 84 bytes per quad) into a log held, as Drake's log
@@ -100,6 +107,7 @@ class SwarmLogger(LeafSystem):
             "formation_index": self.DeclareVectorInputPort("formation_index", 1),
             "slot_assignment": self.DeclareVectorInputPort("slot_assignment", n),
             "safety_status": self.DeclareVectorInputPort("safety_status", len(STATUS_NAMES)),
+            "estimated_state": self.DeclareVectorInputPort("estimated_state", STATE_SIZE * n),
         }
         self._log = self.DeclareCacheEntry(
             "log samples", ValueProducer(allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
@@ -124,6 +132,9 @@ class SwarmLogger(LeafSystem):
     def get_safety_status_input_port(self):
         return self._ports["safety_status"]
 
+    def get_estimated_state_input_port(self):
+        return self._ports["estimated_state"]
+
     def _samples(self, context):
         return self._log.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
 
@@ -135,7 +146,9 @@ class SwarmLogger(LeafSystem):
             context.get_time(), state[:, :6].copy(), flat[:, :FLAT_OUTPUTS].copy(),
             self._ports["vrb_jet"].Eval(context), self._ports["formation_index"].Eval(context)[0],
             vector_view(self._ports["slot_assignment"], context).round().astype(np.int32),
-            safety.Eval(context) if (safety := self._ports["safety_status"]).HasValue(context) else None))
+            safety.Eval(context) if (safety := self._ports["safety_status"]).HasValue(context) else None,
+            vector_view(estimate, context).reshape(n, STATE_SIZE)[:, POSITION].copy()
+            if (estimate := self._ports["estimated_state"]).HasValue(context) else None))
 
     def arrays(self, context, obstacles, quad_radius, safety_limits=None):
         """The ``log.npz`` arrays recorded in ``context`` so far, with the ``(K, 3)`` obstacles,
@@ -147,9 +160,12 @@ class SwarmLogger(LeafSystem):
         pose = np.array([s[1] for s in samples]).reshape(len(t), n, 6)
         reference = np.array([s[2] for s in samples]).reshape(len(t), n, FLAT_OUTPUTS)
         vrb = np.array([s[3] for s in samples]).reshape(len(t), 2, JET_SIZE, 3)
+        positions = pose[:, :, POSITION]
         arrays = {
             "t": t,
-            "positions": pose[:, :, POSITION],
+            "positions": positions,
+            "estimated_positions": np.array([s[7] for s in samples]).reshape(len(t), n, 3)
+            if samples and samples[0][7] is not None else positions.copy(),
             "euler": pose[:, :, RPY],
             "yaw": pose[:, :, YAW],
             "reference_positions": reference[:, :, :3],
@@ -179,6 +195,7 @@ def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
     references = clearance_metrics(log["t"], log["reference_positions"] * np.asarray(separation_metric),
                                    log["obstacles"], 0.0)
     error = np.linalg.norm(log["positions"] - log["reference_positions"], axis=-1)
+    estimation = np.linalg.norm(log["estimated_positions"] - log["positions"], axis=-1)
     return {
         "min_obstacle_clearance": metrics["min_obstacle_clearance"],
         "min_separation": metrics["min_separation"],
@@ -189,6 +206,9 @@ def summarize(log, separation_metric=(1.0, 1.0, 1.0)):
         "reference_min_obstacle_distance": references["min_obstacle_clearance"],
         "rms_tracking_error": float(np.sqrt(np.mean(error ** 2))) if error.size else 0.0,
         "max_tracking_error": float(error.max()) if error.size else 0.0,
+        "tracking_error_p999": float(np.percentile(error, ERROR_PERCENTILE)) if error.size else 0.0,
+        "rms_estimation_error": float(np.sqrt(np.mean(estimation ** 2))) if estimation.size else 0.0,
+        "estimation_error_p999": float(np.percentile(estimation, ERROR_PERCENTILE)) if estimation.size else 0.0,
         "log_samples": int(len(log["t"])),
     }
 

@@ -192,3 +192,113 @@ def controller_kernel(flat, state, mass, gravity, inertia, gyro, kp, kv, kR, kw,
         clamped[i] = hit
     return OK, -1
 
+
+
+@kernel()
+def _model_derivative(x, commands, wind, force, quad, shared, out):
+    """``plant_model.model_derivatives`` for one quad: ``x`` (16,) state and rotor speeds,
+    ``commands`` (4,) speed commands, ``wind`` / ``force`` (3,), ``quad`` (12,) and ``shared``
+    (16,) from ``PlantModel.kernel_constants``; writes ``out`` (16,)."""
+    mass, jx, jy, jz = quad[0], quad[1], quad[2], quad[3]
+    k_eta, k_m, arm = shared[1], shared[2], shared[3]
+    k_d, k_z, k_h, k_flap = shared[7], shared[8], shared[9], shared[10]
+    inv_tau, gravity, aero = shared[11], shared[14], shared[15] > 0.0
+    sr, sp, sy = math.sin(x[3]), math.sin(x[4]), math.sin(x[5])
+    cr, cp, cy = math.cos(x[3]), math.cos(x[4]), math.cos(x[5])
+    sp_sr, sp_cr = sp * sr, sp * cr
+    R00, R01, R02 = cy * cp, cy * sp_sr - sy * cr, cy * sp_cr + sy * sr
+    R10, R11, R12 = sy * cp, sy * sp_sr + cy * cr, sy * sp_cr - cy * sr
+    R20, R21, R22 = -sp, cp * sr, cp * cr
+    rd, pd, yd = x[9], x[10], x[11]
+    cr_cp, sr_cp = cr * cp, sr * cp
+    wx, wy, wz = rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd
+    dvx, dvy, dvz = x[6] - wind[0], x[7] - wind[1], x[8] - wind[2]
+    ax = R00 * dvx + R10 * dvy + R20 * dvz  # body airspeed R^T (v - wind)
+    ay = R01 * dvx + R11 * dvy + R21 * dvz
+    az = R02 * dvx + R12 * dvy + R22 * dvz
+    fx = fy = fz = mx = my = mz = 0.0
+    for j in range(4):
+        W = x[12 + j] if inv_tau > 0.0 else commands[j]
+        thrust = k_eta * quad[4 + j] * W * W
+        # Drake's "+" layout: hub r = arm * (1, 0), (0, 1), (-1, 0), (0, -1) in body x, y.
+        rx = arm if j == 0 else (-arm if j == 2 else 0.0)
+        ry = arm if j == 1 else (-arm if j == 3 else 0.0)
+        hx = hy = hz = 0.0
+        if aero:
+            lx, ly, lz = ax - wz * ry, ay + wz * rx, az + wx * ry - wy * rx  # v_air + w x r
+            hx, hy, hz = -W * k_d * lx, -W * k_d * ly, -W * k_z * lz
+            thrust += k_h * (lx * lx + ly * ly)
+            mx -= k_flap * W * ly
+            my += k_flap * W * lx
+        hz += thrust
+        fx += hx
+        fy += hy
+        fz += hz
+        mx += ry * hz
+        my -= rx * hz
+        mz += rx * hy - ry * hx + (1.0 if j % 2 == 0 else -1.0) * k_m * quad[8 + j] * W * W
+        if inv_tau > 0.0:
+            out[12 + j] = (commands[j] - W) * inv_tau
+        else:
+            out[12 + j] = 0.0
+    if aero:
+        speed = math.sqrt(ax * ax + ay * ay + az * az)
+        fx -= speed * shared[4] * ax
+        fy -= speed * shared[5] * ay
+        fz -= speed * shared[6] * az
+    for k in range(6):
+        out[k] = x[6 + k]
+    out[6] = (R00 * fx + R01 * fy + R02 * fz + force[0]) / mass
+    out[7] = (R10 * fx + R11 * fy + R12 * fz + force[1]) / mass
+    out[8] = (R20 * fx + R21 * fy + R22 * fz + force[2]) / mass - gravity
+    alpha0 = (mx - (jz - jy) * (wy * wz)) / jx
+    alpha1 = (my - (jx - jz) * (wz * wx)) / jy
+    alpha2 = (mz - (jy - jx) * (wx * wy)) / jz
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha0 + cp * (pd * yd)
+    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    out[9] = bx + sp * yaw_dd
+    out[10] = cr * by - sr * bz
+    out[11] = yaw_dd
+
+
+@kernel(types.void(IN2, IN2, IN2, IN2, IN2, IN2, IN1, F8, OUT2, OUT2))
+def model_rk4_kernel(state, speeds, rotor_thrusts, wind, force, quad, shared, h, out, out_speeds):
+    """``plant_model.model_rk4_step``: ``state`` ``(N, 12)``, ``speeds`` ``(N, 4)`` (rad/s; read
+    only with motor lag), ``rotor_thrusts`` ``(N, 4)`` Drake inputs u, ``wind`` / ``force``
+    ``(N, 3)``, ``quad`` ``(N, 12)`` and ``shared`` ``(16,)`` from ``PlantModel.kernel_constants``;
+    writes the state and rotor speeds after ``h`` s into ``out`` and ``out_speeds``."""
+    k = np.empty((4, 16))
+    x = np.empty(16)
+    stage = np.empty(16)
+    commands = np.empty(4)
+    half = 0.5 * h
+    sixth = h / 6.0
+    dynamic = shared[11] > 0.0
+    for i in range(state.shape[0]):
+        for j in range(4):
+            W = math.sqrt(max(rotor_thrusts[i, j], 0.0) * shared[0])
+            commands[j] = min(max(W, shared[12]), shared[13])
+        for c in range(12):
+            x[c] = state[i, c]
+        for j in range(4):
+            x[12 + j] = speeds[i, j] if dynamic else commands[j]
+        q, w, f = quad[i], wind[i], force[i]
+        _model_derivative(x, commands, w, f, q, shared, k[0])
+        for c in range(16):
+            stage[c] = x[c] + half * k[0, c]
+        _model_derivative(stage, commands, w, f, q, shared, k[1])
+        for c in range(16):
+            stage[c] = x[c] + half * k[1, c]
+        _model_derivative(stage, commands, w, f, q, shared, k[2])
+        for c in range(16):
+            stage[c] = x[c] + h * k[2, c]
+        _model_derivative(stage, commands, w, f, q, shared, k[3])
+        for c in range(16):
+            value = x[c] + sixth * (k[0, c] + 2.0 * (k[1, c] + k[2, c]) + k[3, c])
+            if c < 12:
+                out[i, c] = value
+            else:
+                out_speeds[i, c - 12] = value

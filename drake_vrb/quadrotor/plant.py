@@ -27,11 +27,12 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads
-from drake_vrb.math.layouts import ROTOR_COUNT, STATE_SIZE
+from drake_vrb.math.layouts import ROTOR_COUNT, STATE_SIZE, XYZ
 from drake_vrb.math.ports import vector_view
-from drake_vrb.math.rotations import columns, cross_rows
+from drake_vrb.math.rotations import columns, cross_rows, euler_accelerations
 from drake_vrb.quadrotor.kernels import rk4_kernel
 from drake_vrb.quadrotor.params import QuadrotorParams, per_params_constants
+from drake_vrb.quadrotor.plant_model import PlantModel, model_rk4_step_compiled
 
 
 def rotor_wrench_matrix(params):
@@ -126,15 +127,7 @@ def _derivative_rows(X, held, params):
         # rows [wy, wz, wx] and [wz, wx, wy] are slices of one 5-row array (no fancy index).
         w_cyclic = np.array([wx, wy, wz, wx, wy])
         alpha = held[1:] - gyro * (w_cyclic[1:4] * w_cyclic[2:5])
-    # d/dt (E rpy_dot) = alpha  =>  rpy_ddot = E^-1 (alpha - E_dot rpy_dot).
-    rd_pd, sp_pd = rd * pd, sp * pd
-    bx = alpha[0] + cp * (pd * yd)
-    by = alpha[1] + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
-    bz = alpha[2] + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
-    yaw_dd = (sr * by + cr * bz) / cp
-    out[9] = bx + sp * yaw_dd
-    out[10] = cr * by - sr * bz
-    out[11] = yaw_dd
+    out[9], out[10], out[11] = euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha)
     return out
 
 
@@ -207,6 +200,20 @@ def hover_state(positions, yaws=None):
     return state
 
 
+def _checked_model(model, num_quads, params, time_step, scalar):
+    """``model`` if it is None or a PlantModel the plant can step, else a clear error."""
+    if model is None:
+        return None
+    if not isinstance(model, PlantModel):
+        raise TypeError(f"SwarmQuadrotorPlant model: expected a PlantModel, got {type(model).__name__}")
+    if model.num_quads != num_quads or model.params != params:
+        raise ValueError(f"SwarmQuadrotorPlant model: expected {num_quads} quads assuming the plant's params, got "
+                         f"{model.num_quads} quads")
+    if time_step is None or scalar is not float:
+        raise ValueError("SwarmQuadrotorPlant model: the plant model is stepped by RK4 (give time_step) in floats")
+    return model
+
+
 @TemplateSystem.define("SwarmQuadrotorPlant_")
 def SwarmQuadrotorPlant_(T):
 
@@ -218,13 +225,26 @@ def SwarmQuadrotorPlant_(T):
             name: SwarmQuadrotorPlant
             input_ports:
             - rotor_thrusts
+            - external_force
+            - wind_velocity
+            - motor_noise
             output_ports:
             - state
+            - rotor_speeds
 
         ``rotor_thrusts`` (4N): Drake's rotor inputs u, quad-major ``(N, 4)`` ("+" layout,
-        body frame; thrust kF u per rotor, N). ``state`` (12N): quad-major ``(N, 12)`` Drake
-        QuadrotorPlant states (world frame, z up; m, rad, m/s, Euler-angle rates rad/s); a
-        state output port, so no direct feedthrough.
+        body frame; thrust kF u per rotor, N). ``external_force`` (3N): ``(N, 3)`` a force on
+        each quad's centre of mass (world frame, N), zero when unconnected. ``state`` (12N):
+        quad-major ``(N, 12)`` Drake QuadrotorPlant states (world frame, z up; m, rad, m/s,
+        Euler-angle rates rad/s); a state output port, so no direct feedthrough.
+
+        With a ``model`` (``plant_model.PlantModel``: the quads' true mass, inertia and rotor
+        constants, RotorPy's aerodynamics and motors) the plant also has ``wind_velocity``
+        (3N): ``(N, 3)`` the air's velocity at each quad (world frame, m/s; zero when
+        unconnected), which acts through the aerodynamics; with motor lag ``rotor_speeds``
+        (4N): ``(N, 4)`` rotor speeds (rad/s, state output) and, with motor noise,
+        ``motor_noise`` (4N): standard normal samples (e.g. a Gaussian ``RandomSource`` at the
+        plant's step), scaled by ``model.motors.noise`` and added to the speeds after each step.
 
         Args:
             num_quads: N >= 1.
@@ -243,9 +263,14 @@ def SwarmQuadrotorPlant_(T):
                 step the plant ODE is smooth rigid-body motion: over 0.5 s RK4 agrees with
                 the continuous plant to 3e-8 at h = 1/256 s and 5e-7 at h = 1/128 s
                 (tests/quadrotor/test_plant.py).
+            model: None (Drake's QuadrotorPlant dynamics) or a PlantModel of N quads assuming
+                ``params``; needs ``time_step`` (one RK4 step of the model per update,
+                ``plant_model.model_rk4_step``) and float scalars. An ``external_force``
+                without a model steps ``PlantModel.nominal(params, N)``, the same dynamics
+                plus the force.
         """
 
-        def _construct(self, num_quads, params=None, time_step=None, converter=None):
+        def _construct(self, num_quads, params=None, time_step=None, model=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
             num_quads = check_num_quads(num_quads, "SwarmQuadrotorPlant")
             if params is None:
@@ -255,47 +280,109 @@ def SwarmQuadrotorPlant_(T):
             if time_step is not None and not (np.isfinite(time_step) and time_step > 0):
                 raise ValueError(
                     f"SwarmQuadrotorPlant time_step: expected None or a positive number, got {time_step!r}")
-            self.num_quads = int(num_quads)
+            n = self.num_quads = int(num_quads)
             self.params = params
             self.time_step = None if time_step is None else float(time_step)
-            n = self.num_quads
+            self.model = _checked_model(model, n, params, self.time_step, T)
             self._input = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
+            self._force = self.DeclareVectorInputPort("external_force", XYZ * n)
+            self._wind = self._motor_noise = self._speeds_index = None
+            if self.model is not None:
+                self._wind = self.DeclareVectorInputPort("wind_velocity", XYZ * n)
+                if self.model.motors.noise > 0:
+                    self._motor_noise = self.DeclareVectorInputPort("motor_noise", ROTOR_COUNT * n)
             if self.time_step is None:
-                index = self.DeclareContinuousState(STATE_SIZE * n)
+                self._state_index = self.DeclareContinuousState(STATE_SIZE * n)
             else:
-                index = self.DeclareDiscreteState(STATE_SIZE * n)
+                self._state_index = self.DeclareDiscreteState(STATE_SIZE * n)
+                if self.model is not None and self.model.motors.dynamic:
+                    self._speeds_index = self.DeclareDiscreteState(self.model.hover_speeds().reshape(-1))
+                    self._speeds_port = self.DeclareStateOutputPort("rotor_speeds", self._speeds_index)
                 self.DeclarePeriodicDiscreteUpdateEvent(self.time_step, 0.0, self._rk4_update)
-            self._state_port = self.DeclareStateOutputPort("state", index)
+            self._state_port = self.DeclareStateOutputPort("state", self._state_index)
+            self._zeros = np.zeros((n, XYZ))
+            self._nominal = None  # the model stepped for an external force without a model
+            self._scratch_speeds = np.empty((n, ROTOR_COUNT))
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.num_quads, other.params, other.time_step, converter=converter)
+            Impl._construct(self, other.num_quads, other.params, other.time_step, other.model, converter=converter)
 
         def _inputs(self, context):
             return vector_view(self._input, context).reshape(self.num_quads, ROTOR_COUNT)
+
+        def _vectors(self, port, context):
+            """``(N, 3)`` values of an optional input ``port``, zeros when unconnected."""
+            if port is None or not port.HasValue(context):
+                return self._zeros
+            return vector_view(port, context).reshape(self.num_quads, XYZ)
 
         def DoCalcTimeDerivatives(self, context, derivatives):
             state = context.get_continuous_state_vector().CopyToVector()
             xdot = quadrotor_derivatives(state.reshape(self.num_quads, STATE_SIZE),
                                          self._inputs(context), self.params)
+            if self._force.HasValue(context):
+                xdot[:, 6:9] += self._vectors(self._force, context) / self.params.mass
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
 
         def _rk4_update(self, context, discrete_state):
+            n, index = self.num_quads, self._state_index
             if T is not float:
-                state = context.get_discrete_state_vector().CopyToVector()
-                new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
-                               self.params, self.time_step)
-                discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
+                if self._force.HasValue(context):
+                    raise NotImplementedError("SwarmQuadrotorPlant: external_force with non-float scalars "
+                                              "needs the continuous plant (time_step=None)")
+                state = context.get_discrete_state(index).CopyToVector()
+                new = rk4_step(state.reshape(n, STATE_SIZE), self._inputs(context), self.params, self.time_step)
+                discrete_state.get_mutable_vector(index).SetFromVector(new.reshape(-1))
                 return
-            state = context.get_discrete_state_vector().get_value().reshape(self.num_quads, STATE_SIZE)
+            state = context.get_discrete_state(index).get_value().reshape(n, STATE_SIZE)
             # Written straight into the new state's storage (a writable view): no copies.
-            new = discrete_state.get_mutable_vector().get_mutable_value().reshape(self.num_quads, STATE_SIZE)
-            rk4_step_compiled(state, self._inputs(context), self.params, self.time_step, out=new)
+            new = discrete_state.get_mutable_vector(index).get_mutable_value().reshape(n, STATE_SIZE)
+            model = self.model
+            if model is None:
+                if not self._force.HasValue(context):
+                    rk4_step_compiled(state, self._inputs(context), self.params, self.time_step, out=new)
+                    return
+                if self._nominal is None:
+                    self._nominal = PlantModel.nominal(self.params, n)
+                model = self._nominal
+            speeds, out_speeds = self._scratch_speeds, self._scratch_speeds
+            if self._speeds_index is not None:
+                speeds = context.get_discrete_state(self._speeds_index).get_value().reshape(n, ROTOR_COUNT)
+                out_speeds = discrete_state.get_mutable_vector(self._speeds_index).get_mutable_value().reshape(
+                    n, ROTOR_COUNT)
+            model_rk4_step_compiled(state, speeds, self._inputs(context), self._vectors(self._wind, context),
+                                    self._vectors(self._force, context), model, self.time_step, new, out_speeds)
+            if self._motor_noise is not None and self._motor_noise.HasValue(context):
+                motors = model.motors
+                out_speeds += motors.noise * vector_view(self._motor_noise, context).reshape(n, ROTOR_COUNT)
+                np.clip(out_speeds, motors.min_speed, motors.max_speed, out=out_speeds)
 
         def get_rotor_thrusts_input_port(self):
             return self._input
 
+        def get_external_force_input_port(self):
+            return self._force
+
+        def get_wind_velocity_input_port(self):
+            """The air's velocity at each quad (only with a ``model``)."""
+            return self._wind
+
+        def get_motor_noise_input_port(self):
+            """Standard normal motor-noise samples (only with a model that has motor noise)."""
+            return self._motor_noise
+
         def get_state_output_port(self):
             return self._state_port
+
+        def get_rotor_speeds_output_port(self):
+            """Rotor speeds, rad/s (only with a model that has motor lag)."""
+            return self._speeds_port if self._speeds_index is not None else None
+
+        def rotor_speeds(self, context):
+            """``(N, 4)`` rotor speeds (rad/s) in ``context`` (a model with motor lag)."""
+            if self._speeds_index is None:
+                raise RuntimeError("SwarmQuadrotorPlant: rotor speeds are states only with a model with motor lag")
+            return context.get_discrete_state(self._speeds_index).get_value().reshape(self.num_quads, ROTOR_COUNT)
 
         def set_swarm_state(self, context, state):
             """Write ``(N, 12)`` states into ``context`` (continuous or discrete)."""
@@ -305,14 +392,14 @@ def SwarmQuadrotorPlant_(T):
             if self.time_step is None:
                 context.SetContinuousState(state.reshape(-1))
             else:
-                context.SetDiscreteState(state.reshape(-1))
+                context.SetDiscreteState(self._state_index, state.reshape(-1))
 
         def swarm_state(self, context):
             """``(N, 12)`` states from ``context``."""
             if self.time_step is None:
                 x = context.get_continuous_state_vector().CopyToVector()
             else:
-                x = context.get_discrete_state_vector().CopyToVector()
+                x = context.get_discrete_state(self._state_index).CopyToVector()
             return x.reshape(self.num_quads, STATE_SIZE)
 
     return Impl

@@ -24,6 +24,7 @@ import copy
 import dataclasses
 import pathlib
 import re
+import types
 import typing
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
@@ -151,12 +152,19 @@ def parse_path(path):
     return tuple(steps)
 
 
+def _unoptional(schema):
+    """``X`` of an optional key ``X | None`` (an unset figure of the environment), else
+    ``schema``."""
+    return typing.get_args(schema)[0] if isinstance(schema, types.UnionType) else schema
+
+
 def path_type(steps, data, where):
     """The schema type of the scenario key ``steps`` (a scalar type), checked against the
     ``Scenario`` schema and against ``data`` (the base scenario as a plain dict, for list
     lengths); raises SweepError saying what is wrong at which step."""
     schema, name = Scenario, ""
     for step in steps:
+        schema = _unoptional(schema)
         origin = typing.get_origin(schema)
         if isinstance(step, int):
             if origin is not list:
@@ -180,6 +188,7 @@ def path_type(steps, data, where):
             raise SweepError(f"{where}: '{name}' is a value, it has no key '{step}'")
         data = data.get(step) if isinstance(data, dict) else None
         name = label
+    schema = _unoptional(schema)
     if dataclasses.is_dataclass(schema) or typing.get_origin(schema) is dict:
         raise SweepError(f"{where}: '{name}' is a group of keys; sweep one of them (e.g. '{name}.<key>')")
     if typing.get_origin(schema) is list:
@@ -213,7 +222,7 @@ def check_keys(data, schema, where, prefix=""):
     for key, value in data.items():
         if key not in hints:
             raise SweepError(f"{where}: unknown key '{prefix}{key}'; expected one of {sorted(hints)}")
-        hint, name = hints[key], f"{prefix}{key}"
+        hint, name = _unoptional(hints[key]), f"{prefix}{key}"
         if dataclasses.is_dataclass(hint):
             check_keys(value, hint, where, f"{name}.")
         elif typing.get_origin(hint) is list:

@@ -32,6 +32,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_vrb.environment.config import EnvironmentConfig, plant_model, resolve_environment
+from drake_vrb.environment.wiring import add_environment, initialize_environment
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.mavlink.link import LOOPBACK, open_udp_link
 from drake_vrb.quadrotor.params import QuadrotorParams
@@ -46,6 +48,8 @@ PX4_BASE_PORT = 14540
 PX4_GCS_PORT = 14550
 MAX_API_INSTANCE_PORTS = 10  # PX4: instances above 9 share the last remote port
 SYSTEM_ID_LIMIT = 250  # ids 1..250 (255 and up are ground stations' by convention)
+VEHICLE_PERIOD = 1.0 / 128.0  # s, the airframes' and onboard controllers' step
+VEHICLE_ALTITUDE = 1.5  # m, the flight altitude of the environment's gust length scales (a scenario's default)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +76,15 @@ class PortLayout:
                              f"({self.base_port}..{last}) must lie in 1..65535")
 
 
+def vehicle_environment(preset, params, period, count, seed=0, altitude=VEHICLE_ALTITUDE):
+    """The resolved environment ``preset`` (``environment.presets``; ``seed``) for ``count``
+    airframes of ``params`` (Drake's default quadrotor's figures) controlled every ``period``
+    s; the gusts' length scales at ``altitude`` m. None for ``ideal``."""
+    env, ideal = resolve_environment(EnvironmentConfig(preset=preset, seed=seed), "drake_default", params, altitude,
+                                     period, count)
+    return None if ideal else env
+
+
 def spawn_positions(count, spacing):
     """``(N, 3)`` world positions of the spawn points: a row along north from the origin."""
     return np.c_[np.zeros(count), spacing * np.arange(count), np.zeros(count)]
@@ -94,11 +107,14 @@ class SimulatedVehicles:
         signing_factory: ``key -> signing object`` for SETUP_SIGNING requests (None: refused).
         log_period: s between samples of the airframes' true states (for ``true_states``).
         parameters: ``{name: value}`` of autopilot parameters set at boot (e.g. COM_OF_LOSS_T).
+        environment: None, or a resolved ``EnvironmentConfig`` (``vehicle_environment``) the
+            airframes fly in: their true figures, aerodynamics, motors, wind and downwash, and
+            the onboard controller and the telemetry see the estimated state.
     """
 
     def __init__(self, count, autopilot="px4", layout=PortLayout(), home=DEFAULT_HOME, spacing=2.0,
-                 params=None, period=1.0 / 128.0, link_period=1.0 / 64.0, host=LOOPBACK, signing=None,
-                 signing_factory=None, log_period=1.0 / 32.0, parameters=None):
+                 params=None, period=VEHICLE_PERIOD, link_period=1.0 / 64.0, host=LOOPBACK, signing=None,
+                 signing_factory=None, log_period=1.0 / 32.0, parameters=None, environment=None):
         self.count = n = check_num_quads(count, "SimulatedVehicles count")
         if n > SYSTEM_ID_LIMIT:
             raise ValueError(f"--count {n}: at most {SYSTEM_ID_LIMIT} vehicles (MAVLink system ids 1..250)")
@@ -134,16 +150,25 @@ class SimulatedVehicles:
             raise
         self.vehicles = builder.AddNamedSystem("vehicles", vehicles)
         self.controller = builder.AddNamedSystem("onboard_controller", OnboardController(n, self.params, period))
+        self.environment = environment
+        model = None if environment is None else plant_model(environment, self.params, n)
         self.plant = builder.AddNamedSystem("airframes", GroundedSwarmPlant(
-            n, self.params, period, self.spawn, np.full(n, 0.5 * np.pi)))  # facing north, like PX4's yaw 0
+            n, self.params, period, self.spawn, np.full(n, 0.5 * np.pi), model=model))  # facing north (PX4's yaw 0)
+        state_port = estimate_port = self.plant.get_state_output_port()
+        if environment is not None:
+            estimate_port = add_environment(builder, environment, n, self.params, period, self.plant, state_port,
+                                            self.controller.get_rotor_thrusts_output_port())
         builder.Connect(self.vehicles.get_setpoint_output_port(), self.controller.get_setpoint_input_port())
-        builder.Connect(self.plant.get_state_output_port(), self.controller.get_state_input_port())
-        builder.Connect(self.plant.get_state_output_port(), self.vehicles.get_state_input_port())
+        builder.Connect(estimate_port, self.controller.get_state_input_port())
+        builder.Connect(estimate_port, self.vehicles.get_state_input_port())  # telemetry reports the estimate
         builder.Connect(self.controller.get_rotor_thrusts_output_port(), self.plant.get_rotor_thrusts_input_port())
-        self.logger = LogVectorOutput(self.plant.get_state_output_port(), builder, log_period)
+        self.logger = LogVectorOutput(state_port, builder, log_period)
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
+        if environment is not None:
+            initialize_environment(self.diagram, self.context, environment,
+                                   self.plant.swarm_state(self.plant.GetMyContextFromRoot(self.context)))
         self._stop = False
 
     def port_lines(self):
