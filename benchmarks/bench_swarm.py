@@ -27,7 +27,7 @@ scales).
 
 Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000 5000 10000] [--duration 10] [--no-switch]
                                        [--switch-up-to N] [--frame-period S] [--scenario FILE ...]
-                                       [--profile N]
+                                       [--profile N] [--environment PRESET]
 e.g.  python benchmarks/bench_swarm.py --sizes --scenario diagrams/show_5000.yaml --duration 60
 """
 
@@ -95,6 +95,9 @@ STAGES = {
     "safety": ("drake_vrb.safety.filter", "SafetyFilter",
                ("_calc_step", "_update", "_calc_flat_reference", "_calc_speed_scale", "_calc_status")),
     "visualizer": ("drake_vrb.monitoring.visualizer", "SwarmVisualizer", ("_publish",)),
+    "wind": ("drake_vrb.environment.wind", "WindField", ("_calc_wind",)),
+    "downwash": ("drake_vrb.environment.downwash", "DownwashField", ("_update",)),
+    "sensor": ("drake_vrb.environment.sensing", "SwarmStateSensor", ("_update", "_calc_estimate")),
     "log": ("drake_vrb.monitoring.log", "SwarmLogger", ("_record",)),
 }
 
@@ -204,16 +207,20 @@ def peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(path, duration, out, safety=True):
-    """One run of ``path`` in this process (``safety=False``: without the safety layer): figures
-    as a dict (see ``main``)."""
+def measure(path, duration, out, safety=True, environment=None):
+    """One run of ``path`` in this process (``safety=False``: without the safety layer;
+    ``environment``: a preset in place of the scenario's): figures as a dict (see ``main``)."""
     timers = StageTimers()
     timers.install()
-    from drake_vrb.scenario import load_scenario
+    from drake_vrb.environment.config import EnvironmentConfig
+    from drake_vrb.scenario import load_scenario, resolve_scenario
     from drake_vrb.simulation import run_simulation
 
     start = time.perf_counter()
     scenario = load_scenario(path)
+    if environment is not None:
+        scenario = resolve_scenario(dataclasses.replace(scenario.config, environment=EnvironmentConfig(
+            preset=environment)), scenario.source, scenario.base_dir)
     if not safety:
         config = dataclasses.replace(scenario.config, safety=dataclasses.replace(scenario.config.safety, enabled=False))
         scenario = dataclasses.replace(scenario, config=config)
@@ -232,6 +239,9 @@ def measure(path, duration, out, safety=True):
     return {
         "n": scenario.num_quads,
         "safety": safety,
+        "environment": scenario.environment.preset,
+        "rms_tracking": summary["rms_tracking_error"],
+        "p999_tracking": summary["tracking_error_p999"],
         "rate": 1.0 / scenario.config.rates.controller,
         "sim": summary["simulated_time"],
         "wall": wall,
@@ -283,28 +293,32 @@ def profile_simulation(path, duration):
     pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
 
 
-def run_child(path, duration, safety=True):
+def run_child(path, duration, safety=True, environment=None):
     """``measure`` in a fresh interpreter (own peak memory); returns its dict."""
     with tempfile.TemporaryDirectory() as tmp:
         result = subprocess.run([sys.executable, __file__, "--child", str(path), "--duration", str(duration),
-                                 "--out", tmp, *([] if safety else ["--no-safety"])], capture_output=True, text=True)
+                                 "--out", tmp, *([] if safety else ["--no-safety"]),
+                                 *([] if environment is None else ["--environment", environment])],
+                                capture_output=True, text=True)
     if result.returncode:
         raise SystemExit(f"{path}: benchmark child failed:\n{result.stderr[-3000:]}")
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
 def print_table(rows):
-    print(f"{'N':>6} {'switch':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} {'RTF w/o plan':>12} "
-          f"{'RTF cpu':>7} "
+    print(f"{'N':>6} {'environment':>12} {'switch':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} "
+          f"{'RTF w/o plan':>12} {'RTF cpu':>7} "
           f"{'us/step':>8} {'plan s':>7} {'plan cpu':>8} {'start s':>7} {'start cpu':>9} {'peak MB':>7} "
-          f"{'loop MB':>7} {'log MB':>6} {'replay MB':>9} {'collisions':>10}")
+          f"{'loop MB':>7} {'log MB':>6} {'replay MB':>9} {'collisions':>10} {'RMS track mm':>12} "
+          f"{'p99.9 mm':>8}")
     for r in rows:
-        print(f"{r['n']:>6} {'yes' if r['switch'] else 'no':>6} {r['rate']:>4.0f} {r['sim']:>5.1f} "
+        print(f"{r['n']:>6} {r['environment']:>12} {'yes' if r['switch'] else 'no':>6} {r['rate']:>4.0f} "
+              f"{r['sim']:>5.1f} "
               f"{r['wall']:>7.2f} {r['rtf']:>6.2f} "
               f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
               f"{r['plan_cpu_s']:>8.2f} {r['first_step_s']:>7.2f} {r['first_step_cpu_s']:>9.2f} "
               f"{r['peak_mb']:>7.0f} {r['loop_peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
-              f"{r['collisions']:>10}")
+              f"{r['collisions']:>10} {1e3 * r['rms_tracking']:>12.2f} {1e3 * r['p999_tracking']:>8.2f}")
     names = list(rows[0]["stages"])
     print("\nCPU time per control step by stage (us, exclusive):")
     print(f"{'N':>6} " + " ".join(f"{name:>10}" for name in names))
@@ -326,11 +340,14 @@ def main():
                         help="also run these scenario files")
     parser.add_argument("--profile", type=int, default=None, help="also print the cProfile of this size")
     parser.add_argument("--no-safety", action="store_true", help="fly without the safety layer (for its cost)")
+    parser.add_argument("--environment", default=None,
+                        help="fly every scenario in this environment preset (ideal, indoor_mocap, outdoor_gps)")
     parser.add_argument("--child", type=pathlib.Path, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(measure(args.child, args.duration, args.out, safety=not args.no_safety)))
+        print(json.dumps(measure(args.child, args.duration, args.out, safety=not args.no_safety,
+                                 environment=args.environment)))
         return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -338,10 +355,11 @@ def main():
         for n in args.sizes:
             switch = not args.no_switch and (n in SHIPPED or n <= args.switch_up_to)
             rows.append(run_child(scenario_path(n, folder, switch, args.frame_period), args.duration,
-                                  safety=not args.no_safety))
+                                  safety=not args.no_safety, environment=args.environment))
             print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
         for path in args.scenario:
-            rows.append(run_child(path.resolve(), args.duration, safety=not args.no_safety))
+            rows.append(run_child(path.resolve(), args.duration, safety=not args.no_safety,
+                                  environment=args.environment))
         if rows:
             print_table(rows)
         if args.profile:

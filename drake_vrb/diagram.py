@@ -232,7 +232,7 @@ def initialize_context(diagram, context, scenario):
     if isinstance(plant, SwarmQuadrotorPlant):  # a plant_override sets its own state
         plant.set_swarm_state(plant.GetMyMutableContextFromRoot(context), state)
     if not scenario.ideal:
-        initialize_environment(diagram, context, scenario.environment, state)
+        initialize_environment(diagram, context, state)
 
 
 def diagnostics(diagram, context):

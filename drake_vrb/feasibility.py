@@ -140,6 +140,7 @@ RANGES = {
     "environment.wind.altitude": Range(0.0, COORDINATE_LIMIT, "m (0 = the initial VRB altitude)"),
     "environment.wind.length_scales[]": _positive(COORDINATE_LIMIT, "m"),
     "environment.wind.modes": Range(1, 4096),
+    "environment.wind.period": _positive(1.0, "s"),
     "environment.aerodynamics.parasitic_drag[]": Range(0.0, 10.0, "N/(m/s)^2"),
     "environment.aerodynamics.rotor_drag": Range(0.0, 1.0, "N/(rad/s m/s)"),
     "environment.aerodynamics.inflow": Range(0.0, 1.0, "N/(rad/s m/s)"),

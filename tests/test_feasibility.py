@@ -43,7 +43,7 @@ environment:
   preset: outdoor_gps
   seed: 3
   wind: {{mean: [3.0, 0.0, 0.0], turbulence: [0.5, 0.5, 0.3], altitude: 2.0, length_scales: [10.0, 10.0, 2.0],
-         modes: 16}}
+         modes: 16, period: 0.03125}}
   aerodynamics: {{parasitic_drag: [0.005, 0.005, 0.01], rotor_drag: 1.0e-4, inflow: 2.0e-4,
                  translational_lift: 0.003, flapping: 1.0e-6}}
   motors: {{thrust_coefficient: 5.57e-6, time_constant: 0.005, min_speed: 1.0, max_speed: 1500.0, noise: 1.0}}

@@ -34,6 +34,7 @@ class WindConfig:
     altitude: float | None = None  # m, for MIL-F-8785C's length scales; 0: the initial VRB altitude
     length_scales: list[float] | None = None  # m, [L_u, L_v, L_w]; []: MIL-F-8785C's at the altitude
     modes: int | None = None  # Fourier modes per distinct length scale
+    period: float | None = None  # s between samples of the wind at the quads
 
 
 @dataclasses.dataclass
@@ -193,6 +194,7 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
     if any(wind.turbulence) and not any(wind.mean):
         raise ValueError("environment.wind.turbulence: the gusts are carried by the mean wind (Taylor's "
                          "hypothesis); give wind.mean a speed above 0")
+    _multiple(wind.period, control_period, "wind.period", low=1)
     if not 1 <= wind.modes <= MAX_MODES:
         raise ValueError(f"environment.wind.modes: expected 1..{MAX_MODES}, got {wind.modes}")
     if (any(wind.mean) or any(wind.turbulence)) and not aerodynamics(env).enabled:

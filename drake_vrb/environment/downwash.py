@@ -6,13 +6,14 @@ A simple model, each part from a textbook:
   Aerodynamics*, 2nd ed. 2006, ch. 2): the four rotors of total disc area ``A = 4 pi r_p^2``
   carrying the quad's thrust T induce ``v_h = sqrt(T / (2 rho A))``, and the fully developed
   slipstream below moves at ``2 v_h`` with half the disc area.
-* **Far wake** (a turbulent round jet, Pope, *Turbulent Flows*, 2000, sec. 5.1, from Hussein et
-  al. 1994): the slipstream mixes into a self-similar jet whose centreline speed decays as
-  ``u_c(d) = B sqrt(4 T / (pi rho)) / d`` at depth d (``sqrt(4 T / (pi rho))`` is ``U d_J``
-  of a jet carrying the momentum flux T), ``B = 5.8``, with a Gaussian profile
-  ``u = u_c exp(-ln 2 (r / r_half)^2)`` whose half-width grows as ``r_half = r_s + S d``,
-  ``S = 0.094`` (``r_s = sqrt(2) r_p``, the slipstream's radius). The centreline speed is the
-  smaller of the slipstream's and the jet's.
+* **Wake** (a turbulent round jet, Pope, *Turbulent Flows*, 2000, sec. 5.1, from Hussein et al.
+  1994): the slipstream mixes into a self-similar jet whose centreline speed decays as
+  ``u_c(d) = B sqrt(4 T / (pi rho)) / (d + d_0)`` at depth d (``sqrt(4 T / (pi rho))`` is
+  ``U d_J`` of a jet carrying the momentum flux T), ``B = 5.8``, from a virtual origin
+  ``d_0`` above the rotors chosen so that ``u_c(0) = 2 v_h`` (``d_0 = B sqrt(2 A / pi)``, the
+  same for any thrust), with a Gaussian profile ``u = u_c exp(-ln 2 (r / r_half)^2)`` whose
+  half-width grows as ``r_half = r_s + S d``, ``S = 0.094`` (``r_s = sqrt(2) r_p``, the
+  slipstream's radius).
 
 The wake is vertical (the upper quad's tilt and the wind do not carry it), it is cut beyond
 three half-widths (0.2 % of the centreline) and faded out smoothly over the last fifth of
@@ -66,10 +67,10 @@ class WakeModel:
 
     @property
     def constants(self):
-        """``(8,)`` of :func:`wake_kernel`: ``[1 / (2 rho A), 4 / (pi rho), B, S, r_s, depth, fade
-        start, reach]``."""
+        """``(8,)`` of :func:`wake_kernel`: ``[d_0, 4 / (pi rho), B, S, r_s, depth, fade start,
+        reach]``."""
         area = 4.0 * math.pi * self.rotor_radius ** 2
-        return np.array([1.0 / (2.0 * self.air_density * area), 4.0 / (math.pi * self.air_density),
+        return np.array([self.jet_constant * math.sqrt(2.0 * area / math.pi), 4.0 / (math.pi * self.air_density),
                          self.jet_constant, self.spreading_rate, math.sqrt(2.0) * self.rotor_radius, self.depth,
                          (1.0 - FADE) * self.depth, REACH])
 
@@ -83,8 +84,7 @@ def _wake_speed(thrust, depth, radial, c):
     half = c[4] + c[3] * depth
     if radial >= c[7] * half:
         return 0.0
-    centre = min(2.0 * math.sqrt(thrust * c[0]), c[2] * math.sqrt(thrust * c[1]) / depth)
-    speed = centre * math.exp(-LN2 * (radial / half) ** 2)
+    speed = c[2] * math.sqrt(thrust * c[1]) / (depth + c[0]) * math.exp(-LN2 * (radial / half) ** 2)
     if depth > c[6]:
         s = (c[5] - depth) / (c[5] - c[6])
         speed *= s * s * (3.0 - 2.0 * s)
@@ -99,8 +99,8 @@ def wake_speeds(thrusts, depths, radial, wake):
     inside = (thrusts > 0) & (depths > 0) & (depths < c[5]) & (radial < c[7] * half)
     d = np.where(inside, depths, 1.0)
     t = np.where(inside, thrusts, 0.0)
-    centre = np.minimum(2.0 * np.sqrt(t * c[0]), c[2] * np.sqrt(t * c[1]) / d)
-    speed = centre * np.exp(-LN2 * (np.where(inside, radial, 0.0) / np.where(inside, half, 1.0)) ** 2)
+    speed = c[2] * np.sqrt(t * c[1]) / (d + c[0]) * np.exp(-LN2 * (np.where(inside, radial, 0.0)
+                                                                    / np.where(inside, half, 1.0)) ** 2)
     s = np.clip((c[5] - d) / (c[5] - c[6]), 0.0, 1.0)
     speed = np.where(d > c[6], speed * s * s * (3.0 - 2.0 * s), speed)
     return np.where(inside, speed, 0.0)
@@ -123,34 +123,26 @@ def wake_velocities(positions, thrusts, wake):
 
 @kernel(types.void(IN2_STRIDED, IN1, IN1, OUT2))
 def wake_kernel(positions, thrusts, c, out):
-    """:func:`wake_velocities` over a grid of square cells as wide as the widest wake, so each
-    quad looks only at the quads above it in its own and the 8 neighbouring cells."""
+    """:func:`wake_velocities` by a sweep along x: with the quads sorted by x, each looks only
+    at those within the widest wake's reach in x (a window that moves along the sorted list)."""
     n = positions.shape[0]
-    cell = c[7] * (c[4] + c[3] * c[5])
-    cx = np.empty(n, np.int64)
-    cy = np.empty(n, np.int64)
-    for i in range(n):
-        cx[i] = int(math.floor(positions[i, 0] / cell))
-        cy[i] = int(math.floor(positions[i, 1] / cell))
-    x0, y0 = cx.min() - 1, cy.min() - 1
-    stride = cy.max() - y0 + 2
-    keys = (cx - x0) * stride + (cy - y0)
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
-    for i in range(n):
+    reach = c[7] * (c[4] + c[3] * c[5])
+    order = np.argsort(positions[:, 0])
+    low = 0
+    for a in range(n):
+        i = order[a]
+        xi, yi, zi = positions[i, 0], positions[i, 1], positions[i, 2]
+        while positions[order[low], 0] < xi - reach:
+            low += 1
         total = 0.0
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                key = (cx[i] + dx - x0) * stride + (cy[i] + dy - y0)
-                start = np.searchsorted(sorted_keys, key, side="left")
-                stop = np.searchsorted(sorted_keys, key, side="right")
-                for slot in range(start, stop):
-                    j = order[slot]
-                    depth = positions[j, 2] - positions[i, 2]
-                    if depth <= 0.0:
-                        continue
-                    radial = math.hypot(positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1])
-                    total += _wake_speed(thrusts[j], depth, radial, c)
+        b = low
+        while b < n and positions[order[b], 0] <= xi + reach:
+            j = order[b]
+            b += 1
+            depth = positions[j, 2] - zi
+            if depth <= 0.0 or abs(positions[j, 1] - yi) > reach:
+                continue
+            total += _wake_speed(thrusts[j], depth, math.hypot(positions[j, 0] - xi, positions[j, 1] - yi), c)
         out[i, 0] = 0.0
         out[i, 1] = 0.0
         out[i, 2] = -total
@@ -170,23 +162,29 @@ class DownwashField(LeafSystem):
 
     ``state`` (12N): Drake quadrotor states (world, m); ``rotor_thrusts`` (4N): Drake rotor
     inputs u (each quad's thrust ``kF sum u``, N); ``wind_velocity`` (3N): ``(N, 3)`` the wakes'
-    air velocity at each quad (world frame, m/s, downward), direct feedthrough.
+    air velocity at each quad (world frame, m/s, downward), sampled every ``period`` s (and at
+    initialization) and held, as the wind is.
 
     Args:
         num_quads: N.
         wake: WakeModel.
         force_constant: kF, N per unit rotor input.
+        period: s between samples.
     """
 
-    def __init__(self, num_quads, wake, force_constant):
+    def __init__(self, num_quads, wake, force_constant, period=1.0 / 32.0):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "DownwashField")
         self.wake = wake
         self.force_constant = check_positive(force_constant, "DownwashField force_constant")
+        self.period = check_positive(period, "DownwashField period")
         self._constants = wake.constants
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
         self._thrust_port = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
-        self._wind_port = self.DeclareVectorOutputPort("wind_velocity", XYZ * n, self._calc_wind)
+        index = self.DeclareDiscreteState(XYZ * n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self._wind_port = self.DeclareStateOutputPort("wind_velocity", index)
 
     def get_state_input_port(self):
         return self._state_port
@@ -197,11 +195,11 @@ class DownwashField(LeafSystem):
     def get_wind_velocity_output_port(self):
         return self._wind_port
 
-    def _calc_wind(self, context, output):
+    def _update(self, context, discrete_state):
         n = self.num_quads
         positions = vector_view(self._state_port, context).reshape(n, STATE_SIZE)[:, POSITION]
         thrusts = self.force_constant * vector_view(self._thrust_port, context).reshape(n, ROTOR_COUNT).sum(axis=1)
-        out = output.get_mutable_value().reshape(n, XYZ)
+        out = discrete_state.get_mutable_vector(0).get_mutable_value().reshape(n, XYZ)
         if compiled.ENABLED:
             wake_kernel(positions, thrusts, self._constants, out)
         else:

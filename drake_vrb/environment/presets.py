@@ -64,7 +64,7 @@ VEHICLES = {
 
 _NONE = {
     "wind": {"mean": [0.0, 0.0, 0.0], "turbulence": [0.0, 0.0, 0.0], "altitude": 0.0, "length_scales": [],
-             "modes": 64},
+             "modes": 32, "period": 1.0 / 32.0},
     "aerodynamics": {"parasitic_drag": [0.0, 0.0, 0.0], "rotor_drag": 0.0, "inflow": 0.0, "translational_lift": 0.0,
                      "flapping": 0.0},
     "motors": {"time_constant": 0.0, "min_speed": 0.0, "max_speed": 0.0, "noise": 0.0},

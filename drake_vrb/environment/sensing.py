@@ -16,11 +16,10 @@ correlation time ``drift_time``: ``d_k = phi d_(k-1) + sqrt(1 - phi^2) drift w_k
 
 Timing, on the control grid of period h (every period and latency a whole number of ticks;
 a period shorter than h samples at every tick, which is all the controller can read): the
-measurement of tick k is built at tick k from the true state and the standard normal samples
-of the ``*_noise`` inputs at tick k; the estimate at tick k uses the measurement of tick
+measurement of tick k is built at tick k from the true state and, at a fix, that fix's
+standard normal samples; the estimate at tick k uses the measurement of tick
 ``k - latency / h`` (with latency 0 the output is direct feedthrough of ``state``). The noise
-comes from Drake ``RandomSource``s (``environment.wiring``), seeded from the scenario, so a
-seed reproduces a run.
+of fix j is a seeded function of j (``noise.NoiseStream``), so a seed reproduces a run.
 """
 
 import dataclasses
@@ -29,6 +28,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from drake_vrb.environment.noise import NoiseStream
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import STATE_SIZE
 from drake_vrb.math.ports import vector_view
@@ -62,6 +62,8 @@ class Channel:
 
     def __post_init__(self):
         k = len(self.components)
+        if tuple(self.components) != tuple(range(self.components[0], self.components[0] + k)):
+            raise ValueError(f"Channel.components: expected consecutive state indices, got {self.components}")
         for name in ("noise", "drift"):
             value = np.broadcast_to(np.asarray(getattr(self, name) or 0.0, dtype=float), (k,))
             if not np.all(np.isfinite(value)) or np.any(value < 0):
@@ -93,40 +95,43 @@ class _ChannelState:
 
     def __init__(self, system, channel, num_quads, period):
         self.channel = c = channel
-        k = len(c.components)
-        self.size = k * num_quads
-        self.components = np.array(c.components)
-        self.white = np.tile(np.array(c.noise), num_quads)
-        self.drift = np.tile(np.array(c.drift), num_quads)
+        self.size = len(c.components) * num_quads
+        self.columns = slice(c.components[0], c.components[-1] + 1)  # contiguous components
+        self.white = np.array(c.noise)
+        self.drift = np.array(c.drift)
         self.phi = math.exp(-c.sample_ticks * period / c.drift_time) if c.drifts else 0.0
-        self.held = system.DeclareDiscreteState(self.size)
+        # Between ticks nothing needs keeping when every tick is a fresh, undelayed fix.
+        self.stateful = not c.exact and (c.sample_ticks > 1 or c.delay_ticks > 0 or c.drifts)
+        self.held = system.DeclareDiscreteState(self.size) if self.stateful else None
         self.drift_index = system.DeclareDiscreteState(self.size) if c.drifts else None
         self.ring = system.DeclareDiscreteState(c.delay_ticks * self.size) if c.delay_ticks else None
 
     def measurement(self, tick, truth, noise, context):
-        """``(measurement (size,), drift (size,) or None)`` of ``tick`` (module docstring)."""
+        """``(measurement (N, k), drift (N, k) or None)`` of ``tick`` (module docstring)."""
         c = self.channel
-        if tick % c.sample_ticks:
-            return context.get_discrete_state(self.held).get_value(), None
+        if self.held is not None and tick % c.sample_ticks:
+            return context.get_discrete_state(self.held).get_value().reshape(truth.shape[0], -1), None
+        k = len(c.components)
+        white = noise[:self.size].reshape(-1, k) if noise is not None else 0.0
+        error = self.white * white
         drift = None
         if c.drifts:
-            w = noise[self.size:]
+            w = noise[self.size:].reshape(-1, k)
             if tick == 0:
                 drift = self.drift * w
             else:
-                previous = context.get_discrete_state(self.drift_index).get_value()
+                previous = context.get_discrete_state(self.drift_index).get_value().reshape(-1, k)
                 drift = self.phi * previous + math.sqrt(1.0 - self.phi ** 2) * self.drift * w
-        error = self.white * noise[:self.size] if noise is not None else np.zeros(self.size)
-        if drift is not None:
             error = error + drift
-        return (error if c.predicted else truth[:, self.components].reshape(-1) + error), drift
+        return (error if c.predicted else truth[:, self.columns] + error), drift
 
     def delayed(self, tick, truth, noise, context):
-        """The measurement the estimate uses at ``tick``."""
+        """The measurement ``(N, k)`` the estimate uses at ``tick``."""
         if self.ring is None:
             return self.measurement(tick, truth, noise, context)[0]
         slot = tick % self.channel.delay_ticks
-        return context.get_discrete_state(self.ring).get_value()[slot * self.size:(slot + 1) * self.size]
+        ring = context.get_discrete_state(self.ring).get_value()
+        return ring[slot * self.size:(slot + 1) * self.size].reshape(truth.shape[0], -1)
 
 
 class SwarmStateSensor(LeafSystem):
@@ -137,23 +142,22 @@ class SwarmStateSensor(LeafSystem):
         name: SwarmStateSensor
         input_ports:
         - state
-        - position_noise
-        - onboard_noise
         output_ports:
         - estimated_state
 
-    ``state`` (12N): the true Drake quadrotor states; ``position_noise`` and ``onboard_noise``:
-    standard normal samples (``Channel.noise_size`` each; leave unconnected for a channel
-    without error); ``estimated_state`` (12N): the estimate, same layout (world frame, m, rad,
-    m/s, Euler-angle rates rad/s). Discrete updates every ``control_period`` h.
+    ``state`` (12N): the true Drake quadrotor states; ``estimated_state`` (12N): the estimate,
+    same layout (world frame, m, rad, m/s, Euler-angle rates rad/s). Discrete updates every
+    ``control_period`` h when a source holds, delays or drifts.
 
     Args:
         num_quads: N.
         control_period: h, s.
         position, onboard: Channels over ``POSITION_COMPONENTS`` and ``ONBOARD_COMPONENTS``.
+        seed: the noise's seed; each source draws fix j's samples from ``noise.NoiseStream(seed,
+            stream)`` at tick j (streams 1 and 2).
     """
 
-    def __init__(self, num_quads, control_period, position, onboard):
+    def __init__(self, num_quads, control_period, position, onboard, seed=0):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "SwarmStateSensor")
         self.period = check_positive(control_period, "SwarmStateSensor control_period")
@@ -162,20 +166,15 @@ class SwarmStateSensor(LeafSystem):
                              "over (3, ..., 11)")
         self.channels = (position, onboard)
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
-        self._noise_ports = (self.DeclareVectorInputPort("position_noise", position.noise_size(n)),
-                             self.DeclareVectorInputPort("onboard_noise", onboard.noise_size(n)))
         self._states = [_ChannelState(self, c, n, self.period) for c in self.channels]
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self._streams = [NoiseStream(seed, stream, c.noise_size(n)) if any(c.noise) or c.drifts else None
+                         for stream, c in enumerate(self.channels, start=1)]
+        if any(channel.stateful for channel in self._states):
+            self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self._estimate_port = self.DeclareVectorOutputPort("estimated_state", STATE_SIZE * n, self._calc_estimate)
 
     def get_state_input_port(self):
         return self._state_port
-
-    def get_position_noise_input_port(self):
-        return self._noise_ports[0]
-
-    def get_onboard_noise_input_port(self):
-        return self._noise_ports[1]
 
     def get_estimated_state_output_port(self):
         return self._estimate_port
@@ -185,8 +184,9 @@ class SwarmStateSensor(LeafSystem):
         ``(N, 12)`` (at rest there), so the estimate starts at the true state."""
         truth = np.asarray(state, dtype=float).reshape(self.num_quads, STATE_SIZE)
         for channel in self._states:
-            value = np.zeros(channel.size) if channel.channel.predicted else \
-                truth[:, channel.components].reshape(-1)
+            if not channel.stateful:
+                continue
+            value = np.zeros(channel.size) if channel.channel.predicted else truth[:, channel.columns].reshape(-1)
             context.SetDiscreteState(channel.held, value)
             if channel.ring is not None:
                 context.SetDiscreteState(channel.ring, np.tile(value, channel.channel.delay_ticks))
@@ -196,36 +196,35 @@ class SwarmStateSensor(LeafSystem):
         # is the one the next tick will read.
         return int(math.ceil(context.get_time() / self.period - 1e-9))
 
-    def _inputs(self, context):
-        truth = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
-        noises = [vector_view(port, context) if port.HasValue(context) else None for port in self._noise_ports]
-        return truth, noises
+    def _noise(self, index, tick):
+        stream = self._streams[index]
+        return None if stream is None else stream.samples(tick // self.channels[index].sample_ticks)
 
     def _update(self, context, discrete_state):
         tick = self._tick(context)
-        truth, noises = self._inputs(context)
-        for channel, noise in zip(self._states, noises):
-            if channel.channel.exact:
+        truth = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
+        for index, channel in enumerate(self._states):
+            if not channel.stateful:
                 continue
-            measurement, drift = channel.measurement(tick, truth, noise, context)
-            discrete_state.get_mutable_vector(channel.held).set_value(measurement)
+            measurement, drift = channel.measurement(tick, truth, self._noise(index, tick), context)
+            discrete_state.get_mutable_vector(channel.held).set_value(measurement.reshape(-1))
             if drift is not None:
-                discrete_state.get_mutable_vector(channel.drift_index).set_value(drift)
+                discrete_state.get_mutable_vector(channel.drift_index).set_value(drift.reshape(-1))
             if channel.ring is not None:
                 slot = tick % channel.channel.delay_ticks
                 ring = discrete_state.get_mutable_vector(channel.ring).get_mutable_value()
-                ring[slot * channel.size:(slot + 1) * channel.size] = measurement
+                ring[slot * channel.size:(slot + 1) * channel.size] = measurement.reshape(-1)
 
     def _calc_estimate(self, context, output):
         tick = self._tick(context)
-        truth, noises = self._inputs(context)
+        truth = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
         estimate = output.get_mutable_value().reshape(self.num_quads, STATE_SIZE)
         estimate[...] = truth
-        for channel, noise in zip(self._states, noises):
+        for index, channel in enumerate(self._states):
             if channel.channel.exact:
                 continue
-            values = channel.delayed(tick, truth, noise, context).reshape(self.num_quads, -1)
+            values = channel.delayed(tick, truth, self._noise(index, tick), context)
             if channel.channel.predicted:
-                estimate[:, channel.components] += values
+                estimate[:, channel.columns] += values
             else:
-                estimate[:, channel.components] = values
+                estimate[:, channel.columns] = values

@@ -33,7 +33,7 @@ from numba import types
 from pydrake.systems.framework import LeafSystem
 
 from drake_vrb.math import compiled
-from drake_vrb.math.checks import check_num_quads
+from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.compiled import F8, IN1, IN2, IN2_STRIDED, OUT2, kernel
 from drake_vrb.math.layouts import POSITION, STATE_SIZE, XYZ
 from drake_vrb.math.ports import vector_view
@@ -179,24 +179,30 @@ class WindField(LeafSystem):
         - wind_velocity
 
     ``state`` (12N): Drake quadrotor states (world, m); ``wind_velocity`` (3N): ``(N, 3)`` the
-    air's velocity at each quad's centre (world frame, m/s), computed from the positions and
-    the time whenever it is evaluated (direct feedthrough; the RK4 plant evaluates it once per
-    step and holds it over the step).
+    air's velocity at each quad's centre (world frame, m/s), sampled from the positions every
+    ``period`` s (and at initialization) and held: a discrete state. The gusts that matter
+    to a quadrotor lie far below the sample rate (at 3 m/s and 1.5 m altitude, 98 % of
+    MIL-F-8785C's vertical gust energy lies below 100 rad/s, the Nyquist rate of 1/32 s),
+    and each field evaluation is a cosine per mode and quad.
 
     Args:
         num_quads: N.
         mean: (3,) m/s world.
         field: a TurbulenceField, or None for the mean alone.
+        period: s between samples.
     """
 
-    def __init__(self, num_quads, mean, field=None):
+    def __init__(self, num_quads, mean, field=None, period=1.0 / 32.0):
         super().__init__()
         self.num_quads = n = check_num_quads(num_quads, "WindField")
         self.mean = np.asarray(mean, dtype=float).reshape(XYZ)
         self.field = field
+        self.period = check_positive(period, "WindField period")
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
-        self._wind_port = self.DeclareVectorOutputPort("wind_velocity", XYZ * n, self._calc_wind,
-                                                       {self._state_port.ticket(), self.time_ticket()})
+        index = self.DeclareDiscreteState(np.tile(self.mean, n))
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._calc_wind)
+        self.DeclareInitializationDiscreteUpdateEvent(self._calc_wind)
+        self._wind_port = self.DeclareStateOutputPort("wind_velocity", index)
 
     def get_state_input_port(self):
         return self._state_port
@@ -204,11 +210,12 @@ class WindField(LeafSystem):
     def get_wind_velocity_output_port(self):
         return self._wind_port
 
-    def _calc_wind(self, context, output):
-        out = output.get_mutable_value().reshape(self.num_quads, XYZ)
+    def wind(self, positions, time):
+        """``(N, 3)`` wind (world, m/s) at ``positions`` ``(N, 3)`` at ``time`` s."""
         if self.field is None:
-            out[...] = self.mean
-            return
+            return np.broadcast_to(self.mean, np.shape(positions)).copy()
+        return self.field.velocity_compiled(positions, time) + self.mean
+
+    def _calc_wind(self, context, discrete_state):
         positions = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)[:, POSITION]
-        self.field.velocity_compiled(positions, context.get_time(), out)
-        out += self.mean
+        discrete_state.get_mutable_vector(0).set_value(self.wind(positions, context.get_time()).reshape(-1))

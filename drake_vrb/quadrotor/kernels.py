@@ -195,14 +195,14 @@ def controller_kernel(flat, state, mass, gravity, inertia, gyro, kp, kv, kR, kw,
 
 
 @kernel()
-def _model_derivative(x, commands, wind, force, quad, shared, out):
-    """``plant_model.model_derivatives`` for one quad: ``x`` (16,) state and rotor speeds,
-    ``commands`` (4,) speed commands, ``wind`` / ``force`` (3,), ``quad`` (12,) and ``shared``
-    (16,) from ``PlantModel.kernel_constants``; writes ``out`` (16,)."""
+def _model_derivative(x, speeds, wind, force, quad, shared, out):
+    """``plant_model.model_derivatives`` for one quad: ``x`` (12,) state, ``speeds`` (4,) rotor
+    speeds, ``wind`` / ``force`` (3,), ``quad`` (12,) and ``shared`` (16,) from
+    ``PlantModel.kernel_constants``; writes ``out`` (12,)."""
     mass, jx, jy, jz = quad[0], quad[1], quad[2], quad[3]
     k_eta, k_m, arm = shared[1], shared[2], shared[3]
     k_d, k_z, k_h, k_flap = shared[7], shared[8], shared[9], shared[10]
-    inv_tau, gravity, aero = shared[11], shared[14], shared[15] > 0.0
+    gravity, aero = shared[14], shared[15] > 0.0
     sr, sp, sy = math.sin(x[3]), math.sin(x[4]), math.sin(x[5])
     cr, cp, cy = math.cos(x[3]), math.cos(x[4]), math.cos(x[5])
     sp_sr, sp_cr = sp * sr, sp * cr
@@ -218,7 +218,7 @@ def _model_derivative(x, commands, wind, force, quad, shared, out):
     az = R02 * dvx + R12 * dvy + R22 * dvz
     fx = fy = fz = mx = my = mz = 0.0
     for j in range(4):
-        W = x[12 + j] if inv_tau > 0.0 else commands[j]
+        W = speeds[j]
         thrust = k_eta * quad[4 + j] * W * W
         # Drake's "+" layout: hub r = arm * (1, 0), (0, 1), (-1, 0), (0, -1) in body x, y.
         rx = arm if j == 0 else (-arm if j == 2 else 0.0)
@@ -237,10 +237,6 @@ def _model_derivative(x, commands, wind, force, quad, shared, out):
         mx += ry * hz
         my -= rx * hz
         mz += rx * hy - ry * hx + (1.0 if j % 2 == 0 else -1.0) * k_m * quad[8 + j] * W * W
-        if inv_tau > 0.0:
-            out[12 + j] = (commands[j] - W) * inv_tau
-        else:
-            out[12 + j] = 0.0
     if aero:
         speed = math.sqrt(ax * ax + ay * ay + az * az)
         fx -= speed * shared[4] * ax
@@ -270,35 +266,38 @@ def model_rk4_kernel(state, speeds, rotor_thrusts, wind, force, quad, shared, h,
     only with motor lag), ``rotor_thrusts`` ``(N, 4)`` Drake inputs u, ``wind`` / ``force``
     ``(N, 3)``, ``quad`` ``(N, 12)`` and ``shared`` ``(16,)`` from ``PlantModel.kernel_constants``;
     writes the state and rotor speeds after ``h`` s into ``out`` and ``out_speeds``."""
-    k = np.empty((4, 16))
-    x = np.empty(16)
-    stage = np.empty(16)
+    k = np.empty((4, 12))
+    stage = np.empty(12)
     commands = np.empty(4)
+    start = np.empty(4)
+    middle = np.empty(4)
+    end = np.empty(4)
     half = 0.5 * h
     sixth = h / 6.0
-    dynamic = shared[11] > 0.0
+    inv_tau = shared[11]
+    decay_half = math.exp(-half * inv_tau)  # the lag's exact solution at the stages' times
+    decay = math.exp(-h * inv_tau)
     for i in range(state.shape[0]):
         for j in range(4):
             W = math.sqrt(max(rotor_thrusts[i, j], 0.0) * shared[0])
             commands[j] = min(max(W, shared[12]), shared[13])
-        for c in range(12):
-            x[c] = state[i, c]
-        for j in range(4):
-            x[12 + j] = speeds[i, j] if dynamic else commands[j]
-        q, w, f = quad[i], wind[i], force[i]
-        _model_derivative(x, commands, w, f, q, shared, k[0])
-        for c in range(16):
-            stage[c] = x[c] + half * k[0, c]
-        _model_derivative(stage, commands, w, f, q, shared, k[1])
-        for c in range(16):
-            stage[c] = x[c] + half * k[1, c]
-        _model_derivative(stage, commands, w, f, q, shared, k[2])
-        for c in range(16):
-            stage[c] = x[c] + h * k[2, c]
-        _model_derivative(stage, commands, w, f, q, shared, k[3])
-        for c in range(16):
-            value = x[c] + sixth * (k[0, c] + 2.0 * (k[1, c] + k[2, c]) + k[3, c])
-            if c < 12:
-                out[i, c] = value
+            if inv_tau > 0.0:
+                start[j] = speeds[i, j]
+                middle[j] = commands[j] + (start[j] - commands[j]) * decay_half
+                end[j] = commands[j] + (start[j] - commands[j]) * decay
             else:
-                out_speeds[i, c - 12] = value
+                start[j] = middle[j] = end[j] = commands[j]
+            out_speeds[i, j] = end[j]
+        x, q, w, f = state[i], quad[i], wind[i], force[i]
+        _model_derivative(x, start, w, f, q, shared, k[0])
+        for c in range(12):
+            stage[c] = x[c] + half * k[0, c]
+        _model_derivative(stage, middle, w, f, q, shared, k[1])
+        for c in range(12):
+            stage[c] = x[c] + half * k[1, c]
+        _model_derivative(stage, middle, w, f, q, shared, k[2])
+        for c in range(12):
+            stage[c] = x[c] + h * k[2, c]
+        _model_derivative(stage, end, w, f, q, shared, k[3])
+        for c in range(12):
+            out[i, c] = x[c] + sixth * (k[0, c] + 2.0 * (k[1, c] + k[2, c]) + k[3, c])

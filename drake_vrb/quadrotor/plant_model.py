@@ -14,8 +14,11 @@ QuadrotorPlant layout (Euler-angle rates in 9..11). With nominal figures (``Plan
 the assumed mass and inertia, gains 1, no aerodynamics, no motor lag) this is exactly Drake's
 QuadrotorPlant plus ``f_ext / m`` (tests/quadrotor/test_plant_model.py).
 
-``model_rk4_step`` is the numpy reference of one classical RK4 step (commands, wind and force
-held), ``model_rk4_step_compiled`` its compiled twin (``quadrotor.kernels.model_rk4_kernel``).
+``model_rk4_step`` is the numpy reference of one step (commands, wind and force held): the rotor
+speeds by the lag's exact solution, the rigid body by classical RK4 with the speeds at each
+stage's time (an RK4 step of the lag itself is unstable beyond h = 2.8 tau, and RotorPy's
+Hummingbird has tau = 5 ms against 1/64 s steps); ``model_rk4_step_compiled`` is its compiled
+twin (``quadrotor.kernels.model_rk4_kernel``).
 """
 
 import dataclasses
@@ -105,24 +108,15 @@ class PlantModel:
         return command_speeds(u, self.params.force_constant, self.motors)
 
 
-def model_derivatives(state, speeds, commands, wind, force, model):
-    """Time derivatives of N modelled quads.
-
-    Args:
-        state: ``(N, 12)`` Drake quadrotor states; speeds: ``(N, 4)`` rotor speeds (rad/s;
-            ignored without motor lag, when the speed is the command); commands: ``(N, 4)``
-            speed commands (``aerodynamics.command_speeds``); wind, force: ``(N, 3)`` world m/s
-            and N.
-        model: PlantModel.
-    Returns:
-        ``(state derivatives (N, 12), rotor-speed derivatives (N, 4))``.
-    """
+def model_derivatives(state, speeds, wind, force, model):
+    """State derivatives ``(N, 12)`` of N modelled quads at rotor speeds ``speeds`` ``(N, 4)``
+    (rad/s), with the air's velocity ``wind`` and an external force ``force`` ``(N, 3)`` (world,
+    m/s and N) and the ``(N, 12)`` Drake quadrotor ``state``. ``model``: PlantModel."""
     p, motors = model.params, model.motors
     R, w = rotation_and_body_rate(state)
     airspeed = np.einsum("nji,nj->ni", R, state[:, 6:9] - wind)
-    W = speeds if motors.dynamic else commands
     k_m = motors.thrust_coefficient * p.moment_constant / p.force_constant
-    F_B, M_B = body_wrench(w, W, airspeed, p.arm_length, model.aerodynamics,
+    F_B, M_B = body_wrench(w, speeds, airspeed, p.arm_length, model.aerodynamics,
                            motors.thrust_coefficient * model.thrust_gain, k_m * model.moment_gain)
     out = np.empty_like(state)
     out[:, :6] = state[:, 6:12]
@@ -132,27 +126,33 @@ def model_derivatives(state, speeds, commands, wind, force, model):
     alpha = (M_B - cross_last(w, J * w)) / J
     sin, cos = np.sin(state[:, 3:5].T), np.cos(state[:, 3:5].T)
     out[:, 9:12] = np.array(euler_accelerations(sin[0], cos[0], sin[1], cos[1], *state[:, 9:12].T, alpha.T)).T
-    speed_rates = (commands - W) / motors.time_constant if motors.dynamic else np.zeros_like(W)
-    return out, speed_rates
+    return out
+
+
+def rotor_speeds_over_step(speeds, commands, motors, fraction_of_step, time_step):
+    """Rotor speeds a fraction of the way through a step that starts at ``speeds`` under the held
+    ``commands`` ``(N, 4)``: the first-order lag's exact solution
+    ``W_c + (W_0 - W_c) exp(-t / tau)`` (so the lag, however fast, never limits the step);
+    the commands themselves without lag."""
+    if not motors.dynamic:
+        return commands
+    return commands + (speeds - commands) * np.exp(-fraction_of_step * time_step / motors.time_constant)
 
 
 def model_rk4_step(state, speeds, rotor_thrusts, wind, force, model, time_step):
-    """One classical RK4 step of :func:`model_derivatives` over ``time_step`` s with the rotor
-    inputs ``u`` ``(N, 4)``, the wind and the force held; returns ``(state (N, 12), speeds (N,
-    4))`` (the speeds are the commands without motor lag)."""
+    """One step of ``time_step`` s of N modelled quads with the rotor inputs ``u`` ``(N, 4)``,
+    the wind and the force held: the rotor speeds exactly (:func:`rotor_speeds_over_step`),
+    the rigid body by classical RK4 with the speeds at each stage's time. Returns ``(state (N,
+    12), speeds (N, 4))``."""
     h = time_step
     commands = command_speeds(np.asarray(rotor_thrusts, dtype=float), model.params.force_constant, model.motors)
-    x = np.concatenate([state, speeds if model.motors.dynamic else commands], axis=1)
-
-    def f(y):
-        dx, dw = model_derivatives(y[:, :STATE_SIZE], y[:, STATE_SIZE:], commands, wind, force, model)
-        return np.concatenate([dx, dw], axis=1)
-    k1 = f(x)
-    k2 = f(x + (0.5 * h) * k1)
-    k3 = f(x + (0.5 * h) * k2)
-    k4 = f(x + h * k3)
-    new = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-    return new[:, :STATE_SIZE], new[:, STATE_SIZE:]
+    middle, end = (rotor_speeds_over_step(speeds, commands, model.motors, c, h) for c in (0.5, 1.0))
+    start = speeds if model.motors.dynamic else commands
+    k1 = model_derivatives(state, start, wind, force, model)
+    k2 = model_derivatives(state + (0.5 * h) * k1, middle, wind, force, model)
+    k3 = model_derivatives(state + (0.5 * h) * k2, middle, wind, force, model)
+    k4 = model_derivatives(state + h * k3, end, wind, force, model)
+    return state + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), np.array(end, dtype=float)
 
 
 def model_rk4_step_compiled(state, speeds, rotor_thrusts, wind, force, model, time_step, out=None, out_speeds=None):

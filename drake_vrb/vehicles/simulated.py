@@ -167,7 +167,7 @@ class SimulatedVehicles:
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
         if environment is not None:
-            initialize_environment(self.diagram, self.context, environment,
+            initialize_environment(self.diagram, self.context,
                                    self.plant.swarm_state(self.plant.GetMyContextFromRoot(self.context)))
         self._stop = False
 

@@ -6,8 +6,10 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.examples import QuadrotorPlant
 from pydrake.symbolic import Expression
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.primitives import Linearize
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, Linearize
 
+from drake_vrb.quadrotor.aerodynamics import Aerodynamics, Motors
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.plant import (
     SwarmQuadrotorPlant,
@@ -18,6 +20,7 @@ from drake_vrb.quadrotor.plant import (
     rotor_wrench,
     rotor_wrench_matrix,
 )
+from drake_vrb.quadrotor.plant_model import PlantModel, model_rk4_step
 
 PRESETS = [QuadrotorParams.drake_default(), QuadrotorParams.crazyflie(),
            QuadrotorParams(mass=1.3, arm_length=0.21, inertia=((0.011, 0.0004, -0.0002),
@@ -197,3 +200,42 @@ def test_rk4_step_equals_textbook_rk4(params):
     assert ours.shape == state.shape
     assert np.abs(ours - state).max() > 0.1
     assert np.allclose(ours, textbook, rtol=1e-12, atol=1e-12 * np.abs(textbook).max())
+
+
+def test_plant_system_steps_the_model_and_the_force():
+    """The system's update is model_rk4_step of the inputs (to round-off); an external force
+    without a model adds f / m to the nominal plant (RK4 is exact for the parabola, so x(t) =
+    f t^2 / (2 m) to round-off)."""
+    params = QuadrotorParams.drake_default()
+    rng = np.random.default_rng(3)
+    n, h = 4, 1.0 / 128.0
+    aerodynamics = Aerodynamics(parasitic_drag=(0.005, 0.005, 0.01), rotor_drag=1.19e-4, inflow=2.32e-4)
+    model = PlantModel(params, params.mass * rng.uniform(0.9, 1.1, n),
+                       np.diag(params.inertia_matrix) * rng.uniform(0.9, 1.1, (n, 1)), rng.uniform(0.95, 1.05, (n, 4)),
+                       rng.uniform(0.95, 1.05, (n, 4)), aerodynamics, Motors(5.57e-6, 0.05, 0.0, 1500.0))
+    u = rng.uniform(0.9, 1.1, (n, 4)) * params.hover_rotor_thrust
+    wind, force = rng.normal(size=(n, 3)), rng.normal(scale=0.1, size=(n, 3))
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(SwarmQuadrotorPlant(n, params, time_step=h, model=model))
+    for port, value in ((plant.get_rotor_thrusts_input_port(), u), (plant.get_wind_velocity_input_port(), wind),
+                        (plant.get_external_force_input_port(), force)):
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value.reshape(-1))).get_output_port(), port)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    start, _ = random_states(rng, n, params)
+    plant.set_swarm_state(context, start)
+    simulator.AdvanceTo(3 * h)
+    state, speeds = start, model.hover_speeds()
+    for _ in range(3):
+        state, speeds = model_rk4_step(state, speeds, u, wind, force, model, h)
+    np.testing.assert_allclose(plant.swarm_state(context), state, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(plant.rotor_speeds(context), speeds, rtol=1e-12)
+
+    plant = SwarmQuadrotorPlant(1, params, time_step=h)
+    context = plant.CreateDefaultContext()
+    plant.get_rotor_thrusts_input_port().FixValue(context, np.full(4, params.hover_rotor_thrust))
+    plant.get_external_force_input_port().FixValue(context, [0.3, 0.0, 0.0])
+    simulator = Simulator(plant, context)
+    simulator.AdvanceTo(0.5)
+    assert plant.swarm_state(context)[0, 0] == pytest.approx(0.3 * 0.5 ** 2 / (2 * params.mass), rel=1e-12)

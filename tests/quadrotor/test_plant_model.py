@@ -3,9 +3,6 @@
 import numpy as np
 import pytest
 from pydrake.examples import QuadrotorPlant
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
 from rotorpy.vehicles.multirotor import Multirotor
 
 from drake_vrb.math import compiled
@@ -74,8 +71,7 @@ def test_nominal_model_is_drakes_quadrotor_plus_the_force(params):
     force = rng.normal(size=(n, 3))
     model = PlantModel.nominal(params, n, motors=Motors(thrust_coefficient=2.3e-8))
     commands = command_speeds(u, params.force_constant, model.motors)
-    ours, speed_rates = model_derivatives(state, commands, commands, rng.normal(size=(n, 3)), force, model)
-    assert not speed_rates.any()
+    ours = model_derivatives(state, commands, rng.normal(size=(n, 3)), force, model)
     plant = QuadrotorPlant(params.mass, params.arm_length, params.inertia_matrix, params.force_constant,
                            params.moment_constant)
     context = plant.CreateDefaultContext()
@@ -116,23 +112,29 @@ def test_compiled_step_equals_numpy_step(tau):
             np.testing.assert_array_equal(slow_speeds, command_speeds(u, params.force_constant, model.motors))
 
 
-def test_motor_lag_is_first_order():
-    """A held speed command from rest at hover: W(t) = Wc + (W0 - Wc) exp(-t / tau). RK4's
-    local error for the exponential is (h / tau)^5 / 120 of the gap per step; checked at 5
-    steps with that bound (x 10)."""
+@pytest.mark.parametrize("tau", [0.072, 0.005])
+def test_motor_lag_is_first_order(tau):
+    """A held speed command from hover: W(t) = Wc + (W0 - Wc) exp(-t / tau), which the step
+    takes exactly (to the round-off of exp and of the products, 1e-12 of the speeds), also for
+    a lag much faster than the step (RotorPy's Hummingbird, 5 ms, at 1/64 s: RK4 on the lag
+    itself would diverge)."""
     params = QuadrotorParams.drake_default()
-    tau, h = 0.072, 1.0 / 128.0
+    h = 1.0 / 64.0
     model = PlantModel.nominal(params, 1, motors=Motors(K_ETA, tau, 0.0, 1500.0))
     state = np.zeros((1, 12))
     W0 = model.hover_speeds()
     u = np.full((1, 4), 1.2 * params.hover_rotor_thrust)
     Wc = command_speeds(u, params.force_constant, model.motors)
-    speeds = W0
+    speeds, fast, fast_state = W0, W0, state
     for step in range(1, 6):
         state, speeds = model_rk4_step(state, speeds, u, np.zeros((1, 3)), np.zeros((1, 3)), model, h)
+        with compiled.use_kernels(True):
+            fast_state, fast = model_rk4_step_compiled(fast_state, fast, u, np.zeros((1, 3)), np.zeros((1, 3)),
+                                                       model, h)
         exact = Wc + (W0 - Wc) * np.exp(-step * h / tau)
-        bound = 10 * step * (h / tau) ** 5 / 120 * np.abs(W0 - Wc)
-        assert np.all(np.abs(speeds - exact) <= bound)
+        np.testing.assert_allclose(speeds, exact, rtol=1e-12)
+        np.testing.assert_allclose(fast, exact, rtol=1e-12)
+    assert np.all(np.isfinite(state)) and state[0, 8] > 0  # climbing on 20 % more thrust
 
 
 def test_model_error_changes_the_thrust_as_stated():
@@ -145,7 +147,7 @@ def test_model_error_changes_the_thrust_as_stated():
                            motors=Motors(K_ETA))
         u = np.full((1, 4), params.hover_rotor_thrust)
         commands = command_speeds(u, params.force_constant, model.motors)
-        xdot, _ = model_derivatives(np.zeros((1, 12)), commands, commands, np.zeros((1, 3)), np.zeros((1, 3)), model)
+        xdot = model_derivatives(np.zeros((1, 12)), commands, np.zeros((1, 3)), np.zeros((1, 3)), model)
         np.testing.assert_allclose(xdot[0, 6:], [0, 0, expected, 0, 0, 0], atol=1e-12)
 
 
@@ -157,46 +159,10 @@ def test_wind_pushes_a_hovering_quad_downwind():
     u = np.full((1, 4), params.hover_rotor_thrust)
     W = command_speeds(u, params.force_constant, model.motors)[0, 0]
     w = 3.0
-    xdot, _ = model_derivatives(np.zeros((1, 12)), None, np.full((1, 4), W), np.array([[w, 0.0, 0.0]]),
-                                np.zeros((1, 3)), model)
+    xdot = model_derivatives(np.zeros((1, 12)), np.full((1, 4), W), np.array([[w, 0.0, 0.0]]), np.zeros((1, 3)),
+                             model)
     expected = (4 * AERO.rotor_drag * W * w + AERO.parasitic_drag[0] * w * w) / params.mass
     assert xdot[0, 6] == pytest.approx(expected, rel=1e-12)
-
-
-def test_plant_system_steps_the_model_and_the_force():
-    """The system's update is model_rk4_step of the inputs (to round-off); an external force
-    without a model adds f / m to the nominal plant (RK4 is exact for the parabola, so x(t) =
-    f t^2 / (2 m) to round-off)."""
-    params = QuadrotorParams.drake_default()
-    rng = np.random.default_rng(3)
-    n, h = 4, 1.0 / 128.0
-    model = erroneous_model(params, n, rng)
-    u = rng.uniform(0.9, 1.1, (n, 4)) * params.hover_rotor_thrust
-    wind, force = rng.normal(size=(n, 3)), rng.normal(scale=0.1, size=(n, 3))
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(SwarmQuadrotorPlant(n, params, time_step=h, model=model))
-    for port, value in ((plant.get_rotor_thrusts_input_port(), u), (plant.get_wind_velocity_input_port(), wind),
-                        (plant.get_external_force_input_port(), force)):
-        builder.Connect(builder.AddSystem(ConstantVectorSource(value.reshape(-1))).get_output_port(), port)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    start = random_flight(rng, n)
-    plant.set_swarm_state(context, start)
-    simulator.AdvanceTo(3 * h)
-    state, speeds = start, model.hover_speeds()
-    for _ in range(3):
-        state, speeds = model_rk4_step(state, speeds, u, wind, force, model, h)
-    np.testing.assert_allclose(plant.swarm_state(context), state, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(plant.rotor_speeds(context), speeds, rtol=1e-12)
-
-    plant = SwarmQuadrotorPlant(1, params, time_step=h)
-    context = plant.CreateDefaultContext()
-    plant.get_rotor_thrusts_input_port().FixValue(context, np.full(4, params.hover_rotor_thrust))
-    plant.get_external_force_input_port().FixValue(context, [0.3, 0.0, 0.0])
-    simulator = Simulator(plant, context)
-    simulator.AdvanceTo(0.5)
-    assert plant.swarm_state(context)[0, 0] == pytest.approx(0.3 * 0.5 ** 2 / (2 * params.mass), rel=1e-12)
 
 
 def test_bad_models_are_refused():
