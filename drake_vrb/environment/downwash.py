@@ -75,24 +75,9 @@ class WakeModel:
                          (1.0 - FADE) * self.depth, REACH])
 
 
-@kernel()
-def _wake_speed(thrust, depth, radial, c):
-    """Downward speed (m/s) of a wake of ``thrust`` N at ``depth`` m below it and ``radial`` m
-    off its axis, for the constants ``c`` of ``WakeModel.constants``."""
-    if thrust <= 0.0 or depth <= 0.0 or depth >= c[5]:
-        return 0.0
-    half = c[4] + c[3] * depth
-    if radial >= c[7] * half:
-        return 0.0
-    speed = c[2] * math.sqrt(thrust * c[1]) / (depth + c[0]) * math.exp(-LN2 * (radial / half) ** 2)
-    if depth > c[6]:
-        s = (c[5] - depth) / (c[5] - c[6])
-        speed *= s * s * (3.0 - 2.0 * s)
-    return speed
-
-
 def wake_speeds(thrusts, depths, radial, wake):
-    """:func:`_wake_speed` of arrays (broadcast), numpy."""
+    """Downward speed (m/s) of wakes of ``thrusts`` N at ``depths`` m below them and ``radial``
+    m off their axes (arrays, broadcast; module docstring)."""
     c = wake.constants
     thrusts, depths, radial = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (thrusts, depths, radial)))
     half = c[4] + c[3] * depths
@@ -124,10 +109,14 @@ def wake_velocities(positions, thrusts, wake):
 @kernel(types.void(IN2_STRIDED, IN1, IN1, OUT2))
 def wake_kernel(positions, thrusts, c, out):
     """:func:`wake_velocities` by a sweep along x: with the quads sorted by x, each looks only
-    at those within the widest wake's reach in x (a window that moves along the sorted list)."""
+    at those within the widest wake's reach in x (a window that moves along the sorted list),
+    and evaluates the wake (:func:`wake_speeds`) only inside its three half-widths."""
     n = positions.shape[0]
     reach = c[7] * (c[4] + c[3] * c[5])
     order = np.argsort(positions[:, 0])
+    jet = np.empty(n)
+    for j in range(n):
+        jet[j] = c[2] * math.sqrt(thrusts[j] * c[1]) if thrusts[j] > 0.0 else 0.0
     low = 0
     for a in range(n):
         i = order[a]
@@ -140,9 +129,18 @@ def wake_kernel(positions, thrusts, c, out):
             j = order[b]
             b += 1
             depth = positions[j, 2] - zi
-            if depth <= 0.0 or abs(positions[j, 1] - yi) > reach:
+            if depth <= 0.0 or depth >= c[5] or jet[j] == 0.0:
                 continue
-            total += _wake_speed(thrusts[j], depth, math.hypot(positions[j, 0] - xi, positions[j, 1] - yi), c)
+            dx, dy = positions[j, 0] - xi, positions[j, 1] - yi
+            half = c[4] + c[3] * depth
+            r2 = (dx * dx + dy * dy) / (half * half)
+            if r2 >= c[7] * c[7]:
+                continue
+            speed = jet[j] / (depth + c[0]) * math.exp(-LN2 * r2)
+            if depth > c[6]:
+                s = (c[5] - depth) / (c[5] - c[6])
+                speed *= s * s * (3.0 - 2.0 * s)
+            total += speed
         out[i, 0] = 0.0
         out[i, 1] = 0.0
         out[i, 2] = -total

@@ -28,9 +28,11 @@ RotorPy's yaw-moment coefficient is not used: the yaw moment follows the quadrot
   Preiss et al., Crazyswarm, ICRA 2017, measured 26 ms for 49 vehicles; Qualisys 6-7 ms at 200
   Hz) with 0.5 mm of noise (sub-millimetre: Vicon's static error is 0.15 mm, its dynamic error
   below 2 mm, Merriaux et al. 2017), held between fixes. The onboard estimate: velocity
-  0.04 m/s, attitude 4 mrad and rates 4 mrad/s of white noise at every control tick (RotorPy's
-  ``MotionCapture`` noise densities 0.005 m/s, 0.0005 rad and 0.0005 rad/s per sqrt(Hz) at
-  128 Hz, sigma = density sqrt(f / 2)), no delay. Downwash on.
+  with 0.04 m/s of white noise at every control tick (RotorPy's ``MotionCapture`` velocity
+  noise density 0.005 m/s per sqrt(Hz) at 128 Hz, sigma = density sqrt(f / 2)), no delay;
+  attitude and rates exact (they come from the gyroscopes at kHz rates; RotorPy's densities
+  would give 4 mrad and 4 mrad/s, which ``sensing.onboard.attitude_noise`` and ``rate_noise``
+  add). Downwash on.
 * ``outdoor_gps``: an open field. Mean wind 3 m/s along world +x with MIL-F-8785C low-altitude
   turbulence for that wind at 20 ft: ``sigma_w = 0.1 W_20 = 0.3`` m/s and
   ``sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4 = 0.59`` m/s (h = 10 ft, the model's
@@ -40,8 +42,8 @@ RotorPy's yaw-moment coefficient is not used: the yaw moment follows the quadrot
   estimator, with decimetre errors: 0.02 m white plus a drift of 0.1 m horizontally and
   0.15 m vertically correlated over 60 s (a decimetre-class receiver such as a float-RTK or
   SBAS fix; a standalone receiver is at metres, RTK fixed at a centimetre). The onboard
-  estimate: velocity 0.05 m/s (GNSS velocity accuracy of u-blox M8 receivers), attitude and
-  rates as indoors.
+  estimate: velocity 0.05 m/s of white noise (GNSS velocity accuracy of u-blox M8 receivers),
+  attitude and rates as indoors.
 """
 
 import copy
@@ -64,7 +66,7 @@ VEHICLES = {
 
 _NONE = {
     "wind": {"mean": [0.0, 0.0, 0.0], "turbulence": [0.0, 0.0, 0.0], "altitude": 0.0, "length_scales": [],
-             "modes": 32, "period": 1.0 / 32.0},
+             "modes": 24, "period": 1.0 / 32.0},
     "aerodynamics": {"parasitic_drag": [0.0, 0.0, 0.0], "rotor_drag": 0.0, "inflow": 0.0, "translational_lift": 0.0,
                      "flapping": 0.0},
     "motors": {"time_constant": 0.0, "min_speed": 0.0, "max_speed": 0.0, "noise": 0.0},
@@ -81,7 +83,7 @@ _NONE = {
 }
 
 _MODEL_ERROR = {"mass_spread": 0.03, "inertia_spread": 0.10, "thrust_spread": 0.05, "torque_spread": 0.05}
-_ONBOARD = {"latency": 0.0, "attitude_noise": [0.004, 0.004, 0.004], "rate_noise": [0.004, 0.004, 0.004]}
+_ONBOARD = {"latency": 0.0, "attitude_noise": [0.0, 0.0, 0.0], "rate_noise": [0.0, 0.0, 0.0]}
 
 _CHANGES = {
     "ideal": {},

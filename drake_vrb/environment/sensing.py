@@ -85,39 +85,56 @@ class Channel:
         return not (any(self.noise) or self.drifts or self.delay_ticks or
                     (self.sample_ticks > 1 and not self.predicted))
 
+    @property
+    def noisy(self):
+        """Indices (into ``components``) of the components with white noise."""
+        return np.flatnonzero(self.noise)
+
     def noise_size(self, num_quads):
-        """Standard normal samples per fix: one per component and quad, twice with drift."""
-        return len(self.components) * num_quads * (2 if self.drifts else 1)
+        """Standard normal samples per fix: one per noisy component and quad, and one per
+        component and quad with drift."""
+        return num_quads * (len(self.noisy) + (len(self.components) if self.drifts else 0))
 
 
 class _ChannelState:
-    """The discrete-state groups of one channel and its measurement rule."""
+    """One channel's discrete state -- the fixes not yet superseded at the estimate, in a ring,
+    and the drift -- and its rules. Fix j is taken at tick ``j S`` and used from tick
+    ``j S + D`` to ``j S + D + S - 1`` (S sample ticks, D delay ticks), so ``ceil(D / S) + 1``
+    slots hold every fix still to be read; the ring is written only at fix ticks."""
 
-    def __init__(self, system, channel, num_quads, period):
+    def __init__(self, system, channel, num_quads, period, noise):
         self.channel = c = channel
         self.size = len(c.components) * num_quads
         self.columns = slice(c.components[0], c.components[-1] + 1)  # contiguous components
-        self.white = np.array(c.noise)
+        noisy = c.noisy
+        self.white = np.array(c.noise)[noisy]
+        self.noisy = slice(noisy[0], noisy[-1] + 1) if noisy.size and np.all(np.diff(noisy) == 1) else noisy
+        self.noisy_count = noisy.size
         self.drift = np.array(c.drift)
+        self.noise = noise  # the fixes' NoiseStream, or None without error
         self.phi = math.exp(-c.sample_ticks * period / c.drift_time) if c.drifts else 0.0
-        # Between ticks nothing needs keeping when every tick is a fresh, undelayed fix.
+        self.slots = -(-c.delay_ticks // c.sample_ticks) + 1
+        # A fresh, undelayed fix at every tick needs nothing kept between ticks.
         self.stateful = not c.exact and (c.sample_ticks > 1 or c.delay_ticks > 0 or c.drifts)
-        self.held = system.DeclareDiscreteState(self.size) if self.stateful else None
+        self.ring = system.DeclareDiscreteState(self.slots * self.size) if self.stateful else None
         self.drift_index = system.DeclareDiscreteState(self.size) if c.drifts else None
-        self.ring = system.DeclareDiscreteState(c.delay_ticks * self.size) if c.delay_ticks else None
 
-    def measurement(self, tick, truth, noise, context):
-        """``(measurement (N, k), drift (N, k) or None)`` of ``tick`` (module docstring)."""
+    def fix(self, index, truth, context):
+        """``(measurement (N, k), drift (N, k) or None)`` of fix ``index`` (module docstring)."""
         c = self.channel
-        if self.held is not None and tick % c.sample_ticks:
-            return context.get_discrete_state(self.held).get_value().reshape(truth.shape[0], -1), None
-        k = len(c.components)
-        white = noise[:self.size].reshape(-1, k) if noise is not None else 0.0
-        error = self.white * white
+        k, n = len(c.components), truth.shape[0]
+        noise = None if self.noise is None else self.noise.samples(index)
+        white = n * self.noisy_count
+        error = 0.0
+        if white and self.noisy_count == k:
+            error = self.white * noise[:white].reshape(n, k)
+        elif white:
+            error = np.zeros((n, k))
+            error[:, self.noisy] = self.white * noise[:white].reshape(n, -1)
         drift = None
         if c.drifts:
-            w = noise[self.size:].reshape(-1, k)
-            if tick == 0:
+            w = noise[white:].reshape(n, k)
+            if index == 0:
                 drift = self.drift * w
             else:
                 previous = context.get_discrete_state(self.drift_index).get_value().reshape(-1, k)
@@ -125,13 +142,26 @@ class _ChannelState:
             error = error + drift
         return (error if c.predicted else truth[:, self.columns] + error), drift
 
-    def delayed(self, tick, truth, noise, context):
-        """The measurement ``(N, k)`` the estimate uses at ``tick``."""
-        if self.ring is None:
-            return self.measurement(tick, truth, noise, context)[0]
-        slot = tick % self.channel.delay_ticks
-        ring = context.get_discrete_state(self.ring).get_value()
-        return ring[slot * self.size:(slot + 1) * self.size].reshape(truth.shape[0], -1)
+    def seen(self, tick, truth, context):
+        """The measurement ``(N, k)`` the estimate uses at ``tick``: the latest fix taken at or
+        before ``tick - D`` (before the first, the initial one in the ring)."""
+        c = self.channel
+        index = (tick - c.delay_ticks) // c.sample_ticks
+        if c.delay_ticks == 0 and tick % c.sample_ticks == 0:
+            return self.fix(index, truth, context)[0]  # taken now: the ring gets it at this tick's update
+        slot = index % self.slots
+        return context.get_discrete_state(self.ring).get_value()[slot * self.size:(slot + 1) * self.size].reshape(
+            truth.shape[0], -1)
+
+    def update(self, tick, truth, context, discrete_state):
+        """At fix tick ``tick``: store the fix in its slot (and the drift)."""
+        index = tick // self.channel.sample_ticks
+        measurement, drift = self.fix(index, truth, context)
+        slot = index % self.slots
+        ring = discrete_state.get_mutable_vector(self.ring).get_mutable_value()
+        ring[slot * self.size:(slot + 1) * self.size] = measurement.reshape(-1)
+        if drift is not None:
+            discrete_state.get_mutable_vector(self.drift_index).set_value(drift.reshape(-1))
 
 
 class SwarmStateSensor(LeafSystem):
@@ -166,11 +196,14 @@ class SwarmStateSensor(LeafSystem):
                              "over (3, ..., 11)")
         self.channels = (position, onboard)
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
-        self._states = [_ChannelState(self, c, n, self.period) for c in self.channels]
-        self._streams = [NoiseStream(seed, stream, c.noise_size(n)) if any(c.noise) or c.drifts else None
-                         for stream, c in enumerate(self.channels, start=1)]
-        if any(channel.stateful for channel in self._states):
-            self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self._states = [_ChannelState(self, c, n, self.period, NoiseStream(seed, stream, c.noise_size(n))
+                                      if any(c.noise) or c.drifts else None)
+                        for stream, c in enumerate(self.channels, start=1)]
+        for channel in self._states:
+            if channel.stateful:
+                self.DeclarePeriodicDiscreteUpdateEvent(
+                    channel.channel.sample_ticks * self.period, 0.0,
+                    lambda context, discrete_state, channel=channel: self._update(channel, context, discrete_state))
         self._estimate_port = self.DeclareVectorOutputPort("estimated_state", STATE_SIZE * n, self._calc_estimate)
 
     def get_state_input_port(self):
@@ -184,46 +217,30 @@ class SwarmStateSensor(LeafSystem):
         ``(N, 12)`` (at rest there), so the estimate starts at the true state."""
         truth = np.asarray(state, dtype=float).reshape(self.num_quads, STATE_SIZE)
         for channel in self._states:
-            if not channel.stateful:
-                continue
-            value = np.zeros(channel.size) if channel.channel.predicted else truth[:, channel.columns].reshape(-1)
-            context.SetDiscreteState(channel.held, value)
-            if channel.ring is not None:
-                context.SetDiscreteState(channel.ring, np.tile(value, channel.channel.delay_ticks))
+            if channel.stateful:
+                value = np.zeros(channel.size) if channel.channel.predicted else truth[:, channel.columns].reshape(-1)
+                context.SetDiscreteState(channel.ring, np.tile(value, channel.slots))
 
     def _tick(self, context):
         # The tick the value is for: an update at t_k builds tick k; between ticks the output
         # is the one the next tick will read.
         return int(math.ceil(context.get_time() / self.period - 1e-9))
 
-    def _noise(self, index, tick):
-        stream = self._streams[index]
-        return None if stream is None else stream.samples(tick // self.channels[index].sample_ticks)
+    def _truth(self, context):
+        return vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
 
-    def _update(self, context, discrete_state):
-        tick = self._tick(context)
-        truth = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
-        for index, channel in enumerate(self._states):
-            if not channel.stateful:
-                continue
-            measurement, drift = channel.measurement(tick, truth, self._noise(index, tick), context)
-            discrete_state.get_mutable_vector(channel.held).set_value(measurement.reshape(-1))
-            if drift is not None:
-                discrete_state.get_mutable_vector(channel.drift_index).set_value(drift.reshape(-1))
-            if channel.ring is not None:
-                slot = tick % channel.channel.delay_ticks
-                ring = discrete_state.get_mutable_vector(channel.ring).get_mutable_value()
-                ring[slot * channel.size:(slot + 1) * channel.size] = measurement.reshape(-1)
+    def _update(self, channel, context, discrete_state):
+        channel.update(self._tick(context), self._truth(context), context, discrete_state)
 
     def _calc_estimate(self, context, output):
         tick = self._tick(context)
-        truth = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE)
+        truth = self._truth(context)
         estimate = output.get_mutable_value().reshape(self.num_quads, STATE_SIZE)
         estimate[...] = truth
-        for index, channel in enumerate(self._states):
+        for channel in self._states:
             if channel.channel.exact:
                 continue
-            values = channel.delayed(tick, truth, self._noise(index, tick), context)
+            values = channel.seen(tick, truth, context)
             if channel.channel.predicted:
                 estimate[:, channel.columns] += values
             else:

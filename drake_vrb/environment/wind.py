@@ -136,7 +136,7 @@ class TurbulenceField:
 
     def velocity(self, points, time):
         """``(N, 3)`` gusts (world, m/s) at ``points`` ``(N, 3)`` at ``time`` s (numpy)."""
-        angle = np.asarray(points) @ self.wavenumbers.T - time * self.frequencies + self.phases
+        angle = np.asarray(points) @ self.wavenumbers.T + (self.phases - time * self.frequencies)
         return np.cos(angle) @ self.amplitudes
 
     def velocity_compiled(self, points, time, out=None):
@@ -155,12 +155,12 @@ class TurbulenceField:
 @kernel(types.void(IN2_STRIDED, F8, IN2, IN2, IN1, IN1, OUT2))
 def gust_kernel(points, time, wavenumbers, amplitudes, phases, frequencies, out):
     """``TurbulenceField.velocity``: one pass over the quads, the modes in registers."""
+    offsets = phases - time * frequencies
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         gx = gy = gz = 0.0
         for m in range(wavenumbers.shape[0]):
-            c = math.cos(wavenumbers[m, 0] * px + wavenumbers[m, 1] * py + wavenumbers[m, 2] * pz
-                         - time * frequencies[m] + phases[m])
+            c = math.cos(wavenumbers[m, 0] * px + wavenumbers[m, 1] * py + wavenumbers[m, 2] * pz + offsets[m])
             gx += amplitudes[m, 0] * c
             gy += amplitudes[m, 1] * c
             gz += amplitudes[m, 2] * c

@@ -195,14 +195,11 @@ def controller_kernel(flat, state, mass, gravity, inertia, gyro, kp, kv, kR, kw,
 
 
 @kernel()
-def _model_derivative(x, speeds, wind, force, quad, shared, out):
-    """``plant_model.model_derivatives`` for one quad: ``x`` (12,) state, ``speeds`` (4,) rotor
-    speeds, ``wind`` / ``force`` (3,), ``quad`` (12,) and ``shared`` (16,) from
+def _model_derivative(x, W, wind, force, quad, shared, out):
+    """``plant_model.model_derivatives`` for one quad: ``x`` (12,) state, ``W`` (4,) rotor speeds,
+    ``wind`` / ``force`` (3,), ``quad`` (15,) and ``shared`` (16,) from
     ``PlantModel.kernel_constants``; writes ``out`` (12,)."""
-    mass, jx, jy, jz = quad[0], quad[1], quad[2], quad[3]
-    k_eta, k_m, arm = shared[1], shared[2], shared[3]
-    k_d, k_z, k_h, k_flap = shared[7], shared[8], shared[9], shared[10]
-    gravity, aero = shared[14], shared[15] > 0.0
+    arm, gravity = shared[3], shared[14]
     sr, sp, sy = math.sin(x[3]), math.sin(x[4]), math.sin(x[5])
     cr, cp, cy = math.cos(x[3]), math.cos(x[4]), math.cos(x[5])
     sp_sr, sp_cr = sp * sr, sp * cr
@@ -212,44 +209,54 @@ def _model_derivative(x, speeds, wind, force, quad, shared, out):
     rd, pd, yd = x[9], x[10], x[11]
     cr_cp, sr_cp = cr * cp, sr * cp
     wx, wy, wz = rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd
-    dvx, dvy, dvz = x[6] - wind[0], x[7] - wind[1], x[8] - wind[2]
-    ax = R00 * dvx + R10 * dvy + R20 * dvz  # body airspeed R^T (v - wind)
-    ay = R01 * dvx + R11 * dvy + R21 * dvz
-    az = R02 * dvx + R12 * dvy + R22 * dvz
-    fx = fy = fz = mx = my = mz = 0.0
-    for j in range(4):
-        W = speeds[j]
-        thrust = k_eta * quad[4 + j] * W * W
-        # Drake's "+" layout: hub r = arm * (1, 0), (0, 1), (-1, 0), (0, -1) in body x, y.
-        rx = arm if j == 0 else (-arm if j == 2 else 0.0)
-        ry = arm if j == 1 else (-arm if j == 3 else 0.0)
-        hx = hy = hz = 0.0
-        if aero:
-            lx, ly, lz = ax - wz * ry, ay + wz * rx, az + wx * ry - wy * rx  # v_air + w x r
-            hx, hy, hz = -W * k_d * lx, -W * k_d * ly, -W * k_z * lz
-            thrust += k_h * (lx * lx + ly * ly)
-            mx -= k_flap * W * ly
-            my += k_flap * W * lx
-        hz += thrust
-        fx += hx
-        fy += hy
-        fz += hz
-        mx += ry * hz
-        my -= rx * hz
-        mz += rx * hy - ry * hx + (1.0 if j % 2 == 0 else -1.0) * k_m * quad[8 + j] * W * W
-    if aero:
+    # Thrusts and yaw moments of the true rotors (Drake's "+" layout: hubs at arm * (1, 0),
+    # (0, 1), (-1, 0), (0, -1) in body x, y).
+    T0, T1, T2, T3 = quad[7] * W[0] * W[0], quad[8] * W[1] * W[1], quad[9] * W[2] * W[2], quad[10] * W[3] * W[3]
+    fx = fy = 0.0
+    mz = quad[11] * W[0] * W[0] + quad[12] * W[1] * W[1] + quad[13] * W[2] * W[2] + quad[14] * W[3] * W[3]
+    mx = my = 0.0
+    if shared[15] > 0.0:
+        k_d, k_z, k_h, k_flap = shared[7], shared[8], shared[9], shared[10]
+        dvx, dvy, dvz = x[6] - wind[0], x[7] - wind[1], x[8] - wind[2]
+        ax = R00 * dvx + R10 * dvy + R20 * dvz  # body airspeed R^T (v - wind)
+        ay = R01 * dvx + R11 * dvy + R21 * dvz
+        az = R02 * dvx + R12 * dvy + R22 * dvz
+        # Local airspeed v_air + w x r at each hub, then RotorPy's H-force, lift and flapping.
+        wr = wz * arm
+        l0x, l0y, l0z = ax, ay + wr, az - wy * arm
+        l1x, l1y, l1z = ax - wr, ay, az + wx * arm
+        l2x, l2y, l2z = ax, ay - wr, az + wy * arm
+        l3x, l3y, l3z = ax + wr, ay, az - wx * arm
+        T0 += k_h * (l0x * l0x + l0y * l0y) - W[0] * k_z * l0z
+        T1 += k_h * (l1x * l1x + l1y * l1y) - W[1] * k_z * l1z
+        T2 += k_h * (l2x * l2x + l2y * l2y) - W[2] * k_z * l2z
+        T3 += k_h * (l3x * l3x + l3y * l3y) - W[3] * k_z * l3z
+        h0x, h0y = -W[0] * k_d * l0x, -W[0] * k_d * l0y
+        h1x, h1y = -W[1] * k_d * l1x, -W[1] * k_d * l1y
+        h2x, h2y = -W[2] * k_d * l2x, -W[2] * k_d * l2y
+        h3x, h3y = -W[3] * k_d * l3x, -W[3] * k_d * l3y
+        fx = h0x + h1x + h2x + h3x
+        fy = h0y + h1y + h2y + h3y
+        mz += arm * (h0y - h1x - h2y + h3x)
+        mx = -k_flap * (W[0] * l0y + W[1] * l1y + W[2] * l2y + W[3] * l3y)
+        my = k_flap * (W[0] * l0x + W[1] * l1x + W[2] * l2x + W[3] * l3x)
         speed = math.sqrt(ax * ax + ay * ay + az * az)
         fx -= speed * shared[4] * ax
         fy -= speed * shared[5] * ay
-        fz -= speed * shared[6] * az
+        fz = T0 + T1 + T2 + T3 - speed * shared[6] * az
+    else:
+        fz = T0 + T1 + T2 + T3
+    mx += arm * (T1 - T3)
+    my += arm * (T2 - T0)
     for k in range(6):
         out[k] = x[6 + k]
-    out[6] = (R00 * fx + R01 * fy + R02 * fz + force[0]) / mass
-    out[7] = (R10 * fx + R11 * fy + R12 * fz + force[1]) / mass
-    out[8] = (R20 * fx + R21 * fy + R22 * fz + force[2]) / mass - gravity
-    alpha0 = (mx - (jz - jy) * (wy * wz)) / jx
-    alpha1 = (my - (jx - jz) * (wz * wx)) / jy
-    alpha2 = (mz - (jy - jx) * (wx * wy)) / jz
+    inv_mass = quad[0]
+    out[6] = (R00 * fx + R01 * fy + R02 * fz + force[0]) * inv_mass
+    out[7] = (R10 * fx + R11 * fy + R12 * fz + force[1]) * inv_mass
+    out[8] = (R20 * fx + R21 * fy + R22 * fz + force[2]) * inv_mass - gravity
+    alpha0 = (mx - quad[4] * (wy * wz)) * quad[1]
+    alpha1 = (my - quad[5] * (wz * wx)) * quad[2]
+    alpha2 = (mz - quad[6] * (wx * wy)) * quad[3]
     rd_pd, sp_pd = rd * pd, sp * pd
     bx = alpha0 + cp * (pd * yd)
     by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd

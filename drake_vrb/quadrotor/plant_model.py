@@ -28,7 +28,7 @@ import numpy as np
 from drake_vrb.math import compiled
 from drake_vrb.math.layouts import ROTOR_COUNT, STATE_SIZE
 from drake_vrb.math.rotations import cross_last, euler_accelerations, rotation_and_body_rate
-from drake_vrb.quadrotor.aerodynamics import Aerodynamics, Motors, body_wrench, command_speeds
+from drake_vrb.quadrotor.aerodynamics import ROTOR_DIRECTIONS, Aerodynamics, Motors, body_wrench, command_speeds
 from drake_vrb.quadrotor.kernels import model_rk4_kernel
 from drake_vrb.quadrotor.params import QuadrotorParams
 
@@ -68,9 +68,12 @@ class PlantModel:
         object.__setattr__(self, "mass", _per_quad(self.mass, (n,), "mass"))
         for name, shape in (("inertia", (n, 3)), ("thrust_gain", (n, ROTOR_COUNT)), ("moment_gain", (n, ROTOR_COUNT))):
             object.__setattr__(self, name, _per_quad(getattr(self, name), shape, name))
-        quad = np.column_stack([self.mass, self.inertia, self.thrust_gain, self.moment_gain])
         p, a, m = self.params, self.aerodynamics, self.motors
         k_m = m.thrust_coefficient * p.moment_constant / p.force_constant
+        J = self.inertia
+        quad = np.column_stack([1.0 / self.mass, 1.0 / J, J[:, 2] - J[:, 1], J[:, 0] - J[:, 2], J[:, 1] - J[:, 0],
+                                m.thrust_coefficient * self.thrust_gain,
+                                k_m * ROTOR_DIRECTIONS * self.moment_gain])
         shared = np.array([p.force_constant / m.thrust_coefficient, m.thrust_coefficient, k_m, p.arm_length,
                            *a.parasitic_drag, a.rotor_drag, a.inflow, a.translational_lift, a.flapping,
                            1.0 / m.time_constant if m.dynamic else 0.0, m.min_speed, m.max_speed, p.gravity,
@@ -96,9 +99,10 @@ class PlantModel:
 
     @property
     def kernel_constants(self):
-        """``(quad (N, 12), shared (16,))`` of ``model_rk4_kernel``: per quad ``[m, Jx, Jy, Jz,
-        g_T (4), g_Q (4)]``; shared ``[kF / k_eta, k_eta, k_m, L, c_D (3), k_d, k_z, k_h, k_flap,
-        1 / tau_m (0: no lag), min_speed, max_speed, g, aerodynamics on]``."""
+        """``(quad (N, 15), shared (16,))`` of ``model_rk4_kernel``: per quad ``[1 / m, 1 / Jx,
+        1 / Jy, 1 / Jz, Jz - Jy, Jx - Jz, Jy - Jx, k_eta g_T (4), dir k_m g_Q (4)]``; shared
+        ``[kF / k_eta, k_eta, k_m, L, c_D (3), k_d, k_z, k_h, k_flap, 1 / tau_m (0: no lag),
+        min_speed, max_speed, g, aerodynamics on]``."""
         return self._kernel_constants
 
     def hover_speeds(self):

@@ -59,11 +59,11 @@ def test_exact_channels_pass_the_truth():
     np.testing.assert_array_equal(estimates, [Truth.at(t) for t in times])
 
 
-@pytest.mark.parametrize("delay", [1, 3])
+@pytest.mark.parametrize("delay", [0, 1, 3, 6])
 def test_a_held_fix_is_seen_latency_late_and_held_between_fixes(delay):
-    """Fixes every 4 ticks, ``delay`` ticks late, no noise: at tick k the position is the truth
-    at the last fix tick at or before k - delay (the initial state before the first); the
-    onboard part is the truth now."""
+    """Fixes every 4 ticks, ``delay`` ticks late (shorter and longer than the fix period), no
+    noise: at tick k the position is the truth at the last fix tick at or before k - delay (the
+    initial state before the first); the onboard part is the truth now."""
     _, estimates = fly(Channel(POSITION_COMPONENTS, 4, delay), EXACT_ONBOARD, 16)
     for k in range(16):
         fix = 4 * ((k - delay) // 4)
