@@ -6,8 +6,10 @@ absent; :mod:`drake_vrb.monitoring.outputs`):
 
 * ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface; null without
   obstacles), ``min_separation`` (m, centre to centre), ``collisions``, ``rms_tracking_error``
-  (m), ``rotor_saturation_steps``, ``real_time_factor``, ``stop_signal``, ``error`` and more
-  (see ``log.summarize``); written first, and again at the end with ``outputs`` (the files
+  and ``tracking_error_p999`` (m, true position against reference), ``rms_estimation_error``
+  (m, estimate against truth), ``environment`` (the preset and figures flown),
+  ``rotor_saturation_steps``, ``real_time_factor``, ``stop_signal``, ``error`` and more (see
+  ``log.summarize``); written first, and again at the end with ``outputs`` (the files
   written) and ``write_errors``;
 * with a live operator source, ``operator.yaml``: the session's operator input as an
   ``operator:`` section that replays it exactly;

@@ -30,9 +30,13 @@ def recompute(log):
     diff = positions[:, :, None, :] - positions[:, None, :, :]
     distance = np.linalg.norm(diff, axis=-1)
     distance[:, np.arange(positions.shape[1]), np.arange(positions.shape[1])] = np.inf
-    error = np.linalg.norm(positions - log["reference_positions"], axis=-1)
+    error = np.linalg.norm(positions - log["reference_positions"], axis=-1).reshape(-1)
+    estimation = np.linalg.norm(log["estimated_positions"] - positions, axis=-1).reshape(-1)
     return {"min_obstacle_clearance": clearance, "min_separation": float(distance.min()),
-            "rms_tracking_error": float(np.sqrt(np.mean(error ** 2)))}
+            "rms_tracking_error": float(np.sqrt(np.mean(error ** 2))),
+            # the 99.9th percentile by sorting (linear interpolation between order statistics)
+            "tracking_error_p999": float(np.interp(0.999 * (error.size - 1), np.arange(error.size), np.sort(error))),
+            "rms_estimation_error": float(np.sqrt(np.mean(estimation ** 2)))}
 
 
 def check_outputs(out_dir, num_quads):
@@ -156,6 +160,26 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     size = (tmp_path / "replay.html").stat().st_size / 1e6
     assert f"replay (full view): {size:.1f} MB" in printed
     check_outputs(tmp_path, 5)
+
+
+def test_cli_simulate_in_an_environment_logs_truth_estimate_and_reference(tmp_path, capsys):
+    """``--environment outdoor_gps``: the log holds the true positions, the estimates and the
+    references as plain arrays, the summary the tracking error's RMS and 99.9th percentile
+    (recomputed from the log) and the environment flown; the estimate is off the truth by
+    GNSS-sized errors."""
+    assert cli_main(["simulate", str(REPO / "diagrams" / "paper_exp2_obstacles.yaml"), "--environment",
+                     "outdoor_gps", "--duration", "1.0", "--out", str(tmp_path), "--no-progress", "--no-replay"]) == 0
+    assert "environment outdoor_gps" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    with np.load(tmp_path / "log.npz") as data:
+        log = dict(data)
+    for key, value in recompute(log).items():
+        if np.isfinite(value):
+            assert np.isclose(summary[key], value, rtol=1e-9, atol=1e-12), key
+    assert log["estimated_positions"].shape == log["positions"].shape == log["reference_positions"].shape
+    assert 0.01 < summary["rms_estimation_error"] < 0.6
+    assert summary["tracking_error_p999"] >= summary["rms_tracking_error"] > 0.005
+    assert summary["environment"]["preset"] == "outdoor_gps" and summary["environment"]["figures"]["wind"]["mean"]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)

@@ -8,6 +8,8 @@ import pathlib
 import sys
 
 from drake_vrb.apps.arguments import add_run_arguments, open_meshcat
+from drake_vrb.environment.config import EnvironmentConfig
+from drake_vrb.environment.presets import PRESETS
 from drake_vrb.monitoring.interrupts import EXIT_BAD_INPUT
 from drake_vrb.monitoring.outputs import OutputDirError
 from drake_vrb.monitoring.resources import RunTooLarge
@@ -26,6 +28,9 @@ def add_arguments(parser):
     parser.add_argument("--plant", choices=PLANTS, default=None,
                         help="override the scenario's plant: the vectorized plant (RK4 fast path or "
                              "continuous) or N Drake QuadrotorPlants")
+    parser.add_argument("--environment", choices=PRESETS, default=None,
+                        help="fly in this environment preset instead of the scenario's environment key "
+                             "(wind, aerodynamics, motors, model error, sensing, downwash; docs/scenarios.md)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -38,9 +43,12 @@ def run(args):
     path = pathlib.Path(args.scenario) if args.scenario else shipped_file(DEFAULT_SCENARIO)
     try:
         scenario = load_scenario(path)
-        if args.plant:  # validated again: e.g. Drake's plant has its own gravity
-            scenario = resolve_scenario(dataclasses.replace(scenario.config, plant=args.plant),
-                                        scenario.source, scenario.base_dir)
+        changes = {"plant": args.plant} if args.plant else {}
+        if args.environment:
+            changes["environment"] = EnvironmentConfig(preset=args.environment, seed=scenario.config.environment.seed)
+        if changes:  # validated again: e.g. Drake's plant has its own gravity
+            scenario = resolve_scenario(dataclasses.replace(scenario.config, **changes), scenario.source,
+                                        scenario.base_dir)
     except ScenarioError as problem:
         return error(problem)
     out_dir = args.out or pathlib.Path("out") / path.stem
@@ -69,9 +77,13 @@ def print_summary(summary, out_dir):
           f"{summary['wall_time']:.1f} s ({summary['real_time_factor']:.1f}x real time)"
           + (f" -- stopped by {summary['stop_signal']}" if summary["stop_signal"] else ""))
     print(f"  min obstacle clearance {_metres(summary['min_obstacle_clearance'])}, min separation "
-          f"{_metres(summary['min_separation'])}, collisions {summary['collisions']}, RMS "
-          f"tracking error {summary['rms_tracking_error'] * 100:.2f} cm, rotor saturation steps "
-          f"{summary['rotor_saturation_steps']}")
+          f"{_metres(summary['min_separation'])}, collisions {summary['collisions']}, tracking error "
+          f"{summary['rms_tracking_error'] * 100:.2f} cm RMS ({summary['tracking_error_p999'] * 100:.2f} cm at "
+          f"99.9 %), rotor saturation steps {summary['rotor_saturation_steps']}")
+    environment = summary.get("environment", {})
+    if not environment.get("ideal", True):
+        print(f"  environment {environment['preset']} (seed {environment['seed']}): estimate "
+              f"{summary['rms_estimation_error'] * 100:.2f} cm RMS off the true positions")
     safety = summary.get("safety")
     if safety:
         print(f"  safety layer: intervened {100 * safety['intervening_share']:.1f} % of the time (largest "

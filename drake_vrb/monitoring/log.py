@@ -15,8 +15,8 @@ Every float is float64, as simulated: float32 would halve the file but round the
 a 100 m wide show to a few micrometres, coarser than the summary figures are compared at.
 Large swarms keep the file bounded by sampling less often instead (``log.period``, chosen by
 swarm size unless set: :func:`automatic_log_period`). A sample holds 10 floats and one int32
-per quad (84 bytes), so memory and file grow linearly with N x samples (``log.npz`` is
-compressed on top).
+per quad (84 bytes; 3 floats more when the controller reads an estimate), so memory and file
+grow linearly with N x samples (``log.npz`` is compressed on top).
 """
 
 import math

@@ -31,6 +31,9 @@ BAD_ARGUMENTS = [
     (["simulate", EXP1, "--out", "/dev/null"], "--out"),
     (["simulate", EXP1, "--out", FIVE], "--out"),  # an existing file
     (["simulate", EXP1, "--plant", "rk9"], "--plant"),
+    (["simulate", EXP1, "--environment", "mars"], "--environment"),
+    (["simulate", EXP1, "--environment", "outdoor_gps", "--plant", "drake"], "swarm_rk4"),
+    (["vehicles", "--environment", "mars"], "--environment"),
     (["simulate", EXP1, "--max-memory", "lots"], "--max-memory"),
     (["simulate", EXP1, "--listen", "everywhere"], "--listen"),
     (["simulate", "/nonexistent.yaml"], "no such scenario file"),

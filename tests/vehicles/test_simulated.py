@@ -20,9 +20,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink.link import open_udp_link, parse_udp_endpoints
 from drake_vrb.mavlink.link_signing import LinkSigning
+from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.vehicles.ground_link import SwarmLink
 from drake_vrb.vehicles.session import Session
-from drake_vrb.vehicles.simulated import PortLayout
+from drake_vrb.vehicles.simulated import VEHICLE_PERIOD, PortLayout, vehicle_environment
 
 KEY = bytes(range(32))
 
@@ -191,3 +192,38 @@ def test_px4_holds_when_its_offboard_stream_stops(simulated_vehicles, vehicle_ba
         session.run_step("land", session.land)
     finally:
         link.close()
+
+
+@pytest.mark.slow
+def test_a_vehicle_in_wind_and_gnss_reports_its_estimate(simulated_vehicles, vehicle_base_port):
+    """``--environment outdoor_gps``: MAVSDK holds a PX4 vehicle at a position; the telemetry
+    (the estimate, as a real autopilot reports it) stays at the setpoint, while the airframe
+    itself is off it by the GNSS error (decimetres) and the gusts move it."""
+    base = vehicle_base_port
+    environment = vehicle_environment("outdoor_gps", QuadrotorParams(), VEHICLE_PERIOD, 1, seed=2)
+    thread = simulated_vehicles(1, "px4", layout=PortLayout(base, 0), speedup=3.0, environment=environment)
+    with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{base}")
+        system = sdk.first_autopilot(timeout_s=10.0)
+        telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        wait_for(telemetry.health_all_ok, 10, "health_all_ok")
+        action.set_takeoff_altitude(3.0)
+        retry(action.arm)
+        retry(action.takeoff)
+        wait_for(lambda: -telemetry.position_velocity_ned().position.down_m > 2.7, 15, "takeoff to 3 m")
+        offboard.set_position_ned(PositionNedYaw(1.0, 0.0, -3.0, 0.0))
+        time.sleep(1.2 / 3.0 + 0.3)
+        retry(offboard.start)
+        time.sleep(8.0 / 3.0)  # 8 s of the vehicle's clock holding the setpoint
+        reported = []
+        for _ in range(20):
+            p = telemetry.position_velocity_ned().position
+            reported.append((p.east_m, p.north_m, -p.down_m))  # world ENU, the spawn at the origin
+            time.sleep(0.05)
+        t, states = thread.vehicles.true_states()
+    hold = t > t[-1] - 2.0
+    true = states[hold, 0, :3]
+    np.testing.assert_allclose(np.mean(reported, axis=0), [0.0, 1.0, 3.0], atol=0.3)
+    offset = np.linalg.norm(true.mean(axis=0) - np.mean(reported, axis=0))
+    assert 0.02 < offset < 1.0  # the GNSS drift (0.1 m horizontally, 0.15 m vertically per axis)
+    assert np.std(states[hold, 0, 6:8]) > 0.01  # m/s: the gusts (0.6 m/s) keep it moving
