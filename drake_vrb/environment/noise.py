@@ -3,9 +3,9 @@ counter-based generator keyed by (seed, stream) at counter k, so a seed reproduc
 noise needs no state in the Context, and any tick's samples can be recomputed in any order.
 
 Drake's ``RandomSource`` would do the same job with its state in the Context; measured on the
-development machine it takes about 155 ns a sample (0.28 ms for the 1800 samples a tick of 200
-quads' onboard estimate needs), the whole budget of the environment at that size. numpy's
-ziggurat on Philox draws a sample in about 10 ns, and a block of ticks is drawn at once.
+development machine it takes about 74 ns a sample (0.13 ms an update of 1800 samples, what a
+tick of 200 quads' full onboard estimate needs), five times numpy's ziggurat on Philox
+(13 ns), which here draws a block of ticks at once.
 """
 
 import numpy as np

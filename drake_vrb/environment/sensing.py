@@ -114,8 +114,12 @@ class _ChannelState:
         self.noise = noise  # the fixes' NoiseStream, or None without error
         self.phi = math.exp(-c.sample_ticks * period / c.drift_time) if c.drifts else 0.0
         self.slots = -(-c.delay_ticks // c.sample_ticks) + 1
-        # A fresh, undelayed fix at every tick needs nothing kept between ticks.
+        # A fresh, undelayed fix at every tick needs nothing kept between ticks: its estimate is
+        # the truth plus that tick's white noise, added in place on the noisy columns.
         self.stateful = not c.exact and (c.sample_ticks > 1 or c.delay_ticks > 0 or c.drifts)
+        first = c.components[0]
+        self.noisy_columns = (slice(first + self.noisy.start, first + self.noisy.stop)
+                              if isinstance(self.noisy, slice) else first + self.noisy)
         self.ring = system.DeclareDiscreteState(self.slots * self.size) if self.stateful else None
         self.drift_index = system.DeclareDiscreteState(self.size) if c.drifts else None
 
@@ -239,6 +243,10 @@ class SwarmStateSensor(LeafSystem):
         estimate[...] = truth
         for channel in self._states:
             if channel.channel.exact:
+                continue
+            if not channel.stateful:
+                estimate[:, channel.noisy_columns] += channel.white * channel.noise.samples(tick).reshape(
+                    self.num_quads, -1)
                 continue
             values = channel.seen(tick, truth, context)
             if channel.channel.predicted:

@@ -23,6 +23,20 @@ OK, FREE_FALL, HORIZONTAL_AXIS = 0, 1, 2
 
 
 @kernel()
+def _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out):
+    """``math.rotations.euler_accelerations`` for one quad, written into ``out[9:12]``."""
+    cr_cp, sr_cp = cr * cp, sr * cp
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha0 + cp * (pd * yd)
+    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    out[9] = bx + sp * yaw_dd
+    out[10] = cr * by - sr * bz
+    out[11] = yaw_dd
+
+
+@kernel()
 def _derivative(x, f, a0, a1, a2, gyro, gravity, out):
     """``plant._derivative_rows`` for one quad: ``x`` (12,), held input ``[f, a0, a1, a2]``
     (F / m and J^-1 M), principal-axes ``gyro`` (3,); writes ``out`` (12,)."""
@@ -41,14 +55,7 @@ def _derivative(x, f, a0, a1, a2, gyro, gravity, out):
     alpha0 = a0 - gyro[0] * (wy * wz)
     alpha1 = a1 - gyro[1] * (wz * wx)
     alpha2 = a2 - gyro[2] * (wx * wy)
-    rd_pd, sp_pd = rd * pd, sp * pd
-    bx = alpha0 + cp * (pd * yd)
-    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
-    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
-    yaw_dd = (sr * by + cr * bz) / cp
-    out[9] = bx + sp * yaw_dd
-    out[10] = cr * by - sr * bz
-    out[11] = yaw_dd
+    _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out)
 
 
 @kernel(types.void(IN2, IN2, IN2, IN1, F8, F8, OUT2))
@@ -257,14 +264,7 @@ def _model_derivative(x, W, wind, force, quad, shared, out):
     alpha0 = (mx - quad[4] * (wy * wz)) * quad[1]
     alpha1 = (my - quad[5] * (wz * wx)) * quad[2]
     alpha2 = (mz - quad[6] * (wx * wy)) * quad[3]
-    rd_pd, sp_pd = rd * pd, sp * pd
-    bx = alpha0 + cp * (pd * yd)
-    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
-    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
-    yaw_dd = (sr * by + cr * bz) / cp
-    out[9] = bx + sp * yaw_dd
-    out[10] = cr * by - sr * bz
-    out[11] = yaw_dd
+    _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out)
 
 
 @kernel(types.void(IN2, IN2, IN2, IN2, IN2, IN2, IN1, F8, OUT2, OUT2))

@@ -13,6 +13,9 @@ Input per quad (4): Drake's rotor command ``u`` ("+" layout, rotor 0 on body +x,
 
 Drake models no rotor limits and no drag; neither does this plant (the controller clamps and
 counts). ``tests/quadrotor/test_plant.py`` checks the derivatives against Drake's own plant to 1e-12.
+Given a ``PlantModel`` (``quadrotor.plant_model``: the true quads' figures, RotorPy's
+aerodynamics and motors, the wind) the RK4 plant steps that model instead; an
+``external_force`` input adds a force on each quad in either case.
 
 One vectorized system is used instead of N Drake plants because a per-quad system costs a
 Python/C++ call chain per quad per step (200 Drake plants under one Python controller ran at
