@@ -147,18 +147,11 @@ def _typed(schema, values):
                      for name, value in values.items()})
 
 
-def _multiple(value, period, key, low=0):
+def _check_multiple(value, period, key, low=0):
     ticks = value / period
     if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < low:
         raise ValueError(f"environment.{key}: {value:g} s must be a whole multiple of rates.controller "
                          f"({period:g} s)" + (f", at least {low} of it" if low else ""))
-    return int(round(ticks))
-
-
-def _vector(value, key, size=3):
-    if len(value) != size:
-        raise ValueError(f"environment.{key}: expected {size} numbers, got {value}")
-    return np.asarray(value, dtype=float)
 
 
 def resolve_environment(config, vehicle, params, altitude, control_period, num_quads):
@@ -177,11 +170,11 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
     for key in ("wind.mean", "wind.turbulence", "aerodynamics.parasitic_drag", "sensing.position.noise",
                 "sensing.position.drift", "sensing.onboard.velocity_noise", "sensing.onboard.attitude_noise",
                 "sensing.onboard.rate_noise"):
-        section, *rest = key.split(".")
-        node = getattr(env, section)
-        for part in rest[:-1]:
+        node = env
+        for part in key.split("."):
             node = getattr(node, part)
-        _vector(getattr(node, rest[-1]), key)
+        if len(node) != 3:
+            raise ValueError(f"environment.{key}: expected 3 numbers, got {node}")
     if wind.length_scales and len(wind.length_scales) != 3:
         raise ValueError(f"environment.wind.length_scales: expected [] or [L_u, L_v, L_w], got {wind.length_scales}")
     if wind.altitude == 0:
@@ -194,7 +187,7 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
     if any(wind.turbulence) and not any(wind.mean):
         raise ValueError("environment.wind.turbulence: the gusts are carried by the mean wind (Taylor's "
                          "hypothesis); give wind.mean a speed above 0")
-    _multiple(wind.period, control_period, "wind.period", low=1)
+    _check_multiple(wind.period, control_period, "wind.period", low=1)
     if not 1 <= wind.modes <= MAX_MODES:
         raise ValueError(f"environment.wind.modes: expected 1..{MAX_MODES}, got {wind.modes}")
     if (any(wind.mean) or any(wind.turbulence)) and not aerodynamics(env).enabled:
@@ -217,15 +210,16 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
             raise ValueError(f"environment.model_error.{name}: bias {bias:g} +- spread {spread:g} must stay within "
                              f"(-0.5, 1] (a relative error)")
     position = env.sensing.position
-    _multiple(position.latency, control_period, "sensing.position.latency")
-    _multiple(env.sensing.onboard.latency, control_period, "sensing.onboard.latency")
+    _check_multiple(position.latency, control_period, "sensing.position.latency")
+    _check_multiple(env.sensing.onboard.latency, control_period, "sensing.onboard.latency")
     if position.period > control_period:
-        _multiple(position.period, control_period, "sensing.position.period")
+        _check_multiple(position.period, control_period, "sensing.position.period")
     if any(position.drift) and position.drift_time <= 0:
         raise ValueError("environment.sensing.position.drift_time: a drift needs a correlation time above 0")
-    if downwash.enabled:
-        WakeModel(downwash.rotor_radius or 0.5 * params.arm_length, downwash.depth or 20.0 * params.arm_length,
-                  downwash.jet_constant, downwash.spreading_rate, downwash.air_density)
+    try:
+        wake_model(env, params)
+    except ValueError as error:
+        raise ValueError(f"environment.downwash: {error}") from None
     return env, is_ideal(env, params, num_quads, control_period)
 
 
@@ -246,10 +240,10 @@ def motors(env):
     return Motors(m.thrust_coefficient, m.time_constant, m.min_speed, m.max_speed or math.inf, m.noise)
 
 
-def seeds(env, count=6):
-    """``count`` independent seeds drawn from ``environment.seed``: model error, gusts, position
-    noise, onboard noise, motor noise, spare."""
-    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(env.seed).spawn(count)]
+def seeds(env):
+    """Four independent seeds drawn from ``environment.seed``: of the model errors, the gusts,
+    the sensing noise and the motor noise."""
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(env.seed).spawn(4)]
 
 
 def plant_model(env, params, num_quads):

@@ -7,7 +7,7 @@ and a latency, from two sources.
   flight) -- or *predicted* -- the estimator carries the position between fixes and across the
   latency with the inertial sensors (as PX4's EKF2 does for GNSS with its delayed fusion), so
   the estimate is the true position plus the error of the latest fix that has arrived.
-* The **onboard estimate** (inertial sensors and the onboard filter): velocity, attitude and
+* The **onboard estimate** (inertial sensors and the onboard filter): attitude, velocity and
   Euler-angle rates at every control tick, ``latency`` late.
 
 Each fix's error is white noise (``noise``) plus a first-order Gauss-Markov drift (``drift``,
@@ -15,11 +15,11 @@ correlation time ``drift_time``: ``d_k = phi d_(k-1) + sqrt(1 - phi^2) drift w_k
 ``phi = exp(-period / drift_time)``, started stationary), which is how GNSS errors wander.
 
 Timing, on the control grid of period h (every period and latency a whole number of ticks;
-a period shorter than h samples at every tick, which is all the controller can read): the
-measurement of tick k is built at tick k from the true state and, at a fix, that fix's
-standard normal samples; the estimate at tick k uses the measurement of tick
-``k - latency / h`` (with latency 0 the output is direct feedthrough of ``state``). The noise
-of fix j is a seeded function of j (``noise.NoiseStream``), so a seed reproduces a run.
+a period shorter than h samples at every tick, which is all the controller can read): fix j is
+taken at its tick from the true state and its own standard normal samples, and the estimate at
+tick k uses the latest fix taken at or before tick ``k - latency / h`` (with latency 0 the
+output is direct feedthrough of ``state``). The noise of fix j is a seeded function of j
+(``noise.NoiseStream``), so a seed reproduces a run.
 """
 
 import dataclasses

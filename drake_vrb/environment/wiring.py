@@ -22,8 +22,8 @@ from drake_vrb.environment.sensing import SwarmStateSensor
 from drake_vrb.environment.wind import WindField
 from drake_vrb.math.layouts import ROTOR_COUNT, XYZ
 
-# The motor-noise source's stream (and its seed's index in ``config.seeds``).
-MOTOR_NOISE_STREAM = 3
+# Indices of the sensing and motor noise's seeds in ``config.seeds`` (also the motor noise's stream).
+SENSING_SEED, MOTOR_NOISE_STREAM = 2, 3
 
 
 def add_environment(builder, env, num_quads, params, control_period, plant, state_port, rotor_thrusts_port):
@@ -59,7 +59,8 @@ def add_environment(builder, env, num_quads, params, control_period, plant, stat
     channels = sensor_channels(env, control_period)
     if channels is None:
         return state_port
-    sensor = builder.AddNamedSystem("sensor", SwarmStateSensor(n, control_period, *channels, seed=seed_list[2]))
+    sensor = builder.AddNamedSystem("sensor", SwarmStateSensor(n, control_period, *channels,
+                                                               seed=seed_list[SENSING_SEED]))
     builder.Connect(state_port, sensor.get_state_input_port())
     return sensor.get_estimated_state_output_port()
 

@@ -246,8 +246,8 @@ def SwarmQuadrotorPlant_(T):
         (3N): ``(N, 3)`` the air's velocity at each quad (world frame, m/s; zero when
         unconnected), which acts through the aerodynamics; with motor lag ``rotor_speeds``
         (4N): ``(N, 4)`` rotor speeds (rad/s, state output) and, with motor noise,
-        ``motor_noise`` (4N): standard normal samples (e.g. a Gaussian ``RandomSource`` at the
-        plant's step), scaled by ``model.motors.noise`` and added to the speeds after each step.
+        ``motor_noise`` (4N): standard normal samples, new at every plant step, scaled by
+        ``model.motors.noise`` and added to the speeds after each step (as RotorPy adds its).
 
         Args:
             num_quads: N >= 1.
