@@ -6,8 +6,10 @@ absent; :mod:`drake_vrb.monitoring.outputs`):
 
 * ``summary.json`` -- ``min_obstacle_clearance`` (m, quad body to cylinder surface; null without
   obstacles), ``min_separation`` (m, centre to centre), ``collisions``, ``rms_tracking_error``
-  (m), ``rotor_saturation_steps``, ``real_time_factor``, ``stop_signal``, ``error`` and more
-  (see ``log.summarize``); written first, and again at the end with ``outputs`` (the files
+  and ``tracking_error_p999`` (m, true position against reference), ``rms_estimation_error``
+  (m, estimate against truth), ``environment`` (the preset and figures flown),
+  ``rotor_saturation_steps``, ``real_time_factor``, ``stop_signal``, ``error`` and more (see
+  ``log.summarize``); written first, and again at the end with ``outputs`` (the files
   written) and ``write_errors``;
 * with a live operator source, ``operator.yaml``: the session's operator input as an
   ``operator:`` section that replays it exactly;
@@ -39,7 +41,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput
 from threadpoolctl import threadpool_limits
 
-from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
+from drake_vrb.diagram import build_swarm_diagram, diagnostics, environment_summary, initialize_context
 from drake_vrb.monitoring.interrupts import (
     EXIT_FAILED,
     EXIT_OK,
@@ -148,7 +150,8 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
     swarm_logger = builder.AddNamedSystem("logger", SwarmLogger(scenario.num_quads, config.log.period))
     mover_log = (LogVectorOutput(swarm.GetOutputPort("obstacle_motion"), builder, config.log.period)
                  if swarm.HasOutputPort("obstacle_motion") else None)
-    for name in LOGGED_PORTS + (("safety_status",) if safety else ()):
+    optional = (("safety_status",) if safety else ()) + (() if scenario.ideal else ("estimated_state",))
+    for name in LOGGED_PORTS + optional:
         builder.Connect(swarm.GetOutputPort(name), swarm_logger.GetInputPort(name))
     if progress:
         for note in scenario.notes:
@@ -215,6 +218,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             "error": failure,
             "max_tracking_error_bound": float(scenario.max_tracking_error),
             "notes": list(scenario.notes),
+            "environment": environment_summary(scenario),
             **diagnostics(swarm, context),
         })
         script = None

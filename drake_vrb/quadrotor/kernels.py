@@ -23,6 +23,20 @@ OK, FREE_FALL, HORIZONTAL_AXIS = 0, 1, 2
 
 
 @kernel()
+def _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out):
+    """``math.rotations.euler_accelerations`` for one quad, written into ``out[9:12]``."""
+    cr_cp, sr_cp = cr * cp, sr * cp
+    rd_pd, sp_pd = rd * pd, sp * pd
+    bx = alpha0 + cp * (pd * yd)
+    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
+    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
+    yaw_dd = (sr * by + cr * bz) / cp
+    out[9] = bx + sp * yaw_dd
+    out[10] = cr * by - sr * bz
+    out[11] = yaw_dd
+
+
+@kernel()
 def _derivative(x, f, a0, a1, a2, gyro, gravity, out):
     """``plant._derivative_rows`` for one quad: ``x`` (12,), held input ``[f, a0, a1, a2]``
     (F / m and J^-1 M), principal-axes ``gyro`` (3,); writes ``out`` (12,)."""
@@ -41,14 +55,7 @@ def _derivative(x, f, a0, a1, a2, gyro, gravity, out):
     alpha0 = a0 - gyro[0] * (wy * wz)
     alpha1 = a1 - gyro[1] * (wz * wx)
     alpha2 = a2 - gyro[2] * (wx * wy)
-    rd_pd, sp_pd = rd * pd, sp * pd
-    bx = alpha0 + cp * (pd * yd)
-    by = alpha1 + sr * rd_pd - (cr_cp * rd - sr * sp_pd) * yd
-    bz = alpha2 + cr * rd_pd + (sr_cp * rd + cr * sp_pd) * yd
-    yaw_dd = (sr * by + cr * bz) / cp
-    out[9] = bx + sp * yaw_dd
-    out[10] = cr * by - sr * bz
-    out[11] = yaw_dd
+    _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out)
 
 
 @kernel(types.void(IN2, IN2, IN2, IN1, F8, F8, OUT2))
@@ -192,3 +199,112 @@ def controller_kernel(flat, state, mass, gravity, inertia, gyro, kp, kv, kR, kw,
         clamped[i] = hit
     return OK, -1
 
+
+
+@kernel()
+def _model_derivative(x, W, wind, force, quad, shared, out):
+    """``plant_model.model_derivatives`` for one quad: ``x`` (12,) state, ``W`` (4,) rotor speeds,
+    ``wind`` / ``force`` (3,), ``quad`` (15,) and ``shared`` (16,) from
+    ``PlantModel.kernel_constants``; writes ``out`` (12,)."""
+    arm, gravity = shared[3], shared[14]
+    sr, sp, sy = math.sin(x[3]), math.sin(x[4]), math.sin(x[5])
+    cr, cp, cy = math.cos(x[3]), math.cos(x[4]), math.cos(x[5])
+    sp_sr, sp_cr = sp * sr, sp * cr
+    R00, R01, R02 = cy * cp, cy * sp_sr - sy * cr, cy * sp_cr + sy * sr
+    R10, R11, R12 = sy * cp, sy * sp_sr + cy * cr, sy * sp_cr - cy * sr
+    R20, R21, R22 = -sp, cp * sr, cp * cr
+    rd, pd, yd = x[9], x[10], x[11]
+    cr_cp, sr_cp = cr * cp, sr * cp
+    wx, wy, wz = rd - sp * yd, cr * pd + sr_cp * yd, cr_cp * yd - sr * pd
+    # Thrusts and yaw moments of the true rotors (Drake's "+" layout: hubs at arm * (1, 0),
+    # (0, 1), (-1, 0), (0, -1) in body x, y).
+    T0, T1, T2, T3 = quad[7] * W[0] * W[0], quad[8] * W[1] * W[1], quad[9] * W[2] * W[2], quad[10] * W[3] * W[3]
+    fx = fy = 0.0
+    mz = quad[11] * W[0] * W[0] + quad[12] * W[1] * W[1] + quad[13] * W[2] * W[2] + quad[14] * W[3] * W[3]
+    mx = my = 0.0
+    if shared[15] > 0.0:
+        k_d, k_z, k_h, k_flap = shared[7], shared[8], shared[9], shared[10]
+        dvx, dvy, dvz = x[6] - wind[0], x[7] - wind[1], x[8] - wind[2]
+        ax = R00 * dvx + R10 * dvy + R20 * dvz  # body airspeed R^T (v - wind)
+        ay = R01 * dvx + R11 * dvy + R21 * dvz
+        az = R02 * dvx + R12 * dvy + R22 * dvz
+        # Local airspeed v_air + w x r at each hub, then RotorPy's H-force, lift and flapping.
+        wr = wz * arm
+        l0x, l0y, l0z = ax, ay + wr, az - wy * arm
+        l1x, l1y, l1z = ax - wr, ay, az + wx * arm
+        l2x, l2y, l2z = ax, ay - wr, az + wy * arm
+        l3x, l3y, l3z = ax + wr, ay, az - wx * arm
+        T0 += k_h * (l0x * l0x + l0y * l0y) - W[0] * k_z * l0z
+        T1 += k_h * (l1x * l1x + l1y * l1y) - W[1] * k_z * l1z
+        T2 += k_h * (l2x * l2x + l2y * l2y) - W[2] * k_z * l2z
+        T3 += k_h * (l3x * l3x + l3y * l3y) - W[3] * k_z * l3z
+        h0x, h0y = -W[0] * k_d * l0x, -W[0] * k_d * l0y
+        h1x, h1y = -W[1] * k_d * l1x, -W[1] * k_d * l1y
+        h2x, h2y = -W[2] * k_d * l2x, -W[2] * k_d * l2y
+        h3x, h3y = -W[3] * k_d * l3x, -W[3] * k_d * l3y
+        fx = h0x + h1x + h2x + h3x
+        fy = h0y + h1y + h2y + h3y
+        mz += arm * (h0y - h1x - h2y + h3x)
+        mx = -k_flap * (W[0] * l0y + W[1] * l1y + W[2] * l2y + W[3] * l3y)
+        my = k_flap * (W[0] * l0x + W[1] * l1x + W[2] * l2x + W[3] * l3x)
+        speed = math.sqrt(ax * ax + ay * ay + az * az)
+        fx -= speed * shared[4] * ax
+        fy -= speed * shared[5] * ay
+        fz = T0 + T1 + T2 + T3 - speed * shared[6] * az
+    else:
+        fz = T0 + T1 + T2 + T3
+    mx += arm * (T1 - T3)
+    my += arm * (T2 - T0)
+    for k in range(6):
+        out[k] = x[6 + k]
+    inv_mass = quad[0]
+    out[6] = (R00 * fx + R01 * fy + R02 * fz + force[0]) * inv_mass
+    out[7] = (R10 * fx + R11 * fy + R12 * fz + force[1]) * inv_mass
+    out[8] = (R20 * fx + R21 * fy + R22 * fz + force[2]) * inv_mass - gravity
+    alpha0 = (mx - quad[4] * (wy * wz)) * quad[1]
+    alpha1 = (my - quad[5] * (wz * wx)) * quad[2]
+    alpha2 = (mz - quad[6] * (wx * wy)) * quad[3]
+    _euler_accelerations(sr, cr, sp, cp, rd, pd, yd, alpha0, alpha1, alpha2, out)
+
+
+@kernel(types.void(IN2, IN2, IN2, IN2, IN2, IN2, IN1, F8, OUT2, OUT2))
+def model_rk4_kernel(state, speeds, rotor_thrusts, wind, force, quad, shared, h, out, out_speeds):
+    """``plant_model.model_rk4_step``: ``state`` ``(N, 12)``, ``speeds`` ``(N, 4)`` (rad/s; read
+    only with motor lag), ``rotor_thrusts`` ``(N, 4)`` Drake inputs u, ``wind`` / ``force``
+    ``(N, 3)``, ``quad`` ``(N, 12)`` and ``shared`` ``(16,)`` from ``PlantModel.kernel_constants``;
+    writes the state and rotor speeds after ``h`` s into ``out`` and ``out_speeds``."""
+    k = np.empty((4, 12))
+    stage = np.empty(12)
+    commands = np.empty(4)
+    start = np.empty(4)
+    middle = np.empty(4)
+    end = np.empty(4)
+    half = 0.5 * h
+    sixth = h / 6.0
+    inv_tau = shared[11]
+    decay_half = math.exp(-half * inv_tau)  # the lag's exact solution at the stages' times
+    decay = math.exp(-h * inv_tau)
+    for i in range(state.shape[0]):
+        for j in range(4):
+            W = math.sqrt(max(rotor_thrusts[i, j], 0.0) * shared[0])
+            commands[j] = min(max(W, shared[12]), shared[13])
+            if inv_tau > 0.0:
+                start[j] = speeds[i, j]
+                middle[j] = commands[j] + (start[j] - commands[j]) * decay_half
+                end[j] = commands[j] + (start[j] - commands[j]) * decay
+            else:
+                start[j] = middle[j] = end[j] = commands[j]
+            out_speeds[i, j] = end[j]
+        x, q, w, f = state[i], quad[i], wind[i], force[i]
+        _model_derivative(x, start, w, f, q, shared, k[0])
+        for c in range(12):
+            stage[c] = x[c] + half * k[0, c]
+        _model_derivative(stage, middle, w, f, q, shared, k[1])
+        for c in range(12):
+            stage[c] = x[c] + half * k[1, c]
+        _model_derivative(stage, middle, w, f, q, shared, k[2])
+        for c in range(12):
+            stage[c] = x[c] + h * k[2, c]
+        _model_derivative(stage, end, w, f, q, shared, k[3])
+        for c in range(12):
+            out[i, c] = x[c] + sixth * (k[0, c] + 2.0 * (k[1, c] + k[2, c]) + k[3, c])
