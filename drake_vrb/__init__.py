@@ -12,7 +12,8 @@ obstacle feeds) -> ``quadrotor``
 -> ``formations`` (formations, assignment, transformations, library, planner) -> ``fields``
 (V0, V2, V3) -> ``safety`` (braking certificates, ``SafetyFilter``) -> ``operator_input``
 (stick filter, scripted and live input) -> ``monitoring`` (clearance, tracking, visualizer,
-plots, logs) -> ``vehicles`` (MAVLink vehicles, simulated and real) -> the modules ``shipped``,
+plots, logs) -> ``faults`` (injected faults, their detection, the keep-outs of failed quads)
+-> ``vehicles`` (MAVLink vehicles, simulated and real) -> the modules ``shipped``,
 ``feasibility``, ``world_checks``, ``scenario``, ``diagram``, ``simulation`` -> ``analysis`` (the swarm loop
 linearized) -> ``studies`` (sweeps on Ray) -> ``apps`` (the command line).
 

@@ -19,7 +19,10 @@ import dataclasses
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Multiplexer
 
+from drake_vrb.faults.detection import FaultDetector
+from drake_vrb.faults.injection import REFERENCE_KINDS, ReferenceFaults, RotorFaults
 from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.formations.planner import FormationPlanner
 from drake_vrb.geometry.movers import MovingObstacles
@@ -100,11 +103,40 @@ def add_moving_obstacles(builder, scene_graph, source, world, period):
     return system, frames
 
 
+class MovingOutputs:
+    """The ``obstacle_motion`` and ``obstacle_status`` of every moving row of the World's table
+    (the movers, then the failed quads' keep-outs), one output port each."""
+
+    def __init__(self, motion, status):
+        self.motion, self.status = motion, status
+
+    @classmethod
+    def combine(cls, builder, movers, detector):
+        """The movers' and the fault detector's outputs, stacked by Multiplexers when there are
+        both (or None when there is neither)."""
+        ports = [(movers.get_obstacle_motion_output_port(), movers.get_obstacle_status_output_port())
+                 if movers is not None else None,
+                 (detector.get_keep_out_motion_output_port(), detector.get_keep_out_status_output_port())
+                 if detector is not None else None]
+        ports = [p for p in ports if p is not None]
+        if not ports:
+            return None
+        if len(ports) == 1:
+            return cls(*ports[0])
+        stacked = []
+        for k, name in enumerate(("moving_motion", "moving_status")):
+            mux = builder.AddNamedSystem(name, Multiplexer([p[k].size() for p in ports]))
+            for i, p in enumerate(ports):
+                builder.Connect(p[k], mux.get_input_port(i))
+            stacked.append(mux.get_output_port(0))
+        return cls(*stacked)
+
+
 def connect_moving(builder, moving, system):
-    """Connect the movers' ``obstacle_motion`` and ``obstacle_status`` to ``system``'s inputs."""
+    """Connect the moving rows' ``obstacle_motion`` and ``obstacle_status`` to ``system``."""
     if moving is not None:
-        builder.Connect(moving.get_obstacle_motion_output_port(), system.get_obstacle_motion_input_port())
-        builder.Connect(moving.get_obstacle_status_output_port(), system.get_obstacle_status_input_port())
+        builder.Connect(moving.motion, system.get_obstacle_motion_input_port())
+        builder.Connect(moving.status, system.get_obstacle_status_input_port())
 
 
 def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_override=None):
@@ -158,7 +190,10 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     source = register_world(scene_graph, world, height=2.0 * scenario.initial_vrb_pose()[0][2] + 2.0,
                             extent=scene_extent(scenario))
-    moving, moving_frames = add_moving_obstacles(builder, scene_graph, source, world, planning)
+    movers, moving_frames = add_moving_obstacles(builder, scene_graph, source, world, planning)
+    detector = builder.AddNamedSystem("fault_detector", FaultDetector(
+        n, config.fault_detection, len(world.keep_outs), planning)) if world.keep_outs else None
+    moving = MovingOutputs.combine(builder, movers, detector)
     horizon = scenario.safety_constants().mover_horizon
     fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, world, config.fields, planning, horizon))
     connect_moving(builder, moving, fields)
@@ -179,11 +214,18 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
         builder.Connect(reference_port, safety.get_nominal_reference_input_port())
         connect_moving(builder, moving, safety)
         reference_port = safety.get_flat_reference_output_port()
+        if detector is not None:
+            builder.Connect(detector.get_cooperative_output_port(), safety.get_cooperative_input_port())
         if not config.operator.keyframes:  # a keyframed VRB keeps its schedule
             builder.Connect(safety.get_speed_scale_output_port(), vrb_source.get_speed_scale_input_port())
     else:
         exports["flat_reference"] = exports["nominal_reference"]
         del exports["safety_status"]
+    commanded_port = reference_port
+    if any(f.kind in REFERENCE_KINDS for f in config.faults):
+        reference_faults = builder.AddNamedSystem("reference_faults", ReferenceFaults(n, config.faults, planning))
+        builder.Connect(reference_port, reference_faults.get_flat_reference_input_port())
+        reference_port = reference_faults.get_flat_reference_output_port()
     if plant_override is not None:
         plant = builder.AddNamedSystem("plant", plant_override)
         builder.Connect(reference_port, plant.GetInputPort("flat_reference"))
@@ -209,10 +251,26 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             exports["state"] = ("plant", state_port.get_name())
         else:
             builder.AddNamedSystem("plant", plant)
-            builder.Connect(controller.get_rotor_thrusts_output_port(), plant.get_rotor_thrusts_input_port())
+            thrust_port = controller.get_rotor_thrusts_output_port()
+            if any(f.kind == "motor_loss" for f in config.faults):
+                ground = world.volume.ground_height if world.volume is not None and world.volume.ground else -np.inf
+                rotor_faults = builder.AddNamedSystem("rotor_faults", RotorFaults(n, config.faults, params.radius,
+                                                                                  ground))
+                builder.Connect(thrust_port, rotor_faults.get_rotor_thrusts_input_port())
+                builder.Connect(plant.get_state_output_port(), rotor_faults.get_state_input_port())
+                builder.Connect(rotor_faults.get_held_output_port(), plant.get_held_input_port())
+                thrust_port = rotor_faults.get_rotor_thrusts_output_port()
+            builder.Connect(thrust_port, plant.get_rotor_thrusts_input_port())
             builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
             state_port = plant.get_state_output_port()
 
+    if detector is not None:
+        builder.Connect(state_port, detector.get_state_input_port())
+        builder.Connect(commanded_port, detector.get_flat_reference_input_port())
+        if plant_override is not None and plant_override.HasOutputPort("vehicle_status"):   # a lost link
+            builder.Connect(plant_override.GetOutputPort("vehicle_status"), detector.get_vehicle_status_input_port())
+        exports["cooperative"] = ("fault_detector", "cooperative")
+        exports["fault_detections"] = ("fault_detector", "detections")
     clearance = builder.AddNamedSystem("clearance", ClearanceMonitor(
         n, world, params.radius, period=scenario.monitor_period))
     builder.Connect(state_port, clearance.get_state_input_port())
@@ -226,8 +284,8 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             vrb_dynamics=None if config.operator.keyframes else config.vrb_dynamics,
             camera=camera_pose(scenario), obstacle_height=height, scene_graph=scene_graph,
             moving_frames=moving_frames))
-        if moving is not None:
-            builder.Connect(moving.get_obstacle_motion_output_port(), visualizer.get_obstacle_motion_input_port())
+        if movers is not None:
+            builder.Connect(movers.get_obstacle_motion_output_port(), visualizer.get_obstacle_motion_input_port())
         builder.Connect(state_port, visualizer.get_state_input_port())
         builder.Connect(vrb_port, visualizer.get_vrb_jet_input_port())
         builder.Connect(planner.get_formation_index_output_port(), visualizer.get_formation_index_input_port())
@@ -241,8 +299,8 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
             builder.Connect(operator.get_input_status_output_port(), visualizer.get_input_status_input_port())
 
     if moving is not None:
-        exports["obstacle_motion"] = ("moving_obstacles", "obstacle_motion")
-        exports["obstacle_status"] = ("moving_obstacles", "obstacle_status")
+        exports["obstacle_motion"] = (moving.motion.get_system().get_name(), moving.motion.get_name())
+        exports["obstacle_status"] = (moving.status.get_system().get_name(), moving.status.get_name())
     for name, (system_name, port_name) in exports.items():
         system = next(s for s in builder.GetSystems() if s.get_name() == system_name)
         builder.ExportOutput(system.GetOutputPort(port_name), name)
@@ -324,4 +382,5 @@ def safety_summary(safety, root_context):
         "min_obstacle_certificate": float(status[STATUS["min_obstacle_certificate"]]),
         "min_pair_certificate": float(status[STATUS["min_pair_certificate"]]),
         "violations": int(status[STATUS["violations"]]),
+        "mover_lost": int(status[STATUS["mover_lost"]]),
     }

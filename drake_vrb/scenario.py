@@ -18,6 +18,8 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+from drake_vrb.faults.config import Fault, FaultDetection, check_faults
+from drake_vrb.faults.detection import keep_out_rows
 from drake_vrb.feasibility import check_flight, check_ranges, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
@@ -132,6 +134,8 @@ class Scenario:
     initial_vrb: VrbPose = dataclasses.field(default_factory=VrbPose)
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
     flight_volume: FlightVolume = dataclasses.field(default_factory=FlightVolume)
+    faults: list[Fault] = dataclasses.field(default_factory=list)
+    fault_detection: FaultDetection = dataclasses.field(default_factory=FaultDetection)
     operator: OperatorScript = dataclasses.field(default_factory=OperatorScript)
     duration: float = 10.0
     plant: str = PlantKind.SWARM_RK4.value  # a PlantKind value
@@ -401,7 +405,10 @@ def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
         still = [spec for spec in specs if spec.kind != "vertical_cylinder"]
         obstacles = np.array([[*spec.p_WO[:2], spec.size[0]] for spec in specs if spec.kind == "vertical_cylinder"],
                              dtype=float).reshape(-1, 3)
-        world = World.make(obstacles, still, config.flight_volume, movers)
+        check_faults(config.faults, config.fault_detection, config.num_quads, config.duration)
+        keep_outs = keep_out_rows(config.fault_detection.rows(config.faults), params.radius,
+                                  config.fault_detection.acceleration_error)
+        world = World.make(obstacles, still, config.flight_volume, movers, keep_outs)
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
     if not config.formations:

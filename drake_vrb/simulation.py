@@ -40,6 +40,8 @@ from pydrake.systems.primitives import LogVectorOutput
 from threadpoolctl import threadpool_limits
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, initialize_context
+from drake_vrb.faults.report import fault_report, healthy_view
+from drake_vrb.faults.report import log_arrays as fault_log_arrays
 from drake_vrb.monitoring.interrupts import (
     EXIT_FAILED,
     EXIT_OK,
@@ -154,7 +156,10 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         for note in scenario.notes:
             print(f"  note: {note}", file=sys.stderr)
     tracking = builder.AddNamedSystem("tracking", TrackingMonitor(
-        scenario.num_quads, scenario.max_tracking_error, config.log.period))
+        scenario.num_quads, scenario.max_tracking_error, config.log.period,
+        exempt=[(fault.quad, fault.time) for fault in config.faults]))
+    if swarm.HasOutputPort("cooperative"):
+        builder.Connect(swarm.GetOutputPort("cooperative"), tracking.get_cooperative_input_port())
     builder.Connect(swarm.GetOutputPort("state"), tracking.get_state_input_port())
     builder.Connect(swarm.GetOutputPort("flat_reference"), tracking.get_flat_reference_input_port())
     recording = None
@@ -203,7 +208,13 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         if mover_log is not None:    # (same period and offset as the swarm log: the same samples)
             data = mover_log.FindLog(context).data().T
             log["mover_motion"] = data[:len(log["t"])].reshape(len(log["t"]), -1, 12)
-        summary = summarize(log, limits[2:] if safety else (1.0, 1.0, 1.0))
+        if swarm.HasOutputPort("fault_detections"):
+            log.update(fault_log_arrays(config.faults, swarm.GetOutputPort("fault_detections").Eval(
+                swarm.GetMyContextFromRoot(context))))
+        summary = summarize(healthy_view(log), limits[2:] if safety else (1.0, 1.0, 1.0))
+        if config.faults or "fault_detections" in log and (log["fault_detections"] >= 0).any():
+            summary["faults"] = fault_report(log, config.faults, scenario.params.radius)
+            summary["failed_quads"] = [int(i) for i in np.flatnonzero(log["fault_detections"] >= 0)]
         summary.update({
             "scenario": str(scenario.source),
             "num_quads": int(scenario.num_quads),

@@ -10,7 +10,7 @@ import numpy as np
 from drake_vrb.feasibility import KEYFRAME_SAMPLES
 from drake_vrb.formations.generators import min_pairwise_distance
 from drake_vrb.geometry.flight_volume import check_inside
-from drake_vrb.geometry.movers import place_moving_rows
+from drake_vrb.geometry.movers import STATUS_SIZE, place_moving_rows
 from drake_vrb.geometry.queries import distance_matrix
 from drake_vrb.geometry.world import OBSTACLE
 from drake_vrb.vrb.boundary_limit import formation_extent
@@ -41,8 +41,8 @@ def check_start(config, params, library, world, p_WQ):
         if world.movers:     # the scripted movers where they start
             motion = np.array([m.scripted_motion(0.0) if m.trajectory is not None else np.zeros(12)
                                for m in world.movers] + [np.zeros(12)] * len(world.keep_outs))
-            seen = np.array([[m.trajectory is not None, 0.0, 0.0] for m in world.movers]
-                            + [[0.0, 0.0, 0.0]] * len(world.keep_outs))
+            seen = np.zeros((len(world.moving), STATUS_SIZE))
+            seen[:len(world.movers), 0] = [m.trajectory is not None for m in world.movers]
             rows = place_moving_rows(world.table.rows.copy(), world.first_mover, world.moving, motion, seen, 0.0, 0.0,
                                      swept=False)
             distance = distance_matrix(world.table.with_rows(rows), p_WQ)

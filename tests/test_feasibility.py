@@ -48,6 +48,7 @@ flight_volume:
   ceiling: 6.0
   inclusion: {{polygon: [[-25.0, -25.0], [25.0, -25.0], [25.0, 25.0], [-25.0, 25.0]]}}
   exclusions: [{{polygon: [[10.0, 10.0], [12.0, 10.0], [11.0, 12.0]]}}, {{center: [-10.0, -10.0], radius: 1.0}}]
+faults: [{{quad: 1, time: 1.0, kind: drifting, rotors: [0], drift_direction: [1.0, 0.0, 0.0]}}]
 operator:
   joystick: [[0.0, 0.0, 0.0, 0.0, 0.0]]
   formation_requests: [{{time: 1.0, formation: Line}}]

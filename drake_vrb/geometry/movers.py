@@ -25,10 +25,10 @@ from drake_vrb.math.checks import check_positive
 from drake_vrb.math.rotations import rotation_from_rpy
 
 MOTION_SIZE = 12        # per mover: p_WM (3), rpy (3), velocity (3), acceleration (3)
-STATUS_SIZE = 3         # per mover: seen (1/0), seconds since its pose, bound violations so far
+STATUS_SIZE = 4         # per mover: seen (1/0), seconds since its pose, bound violations so far, extra reach (m)
 PARKED = 1.0e7          # m: where a mover not seen yet is held (beyond every reach)
 POSITION, RPY, VELOCITY, ACCELERATION = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
-SEEN, AGE, VIOLATIONS = range(STATUS_SIZE)
+SEEN, AGE, VIOLATIONS, EXTRA_REACH = range(STATUS_SIZE)
 LIVE_MESSAGES = ("GLOBAL_POSITION_INT", "ADSB_VEHICLE", "LOCAL_POSITION_NED")
 
 
@@ -165,8 +165,9 @@ class MovingObstacles(LeafSystem):
 
     ``obstacle_motion`` (12 M): per mover its frame's position (world, m), ZYX angles (rad),
     velocity (m/s) and acceleration (m/s^2) at the last tick; a mover not seen yet is parked at
-    ``PARKED`` m. ``obstacle_status`` (3 M): per mover seen (1/0), seconds since its last pose,
-    and the ticks so far at which it moved faster than its declared ``max_speed``.
+    ``PARKED`` m. ``obstacle_status`` (4 M): per mover seen (1/0), seconds since its last pose,
+    the ticks so far at which it moved faster than its declared ``max_speed``, and an extra
+    reach (m) its source knows of beyond its bounds (0 here; a failed quad's keep-out uses it).
     ``geometry_pose``: the movers' frames for SceneGraph (``frame_ids``, one per mover, from
     ``geometry.scene.register_movers``; empty without them).
 
@@ -255,10 +256,11 @@ def frame_pose(motion):
 
 def place_moving_rows(rows, first, moving, motion, status, horizon, period, swept=True):
     """Write the moving rows of a table (``first`` onwards; ``moving`` their MovingRows) for
-    ``motion`` ``(M, 12)`` and ``status`` ``(M, 3)``: each shape at its frame's pose and, if
+    ``motion`` ``(M, 12)`` and ``status`` ``(M, 4)``: each shape at its frame's pose and, if
     ``swept``, its motion over ``horizon`` plus what it may have done since its last pose (its
-    age) and until the tick's end: its velocity, its nominal acceleration with the error bound,
-    every point within ``max_speed`` of where it is. Rows not seen yet stay parked."""
+    age) and until the tick's end: its velocity, its nominal acceleration with the error bound
+    and the status' extra reach, every point within ``max_speed`` of where it is. Rows not seen
+    yet stay parked."""
     for k, row_kind in enumerate(moving):
         row, m = first + k, motion[k]
         if not status[k, SEEN]:
@@ -270,13 +272,14 @@ def place_moving_rows(rows, first, moving, motion, status, horizon, period, swep
         if swept:
             T = horizon + status[k, AGE] + period
             nominal = m[ACCELERATION] if row_kind.measured_acceleration else np.zeros(3)
-            set_motion(rows, row, m[VELOCITY], nominal, T, spread=0.5 * row_kind.acceleration_error * T * T,
-                       cap=row_kind.max_speed * T, planar=row_kind.planar)
+            spread = 0.5 * row_kind.acceleration_error * T * T + status[k, EXTRA_REACH]
+            set_motion(rows, row, m[VELOCITY], nominal, T, spread=spread,
+                       cap=row_kind.max_speed * T + status[k, EXTRA_REACH], planar=row_kind.planar)
     return rows
 
 
 class MovingRowInputs:
-    """The ``obstacle_motion`` (12 M) and ``obstacle_status`` (3 M) input ports a system
+    """The ``obstacle_motion`` (12 M) and ``obstacle_status`` (4 M) input ports a system
     declares to hold the moving rows of its ``table`` (from row ``first``; ``moving`` their
     MovingRows): :meth:`table` gives the table of the context's inputs (swept over
     ``horizon`` + ``period`` if ``swept``). ``motion_port`` and ``status_port`` are None without

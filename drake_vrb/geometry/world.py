@@ -153,12 +153,14 @@ def shapes_from_log(log):
 
 
 def moving_from_log(log, shapes):
-    """``(first row, MovingRows, motion (T, M, 12))`` of the movers of a log (``mover_motion``)
-    and its ``shapes_from_log`` result, or None without movers."""
+    """``(first row, MovingRows, motion (T, M, 12))`` of the moving rows of a log (the movers and
+    the keep-outs: ``mover_motion``) and its ``shapes_from_log`` result, or None without any."""
     if shapes is None or "mover_motion" not in log:
         return None
     table, groups = shapes
-    rows = np.flatnonzero(groups == MOVER)
+    rows = np.flatnonzero(np.isin(groups, (MOVER, KEEP_OUT)))     # (the order of obstacle_motion)
+    if not rows.size:
+        return None
     moving = [MovingRow(table.rows[k, ROTATION:ROTATION + 9].reshape(3, 3), False, 0.0) for k in rows]
     return int(rows[0]), moving, np.asarray(log["mover_motion"], float)
 

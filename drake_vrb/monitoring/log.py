@@ -47,7 +47,8 @@ from drake_vrb.monitoring.visualizer import quad_edges
 from drake_vrb.safety.filter import STATUS_NAMES
 
 # Arrays of the log that are not time series.
-CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits", *SHAPE_LOG_ENTRIES)
+CONSTANT_ENTRIES = ("obstacles", "quad_radius", "safety_limits", *SHAPE_LOG_ENTRIES, "fault_quads", "fault_times",
+                    "fault_kinds", "fault_detections")
 # Exported ports of the swarm diagram that the log is made of (SwarmLogger's inputs).
 LOGGED_PORTS = ("state", "flat_reference", "vrb_jet", "formation_index", "slot_assignment")
 # Bytes of one log sample per quad (SwarmLogger: 10 float64 + 1 int32).

@@ -40,21 +40,26 @@ class TrackingMonitor(LeafSystem):
         input_ports:
         - state
         - flat_reference
+        - cooperative (optional)
         output_ports:
         - tracking
 
     ``state`` (12 N, Drake QuadrotorPlant convention, world, m) and ``flat_reference`` (20 N,
     the composer's flat outputs, ``(N, 5, 4)`` flattened). ``tracking`` (3): [largest position
     error so far (m), the quad that had it, the time (s)]. An error above ``max_error`` raises
-    :class:`TrackingLost` from the periodic update (Drake's ``AdvanceTo`` passes it on).
+    :class:`TrackingLost` from the periodic update (Drake's ``AdvanceTo`` passes it on). A quad
+    that is meant to fail (``exempt``: ``(quad, time)`` pairs, from that time on) or that the
+    fault detector found failed (``cooperative`` 0) is not held to its reference.
     """
 
-    def __init__(self, num_quads, max_error, period):
+    def __init__(self, num_quads, max_error, period, exempt=()):
         super().__init__()
         self._num_quads = check_num_quads(num_quads, "TrackingMonitor")
         self.max_error = check_positive(max_error, "TrackingMonitor max_error (m)")
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * self._num_quads)
         self._reference_port = self.DeclareVectorInputPort("flat_reference", JET_SIZE * FLAT_OUTPUTS * self._num_quads)
+        self._cooperative_port = self.DeclareVectorInputPort("cooperative", self._num_quads)
+        self.exempt = [(int(quad), float(time)) for quad, time in exempt]
         index = self.DeclareDiscreteState(np.array([0.0, -1.0, 0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(check_positive(period, "TrackingMonitor period"), 0.0, self._check)
         self._tracking_port = self.DeclareStateOutputPort("tracking", index)
@@ -65,13 +70,21 @@ class TrackingMonitor(LeafSystem):
     def get_flat_reference_input_port(self):
         return self._reference_port
 
+    def get_cooperative_input_port(self):
+        return self._cooperative_port
+
     def get_tracking_output_port(self):
         return self._tracking_port
 
     def _check(self, context, discrete_state):
         errors = tracking_errors(self._state_port.Eval(context), self._reference_port.Eval(context), self._num_quads)
-        quad = int(np.argmax(errors))
         t = context.get_time()
+        for quad, time in self.exempt:
+            if t >= time:
+                errors[quad] = 0.0
+        if self._cooperative_port.HasValue(context):
+            errors[self._cooperative_port.Eval(context) < 0.5] = 0.0
+        quad = int(np.argmax(errors))
         if not np.isfinite(errors[quad]):
             raise FlightDiverged(f"TrackingMonitor: the state of quad {quad} is not finite at t = {t:.4f} s: "
                                  f"the flight diverged (check rotor_saturation_steps and the gains)")

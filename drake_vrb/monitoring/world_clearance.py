@@ -4,7 +4,7 @@
 
 import numpy as np
 
-from drake_vrb.geometry.movers import PARKED, place_moving_rows
+from drake_vrb.geometry.movers import PARKED, STATUS_SIZE, place_moving_rows
 from drake_vrb.geometry.queries import distance_matrix
 from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE_GROUPS
 
@@ -43,7 +43,7 @@ def moving_figures(positions, table, groups, first, moving, motion, quad_radius)
     rows = np.flatnonzero(np.isin(groups[first:first + len(moving)], OBSTACLE_GROUPS)) + first
     if not rows.size:
         return clearance, collisions
-    seen = np.zeros((len(moving), 3))
+    seen = np.zeros((len(moving), STATUS_SIZE))
     for k in range(T):
         seen[:, 0] = motion[k, :, 0] < PARKED / 2      # (a mover not seen yet is parked)
         placed = table.with_rows(place_moving_rows(table.rows.copy(), first, moving, motion[k], seen, 0.0, 0.0,

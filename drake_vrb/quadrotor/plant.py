@@ -234,12 +234,15 @@ def SwarmQuadrotorPlant_(T):
             input_ports:
             - rotor_thrusts
             - external_force (optional)
+            - held (optional)
             output_ports:
             - state
 
         ``rotor_thrusts`` (4N): Drake's rotor inputs u, quad-major ``(N, 4)`` ("+" layout,
         body frame; thrust kF u per rotor, N). ``external_force`` (3N, optional): quad-major
         ``(N, 3)`` forces on the centres of mass (world frame, N); zero when unconnected.
+        ``held`` (N, optional): quads with 1 stay where they are, at rest (a quad that crashed
+        on the ground; ``faults.injection.RotorFaults``).
         ``state`` (12N): quad-major ``(N, 12)`` Drake QuadrotorPlant states (world frame, z up;
         m, rad, m/s, Euler-angle rates rad/s); a state output port, so no direct feedthrough.
 
@@ -279,6 +282,7 @@ def SwarmQuadrotorPlant_(T):
             self._input = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
             # Optional: unconnected means no external force (the compiled fast path).
             self._force_input = self.DeclareVectorInputPort("external_force", 3 * n)
+            self._held_input = self.DeclareVectorInputPort("held", n)
             if self.time_step is None:
                 index = self.DeclareContinuousState(STATE_SIZE * n)
             else:
@@ -303,7 +307,23 @@ def SwarmQuadrotorPlant_(T):
             state = context.get_continuous_state_vector().CopyToVector()
             xdot = quadrotor_derivatives(state.reshape(self.num_quads, STATE_SIZE),
                                          self._inputs(context), self.params, self._external_force(context))
+            held = self._held(context)
+            if held is not None:
+                xdot[held] = 0.0
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
+
+        def _held(self, context):
+            """Indices of the quads held at rest, or None."""
+            if not self._held_input.HasValue(context):
+                return None
+            held = np.flatnonzero(self._held_input.Eval(context) > 0.5)
+            return held if held.size else None
+
+        def _hold(self, context, old, new):
+            held = self._held(context)
+            if held is not None:
+                new[held] = old[held]
+                new[held, 6:] = 0.0
 
         def _rk4_update(self, context, discrete_state):
             force = self._external_force(context)
@@ -311,18 +331,23 @@ def SwarmQuadrotorPlant_(T):
                 state = context.get_discrete_state_vector().CopyToVector()
                 new = rk4_step(state.reshape(self.num_quads, STATE_SIZE), self._inputs(context),
                                self.params, self.time_step, force)
+                self._hold(context, state.reshape(self.num_quads, STATE_SIZE), new)
                 discrete_state.get_mutable_vector().SetFromVector(new.reshape(-1))
                 return
             state = context.get_discrete_state_vector().get_value().reshape(self.num_quads, STATE_SIZE)
             # Written straight into the new state's storage (a writable view): no copies.
             new = discrete_state.get_mutable_vector().get_mutable_value().reshape(self.num_quads, STATE_SIZE)
             rk4_step_compiled(state, self._inputs(context), self.params, self.time_step, out=new)
+            self._hold(context, state, new)
 
         def get_rotor_thrusts_input_port(self):
             return self._input
 
         def get_external_force_input_port(self):
             return self._force_input
+
+        def get_held_input_port(self):
+            return self._held_input
 
         def get_state_output_port(self):
             return self._state_port

@@ -170,6 +170,7 @@ class SafetyFilter(LeafSystem):
         - nominal_reference
         - obstacle_motion (with moving obstacles)
         - obstacle_status (with moving obstacles)
+        - cooperative (optional)
         output_ports:
         - flat_reference
         - speed_scale
@@ -185,9 +186,12 @@ class SafetyFilter(LeafSystem):
     (quad, mover) entries a moving obstacle came too close to certify.
 
     With moving obstacles (the World's movers and keep-outs), ``obstacle_motion`` (12 M) and
-    ``obstacle_status`` (3 M) (``geometry.movers.MovingObstacles``' layout) place their table
+    ``obstacle_status`` (4 M) (``geometry.movers.MovingObstacles``' layout) place their table
     rows every tick: each shape swept over what it can reach within ``mover_horizon`` plus its
-    age (``geometry.movers.place_moving_rows``).
+    age (``geometry.movers.place_moving_rows``). ``cooperative`` (N, optional: all when
+    unconnected) marks the quads the layer certifies; a failed one (0, ``faults.detection``)
+    passes its nominal through and is, for the others, the keep-out its detector places (the
+    layer's memory starts afresh when the set changes, as at the first tick).
 
     One step per ``period`` (:func:`~drake_vrb.safety.step.filter_step`), computed in a
     cache entry from the stored state of the last tick and the nominal of this one, and stored
@@ -209,11 +213,12 @@ class SafetyFilter(LeafSystem):
         self._movers = MovingRowInputs(self, self.shapes, [] if world is None else world.moving,
                                        0 if world is None else world.first_mover, constants.mover_horizon,
                                        constants.period)
+        self._cooperative_port = self.DeclareVectorInputPort("cooperative", n)
         zeros = np.zeros((n, JET_SIZE, 3))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(
             FilterState(0.0, zeros, zeros, np.zeros((n, JET_SIZE)), None, _initial_status())))
         state_ticket = self.abstract_state_ticket(self._state_index)
-        tickets = {state_ticket, self._nominal_port.ticket()} | self._movers.tickets()
+        tickets = {state_ticket, self._nominal_port.ticket(), self._cooperative_port.ticket()} | self._movers.tickets()
         self._step_cache = self.DeclareCacheEntry(
             "the next tick's step", ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_step),
             tickets)
@@ -235,6 +240,9 @@ class SafetyFilter(LeafSystem):
 
     def get_obstacle_status_input_port(self):
         return self._movers.status_port
+
+    def get_cooperative_input_port(self):
+        return self._cooperative_port
 
     def shapes_at(self, context):
         """The ShapeTable of this tick: the moving rows placed from the inputs."""
@@ -270,8 +278,18 @@ class SafetyFilter(LeafSystem):
     def _calc_step(self, context, value):
         old = context.get_abstract_state(self._state_index).get_value()
         nominal, yaw = self._nominal(context)
-        x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, self.shapes_at(context), self.constants,
-                                             old.memory)
+        shapes = self.shapes_at(context)
+        active = (self._cooperative_port.Eval(context) > 0.5 if self._cooperative_port.HasValue(context)
+                  else np.ones(self.num_quads, bool))
+        before = None if old.memory is None else old.memory.get("active")
+        memory = old.memory if np.array_equal(active, np.ones_like(active) if before is None else before) else None
+        if active.all():
+            x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, shapes, self.constants, memory)
+        else:   # the healthy quads only; the failed ones fly their nominal (they follow nothing)
+            x, mode = nominal.copy(), np.zeros(self.num_quads, int)
+            x[active], mode[active], stats, memory = filter_step(old.x[active], old.nominal[active], nominal[active],
+                                                                 shapes, self.constants, memory)
+            memory = dict(memory, active=active)
         status = old.status.copy()
         sliding, braking = int((mode == MODE_SLIDE).sum()), int((mode == MODE_BRAKE).sum())
         status[STATUS["sliding"]], status[STATUS["braking"]] = sliding, braking
