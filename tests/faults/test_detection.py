@@ -21,7 +21,8 @@ def detector_run(fn_state, fn_status=None, seconds=2.0, rows=2, n=4, detection=N
     builder = DiagramBuilder()
     detector = builder.AddSystem(FaultDetector(n, detection or FaultDetection(error=0.3, time=0.1), rows, PERIOD))
     state = builder.AddSystem(time_function_source("state", STATE_SIZE * n, fn_state))
-    reference = builder.AddSystem(time_function_source("flat_reference", FLAT_SIZE * n, lambda t: np.zeros(FLAT_SIZE * n)))
+    zeros = np.zeros(FLAT_SIZE * n)
+    reference = builder.AddSystem(time_function_source("flat_reference", FLAT_SIZE * n, lambda t: zeros))
     builder.Connect(state.get_output_port(), detector.get_state_input_port())
     builder.Connect(reference.get_output_port(), detector.get_flat_reference_input_port())
     if fn_status is not None:
