@@ -164,6 +164,7 @@ RANGES = {
     "faults[].drift_speed": Range(0.0, MAX_SPEED, "m/s"),
     "faults[].drift_direction[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT),
     "fault_detection.error": _positive(1e3, "m"),
+    "fault_detection.velocity_error": _positive(1e3, "m/s"),
     "fault_detection.time": _positive(TIME_LIMIT, "s"),
     "fault_detection.acceleration_error": _positive(1e3, "m/s^2"),
     "fault_detection.keep_outs": Range(0, 10000, "(0 = one per scheduled fault, at least 2)"),

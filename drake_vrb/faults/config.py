@@ -52,14 +52,17 @@ class FaultDetection:
 
     Attributes:
         error: m; a quad farther than this from its commanded reference ...
+        velocity_error: m/s ... or off its reference's velocity by more than this ...
         time: s ... for this long (or whose link is lost) has failed: from then on it is not
-            part of the swarm but an obstacle of it.
+            part of the swarm but an obstacle of it (a falling or frozen quad is off its
+            velocity within a tick or two, long before it is off its position).
         acceleration_error: m/s^2, how far a failed quad's acceleration may depart from the one
             measured when its keep-out is placed (its reach over the safety layer's horizon).
         keep_outs: rows held for failed quads at once (0: one per scheduled fault, at least 2).
     """
 
     error: float = 0.5
+    velocity_error: float = 0.6
     time: float = 0.1
     acceleration_error: float = 2.0
     keep_outs: int = 0
@@ -88,7 +91,7 @@ def check_faults(faults, detection, num_quads, duration):
             raise ValueError(f"{where}: termination_delay, duration and drift_speed must be >= 0")
         if fault.drift_direction and (len(fault.drift_direction) != 3 or np.linalg.norm(fault.drift_direction) == 0):
             raise ValueError(f"{where}.drift_direction: expected a nonzero [x, y, z], got {fault.drift_direction}")
-    for name in ("error", "time", "acceleration_error"):
+    for name in ("error", "velocity_error", "time", "acceleration_error"):
         if not getattr(detection, name) > 0:
             raise ValueError(f"fault_detection.{name}: expected a positive number, got {getattr(detection, name)}")
     if detection.keep_outs < 0:

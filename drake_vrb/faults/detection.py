@@ -1,7 +1,8 @@
 """Seeing a quad fail, and holding it out of the others' way.
 
-:class:`FaultDetector` compares every quad's (estimated) position with the reference it was
-commanded (the safety layer's output): a quad farther than ``fault_detection.error`` for
+:class:`FaultDetector` compares every quad's (estimated) position and velocity with the
+reference it was commanded (the safety layer's output): a quad farther than
+``fault_detection.error`` or off its reference's velocity by ``velocity_error`` for
 ``fault_detection.time`` s, or whose link is lost, has failed. From that tick on it is no longer
 part of the swarm (``cooperative`` 0: the safety layer stops certifying pairs with it) but an
 uncooperative moving obstacle: a keep-out sphere of its body's radius at its estimated
@@ -123,10 +124,12 @@ class FaultDetector(LeafSystem):
         n, t = self.num_quads, context.get_time()
         over, detected, row_of = self._table(context).copy()
         state = self._state_port.Eval(context).reshape(n, STATE_SIZE)
-        reference = self._reference_port.Eval(context).reshape(n, -1, FLAT_OUTPUTS)[:, 0, :3]
+        reference = self._reference_port.Eval(context).reshape(n, -1, FLAT_OUTPUTS)[:, :2, :3]
         lost = (self._status_port.Eval(context) < 0.5) if self._status_port.HasValue(context) else np.zeros(n, bool)
-        error = np.sqrt(((state[:, :3] - reference) ** 2).sum(1))
-        over = np.where(error > self.detection.error, over + self.period, 0.0)
+        error = np.sqrt(((state[:, :3] - reference[:, 0]) ** 2).sum(1))
+        velocity_error = np.sqrt(((state[:, 6:9] - reference[:, 1]) ** 2).sum(1))
+        off = (error > self.detection.error) | (velocity_error > self.detection.velocity_error)
+        over = np.where(off, over + self.period, 0.0)
         failing = (detected < 0) & ((over >= self.detection.time - 1e-12) | lost | ~np.isfinite(error))
         detected[failing] = t
         motion = context.get_discrete_state(self._motion).get_value().reshape(self.rows, MOTION_SIZE).copy()

@@ -92,6 +92,9 @@ class ReferenceFaults(LeafSystem):
         output.SetFromVector(flat.reshape(-1))
 
 
+TERMINATION_TILT = np.radians(60.0)   # PX4's FD_FAIL_R / FD_FAIL_P default: an attitude failure
+
+
 def rotor_mask(faults, num_quads, t):
     """``(N, 4)`` 1 where a rotor still turns at time ``t``, 0 where a motor_loss fault stopped it
     (all four after the flight termination)."""
@@ -119,8 +122,10 @@ class RotorFaults(LeafSystem):
 
     ``rotor_thrusts`` (4 N) in: the controller's rotor commands; out: the same, zero for the
     rotors a motor_loss fault stopped (:func:`rotor_mask`). ``state`` (12 N) the plant's;
-    ``held`` (N): 1 for a quad that lost its motors and whose body reached ``ground`` (z, m):
-    it lies there (the plant's ``held`` input).
+    ``held`` (N), the plant's ``held`` input: 2 for a quad whose flight was terminated (its
+    ``termination_delay`` passed, or it tilted beyond ``TERMINATION_TILT``, as PX4's failure
+    detector terminates at FD_FAIL_R / FD_FAIL_P), falling freely; 1 once its body reached
+    ``ground`` (z, m): it lies there.
     """
 
     def __init__(self, num_quads, faults, quad_radius, ground=0.0):
@@ -150,10 +155,13 @@ class RotorFaults(LeafSystem):
 
     def _calc_held(self, context, output):
         held = np.zeros(self.num_quads)
-        z = self._state.Eval(context).reshape(self.num_quads, STATE_SIZE)[:, 2]
+        state = self._state.Eval(context).reshape(self.num_quads, STATE_SIZE)
+        t = context.get_time()
         for fault in self.faults:
-            if context.get_time() >= fault.time + fault.termination_delay and z[fault.quad] <= self.floor:
-                held[fault.quad] = 1.0
+            q = fault.quad
+            tilted = max(abs(state[q, 3]), abs(state[q, 4])) > TERMINATION_TILT
+            if t >= fault.time and (t >= fault.time + fault.termination_delay or tilted):
+                held[q] = 1.0 if state[q, 2] <= self.floor else 2.0
         output.SetFromVector(held)
 
     def _calc(self, context, output):

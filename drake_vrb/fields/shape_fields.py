@@ -19,7 +19,33 @@ import numpy as np
 
 from drake_vrb.fields.fields import ShiftedGaussian, parting_direction
 from drake_vrb.geometry.queries import motion_reaches, near_entries, signed_distances
-from drake_vrb.geometry.shapes import HORIZON, ORIGIN
+from drake_vrb.geometry.shapes import ACCELERATION, HORIZON, ORIGIN, VELOCITY
+
+
+def out_of_the_way(table, shapes, points, normal):
+    """``(M, 3)`` push directions: for a quad ahead of a moving shape (along where it goes within
+    its horizon, ``v T + a T^2 / 2``), the part of its offset across that path (a quad under a
+    falling one is pushed aside, not down before it); elsewhere the shape's ``normal``."""
+    rows = table.rows[shapes]
+    T = rows[:, HORIZON]
+    path = rows[:, VELOCITY:VELOCITY + 3] * T[:, None] + 0.5 * rows[:, ACCELERATION:ACCELERATION + 3] * (T * T)[:, None]
+    length = np.linalg.norm(path, axis=1)
+    ahead = (T > 0) & (length > 1e-6)
+    if not ahead.any():
+        return normal
+    along = path[ahead] / length[ahead, None]
+    offset = points[ahead] - rows[ahead, ORIGIN:ORIGIN + 3]
+    forward = np.einsum("md,md->m", offset, along)
+    across = offset - forward[:, None] * along
+    # (on the path's axis: a horizontal direction across it, or x when it is vertical)
+    fallback = np.cross(along, np.array([0.0, 0.0, 1.0]))
+    fallback[np.linalg.norm(fallback, axis=1) < 1e-6] = [1.0, 0.0, 0.0]
+    width = np.linalg.norm(across, axis=1)
+    across = np.where((width > 1e-6)[:, None], across, fallback)
+    out = normal.copy()
+    pick = np.flatnonzero(ahead)[forward > 0]
+    out[pick] = (across / np.linalg.norm(across, axis=1, keepdims=True))[forward > 0]
+    return out
 
 
 def boundary_profile(params):
@@ -52,8 +78,10 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
     if p_reference is not None and quads.size:
         distance = np.minimum(distance, signed_distances(table, p_reference[quads], shapes)[0])
     if quads.size and (table.rows[shapes, HORIZON] > 0).any():
-        # a moving shape pushes from where it can be within its horizon, along the push
+        # a moving shape pushes from where it can be within its horizon, along the push, and a
+        # quad in its way out of its path, not ahead of it
         distance = distance - motion_reaches(table, shapes, normal)
+        normal = out_of_the_way(table, shapes, p_world[quads], normal)
     if quads.size == 0:
         return None
     boundary_entry = is_boundary[shapes]

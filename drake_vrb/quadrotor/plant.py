@@ -241,8 +241,10 @@ def SwarmQuadrotorPlant_(T):
         ``rotor_thrusts`` (4N): Drake's rotor inputs u, quad-major ``(N, 4)`` ("+" layout,
         body frame; thrust kF u per rotor, N). ``external_force`` (3N, optional): quad-major
         ``(N, 3)`` forces on the centres of mass (world frame, N); zero when unconnected.
-        ``held`` (N, optional): quads with 1 stay where they are, at rest (a quad that crashed
-        on the ground; ``faults.injection.RotorFaults``).
+        ``held`` (N, optional): a quad with 1 stays where it is, at rest (it crashed on the
+        ground); with 2 it falls freely with its attitude frozen (its motors are off: nothing
+        turns it, and Drake's Euler-angle state could not follow a tumble past 90 degrees
+        pitch); 0 or unconnected: flown (``faults.injection.RotorFaults``).
         ``state`` (12N): quad-major ``(N, 12)`` Drake QuadrotorPlant states (world frame, z up;
         m, rad, m/s, Euler-angle rates rad/s); a state output port, so no direct feedthrough.
 
@@ -309,21 +311,33 @@ def SwarmQuadrotorPlant_(T):
                                          self._inputs(context), self.params, self._external_force(context))
             held = self._held(context)
             if held is not None:
-                xdot[held] = 0.0
+                resting, falling = held
+                xdot[resting] = 0.0
+                xdot[falling, 3:6] = xdot[falling, 9:] = xdot[falling, 6:8] = 0.0
+                xdot[falling, 8] = -self.params.gravity
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
 
         def _held(self, context):
-            """Indices of the quads held at rest, or None."""
+            """``(resting, falling)`` indices of the quads held, or None."""
             if not self._held_input.HasValue(context):
                 return None
-            held = np.flatnonzero(self._held_input.Eval(context) > 0.5)
-            return held if held.size else None
+            held = self._held_input.Eval(context)
+            if not held.any():
+                return None
+            return np.flatnonzero(np.abs(held - 1.0) < 0.5), np.flatnonzero(held > 1.5)
 
         def _hold(self, context, old, new):
             held = self._held(context)
             if held is not None:
-                new[held] = old[held]
-                new[held, 6:] = 0.0
+                resting, falling = held
+                h, g = self.time_step, self.params.gravity
+                new[resting] = old[resting]
+                new[resting, 6:] = 0.0
+                new[falling] = old[falling]      # exact free fall over the step, attitude frozen
+                new[falling, :3] += h * old[falling, 6:9]
+                new[falling, 2] -= 0.5 * g * h * h
+                new[falling, 8] -= g * h
+                new[falling, 9:] = 0.0
 
         def _rk4_update(self, context, discrete_state):
             force = self._external_force(context)

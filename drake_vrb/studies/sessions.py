@@ -12,7 +12,11 @@ on the path the VRB actually flies -- inputs nobody tuned for, to measure safety
    never where the initial formation stands.
 
 The obstacles then change the flight (V1 slows and steers the VRB), so the swarm meets them
-while the operator pushes on -- the case a safety layer must hold for.
+while the operator pushes on -- the case a safety layer must hold for. Beyond the paper's
+cylinders a session may also place random boxes and spheres on the path, send movers across it
+(a person walking or another aircraft, with the bounds they keep declared), fail random quads at
+random times, hold the throttle fully down, or fence the path in (a fence and a ceiling the
+sticks push into).
 """
 
 import dataclasses
@@ -23,6 +27,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_vrb.faults.config import KINDS as FAULT_KINDS
+from drake_vrb.faults.config import Fault
+from drake_vrb.geometry.config import obstacle_spec
+from drake_vrb.geometry.flight_volume import FenceZone, FlightVolume
+from drake_vrb.geometry.movers import MotionKeyframe, Mover, ObstacleMotion, keyframe_trajectory, peak_speed
 from drake_vrb.math.layouts import VRB_POSITION
 from drake_vrb.operator_input.scripted import FormationRequest, OperatorScript, ScriptedOperator
 from drake_vrb.operator_input.stick_filter import JoystickFilter
@@ -46,6 +55,12 @@ class SessionParams:
         radius: (min, max) cylinder radius, m.
         start_clearance: m, no cylinder within this distance of the initial formation.
         earliest: s, cylinders sit where the dry-run VRB is after this time.
+        num_shapes: (min, max) random boxes and spheres placed on the path like the cylinders.
+        num_movers: (min, max) movers crossing the path (a person or another aircraft).
+        num_faults: (min, max) quads failing at random times with random kinds.
+        throttle_down: hold the throttle fully down (the swarm presses on the ground).
+        fenced: fence the flown path in (an inclusion rectangle the path reaches past, a
+            ceiling 1 m above the start's highest slot, a throttle that climbs).
     """
 
     duration: float = 30.0
@@ -58,6 +73,11 @@ class SessionParams:
     radius: tuple = (0.3, 1.5)
     start_clearance: float = 1.5
     earliest: float = 3.0
+    num_shapes: tuple = (0, 0)
+    num_movers: tuple = (0, 0)
+    num_faults: tuple = (0, 0)
+    throttle_down: bool = False
+    fenced: bool = False
 
 
 def random_operator_script(rng, params, formation_names):
@@ -69,6 +89,10 @@ def random_operator_script(rng, params, formation_names):
         sticks[:, 0] = 0.0  # straight ahead: no roll, no yaw
         sticks[:, 1] = 1.0
         sticks[:, 2] = 0.0
+    if params.throttle_down:
+        sticks[:, 3] = -1.0
+    elif params.fenced:
+        sticks[:, 3] = np.abs(sticks[:, 3]) + 0.3
     sticks[0] = 0.0  # start at rest
     joystick = [[float(t), *map(float, row)] for t, row in zip(times, sticks)]
     count = int(rng.integers(params.num_requests[0], params.num_requests[1] + 1))
@@ -140,7 +164,97 @@ def random_session(base, seed, params=None):
     formation_radius = max(float(np.hypot(*f.positions[:, :2].T).max()) for f in library)
     cylinders = place_cylinders(rng, t, path, params, formation_radius, start + initial @ rotation.T)
     config.obstacles = [Obstacle(center=[x, y], radius=r) for x, y, r in cylinders]
+    config.obstacles += place_shapes(rng, t, path, params, formation_radius, start + initial @ rotation.T)
+    config.obstacles += crossing_movers(rng, t, path, params, formation_radius)
+    config.faults = random_faults(rng, params, library.num_quads)
+    if params.fenced:
+        config.flight_volume = fence_round(path, start + initial @ rotation.T, library, config.fields.boundary_cutoff)
     return config
+
+
+def place_shapes(rng, t, path, params, formation_radius, initial_points):
+    """Random boxes (posed) and spheres on the flown path, at the altitude it flies at, none
+    within ``start_clearance`` of the initial formation."""
+    count = int(rng.integers(params.num_shapes[0], params.num_shapes[1] + 1))
+    later = np.flatnonzero(t >= min(params.earliest, t[-1]))
+    shapes = []
+    for _ in range(50 * count):
+        if len(shapes) == count:
+            break
+        k = int(rng.choice(later))
+        centre = path[k] + np.r_[rng.uniform(-1.0, 1.0, 2) * formation_radius, rng.uniform(-0.5, 0.5)]
+        size = rng.uniform(0.3, 1.6, 3)
+        if np.linalg.norm(initial_points - centre, axis=1).min() - 0.5 * np.linalg.norm(size) < params.start_clearance:
+            continue
+        if centre[2] - 0.5 * np.linalg.norm(size) < 0.0:    # (above the ground)
+            centre[2] = 0.5 * np.linalg.norm(size) + 0.05
+        if rng.random() < 0.5:
+            shapes.append(Obstacle(shape="box", position=centre.tolist(), size=size.tolist(),
+                                   rpy=rng.uniform(-np.pi, np.pi, 3).tolist()))
+        else:
+            shapes.append(Obstacle(shape="sphere", position=centre.tolist(), radius=float(0.5 * size[0])))
+    return shapes
+
+
+def crossing_movers(rng, t, path, params, formation_radius):
+    """Movers that cross the flown path where the VRB will be: a person walking (a capsule on the
+    ground, planar) or another aircraft (a sphere at the path's altitude), at 0.6-1.6 m/s on a C2
+    cubic, with max_speed and max_acceleration declared at 1.1 x the peaks of their own path (so
+    the bounds hold)."""
+    count = int(rng.integers(params.num_movers[0], params.num_movers[1] + 1))
+    later = np.flatnonzero((t >= min(params.earliest + 2.0, t[-1])) & (t <= t[-1] - 2.0))
+    movers = []
+    for _ in range(count):
+        if not later.size:
+            break
+        k = int(rng.choice(later))
+        heading = (path[min(k + 1, len(path) - 1)] - path[max(k - 1, 0)])[:2]
+        heading = heading / np.hypot(*heading) if np.hypot(*heading) > 1e-9 else np.array([1.0, 0.0])
+        across = np.r_[-heading[1], heading[0], 0.0] * rng.choice([-1.0, 1.0])
+        speed, reach = rng.uniform(0.6, 1.6), formation_radius + 4.0
+        person = rng.random() < 0.5
+        z = 0.9 if person else float(path[k, 2])
+        centre = np.r_[path[k, :2] + rng.uniform(-1.0, 1.0) * formation_radius * heading, z]
+        crossing = reach / speed
+        frames = [MotionKeyframe(time=float(t[k] + dt), position=(centre + side * reach * across).tolist())
+                  for dt, side in ((-max(crossing, 1.0), -1.0), (0.0, 0.0), (crossing, 1.0))]
+        motion = ObstacleMotion(keyframes=frames, max_speed=1.0, max_acceleration=1.0, planar=person)
+        obstacle = (Obstacle(shape="capsule", radius=0.25, length=1.3, motion=motion, name="person") if person
+                    else Obstacle(shape="sphere", radius=float(rng.uniform(0.3, 0.6)), motion=motion, name="aircraft"))
+        mover = Mover(obstacle_spec(obstacle, "obstacles[]"), motion, keyframe_trajectory(frames, "obstacles[]"))
+        motion.max_speed = 1.1 * peak_speed(mover, 1.0)
+        motion.max_acceleration = 1.1 * peak_acceleration(mover)
+        movers.append(obstacle)
+    return movers
+
+
+def random_faults(rng, params, num_quads):
+    """Random quads failing at random times, each of a random kind."""
+    count = min(int(rng.integers(params.num_faults[0], params.num_faults[1] + 1)), num_quads)
+    quads = rng.choice(num_quads, size=count, replace=False)
+    return [Fault(quad=int(q), time=float(rng.uniform(params.earliest, params.duration - 3.0)),
+                  kind=str(rng.choice(FAULT_KINDS))) for q in quads]
+
+
+def fence_round(path, initial_points, library, standoff):
+    """A flight volume round the flown path that the path reaches past: an inclusion rectangle
+    whose far side cuts the path's last third, and a ceiling just above the start's highest
+    slot (a teleoperated VRB must start ``standoff`` inside it)."""
+    extent = max(float(np.hypot(*f.positions[:, :2].T).max()) for f in library) + standoff + 0.5
+    top = max(float(np.max(f.positions[:, 2])) for f in library) + standoff + 0.5
+    lo = np.minimum(initial_points[:, :2].min(axis=0), path[0, :2]) - extent
+    hi = np.maximum(initial_points[:, :2].max(axis=0), path[0, :2]) + extent
+    travel = path[-1, :2] - path[0, :2]
+    lo, hi = np.minimum(lo, path[0, :2] + 0.6 * travel - extent), np.maximum(hi, path[0, :2] + 0.6 * travel + extent)
+    return FlightVolume(ceiling=float(path[0, 2] + top),
+                        inclusion=FenceZone(polygon=[[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]]))
+
+
+def peak_acceleration(mover, samples=400):
+    """m/s^2: the largest acceleration of a scripted mover's frame over its keyframes."""
+    position, _ = mover.trajectory
+    times = np.linspace(position.start_time(), position.end_time(), samples)
+    return max(float(np.linalg.norm(position.EvalDerivative(t, 2)[:, 0])) for t in times)
 
 
 def write_scenario(config, path):

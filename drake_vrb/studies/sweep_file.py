@@ -59,12 +59,17 @@ class SessionsConfig:
     radius: list[float] = dataclasses.field(default_factory=lambda: list(SessionParams.radius))
     start_clearance: float = SessionParams.start_clearance
     earliest: float = SessionParams.earliest
+    num_shapes: list[int] = dataclasses.field(default_factory=lambda: list(SessionParams.num_shapes))
+    num_movers: list[int] = dataclasses.field(default_factory=lambda: list(SessionParams.num_movers))
+    num_faults: list[int] = dataclasses.field(default_factory=lambda: list(SessionParams.num_faults))
+    throttle_down: bool = SessionParams.throttle_down
+    fenced: bool = SessionParams.fenced
 
     def params(self):
         """The :class:`SessionParams` of these settings."""
         names = {f.name for f in dataclasses.fields(SessionParams)}
         values = {name: getattr(self, name) for name in names}
-        for name in ("num_requests", "num_cylinders", "radius"):
+        for name in ("num_requests", "num_cylinders", "radius", "num_shapes", "num_movers", "num_faults"):
             values[name] = tuple(values[name])
         return SessionParams(**values)
 
@@ -274,7 +279,8 @@ def check_sessions(sessions, where):
         (s.start_clearance >= 0, "start_clearance", "metres >= 0"),
         (0 <= s.earliest < s.duration, "earliest", "seconds in [0, duration)"),
     ]
-    for name, low in (("num_requests", 0), ("num_cylinders", 0), ("radius", 1e-9)):
+    for name, low in (("num_requests", 0), ("num_cylinders", 0), ("radius", 1e-9), ("num_shapes", 0), ("num_movers", 0),
+                      ("num_faults", 0)):
         pair = getattr(s, name)
         checks.append((len(pair) == 2 and low <= pair[0] <= pair[1], name, f"[min, max] with {low:g} <= min <= max"))
     for ok, name, expected in checks:

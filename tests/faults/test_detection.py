@@ -59,8 +59,9 @@ def test_a_lost_link_fails_the_vehicle_at_once_where_it_was_last_seen(time_funct
         s = np.zeros((4, STATE_SIZE))
         s[2, :3], s[2, 6:9] = [1.0, 2.0, 3.0], [2.0, 0.0, 0.0]
         return s
-    out = detector_run(state, lambda t: [1, 1, 0 if t > 0.5 else 1, 1], seconds=1.0,
-                       detection=FaultDetection(error=10.0), time_function_source=time_function_source)
+    loose = FaultDetection(error=10.0, velocity_error=10.0)       # (only the link counts here)
+    out = detector_run(state, lambda t: [1, 1, 0 if t > 0.5 else 1, 1], seconds=1.0, detection=loose,
+                       time_function_source=time_function_source)
     assert out["cooperative"].tolist() == [1, 1, 0, 1] and 0.5 <= out["detections"][2] <= 0.5 + 2 * PERIOD
     motion, status = out["keep_out_motion"].reshape(2, MOTION_SIZE), out["keep_out_status"].reshape(2, -1)
     np.testing.assert_allclose(motion[0, POSITION], [1.0, 2.0, 3.0])
