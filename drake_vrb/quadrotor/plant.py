@@ -217,6 +217,19 @@ def _checked_model(model, num_quads, params, time_step, scalar):
     return model
 
 
+def hold_quads(old, new, resting, falling, h, gravity):
+    """Overwrite the next states ``new`` ``(N, 12)`` of held quads from ``old``: the ``resting``
+    ones stay put at rest; the ``falling`` ones fall freely over the step ``h`` (exactly) with
+    their attitude frozen and no rotation."""
+    new[resting] = old[resting]
+    new[resting, 6:] = 0.0
+    new[falling] = old[falling]
+    new[falling, :3] += h * old[falling, 6:9]
+    new[falling, 2] -= 0.5 * gravity * h * h
+    new[falling, 8] -= gravity * h
+    new[falling, 9:] = 0.0
+
+
 @TemplateSystem.define("SwarmQuadrotorPlant_")
 def SwarmQuadrotorPlant_(T):
 
@@ -231,6 +244,7 @@ def SwarmQuadrotorPlant_(T):
             - external_force
             - wind_velocity
             - motor_noise
+            - held
             output_ports:
             - state
             - rotor_speeds
@@ -248,6 +262,10 @@ def SwarmQuadrotorPlant_(T):
         (4N): ``(N, 4)`` rotor speeds (rad/s, state output) and, with motor noise,
         ``motor_noise`` (4N): standard normal samples, new at every plant step, scaled by
         ``model.motors.noise`` and added to the speeds after each step (as RotorPy adds its).
+        ``held`` (N, optional): a quad with 1 stays where it is, at rest (it crashed on the
+        ground); with 2 it falls freely with its attitude frozen (its motors are off: nothing
+        turns it, and Drake's Euler-angle state could not follow a tumble past 90 degrees
+        pitch); 0 or unconnected: flown (``faults.injection.RotorFaults``).
 
         Args:
             num_quads: N >= 1.
@@ -289,6 +307,7 @@ def SwarmQuadrotorPlant_(T):
             self.model = _checked_model(model, n, params, self.time_step, T)
             self._input = self.DeclareVectorInputPort("rotor_thrusts", ROTOR_COUNT * n)
             self._force = self.DeclareVectorInputPort("external_force", XYZ * n)
+            self._held_input = self.DeclareVectorInputPort("held", n)
             self._wind = self._motor_noise = self._speeds_index = None
             if self.model is not None:
                 self._wind = self.DeclareVectorInputPort("wind_velocity", XYZ * n)
@@ -325,9 +344,33 @@ def SwarmQuadrotorPlant_(T):
                                          self._inputs(context), self.params)
             if self._force.HasValue(context):
                 xdot[:, 6:9] += self._vectors(self._force, context) / self.params.mass
+            held = self._held(context)
+            if held is not None:
+                resting, falling = held
+                xdot[resting] = 0.0
+                xdot[falling, 3:6] = xdot[falling, 9:] = xdot[falling, 6:8] = 0.0
+                xdot[falling, 8] = -self.params.gravity
             derivatives.get_mutable_vector().SetFromVector(xdot.reshape(-1))
 
+        def _held(self, context):
+            """``(resting, falling)`` indices of the quads held, or None."""
+            if not self._held_input.HasValue(context):
+                return None
+            held = self._held_input.Eval(context)
+            if not held.any():
+                return None
+            return np.flatnonzero(np.abs(held - 1.0) < 0.5), np.flatnonzero(held > 1.5)
+
         def _rk4_update(self, context, discrete_state):
+            self._rk4_step(context, discrete_state)
+            held = self._held(context) if T is float else None
+            if held is not None:
+                n, index = self.num_quads, self._state_index
+                old = context.get_discrete_state(index).get_value().reshape(n, STATE_SIZE)
+                new = discrete_state.get_mutable_vector(index).get_mutable_value().reshape(n, STATE_SIZE)
+                hold_quads(old, new, *held, self.time_step, self.params.gravity)
+
+        def _rk4_step(self, context, discrete_state):
             n, index = self.num_quads, self._state_index
             if T is not float:
                 if self._force.HasValue(context):
@@ -365,6 +408,9 @@ def SwarmQuadrotorPlant_(T):
 
         def get_external_force_input_port(self):
             return self._force
+
+        def get_held_input_port(self):
+            return self._held_input
 
         def get_wind_velocity_input_port(self):
             """The air's velocity at each quad (only with a ``model``)."""
