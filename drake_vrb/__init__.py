@@ -14,7 +14,7 @@ snap) -> ``formations`` (formations, assignment, transformations, library, plann
 ``operator_input`` (stick filter, scripted and live input) -> ``monitoring`` (clearance,
 tracking, visualizer, plots, logs) -> ``faults`` (injected faults, their detection, the
 keep-outs of failed quads) -> ``vehicles`` (MAVLink vehicles, simulated and real) -> the
-modules ``shipped``, ``feasibility``, ``world_checks``, ``scenario``, ``diagram``,
+modules ``shipped``, ``ranges``, ``feasibility``, ``world_checks``, ``scenario``, ``diagram``,
 ``simulation`` -> ``analysis`` (the swarm loop linearized) -> ``studies`` (sweeps on Ray) ->
 ``apps`` (the command line).
 

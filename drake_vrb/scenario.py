@@ -12,8 +12,6 @@ import dataclasses
 import enum
 import math
 import pathlib
-import types
-import typing
 
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
@@ -22,7 +20,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from drake_vrb.environment.config import EnvironmentConfig, resolve_environment
 from drake_vrb.faults.config import Fault, FaultDetection, check_faults
 from drake_vrb.faults.detection import keep_out_rows
-from drake_vrb.feasibility import check_flight, check_ranges, safety_notes
+from drake_vrb.feasibility import check_flight, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.geometry.config import Obstacle, mover, obstacle_spec
@@ -30,12 +28,14 @@ from drake_vrb.geometry.flight_volume import FlightVolume
 from drake_vrb.geometry.world import World
 from drake_vrb.math.bounded_yaml import MAX_YAML_BYTES, InputFileError, load_yaml, read_text
 from drake_vrb.math.rotations import rotation_from_rpy
+from drake_vrb.math.schema import check_finite, check_keys, revalidated
 from drake_vrb.monitoring.log import BASE_LOG_PERIOD, automatic_log_period
 from drake_vrb.monitoring.view_plan import VisualizationConfig
 from drake_vrb.operator_input.scripted import OperatorScript
 from drake_vrb.operator_input.stick_filter import JoystickFilterParams
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.ranges import check_ranges
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.shipped import find_file, shipped_file
 from drake_vrb.vrb.sources import VrbDynamicsParams
@@ -242,70 +242,6 @@ class LoadedScenario:
                                target_realtime_rate=1.0 if realtime else 0.0)
 
 
-def _check_keys(data, schema, where, prefix=""):
-    """Unknown keys and values of the wrong type, named with their full path (Drake's own
-    messages omit the path)."""
-    if dataclasses.is_dataclass(schema):
-        if not isinstance(data, dict):
-            raise ScenarioError(f"{where}: '{prefix.rstrip('.') or 'scenario'}': expected a mapping "
-                                f"of {sorted(f.name for f in dataclasses.fields(schema))}, got {data!r}")
-        hints = typing.get_type_hints(schema)
-        known = sorted(f.name for f in dataclasses.fields(schema))
-        for key, value in data.items():
-            if key not in known:
-                raise ScenarioError(f"{where}: unknown key '{prefix}{key}'; expected one of {known}")
-            _check_keys(value, hints[key], where, f"{prefix}{key}.")
-        return
-    path = prefix.rstrip(".")
-    origin = typing.get_origin(schema)
-    if origin in (typing.Union, types.UnionType):  # X | None: null or an X
-        return None if data is None else _check_keys(data, typing.get_args(schema)[0], where, prefix)
-    if origin is list:
-        if not isinstance(data, list):
-            raise ScenarioError(f"{where}: '{path}': expected a list, got {data!r}")
-        item = (typing.get_args(schema) or (None,))[0]
-        for i, entry in enumerate(data):
-            _check_keys(entry, item, where, f"{path}[{i}].")
-    elif origin is dict:
-        if not isinstance(data, dict):
-            raise ScenarioError(f"{where}: '{path}': expected a mapping, got {data!r}")
-        value_type = typing.get_args(schema)[1]
-        for key, entry in data.items():
-            _check_keys(entry, value_type, where, f"{path}.{key}.")
-    elif schema is float and (isinstance(data, bool) or not isinstance(data, (int, float))):
-        raise ScenarioError(f"{where}: '{path}': expected a number, got {data!r}")
-    elif schema is int and (isinstance(data, bool) or not isinstance(data, int)):
-        raise ScenarioError(f"{where}: '{path}': expected an integer, got {data!r}")
-    elif schema is str and not isinstance(data, str):
-        raise ScenarioError(f"{where}: '{path}': expected a string, got {data!r}")
-    elif schema is bool and not isinstance(data, bool):
-        raise ScenarioError(f"{where}: '{path}': expected true or false, got {data!r}")
-
-
-def revalidated(value):
-    """A copy of a (nested) parameter dataclass built through its constructor again, so that
-    its ``__post_init__`` checks values that yaml_load_typed assigned field by field."""
-    if not dataclasses.is_dataclass(value):
-        return value
-    nested = {f.name: revalidated(getattr(value, f.name)) for f in dataclasses.fields(value)
-              if dataclasses.is_dataclass(getattr(value, f.name))}
-    return dataclasses.replace(value, **nested)
-
-
-def _check_finite(value, where, path=""):
-    if dataclasses.is_dataclass(value):
-        for f in dataclasses.fields(value):
-            _check_finite(getattr(value, f.name), where, f"{path}.{f.name}" if path else f.name)
-    elif isinstance(value, dict):
-        for key, entry in value.items():
-            _check_finite(entry, where, f"{path}.{key}")
-    elif isinstance(value, (list, tuple)):
-        for i, entry in enumerate(value):
-            _check_finite(entry, where, f"{path}[{i}]")
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{where}: {path}: expected a finite number, got {value}")
-
-
 def resolve_path(scenario_dir, name):
     """A file named in a scenario: relative to the scenario's folder, else one of the project's
     shipped files (``formations/five_quads.yaml``); if neither exists, the first (what an error
@@ -341,7 +277,7 @@ def load_scenario(path=None, *, data=None):
         raise ScenarioError(str(error)) from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys at the top level")
-    _check_keys(raw, Scenario, where)
+    check_keys(raw, Scenario, where, ScenarioError)
     try:
         config = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as error:
@@ -356,7 +292,7 @@ def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
     file names start; ``notes`` come first in the result's notes."""
     where = source
     config = dataclasses.replace(config)
-    _check_finite(config, where)
+    check_finite(config, where, ScenarioError)
     try:
         check_ranges(config)
     except ValueError as error:

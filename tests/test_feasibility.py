@@ -16,10 +16,11 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_vrb import feasibility
-from drake_vrb.feasibility import RANGES, check_ranges, stick_step_peaks, values_at
+from drake_vrb.feasibility import stick_step_peaks
 from drake_vrb.operator_input.stick_filter import JoystickFilter
 from drake_vrb.quadrotor.limits import flight_envelope
 from drake_vrb.quadrotor.params import QuadrotorParams
+from drake_vrb.ranges import RANGES, check_ranges, values_at
 from drake_vrb.safety.braking import brake_accel_range
 from drake_vrb.safety.filter import BRAKE_PEAK
 from drake_vrb.scenario import Scenario, ScenarioError, load_scenario

@@ -17,8 +17,8 @@ import drake_vrb
 PACKAGE = pathlib.Path(drake_vrb.__file__).parent
 # The stages in diagram order: a module may import from its own stage and the ones before it.
 STAGES = ["math", "geometry", "mavlink", "quadrotor", "environment", "vrb", "formations", "fields", "safety",
-          "operator_input", "monitoring", "faults", "vehicles", "shipped", "feasibility", "world_checks", "scenario",
-          "diagram", "simulation", "analysis", "studies", "apps"]
+          "operator_input", "monitoring", "faults", "vehicles", "shipped", "ranges", "feasibility", "world_checks",
+          "scenario", "diagram", "simulation", "analysis", "studies", "apps"]
 # Imports allowed inside functions: optional dependencies or ones whose import has a side effect
 # that must wait (pymavlink reads MAVLINK20, pyplot picks a backend, ray reads whether it may
 # listen beyond loopback).

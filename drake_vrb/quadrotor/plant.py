@@ -17,11 +17,9 @@ Given a ``PlantModel`` (``quadrotor.plant_model``: the true quads' figures, Roto
 aerodynamics and motors, the wind) the RK4 plant steps that model instead; an
 ``external_force`` input adds a force on each quad in either case.
 
-One vectorized system is used instead of N Drake plants because a per-quad system costs a
-Python/C++ call chain per quad per step (200 Drake plants under one Python controller ran at
-0.3x real time on the development machine). Inside, the dynamics run COMPONENT-MAJOR on
-``(12, N)`` arrays (``_derivative_rows``): contiguous rows and ``(3, N)`` blocks serve all
-quads and components per numpy call.
+One vectorized system, not N Drake plants: a per-quad system costs a Python/C++ call chain
+per quad per step (200 Drake plants ran at 0.3x real time). Inside, the dynamics run
+COMPONENT-MAJOR on ``(12, N)`` arrays (``_derivative_rows``).
 """
 
 import numpy as np
@@ -85,7 +83,7 @@ def _derivative_constants(params):
     return input_map, gyro
 
 
-def _derivative_rows(X, held, params):
+def _derivative_rows(X, held, params, acceleration=None):
     """Time derivatives of N quads, COMPONENT-MAJOR (the hot loop of the plant).
 
     Args:
@@ -94,6 +92,7 @@ def _derivative_rows(X, held, params):
         held: ``(4, N)`` = ``_derivative_constants(params)[0] @ u``: rows ``F / m`` and
             ``J^-1 M`` (body frame) of the rotor input, computed once per held input.
         params: QuadrotorParams.
+        acceleration: ``(3, N)`` world-frame acceleration of an external force, or None.
     Returns:
         ``(12, N)`` state derivatives, equal to Drake's QuadrotorPlant's (to round-off).
 
@@ -117,6 +116,8 @@ def _derivative_rows(X, held, params):
     out[6] = cy * sp_cr_f + sy * sr_f
     out[7] = sy * sp_cr_f - cy * sr_f
     out[8] = cp * cr_f - params.gravity
+    if acceleration is not None:
+        out[6:9] += acceleration
 
     # Body rates w = E(r, p) rpy_dot and Euler's equation J w_dot = M - w x J w.
     cr_cp, sr_cp = cr * cp, sr * cp
@@ -158,20 +159,21 @@ def quadrotor_derivatives(state, rotor_thrusts, params):
     return _derivative_rows(X, _held_input(np.asarray(rotor_thrusts), params), params).T
 
 
-def rk4_step(state, rotor_thrusts, params, time_step):
+def rk4_step(state, rotor_thrusts, params, time_step, external_force=None):
     """One classical Runge-Kutta-4 step of :func:`quadrotor_derivatives` with the input held.
 
-    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``; returns the ``(N, 12)`` state after
-    ``time_step`` s (a transposed view). The four stages share the held input's wrench and
-    run component-major on one contiguous ``(12, N)`` copy of the state.
+    ``state`` ``(N, 12)``, ``rotor_thrusts`` ``(N, 4)``, ``external_force`` ``(N, 3)`` (world, N)
+    or None; returns the ``(N, 12)`` state after ``time_step`` s (a transposed view). The four
+    stages share the held input's wrench and run component-major on one ``(12, N)`` copy.
     """
     h = time_step
     held = _held_input(np.asarray(rotor_thrusts), params)
+    push = None if external_force is None else np.asarray(external_force).T / params.mass
     X = np.asarray(state).T.copy()
-    k1 = _derivative_rows(X, held, params)
-    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params)
-    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params)
-    k4 = _derivative_rows(X + h * k3, held, params)
+    k1 = _derivative_rows(X, held, params, push)
+    k2 = _derivative_rows(X + (0.5 * h) * k1, held, params, push)
+    k3 = _derivative_rows(X + (0.5 * h) * k2, held, params, push)
+    k4 = _derivative_rows(X + h * k3, held, params, push)
     return (X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)).T
 
 
@@ -198,8 +200,7 @@ def hover_state(positions, yaws=None):
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
     state = np.zeros((positions.shape[0], STATE_SIZE))
     state[:, :3] = positions
-    if yaws is not None:
-        state[:, 5] = yaws
+    state[:, 5] = 0.0 if yaws is None else yaws
     return state
 
 
@@ -218,9 +219,8 @@ def _checked_model(model, num_quads, params, time_step, scalar):
 
 
 def hold_quads(old, new, resting, falling, h, gravity):
-    """Overwrite the next states ``new`` ``(N, 12)`` of held quads from ``old``: the ``resting``
-    ones stay put at rest; the ``falling`` ones fall freely over the step ``h`` (exactly) with
-    their attitude frozen and no rotation."""
+    """Overwrite the next states ``new`` ``(N, 12)`` of held quads from ``old``: ``resting`` ones
+    stay at rest; ``falling`` ones fall freely (exactly) over the step ``h``, not rotating."""
     new[resting] = old[resting]
     new[resting, 6:] = 0.0
     new[falling] = old[falling]
@@ -262,10 +262,9 @@ def SwarmQuadrotorPlant_(T):
         (4N): ``(N, 4)`` rotor speeds (rad/s, state output) and, with motor noise,
         ``motor_noise`` (4N): standard normal samples, new at every plant step, scaled by
         ``model.motors.noise`` and added to the speeds after each step (as RotorPy adds its).
-        ``held`` (N, optional): a quad with 1 stays where it is, at rest (it crashed on the
-        ground); with 2 it falls freely with its attitude frozen (its motors are off: nothing
-        turns it, and Drake's Euler-angle state could not follow a tumble past 90 degrees
-        pitch); 0 or unconnected: flown (``faults.injection.RotorFaults``).
+        ``held`` (N, optional; ``faults.injection.RotorFaults``): 1 keeps a quad at rest where
+        it is (crashed); 2 lets it fall freely, attitude frozen (motors off; Drake's Euler
+        angles could not follow a tumble); 0 or unconnected: flown.
 
         Args:
             num_quads: N >= 1.
@@ -273,17 +272,12 @@ def SwarmQuadrotorPlant_(T):
             time_step: None (default) for 12N continuous states, the exact equivalent of N
                 Drake plants integrated by the Simulator's integrator. A float h makes the
                 plant discrete: one classical RK4 step of period h per update with the rotor
-                input held (zero-order hold) over the step. That costs 4 vectorized
-                derivative evaluations per step and no integrator overhead -- the fast path
-                for large swarms. Pair it with a continuous (``period=None``)
-                FlatnessController: the controller output is then evaluated once per plant
-                step from the current state, i.e. a zero-order-hold controller at rate 1/h
-                with no delay. (With a discrete controller at the same period the plant
-                would apply the command computed one period earlier, because simultaneous
-                discrete updates all read the pre-update state.) With the input held over a
-                step the plant ODE is smooth rigid-body motion: over 0.5 s RK4 agrees with
-                the continuous plant to 3e-8 at h = 1/256 s and 5e-7 at h = 1/128 s
-                (tests/quadrotor/test_plant.py).
+                input held over the step -- the fast path for large swarms. Pair it with a
+                continuous (``period=None``) FlatnessController, evaluated once per plant
+                step from the current state (a discrete one at the same period would apply
+                the command of one period earlier: simultaneous discrete updates read the
+                pre-update state). Over 0.5 s RK4 agrees with the continuous plant to 3e-8
+                at h = 1/256 s and 5e-7 at h = 1/128 s (tests/quadrotor/test_plant.py).
             model: None (Drake's QuadrotorPlant dynamics) or a PlantModel of N quads assuming
                 ``params``; needs ``time_step`` (one RK4 step of the model per update,
                 ``plant_model.model_rk4_step``) and float scalars. An ``external_force``
@@ -372,12 +366,11 @@ def SwarmQuadrotorPlant_(T):
 
         def _rk4_step(self, context, discrete_state):
             n, index = self.num_quads, self._state_index
-            if T is not float:
-                if self._force.HasValue(context):
-                    raise NotImplementedError("SwarmQuadrotorPlant: external_force with non-float scalars "
-                                              "needs the continuous plant (time_step=None)")
+            if T is not float:  # Drake's dynamics plus the force (linearization, symbolic analysis)
+                force = vector_view(self._force, context).reshape(n, XYZ) if self._force.HasValue(context) else None
                 state = context.get_discrete_state(index).CopyToVector()
-                new = rk4_step(state.reshape(n, STATE_SIZE), self._inputs(context), self.params, self.time_step)
+                new = rk4_step(state.reshape(n, STATE_SIZE), self._inputs(context), self.params, self.time_step,
+                               force)
                 discrete_state.get_mutable_vector(index).SetFromVector(new.reshape(-1))
                 return
             state = context.get_discrete_state(index).get_value().reshape(n, STATE_SIZE)
