@@ -16,8 +16,10 @@ probe and mission list) is answered so that they connect at once.
 
 Targets: SET_POSITION_TARGET_LOCAL_NED (position, velocity, acceleration, yaw, yaw rate; every
 local frame) and SET_ATTITUDE_TARGET (an attitude or body rates with a collective thrust; for
-ArduCopter the thrust is a climb rate, 0.5 = hold, its GUIDED default). Missions are not
-simulated: a mission, fence or rally upload is answered at once with MISSION_ACK
+ArduCopter the thrust is a climb rate, 0.5 = hold, its GUIDED default). Fences are uploaded,
+downloaded and cleared over the mission protocol (``drake_vrb.vehicles.mission_transfer``) and
+enforced with GF_ACTION / FENCE_ACTION (``drake_vrb.vehicles.geofence``); missions are not
+simulated: a mission or rally upload is answered at once with MISSION_ACK
 MAV_MISSION_UNSUPPORTED and a STATUSTEXT, the vehicle reports an empty mission, and AUTO.MISSION
 / MAV_CMD_MISSION_START are refused (UNSUPPORTED).
 """
@@ -25,13 +27,16 @@ MAV_MISSION_UNSUPPORTED and a STATUSTEXT, the vehicle reports an empty mission, 
 import math
 import struct
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink import frames, modes
 from drake_vrb.vehicles import commander as C
 from drake_vrb.vehicles import parameters, targets, telemetry
+from drake_vrb.vehicles.mission_transfer import ArduPilotMissions, Px4Missions
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
+BRAKE_DECEL = 7.5  # m/s^2, ArduCopter's BRAKE_MODE_DECEL_RATE
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (arm or disarm in the air)
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
 # Commands that ask for one message, and the message (REQUEST_MESSAGE names it in param1).
@@ -59,6 +64,7 @@ class Autopilot:
     flight_sw_version = 0
     per_axis_targets = True
     name = ""
+    missions = None  # the mission protocol (and through it the geofence) of the flavour
 
     def settings(self, values):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -71,7 +77,8 @@ class Autopilot:
         """Replies to one received message (a list; may be empty). ``streams``: the
         :class:`~drake_vrb.vehicles.telemetry.Streams` of the link it came on. Returns None
         for a message type this vehicle does not handle (the caller counts those)."""
-        handler = getattr(self, "on_" + message.get_type(), None)
+        name = "on_" + message.get_type()
+        handler = getattr(self, name, None) or getattr(self.missions, name, None)
         return None if handler is None else handler(view, message, streams)
 
     def for_me(self, view, target_system, target_component):
@@ -176,32 +183,6 @@ class Autopilot:
         return [mavlink.MAVLink_file_transfer_protocol_message(0, message.get_srcSystem(), message.get_srcComponent(),
                                                                list(reply + bytes(251 - len(reply))))]
 
-    def on_MISSION_REQUEST_LIST(self, view, message, streams):
-        if not self.for_me(view, message.target_system, message.target_component):
-            return []
-        return [mavlink.MAVLink_mission_count_message(message.get_srcSystem(), message.get_srcComponent(), 0,
-                                                      message.mission_type)]
-
-    def on_MISSION_COUNT(self, view, message, streams):
-        """An upload: refused at once (missions are not simulated), except an empty one, which is
-        what the vehicle holds."""
-        if not self.for_me(view, message.target_system, message.target_component):
-            return []
-        if message.count == 0:
-            return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]
-        view.stats["mission uploads refused"] += 1
-        view.events.append((mavlink.MAV_SEVERITY_WARNING, "Mission upload rejected: missions not simulated"))
-        return [self.mission_ack(message, mavlink.MAV_MISSION_UNSUPPORTED)]
-
-    def on_MISSION_CLEAR_ALL(self, view, message, streams):
-        if not self.for_me(view, message.target_system, message.target_component):
-            return []
-        return [self.mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)]  # there is nothing to clear
-
-    def mission_ack(self, message, result):
-        return mavlink.MAVLink_mission_ack_message(message.get_srcSystem(), message.get_srcComponent(), result,
-                                                   message.mission_type)
-
     def on_REQUEST_DATA_STREAM(self, view, message, streams):
         return []  # the legacy stream request: these vehicles stream by default
 
@@ -257,7 +238,8 @@ class Autopilot:
         return [self.ack(message, command, UNSUPPORTED)]
 
     def arm_allowed(self, view):
-        return True, ""
+        refusal = self.missions.geofence.arm_refusal(view)
+        return (False, refusal) if refusal else (True, "")
 
     def apply_mode(self, view, mode, variant):
         accepted, reason = C.set_mode(view.row, mode, view.t, view.settings, view.airframe)
@@ -297,6 +279,7 @@ class Px4(Autopilot):
     name = "px4"
     autopilot = modes.AUTOPILOT_PX4
     table = parameters.PX4_TABLE
+    missions = Px4Missions()
     capabilities = _AUTOPILOT_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     flight_sw_version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0, official release
     MODE_PARTS = {C.Mode.HOLD: (4, 3), C.Mode.TAKEOFF: (4, 2), C.Mode.LAND: (4, 6), C.Mode.RETURN: (4, 5),
@@ -347,6 +330,7 @@ class ArduPilot(Autopilot):
     name = "ardupilot"
     autopilot = modes.AUTOPILOT_ARDUPILOTMEGA
     table = parameters.ARDUPILOT_TABLE
+    missions = ArduPilotMissions()
     capabilities = _AUTOPILOT_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     flight_sw_version = (4 << 24) | (5 << 16) | (7 << 8) | 255  # Copter 4.5.7
     per_axis_targets = False
@@ -382,10 +366,20 @@ class ArduPilot(Autopilot):
     def mode_from_set_mode(self, base_mode, custom_mode):
         return self.mode_from_command(base_mode, custom_mode, 0)
 
+    def apply_mode(self, view, mode, variant):
+        """ArduCopter's BRAKE holds where it stops, braking at BRAKE_MODE_DECEL_RATE (7.5 m/s^2,
+        ``mode_brake.cpp``: the target is the stopping point), not where it was engaged."""
+        was = view.row[C.C_MODE], view.row[C.C_MODE_VARIANT]
+        accepted, reason = super().apply_mode(view, mode, variant)
+        if accepted and mode == C.Mode.HOLD and int(variant) == self.COPTER["BRAKE"] and was != (mode, variant):
+            v = view.airframe[6:8]
+            view.row[C.C_HOLD.start:C.C_HOLD.start + 2] = view.airframe[0:2] + v * np.linalg.norm(v) / (2 * BRAKE_DECEL)
+        return accepted, reason
+
     def arm_allowed(self, view):
         if view.row[C.C_MODE] in (C.Mode.LAND, C.Mode.RETURN):
             return False, "Arm: Mode not armable"
-        return True, ""
+        return super().arm_allowed(view)
 
     def takeoff_altitude(self, view, altitude_above_home):
         """ArduCopter: armed, landed and in GUIDED; param7 = altitude above home (> 0)."""

@@ -78,12 +78,25 @@ T_ATTITUDE, T_BODY_RATES, T_THRUST = slice(11, 13), slice(13, 16), 16
 C_TARGET = slice(15, 15 + TARGET_SIZE)  # the last offboard target received
 C_ACTIVE = slice(C_TARGET.stop, C_TARGET.stop + TARGET_SIZE)  # what the controller tracks now
 C_HOLD = slice(C_ACTIVE.stop, C_ACTIVE.stop + 4)  # x, y, z, yaw of HOLD / LAND / TAKEOFF
-STATE_SIZE = C_HOLD.stop
+# The geofence (``drake_vrb.vehicles.geofence``): breached fences (bits), breaches counted, when
+# the present breach began and the last check, the floor's auto-enable, PX4's hold after a breach,
+# and ArduPilot's backup fences (the excess past max altitude, home circle and min altitude that
+# is a breach again).
+(C_FENCE_BREACHES, C_FENCE_COUNT, C_FENCE_TIME, C_FENCE_CHECKED, C_FENCE_FLOOR,
+ C_FENCE_HOLDING) = range(C_HOLD.stop, C_HOLD.stop + 6)
+C_FENCE_BACKUP = slice(C_HOLD.stop + 6, C_HOLD.stop + 9)
+STATE_SIZE = C_FENCE_BACKUP.stop
 
 (S_LOSS_TIMEOUT, S_LOSS_ACTION, S_VELOCITY_TIMEOUT, S_NEEDS_STREAM, S_TAKEOFF_SPEED, S_LAND_SPEED,
  S_DISARM_AFTER_LANDING, S_DISARM_PREFLIGHT, S_MAX_SPEED, S_CRUISE_SPEED, S_MAX_CLIMB, S_MAX_DESCENT,
  S_RETURN_ALTITUDE, S_TAKEOFF_ALTITUDE, S_AFTER_TAKEOFF, S_WARMUP, S_HOLD_ON_ENTRY, S_CLIMB_ON_TARGETS) = range(18)
-SETTINGS_SIZE = 18
+# The geofence's (``drake_vrb.vehicles.geofence``): its action (a FenceAction), limits above home
+# (inf / -inf: off), the home circle's radius (inf: off), whether uploaded zones count, the check
+# period, the margin above the floor that enables it, the backup and give-up distances, and
+# whether FENCE_STATUS is sent (ArduPilot).
+(S_FENCE_ACTION, S_FENCE_ALT_MAX, S_FENCE_ALT_MIN, S_FENCE_RADIUS, S_FENCE_ZONES, S_FENCE_PERIOD, S_FENCE_MARGIN,
+ S_FENCE_BACKUP, S_FENCE_GIVE_UP, S_FENCE_STATUS) = range(18, 28)
+SETTINGS_SIZE = 28
 
 LANDED_AFTER = 0.3  # s on the ground before a landing is detected
 ON_GROUND_HEIGHT = 0.05  # m above the ground
@@ -96,7 +109,9 @@ def initial_state(positions, yaws, t=0.0):
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
     n = positions.shape[0]
     x = np.full((n, STATE_SIZE), np.nan)
-    x[:, [C_ARMED, C_TOOK_OFF, C_FAILSAFES, C_TARGET_TIMEOUTS, C_MODE_VARIANT]] = 0.0
+    x[:, [C_ARMED, C_TOOK_OFF, C_FAILSAFES, C_TARGET_TIMEOUTS, C_MODE_VARIANT, C_FENCE_BREACHES, C_FENCE_COUNT,
+          C_FENCE_FLOOR, C_FENCE_HOLDING]] = 0.0
+    x[:, C_FENCE_BACKUP] = 0.0
     x[:, C_MODE] = Mode.HOLD
     x[:, C_LANDED] = Landed.ON_GROUND
     x[:, C_ARMED_AT] = x[:, C_GROUND_SINCE] = t

@@ -10,7 +10,10 @@ Simulated (they change what the vehicle does): PX4 MIS_TAKEOFF_ALT, MPC_XY_VEL_M
 MPC_XY_CRUISE, MPC_Z_VEL_MAX_UP / _DN, MPC_TKO_SPEED, MPC_LAND_SPEED, RTL_RETURN_ALT,
 COM_OF_LOSS_T, COM_OBL_RC_ACT (3 Return, 4 Land, anything else holds), COM_DISARM_LAND,
 COM_DISARM_PRFLT; ArduPilot WPNAV_SPEED, WPNAV_SPEED_UP / _DN, LAND_SPEED, RTL_ALT,
-DISARM_DELAY, GUID_TIMEOUT. The others are stored and echoed for ground stations only.
+DISARM_DELAY, GUID_TIMEOUT; the geofence's (``drake_vrb.vehicles.geofence``): PX4 GF_ACTION,
+GF_MAX_HOR_DIST, GF_MAX_VER_DIST (``navigator/geofence_params.yaml``), ArduPilot FENCE_ENABLE,
+FENCE_TYPE, FENCE_ACTION, FENCE_ALT_MAX, FENCE_ALT_MIN, FENCE_RADIUS, FENCE_MARGIN
+(``AC_Fence.cpp``, Copter's defaults). The others are stored and echoed for ground stations only.
 """
 
 import dataclasses
@@ -19,9 +22,11 @@ import struct
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drake_vrb.mavlink.fence import ALT_MAX, ALT_MIN, CIRCLE, POLYGON
 from drake_vrb.vehicles import commander as C
+from drake_vrb.vehicles.geofence import FenceAction
 
-INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
+INT8, INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 _INTEGER_TYPES = {mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT16,
                   mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT32}
 
@@ -35,7 +40,8 @@ PX4 = (  # name, type, default (PX4 v1.14 defaults)
     ("COM_RCL_EXCEPT", INT32, 4), ("NAV_RCL_ACT", INT32, 0), ("NAV_DLL_ACT", INT32, 0),
     ("CAL_GYRO0_ID", INT32, 1310988), ("CAL_ACC0_ID", INT32, 1310988), ("CAL_MAG0_ID", INT32, 197388),
     ("SYS_HITL", INT32, 0), ("SYS_AUTOSTART", INT32, 4001), ("MAV_SYS_ID", INT32, SYSTEM_ID),
-    ("MAV_COMP_ID", INT32, 1),
+    ("MAV_COMP_ID", INT32, 1), ("GF_ACTION", INT32, 2), ("GF_MAX_HOR_DIST", REAL32, 0.0),
+    ("GF_MAX_VER_DIST", REAL32, 0.0),
 )
 
 ARDUPILOT = (  # ArduCopter 4.5 names and units (cm, cm/s where ArduPilot uses them)
@@ -46,6 +52,8 @@ ARDUPILOT = (  # ArduCopter 4.5 names and units (cm, cm/s where ArduPilot uses t
     ("INS_GYROFFS_X", REAL32, 0.001), ("INS_GYROFFS_Y", REAL32, 0.001), ("INS_GYROFFS_Z", REAL32, 0.001),
     ("INS_ACCOFFS_X", REAL32, 0.001), ("INS_ACCOFFS_Y", REAL32, 0.001), ("INS_ACCOFFS_Z", REAL32, 0.001),
     ("COMPASS_OFS_X", REAL32, 5.0), ("COMPASS_OFS_Y", REAL32, 5.0), ("COMPASS_OFS_Z", REAL32, 5.0),
+    ("FENCE_ENABLE", INT8, 0), ("FENCE_TYPE", INT8, 7), ("FENCE_ACTION", INT8, 1), ("FENCE_ALT_MAX", REAL32, 100.0),
+    ("FENCE_ALT_MIN", REAL32, -10.0), ("FENCE_RADIUS", REAL32, 300.0), ("FENCE_MARGIN", REAL32, 2.0),
 )
 
 WARMUP = 1.0  # s after boot before the simulated position estimate (and home) is valid
@@ -136,6 +144,15 @@ def px4_settings(values):
     s[:, C.S_WARMUP] = WARMUP
     s[:, C.S_HOLD_ON_ENTRY] = 0.0
     s[:, C.S_CLIMB_ON_TARGETS] = 1.0
+    # Geofence (failsafe.cpp fromGfActParam: an unknown GF_ACTION warns; navigator checks every 200 ms).
+    action, horizontal, vertical = _columns(t, values, ("GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST"))
+    s[:, C.S_FENCE_ACTION] = np.where(np.isin(action, np.arange(6)), action, FenceAction.WARN)
+    s[:, C.S_FENCE_ALT_MAX] = np.where(vertical > 0.0, vertical, np.inf)
+    s[:, C.S_FENCE_ALT_MIN] = -np.inf
+    s[:, C.S_FENCE_RADIUS] = np.where(horizontal > 0.0, horizontal, np.inf)
+    s[:, C.S_FENCE_ZONES] = 1.0
+    s[:, C.S_FENCE_PERIOD] = 0.2
+    s[:, C.S_FENCE_BACKUP] = s[:, C.S_FENCE_GIVE_UP] = np.inf
     return s
 
 
@@ -162,4 +179,21 @@ def ardupilot_settings(values):
     s[:, C.S_WARMUP] = WARMUP
     s[:, C.S_HOLD_ON_ENTRY] = 1.0
     s[:, C.S_CLIMB_ON_TARGETS] = 0.0  # landed in GUIDED, targets wait for MAV_CMD_NAV_TAKEOFF
+    # Geofence (AC_Fence.cpp; ArduCopter/fence.cpp: checked at 25 Hz, SmartRTL not simulated).
+    enable, types, action, alt_max, alt_min, radius, margin = _columns(
+        t, values, ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX", "FENCE_ALT_MIN", "FENCE_RADIUS",
+                    "FENCE_MARGIN"))
+    on, types = enable != 0, types.astype(int)
+    copter = np.select([action == 0, action == 2, action == 4, action == 5],
+                       [FenceAction.WARN, FenceAction.LAND, FenceAction.HOLD, FenceAction.LAND], FenceAction.RETURN)
+    s[:, C.S_FENCE_ACTION] = np.where(on, copter, FenceAction.NONE)
+    s[:, C.S_FENCE_ALT_MAX] = np.where(on & (types & ALT_MAX != 0), alt_max, np.inf)
+    s[:, C.S_FENCE_ALT_MIN] = np.where(on & (types & ALT_MIN != 0), alt_min, -np.inf)
+    s[:, C.S_FENCE_RADIUS] = np.where(on & (types & CIRCLE != 0), radius, np.inf)
+    s[:, C.S_FENCE_ZONES] = on & (types & POLYGON != 0)
+    s[:, C.S_FENCE_PERIOD] = 0.04
+    s[:, C.S_FENCE_MARGIN] = margin
+    s[:, C.S_FENCE_BACKUP] = 20.0  # AC_FENCE_ALT_MAX_BACKUP_DISTANCE, _ALT_MIN_, Copter's _CIRCLE_RADIUS_
+    s[:, C.S_FENCE_GIVE_UP] = 100.0  # AC_FENCE_GIVE_UP_DISTANCE
+    s[:, C.S_FENCE_STATUS] = on
     return s

@@ -185,6 +185,7 @@ class SimulatedVehicles:
     def summary(self):
         """Per-vehicle state and traffic counters (for ``vehicles.json``)."""
         rows = self.commander_rows()
+        fences = self.vehicles.fences(self.vehicles.GetMyContextFromRoot(self.context))
         controller_context = self.controller.GetMyContextFromRoot(self.context)
         out = {"autopilot": self.autopilot_name, "count": self.count, "home": list(self.home),
                "simulated_time": float(self.context.get_time()),
@@ -195,6 +196,8 @@ class SimulatedVehicles:
                 "system_id": system_id, "spawn": self.spawn[i].tolist(),
                 "armed": bool(rows[i, C.C_ARMED]), "mode": C.Mode(int(rows[i, C.C_MODE])).name,
                 "failsafes": int(rows[i, C.C_FAILSAFES]), "target_timeouts": int(rows[i, C.C_TARGET_TIMEOUTS]),
+                "fence_items": 0 if fences[i] is None else len(fences[i].items),
+                "fence_breaches": int(rows[i, C.C_FENCE_COUNT]),
                 "messages": dict(self.vehicles.stats[i]), "links": counters})
         return out
 

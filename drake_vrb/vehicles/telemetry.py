@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.math.rotations import euler_rates_to_body_rates
 from drake_vrb.mavlink import frames
+from drake_vrb.mavlink.fence import ALT_MAX, ALT_MIN, CIRCLE, POLYGON
 from drake_vrb.vehicles import commander as C
 
 
@@ -38,6 +39,9 @@ class VehicleView:
     world_reference: tuple  # (lat deg, lon deg, alt m) of the world origin
     events: list = dataclasses.field(default_factory=list)  # (severity, text) to send
     stats: collections.Counter = dataclasses.field(default_factory=collections.Counter)  # I/O counts
+    fence: object = None  # the geofence.VehicleFence it holds (None: no zones uploaded)
+    transfer: object = None  # its mission_transfer.Transfer
+    source: tuple = None  # (link, address) of the message being handled
 
     @property
     def healthy(self):
@@ -81,9 +85,14 @@ def heartbeat(view, autopilot, base_mode, custom_mode):
 
 
 def sys_status(view):
-    # MAVProxy's fence module reports a breach unless the GEOFENCE health bit is set.
-    health = (SENSORS if view.healthy else SENSORS & ~NOT_YET_HEALTHY) | mavlink.MAV_SYS_STATUS_GEOFENCE
-    return mavlink.MAVLink_sys_status_message(SENSORS, SENSORS, health, 250, 16200, 1000, 95, 0, 0, 0, 0, 0, 0)
+    """The GEOFENCE bit: present and enabled while a fence is checked (ArduPilot's
+    AC_Fence::sys_status_*), healthy unless breached -- MAVProxy's fence module reports a breach
+    whenever the health bit is clear."""
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE if view.settings[C.S_FENCE_ACTION] else 0
+    breached = mavlink.MAV_SYS_STATUS_GEOFENCE if view.row[C.C_FENCE_BREACHES] else 0
+    health = ((SENSORS if view.healthy else SENSORS & ~NOT_YET_HEALTHY) | mavlink.MAV_SYS_STATUS_GEOFENCE) & ~breached
+    return mavlink.MAVLink_sys_status_message(SENSORS | fence, SENSORS | fence, health, 250, 16200, 1000, 95, 0, 0, 0,
+                                              0, 0, 0)
 
 
 def extended_sys_state(view):
@@ -162,6 +171,21 @@ def position_target_local_ned(view):
         view.time_boot_ms(), mavlink.MAV_FRAME_LOCAL_NED, 0, *p, *v, *a, yaw, -target[10])
 
 
+def fence_status(view):
+    """ArduPilot's FENCE_STATUS (``GCS_MAVLINK::send_fence_status``) while its fence is enabled:
+    breached or not, the breaches counted, the type of the present breach (boundary over max
+    altitude over min altitude), when it began (ms since boot); no avoidance, so mitigation NONE."""
+    if not view.settings[C.S_FENCE_STATUS]:
+        return None
+    bits = int(view.row[C.C_FENCE_BREACHES])
+    kind = (mavlink.FENCE_BREACH_BOUNDARY if bits & (CIRCLE | POLYGON) else mavlink.FENCE_BREACH_MAXALT
+            if bits & ALT_MAX else mavlink.FENCE_BREACH_MINALT if bits & ALT_MIN else mavlink.FENCE_BREACH_NONE)
+    began = view.row[C.C_FENCE_TIME]
+    time_ms = 0 if np.isnan(began) else int((began - view.row[C.C_BOOT_TIME]) * 1000.0) & 0xFFFFFFFF
+    return mavlink.MAVLink_fence_status_message(int(bits != 0), int(view.row[C.C_FENCE_COUNT]) & 0xFFFF, kind,
+                                                time_ms, mavlink.FENCE_MITIGATE_NONE)
+
+
 MAKERS = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
@@ -174,6 +198,7 @@ MAKERS = {
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
+    mavlink.MAVLINK_MSG_ID_FENCE_STATUS: fence_status,
 }
 
 # Default stream rates (Hz, wall clock) of a vehicle link; SET_MESSAGE_INTERVAL changes them
@@ -191,6 +216,7 @@ DEFAULT_RATES = {
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
+    mavlink.MAVLINK_MSG_ID_FENCE_STATUS: 1.0,  # ArduPilot's extended status stream; PX4 sends none
 }
 MAX_RATE = 250.0  # Hz: faster requests are served at this rate
 

@@ -2,11 +2,13 @@
 
 Every ``period`` (the vehicles' clock) it reads every vehicle link that has data, lets the
 vehicle's autopilot flavour (``drake_vrb.vehicles.autopilots``) answer each message and act on
-it, advances the commanders (``drake_vrb.vehicles.commander.step``), sends the STATUSTEXTs and
-the telemetry that is due on each link, and outputs the onboard setpoints that the onboard
-controller tracks. The commander rows and the parameter values are discrete state in the
-Context (what the simulation depends on); the sockets, the per-link stream schedules (wall
-clock: ground stations time out on it) and traffic counters are I/O kept on the object.
+it, advances the commanders (``drake_vrb.vehicles.commander.step``), checks the geofences
+(``drake_vrb.vehicles.geofence``) and takes the autopilots' actions on a breach, sends the
+STATUSTEXTs and the telemetry that is due on each link, and outputs the onboard setpoints that the
+onboard controller tracks. The commander rows and the parameter values are discrete state in the
+Context, the fences uploaded to the vehicles abstract state (what the simulation depends on); the
+sockets, the mission-protocol transfers under way, the per-link stream schedules (wall clock:
+ground stations time out on it) and traffic counters are I/O kept on the object.
 """
 
 import collections
@@ -15,12 +17,15 @@ import selectors
 import time
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.math.checks import check_positive
 from drake_vrb.math.layouts import STATE_SIZE
 from drake_vrb.vehicles import commander as C
+from drake_vrb.vehicles import geofence
+from drake_vrb.vehicles.mission_transfer import Transfer
 from drake_vrb.vehicles.onboard_control import SETPOINT_SIZE
 from drake_vrb.vehicles.telemetry import Streams, VehicleView
 
@@ -72,6 +77,7 @@ class MavlinkVehicles(LeafSystem):
         self.wall_clock = wall_clock
         self.streams = {id(link): Streams() for vehicle_links in self.links for link in vehicle_links}
         self.stats = [collections.Counter() for _ in range(n)]
+        self.transfers = [Transfer() for _ in range(n)]
         self._settings = (None, None)  # (parameter bytes, settings): they change only on PARAM_SET
         self._owner = {}
         self._selector = selectors.DefaultSelector()
@@ -90,10 +96,11 @@ class MavlinkVehicles(LeafSystem):
                                  f"one of {autopilot.table.names}")
             values[:, autopilot.table.index(name)] = float(value)
         self._params_index = self.DeclareDiscreteState(values.reshape(-1))
+        self._fences_index = self.DeclareAbstractState(AbstractValue.Make(geofence.FenceStore([None] * n)))
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * n)
         self._setpoint_port = self.DeclareVectorOutputPort("setpoint", SETPOINT_SIZE * n, self._calc_setpoint,
                                                            {self.xd_ticket()})
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.period, 0.0, self._update)
 
     def get_state_input_port(self):
         return self._state_port
@@ -110,6 +117,10 @@ class MavlinkVehicles(LeafSystem):
         """``(N, P)`` parameter values in ``context``."""
         return context.get_discrete_state(self._params_index).get_value().reshape(self.num_vehicles, -1)
 
+    def fences(self, context):
+        """The N vehicles' fences (``geofence.VehicleFence`` or None) in ``context``."""
+        return context.get_abstract_state(self._fences_index).get_value().fences
+
     def settings(self, values):
         """Commander settings of parameter rows ``values`` (cached: they rarely change)."""
         key = values.tobytes()
@@ -122,26 +133,35 @@ class MavlinkVehicles(LeafSystem):
         output.SetFromVector(C.onboard_setpoints(self.commander_rows(context), settings).reshape(-1))
 
     # -- the update: read, act, step, stream ----------------------------------------------------
-    def _update(self, context, discrete_state):
+    def _update(self, context, state):
         t = context.get_time()
         airframes = self._state_port.Eval(context).reshape(self.num_vehicles, STATE_SIZE)
         rows = self.commander_rows(context).copy()
         values = self.parameter_values(context).copy()
         settings = self.settings(values)
+        fences = self.fences(context)
         views = [VehicleView(i, self.system_ids[i], rows[i], values[i], settings[i], airframes[i], t,
-                             self.spawn_positions[i], self.world_reference, stats=self.stats[i])
+                             self.spawn_positions[i], self.world_reference, stats=self.stats[i], fence=fences[i],
+                             transfer=self.transfers[i])
                  for i in range(self.num_vehicles)]
         for key, _ in self._selector.select(timeout=0):
             link = key.data
             view = views[self._owner[id(link)]]
             for message, address in link.receive():
                 self._receive(view, link, message, address)
+        for view in views:
+            if view.transfer.upload is not None:  # asking again, giving up
+                link, address = view.transfer.upload.source
+                for reply in self.autopilot.missions.service(view):
+                    link.send(reply, address)
         rows, events = C.step(rows, airframes, settings, t, self.period)
         for i, severity, text in events:
             views[i].events.append((severity, text))
+        for view in views:
+            view.row = rows[view.index]  # step returned new rows: the fence and the streams see them
+        self._check_fences(views, rows, airframes, settings, t)
         now = self.wall_clock()
         for view in views:
-            view.row = rows[view.index]  # step returned new rows: stream what they say
             for severity, text in view.events:
                 logger.info("vehicle %d: %s", view.system_id, text)
                 for link in self.links[view.index]:
@@ -152,8 +172,27 @@ class MavlinkVehicles(LeafSystem):
                     message = self.autopilot.make(message_id, view)
                     if message is not None:
                         link.send(message)
+        discrete_state = state.get_mutable_discrete_state()
         discrete_state.get_mutable_vector(self._rows_index).SetFromVector(rows.reshape(-1))
         discrete_state.get_mutable_vector(self._params_index).SetFromVector(values.reshape(-1))
+        if any(view.fence is not fence for view, fence in zip(views, fences)):
+            state.get_mutable_abstract_state(self._fences_index).set_value(
+                geofence.FenceStore([view.fence for view in views]))
+
+    def _check_fences(self, views, rows, airframes, settings, t):
+        """The geofence of every vehicle that is due; a new breach is acted on while armed, and
+        its FENCE_STATUS (ArduPilot) goes out at once."""
+        flavour = self.autopilot.missions.geofence
+        for i, new, old, excess in geofence.check(rows, airframes, settings, [view.fence for view in views], t):
+            view = views[i]
+            if not new:
+                flavour.cleared(view)
+                continue
+            view.stats["fence breaches"] += 1
+            if view.row[C.C_ARMED]:
+                flavour.breached(self.autopilot, view, new, old, excess)
+            for link in self.links[i]:
+                self.streams[id(link)].next_due.pop(mavlink.MAVLINK_MSG_ID_FENCE_STATUS, None)
 
     def _receive(self, view, link, message, address):
         kind = message.get_type()
@@ -161,6 +200,7 @@ class MavlinkVehicles(LeafSystem):
         if kind == "SETUP_SIGNING":
             self._setup_signing(view, message)
             return
+        view.source = (link, address)
         replies = self.autopilot.handle(view, message, self.streams[id(link)])
         if replies is None:
             view.stats["unhandled messages"] += 1
@@ -195,4 +235,6 @@ class MavlinkVehicles(LeafSystem):
 def _is_addressed(message):
     """Replies meant for one peer (ACKs, pings, FTP) go to the sender's address only; the rest
     (PARAM_VALUE, requested messages) to every destination of the link, as PX4 does."""
-    return message.get_type() in ("COMMAND_ACK", "PING", "TIMESYNC", "FILE_TRANSFER_PROTOCOL", "MISSION_COUNT")
+    return message.get_type() in ("COMMAND_ACK", "PING", "TIMESYNC", "FILE_TRANSFER_PROTOCOL", "MISSION_COUNT",
+                                  "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ITEM",
+                                  "MISSION_ACK")

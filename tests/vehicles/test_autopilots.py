@@ -1,7 +1,7 @@
 """The autopilot flavours at the message level: every COMMAND_LONG answered, parameters encoded as
 PX4 (bytewise) and ArduPilot (C cast) do, modes, takeoff altitudes, target frames and masks,
-attitude targets, mission uploads refused with a MISSION_ACK, telemetry before and after the
-position estimate is valid."""
+attitude targets, mission and rally uploads refused with a MISSION_ACK, telemetry before and after
+the position estimate is valid."""
 
 import math
 import struct
@@ -14,6 +14,7 @@ from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.mavlink import frames, modes
 from drake_vrb.vehicles import commander as C
 from drake_vrb.vehicles.autopilots import ArduPilot, Px4
+from drake_vrb.vehicles.mission_transfer import Transfer
 from drake_vrb.vehicles.telemetry import Streams, VehicleView
 
 REFERENCE = (47.397742, 8.545594, 488.0)
@@ -33,7 +34,8 @@ def vehicle(autopilot, t=5.0, airframe=None):
     state = np.zeros(12) if airframe is None else airframe
     if airframe is None:
         state[:3], state[5] = ORIGIN, 0.5 * np.pi
-    return VehicleView(0, 2, rows[0], values[0], autopilot.settings(values)[0], state, t, ORIGIN, REFERENCE)
+    return VehicleView(0, 2, rows[0], values[0], autopilot.settings(values)[0], state, t, ORIGIN, REFERENCE,
+                       transfer=Transfer())
 
 
 def command(view, autopilot, number, *params, target=2):
@@ -266,10 +268,11 @@ def test_attitude_targets_as_px4_and_ardupilot_read_them():
 
 @pytest.mark.parametrize("autopilot", [Px4(), ArduPilot()], ids=["px4", "ardupilot"])
 def test_mission_uploads_are_refused_with_a_mission_ack(autopilot):
-    """Missions are not simulated: an upload gets MISSION_ACK UNSUPPORTED at once (with the
-    reason), never silence; an empty upload and a clear are what the vehicle holds."""
+    """Missions and rally points are not simulated: an upload gets MISSION_ACK UNSUPPORTED at once
+    (with the reason), never silence; an empty upload and a clear are what the vehicle holds.
+    (Fences are taken: tests/vehicles/test_mission_transfer.py.)"""
     view = vehicle(autopilot)
-    for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE):
+    for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_RALLY):
         (ack,) = autopilot.handle(view, wire(mavlink.MAVLink_mission_count_message(2, 1, 3, mission_type)), Streams())
         assert (ack.get_type(), ack.type, ack.mission_type) == ("MISSION_ACK", mavlink.MAV_MISSION_UNSUPPORTED,
                                                                 mission_type)

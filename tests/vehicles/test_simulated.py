@@ -1,9 +1,9 @@
 """The simulated vehicles as third-party ground stations see them: MAVSDK flies one through its
 public API -- MAVSDK-Python's own examples (offboard position, velocity, body velocity and
-attitude, takeoff and land, mission upload), call for call as written upstream, their sleeps
-divided by the vehicles' speed-up -- MAVProxy shows its mode and position, a signed link obeys
-only signed commands, and PX4's stream-loss failsafe holds a vehicle whose offboard stream
-stops."""
+attitude, takeoff and land, mission upload, geofence), call for call as written upstream, their
+sleeps divided by the vehicles' speed-up -- MAVProxy shows its mode and position, a signed link
+obeys only signed commands, PX4's stream-loss failsafe holds a vehicle whose offboard stream
+stops, and a vehicle flown out of its geofence takes its fence action."""
 
 import contextlib
 import math
@@ -19,6 +19,7 @@ import pytest
 import scipy.signal
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon
 from mavsdk.plugins.mission import Mission, MissionError, MissionItem, MissionPlan, MissionResult
 from mavsdk.plugins.offboard import (
     Attitude,
@@ -33,6 +34,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink.link import open_udp_link, parse_udp_endpoints
 from drake_vrb.mavlink.link_signing import LinkSigning
+from drake_vrb.mavlink.modes import COPTER_MODES
+from drake_vrb.vehicles import commander as C
 from drake_vrb.vehicles.ground_link import SwarmLink
 from drake_vrb.vehicles.session import Session
 from drake_vrb.vehicles.simulated import PortLayout
@@ -141,8 +144,8 @@ class Drone:
 
 
 @contextlib.contextmanager
-def drone_on(simulated_vehicles, base, autopilot="px4"):
-    thread = simulated_vehicles(1, autopilot, layout=PortLayout(base, 0), speedup=SPEEDUP)
+def drone_on(simulated_vehicles, base, autopilot="px4", parameters=None):
+    thread = simulated_vehicles(1, autopilot, layout=PortLayout(base, 0), speedup=SPEEDUP, parameters=parameters)
     with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
         yield Drone(sdk, base), thread
 
@@ -340,6 +343,53 @@ def test_mavsdk_example_mission_is_refused_clearly(simulated_vehicles, vehicle_b
         assert thread.vehicles.vehicles.stats[0]["mission uploads refused"] == 1
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mavsdk_geofence_upload_and_a_breach_takes_the_fence_action(simulated_vehicles, vehicle_base_port, autopilot):
+    """examples/geofence.py: an inclusion square 0.0001 deg about home (22.2 m north-south,
+    15.0 m east-west here) uploaded with MAVSDK's Geofence plugin and downloaded back the same.
+    Flown east out of it in offboard, the vehicle takes its fence action -- PX4 GF_ACTION 2 (its
+    default): Hold; ArduCopter FENCE_ENABLE 1, FENCE_ACTION 4: Brake -- says so, and holds
+    short of its offboard target: within the distance it takes to stop from the speed it crossed
+    at (at most 12 m/s, MPC_XY_VEL_MAX, braking at g tan 45 deg: 7.3 m) plus the check period's
+    travel (PX4 0.2 s: 2.4 m) past the edge at 7.5 m."""
+    px4 = autopilot == "px4"
+    parameters = {} if px4 else {"FENCE_ENABLE": 1, "FENCE_ACTION": 4}
+    with drone_on(simulated_vehicles, vehicle_base_port, autopilot, parameters=parameters) as (drone, thread):
+        drone.wait_for_global_position()
+        home = drone.telemetry.home()
+        lat, lon = home.latitude_deg, home.longitude_deg
+        corners = [(lat + south_north * 1e-4, lon + west_east * 1e-4)
+                   for south_north, west_east in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        geofence = Geofence(drone.system)
+        geofence.upload_geofence(GeofenceData([Polygon([Point(*c) for c in corners], FenceType.INCLUSION)], []))
+        (polygon,) = geofence.download_geofence().polygons
+        assert polygon.fence_type == FenceType.INCLUSION
+        np.testing.assert_allclose([(p.latitude_deg, p.longitude_deg) for p in polygon.points], corners, atol=1e-7)
+        assert thread.vehicles.summary()["vehicles"][0]["fence_items"] == 4
+        retry(drone.action.arm)
+        retry(drone.action.takeoff)
+        wait_for(lambda: -drone.ned()[0][2] > 1.8, 20 / SPEEDUP + 5, "takeoff")  # MAVSDK: 2 m for ArduPilot
+        position, _ = drone.ned()
+        drone.offboard.set_position_ned(PositionNedYaw(*position, 0.0))
+        retry(drone.offboard.start)
+        wait_for(lambda: drone.telemetry.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD")
+        drone.offboard.set_position_ned(PositionNedYaw(0.0, 25.0, position[2], 0.0))
+        wait_for(lambda: drone.telemetry.flight_mode() != FlightMode.OFFBOARD, 10 / SPEEDUP + 3, "the fence action")
+        drone.sleep(8)
+        stopped, velocity = drone.ned()
+        assert 7.5 < stopped[1] < 7.5 + 7.3 + 2.4 and np.linalg.norm(velocity) < 0.2, (stopped, velocity)
+        drone.sleep(2)
+        assert np.linalg.norm(drone.ned()[0] - stopped) < 0.1  # holding, not flying on to the target
+        said = "Geofence: approaching or outside geofence" if px4 else "Polygon fence breached"
+        wait_for(lambda: said in drone.status_texts, 3, said)
+        assert (drone.telemetry.flight_mode() == FlightMode.HOLD) if px4 else thread.vehicles.commander_rows()[
+            0, C.C_MODE_VARIANT] == COPTER_MODES["BRAKE"]
+        assert thread.vehicles.summary()["vehicles"][0]["fence_breaches"] == 1
+        retry(drone.action.land)
+        wait_for(lambda: not drone.telemetry.in_air(), 30 / SPEEDUP + 5, "on the ground")
+
+
 def mavproxy():
     return pathlib.Path(sys.executable).with_name("mavproxy.py")
 
@@ -358,7 +408,7 @@ def test_mavproxy_shows_the_mode_and_the_position(simulated_vehicles, vehicle_ba
          f"--state-basedir={tmp_path}", f"--cmd={commands}"],
         capture_output=True, text=True, env=dict(os.environ, HOME=str(tmp_path)), cwd=tmp_path)
     out = result.stdout
-    assert "Detected vehicle 1:1" in out and "Received 22 parameters" in out, out[-3000:]
+    assert "Detected vehicle 1:1" in out and "Received 25 parameters" in out, out[-3000:]
     assert "Mode LOITER" in out and "ARMED" in out and "TAKEOFF>" in out, out[-3000:]  # the prompt shows the mode
     heights = [int(line.split("relative_alt : ")[1].split(",")[0]) for line in out.splitlines()
                if "GLOBAL_POSITION_INT" in line and "relative_alt" in line]
