@@ -4,9 +4,10 @@ guided, real or ``drake-vrb vehicles`` -- as one Virtual Rigid Body.
     drake-vrb fly SCENARIO --vehicles URL [--input {gamepad,joystick,keyboard,mavlink}]
                   [--rate HZ] [--duration S] [--out DIR] [--origin LAT,LON,ALT]
                   [--on-loss {continue,land}] [--discover-timeout S] [--signing-key FILE]
+                  [--upload-fence | --no-upload-fence] [--fence-action {hold,return,land,warn}]
 
 The session is the checked sequence of ``drake_vrb.vehicles.session`` (discover, preflight,
-assign, arm, takeoff, offboard, fly to the slots), then the swarm diagram runs in real time with
+fence, assign, arm, takeoff, offboard, fly to the slots), then the swarm diagram runs in real time with
 the plant replaced by ``MavlinkSwarm`` (targets at ``--rate`` Hz per vehicle, the state from
 telemetry) and the operator flies: the scenario's script, or a live ``--input`` as in ``drake-vrb
 teleop``. At the end -- the duration, Ctrl-C, a failed step or a lost vehicle with ``--on-loss
@@ -20,8 +21,16 @@ VRB phase (measured states: replay.html, log.npz, summary.json, plots) plus ``li
 ``session`` (steps, timings, assignment, lost vehicles), ``link`` (per vehicle: messages per
 second, losses, round trips), ``telemetry`` (collisions and clearances of the whole session
 measured from telemetry) and ``tracking`` (per vehicle RMS and max distance to the targets).
+
+The flight volume: preflight refuses a vehicle that stands (or would take off) outside the
+scenario's fences or ceiling. When the volume has a fence zone or a ceiling, the ``fence`` step
+uploads it as every vehicle's own geofence (``--no-upload-fence`` skips it) with the breach action
+``--fence-action`` (default hold: PX4 Hold, ArduCopter Brake), so that the autopilot is a backstop;
+``session.fence`` in summary.json says what was uploaded and set, and what the autopilots
+reported of their fences during the session.
 """
 
+import argparse
 import json
 import logging
 import math
@@ -35,11 +44,13 @@ from drake_vrb.apps.arguments import named_file
 from drake_vrb.apps.teleop import INPUTS, make_source
 from drake_vrb.apps.vehicles import parse_home
 from drake_vrb.diagram import initial_plant_state
+from drake_vrb.mavlink.fence import ACTIONS, has_fence
 from drake_vrb.mavlink.link import parse_udp_endpoints
 from drake_vrb.mavlink.link_signing import LinkSigning
 from drake_vrb.monitoring.log import json_safe
 from drake_vrb.scenario import ScenarioError, load_scenario
 from drake_vrb.simulation import run_simulation
+from drake_vrb.vehicles.fence_upload import breach_reports
 from drake_vrb.vehicles.flight_log import (
     link_statistics,
     log_arrays,
@@ -52,7 +63,7 @@ from drake_vrb.vehicles.mavlink_swarm import ON_LOSS, MavlinkSwarm
 from drake_vrb.vehicles.session import Session, SessionError, SessionSettings
 
 DEFAULT_VEHICLES = "udpin:127.0.0.1:14540-14549"
-OUTBOUND_STEPS = ("discover", "preflight", "assign", "arm", "takeoff", "offboard", "to_slots")
+OUTBOUND_STEPS = ("discover", "preflight", "fence", "assign", "arm", "takeoff", "offboard", "to_slots")
 logger = logging.getLogger("drake_vrb.fly")
 
 
@@ -78,6 +89,12 @@ def add_arguments(parser):
                         help="s to wait for the vehicles' heartbeats (default 10)")
     parser.add_argument("--signing-key", default=None,
                         help="MAVLink 2 signing key file (owner-only): sign what is sent, refuse unsigned input")
+    parser.add_argument("--upload-fence", action=argparse.BooleanOptionalAction, default=None,
+                        help="upload the scenario's flight volume as every vehicle's own geofence before arming "
+                             "(default: when the volume has a fence zone or a ceiling)")
+    parser.add_argument("--fence-action", choices=sorted(ACTIONS), default="hold",
+                        help="what a vehicle does on a breach of its own fence: hold (PX4 Hold, ArduCopter Brake; "
+                             "default), return, land or warn")
 
 
 def run(args):
@@ -91,6 +108,9 @@ def run(args):
             raise ValueError(f"--rate: expected a positive number of targets per second, got {args.rate}")
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration}")
+        upload = has_fence(scenario.world.volume) if args.upload_fence is None else args.upload_fence
+        if upload and not has_fence(scenario.world.volume):
+            raise ValueError(f"--upload-fence: {path} has no flight_volume fence zone or ceiling to upload")
         signing = LinkSigning.from_key_file(args.signing_key) if args.signing_key else None
         link = SwarmLink(endpoints, signing, telemetry_rate=max(args.rate, 20.0), rate=args.rate)
     except (ScenarioError, ValueError, OSError) as error:
@@ -99,7 +119,7 @@ def run(args):
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / f"fly_{path.stem}"
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        summary, ok = fly(scenario, link, args, out_dir, origin)
+        summary, ok = fly(scenario, link, args, out_dir, origin, upload)
     finally:
         link.close()
     (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
@@ -124,21 +144,29 @@ def print_fly_summary(summary):
         print(f"  whole session from telemetry: collisions {telemetry['collisions']}, min separation "
               f"{telemetry['min_separation']:.3f} m, min obstacle clearance "
               f"{telemetry['min_obstacle_clearance']:.3f} m")
+    fence = summary.get("session", {}).get("fence") or {}
+    if fence.get("uploaded"):
+        print(f"  fence uploaded to every vehicle: {fence['zones']} ({fence['items']} items), action "
+              f"{fence['action']}, parameters {next(iter(fence['parameters'].values()), {})}")
+    for system_id, reported in fence.get("breaches", {}).items():
+        print(f"  vehicle {system_id} reported of its fence: " + "; ".join(reported["texts"] or ["(FENCE_STATUS)"]))
     for step in summary.get("session", {}).get("steps", []):
         print(f"  {step['step']:<10} {'ok' if step['ok'] else 'FAILED'} {step['wall_time']:6.1f} s {step['message']}")
 
 
-def fly(scenario, link, args, out_dir, origin):
+def fly(scenario, link, args, out_dir, origin, upload_fence=False):
     """The whole session; returns ``(summary, ok)``. Every path ends with the vehicles landed
     (or a message saying which could not)."""
     start = initial_plant_state(scenario)  # where the diagram's quads start: the slots, at rest
     settings = SessionSettings(discover_timeout=args.discover_timeout)
     session = Session(link, scenario.num_quads, start[:, :3], float(np.median(start[:, 5])), scenario.obstacles,
-                      scenario.library.safety_diameter, scenario.params.radius, settings, world_reference=origin)
+                      scenario.library.safety_diameter, scenario.params.radius, settings, world_reference=origin,
+                      volume=scenario.world.volume, fence_action=args.fence_action if upload_fence else None)
     summary, error, interrupted = {}, None, False
     try:
         for name in OUTBOUND_STEPS:
-            session.run_step(name, getattr(session, name))
+            if name != "fence" or upload_fence:
+                session.run_step(name, getattr(session, name))
         swarm = MavlinkSwarm(link, session.system_ids, period=1.0 / args.rate,
                              loss_timeout=settings.loss_timeout, on_loss=args.on_loss,
                              keep_out_radius=2 * scenario.params.radius + settings.margin)
@@ -161,8 +189,11 @@ def fly(scenario, link, args, out_dir, origin):
     log = log_arrays(link)
     np.savez_compressed(out_dir / "link_log.npz", **log)
     vehicles = [i for i in session.system_ids if i in link.vehicles]
+    report = session.report()
+    report["fence"] = {**(report["fence"] or {"uploaded": False}), "breaches": breach_reports(link, vehicles)}
+    report["fence"].setdefault("uploaded", True)
     summary.update({
-        "session": {**session.report(), "error": error or (None if landed else "not every vehicle landed"),
+        "session": {**report, "error": error or (None if landed else "not every vehicle landed"),
                     "interrupted": interrupted, "landed": landed, "on_loss": args.on_loss},
         "link": {"vehicles": link_statistics(link), "sockets": socket_counters(link), "rate": args.rate,
                  "keepalive_targets": link.keepalive_targets},

@@ -42,6 +42,8 @@ from drake_vrb.mavlink.link import GROUND_COMPONENT_ID, GROUND_SYSTEM_ID, LOOPBA
 
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
 TARGET_MASK = modes.MASK_POSITION_VELOCITY_ACCELERATION_YAW
+MISSION_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT",
+                   "MISSION_ITEM")
 
 
 @dataclasses.dataclass
@@ -66,6 +68,9 @@ class VehicleRecord:
     texts: list = dataclasses.field(default_factory=list)  # (wall, severity, text)
     acks: list = dataclasses.field(default_factory=list)
     params: dict = dataclasses.field(default_factory=dict)
+    param_types: dict = dataclasses.field(default_factory=dict)  # name -> MAV_PARAM_TYPE it reported
+    mission: list = dataclasses.field(default_factory=list)  # mission-protocol messages to us, unread
+    fence_status: object = None  # its last FENCE_STATUS (ArduPilot)
     last_sequence: int = -1
     received: int = 0
     lost: int = 0
@@ -242,6 +247,12 @@ class SwarmLink:
             if record.autopilot == modes.AUTOPILOT_PX4 and message.param_type != mavlink.MAV_PARAM_TYPE_REAL32:
                 value = struct.unpack("<i", struct.pack("<f", value))[0]  # PX4 sends integers bytewise
             record.params[message.param_id] = value
+            record.param_types[message.param_id] = message.param_type
+        elif kind in MISSION_REPLIES:
+            if message.target_system in (0, GROUND_SYSTEM_ID):
+                record.mission.append(message)
+        elif kind == "FENCE_STATUS":
+            record.fence_status = message
         elif kind == "TIMESYNC" and message.tc1 != 0:
             record.round_trips.append(now - message.ts1 * 1e-9)
 

@@ -3,12 +3,15 @@ message that names the vehicle that failed it:
 
 1. ``discover``: heartbeats from N autopilots (PX4 or ArduPilot);
 2. ``preflight``: each has a valid position and home, is landed and disarmed, stands inside the
-   scenario's area, clear of the obstacles and of the other vehicles;
+   scenario's area and flight volume (its fences and ceiling, and so does its takeoff), clear of
+   the obstacles and of the other vehicles;
+   ``fence`` (with a ``fence_action``): the flight volume uploaded as every vehicle's own fence
+   and verified (``drake_vrb.vehicles.fence_upload``);
 3. ``assign``: vehicles to the initial formation's slots, minimum total squared distance;
 4. ``arm`` (ArduPilot: in GUIDED), ``takeoff`` (MAV_CMD_NAV_TAKEOFF), ``offboard`` (targets
    streamed, then PX4 OFFBOARD / ArduPilot GUIDED);
 5. ``to_slots``: a checked collision-free transit (``drake_vrb.vehicles.transit``) from where the
-   vehicles hover to their slots;
+   vehicles hover to their slots, inside the flight volume;
 6. (the caller hands over to the VRB: the swarm diagram with ``MavlinkSwarm``);
 7. ``return`` and ``land``: a checked transit back above the spawn points, MAV_CMD_NAV_LAND,
    landed and disarmed. Lost vehicles are blocked regions for the return; if no return plan
@@ -29,7 +32,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drake_vrb.mavlink import modes
-from drake_vrb.vehicles.transit import TransitError, assign_slots, plan_transit
+from drake_vrb.vehicles.fence_upload import FenceUploadError, install_fences
+from drake_vrb.vehicles.transit import TransitError, assign_slots, plan_transit, volume_problem
 
 logger = logging.getLogger("drake_vrb.vehicles")
 
@@ -69,6 +73,7 @@ class SessionSettings:
     arrival_timeout: float = 15.0  # vehicle s after the planned transit ends
     area_margin: float = 20.0  # m around the scenario's formation and obstacles
     loss_timeout: float = 1.0  # wall s without telemetry before a vehicle is lost
+    fence_timeout: float = 5.0  # wall s for the fences' upload, download and parameters
 
 
 class Session:
@@ -83,10 +88,12 @@ class Session:
             vehicles; ``quad_radius``: m.
         world_reference: ``(lat, lon, alt)`` of the world origin, or None for the home of the
             lowest system id.
+        volume: the scenario's FlightVolume (None: none); ``fence_action``: with one (a key of
+            ``mavlink.fence.ACTIONS``), the ``fence`` step uploads it as the vehicles' fence.
     """
 
     def __init__(self, link, count, slots, slot_yaw, obstacles, separation, quad_radius, settings=None,
-                 world_reference=None):
+                 world_reference=None, volume=None, fence_action=None):
         self.link, self.count = link, int(count)
         self.slots = np.asarray(slots, dtype=float).reshape(self.count, 3)
         self.slot_yaw = float(slot_yaw)
@@ -100,6 +107,8 @@ class Session:
         self.steps = []  # (name, ok, wall s, message)
         self.plans = {}
         self.failsafe_parameters = {}  # system id -> {name: value}
+        self.volume, self.fence_action = volume, fence_action
+        self.fence_report = None
 
     # -- bookkeeping ----------------------------------------------------------------------------
     def run_step(self, name, function, *args):
@@ -212,6 +221,14 @@ class Session:
                 if surface[k] < needed:
                     where = "inside" if surface[k] < 0 else f"{surface[k]:.2f} m from the surface of"
                     raise SessionError("preflight", f"stands {where} obstacle {k} (its centre needs {needed:.2f} m)", i)
+            if self.volume is not None:
+                margin = self.quad_radius + s.margin
+                problem = volume_problem(self.volume, p, margin, vertical=False)
+                if problem:
+                    raise SessionError("preflight", f"stands outside the flight volume: {problem}", i)
+                problem = volume_problem(self.volume, p + [0.0, 0.0, s.takeoff_altitude], margin, vertical=True)
+                if problem:
+                    raise SessionError("preflight", f"would take off out of the flight volume: {problem}", i)
         for a in range(len(ids)):
             for b in range(a + 1, len(ids)):
                 d = np.linalg.norm(positions[a, :2] - positions[b, :2])
@@ -226,6 +243,16 @@ class Session:
             if missing:
                 logger.warning("preflight: vehicle %d did not report %s: its stream-loss failsafe is unknown", i,
                                missing)
+
+    def fence(self):
+        """Upload the flight volume as every vehicle's own fence, with ``fence_action``, and verify
+        it (``fence_upload.install_fences``)."""
+        homes = {i: float(self.spawn[i][2]) for i in self.system_ids}
+        try:
+            self.fence_report = install_fences(self.link, self.system_ids, self.volume, self.world_reference, homes,
+                                               self.fence_action, self.settings.fence_timeout)
+        except FenceUploadError as error:
+            raise SessionError("fence", str(error), error.system_id) from None
 
     def assign(self):
         ids = self.system_ids
@@ -321,7 +348,7 @@ class Session:
         self._wait_each(step, ids, lambda i: np.linalg.norm(self.link.world_state(i)[:3] - goals[i])
                         < s.arrival_tolerance, self.wall(s.arrival_timeout), "not at its goal")
 
-    def plan(self, step, starts, goals, blocked=()):
+    def plan(self, step, ids, starts, goals, blocked=()):
         s = self.settings
         obstacles = self.obstacles
         if len(blocked):
@@ -334,11 +361,14 @@ class Session:
                                 max_acceleration=s.max_acceleration)
         except TransitError as error:
             raise SessionError(step, f"no collision-free transit: {error}") from None
+        problem = None if self.volume is None else plan.volume_problem(self.volume, self.quad_radius + s.margin)
+        if problem:
+            raise SessionError(step, f"the transit would leave the flight volume: {problem[1]}", ids[problem[0]])
         self.plans[step] = plan
         return plan
 
     def to_slots(self):
-        plan = self.plan("to_slots", self.positions(), self.slots)
+        plan = self.plan("to_slots", self.system_ids, self.positions(), self.slots)
         self.fly("to_slots", plan, self.system_ids, self.slots)
 
     def flying(self):
@@ -355,7 +385,7 @@ class Session:
             self.offboard([i for i in ids if not self.record(i).offboard])
         blocked = [p for p in self.lost.values() if p is not None]
         goals = np.array([[*self.spawn[i][:2], self.spawn[i][2] + self.settings.layer_base] for i in ids])
-        plan = self.plan("return", self.positions(ids), goals, blocked)
+        plan = self.plan("return", ids, self.positions(ids), goals, blocked)
         self.fly("return", plan, ids, goals)
 
     def land(self):
@@ -393,4 +423,5 @@ class Session:
                 "spawn": {str(i): p.tolist() for i, p in self.spawn.items()},
                 "lost": {str(i): (None if p is None else np.asarray(p).tolist()) for i, p in self.lost.items()},
                 "transit_durations": {k: plan.duration for k, plan in self.plans.items()},
-                "failsafe_parameters": {str(i): p for i, p in self.failsafe_parameters.items()}}
+                "failsafe_parameters": {str(i): p for i, p in self.failsafe_parameters.items()},
+                "fence": self.fence_report}

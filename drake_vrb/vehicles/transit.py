@@ -18,9 +18,14 @@ anything comes closer than required.
 
 Assignment of vehicles to slots: minimum total squared distance (scipy's linear_sum_assignment),
 the formation planner's (CAPT's) cost.
+
+A flight volume (:meth:`TransitPlan.volume_problem`): every vehicle's sampled path keeps the
+clearance inside it -- from where it is inside, for a vehicle that starts outside (one its
+autopilot stopped beyond a fence, flown back in).
 """
 
 import dataclasses
+import re
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -28,6 +33,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial.distance import pdist
 
 from drake_vrb.formations.transformation import SMOOTHSTEP
+from drake_vrb.geometry.flight_volume import check_inside
 
 SMOOTHSTEP_PEAK_VELOCITY = 2.4609375  # max s'(u) of the degree-9 smoothstep (at u = 1/2)
 SMOOTHSTEP_PEAK_ACCELERATION = 9.3720  # max |s''(u)|
@@ -38,6 +44,16 @@ _ACCELERATION = np.polynomial.polynomial.polyder(_VELOCITY)
 
 class TransitError(ValueError):
     """No collision-free transit; the message names the vehicles (by index) and the problem."""
+
+
+def volume_problem(volume, points, margin, vertical=True):
+    """What ``check_inside`` says of ``points`` ``(K, 3)`` (the key and the boundary, without its
+    point index), or None if they are ``margin`` inside ``volume``."""
+    try:
+        check_inside(volume, points, margin, "flight_volume", vertical=vertical)
+    except ValueError as error:
+        return re.sub(r"quad \d+ at", "at", str(error))
+    return None
 
 
 def assign_slots(starts, slots):
@@ -207,6 +223,22 @@ class TransitPlan:
                     raise TransitError(f"vehicle {i} would pass {c[i, k]:.3f} m from obstacle {k} at t = {t:.2f} s "
                                        f"(required {clearance:.2f} m)")
         return worst_pair, worst_obstacle
+
+    def volume_problem(self, volume, clearance, step=0.05):
+        """``(vehicle index, what check_inside says)`` of the first vehicle whose path, sampled
+        every ``step`` s, comes within ``clearance`` of the flight volume's boundaries -- from its
+        first sample that far inside, if it starts beyond a boundary -- or None."""
+        times = np.append(np.arange(0.0, self.duration, step), self.duration)
+        samples = np.array([self.sample(t)[0] for t in times])
+        for k in range(samples.shape[1]):
+            path = samples[:, k]
+            start = 0
+            if volume_problem(volume, path[0], -volume.margin):
+                start = next((n for n in range(len(path)) if not volume_problem(volume, path[n], clearance)), -1)
+            problem = volume_problem(volume, path[start:], clearance)
+            if problem:
+                return k, problem
+        return None
 
 
 def _pair(k, n):

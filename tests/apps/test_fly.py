@@ -1,6 +1,7 @@
 """``drake-vrb fly`` end to end against ``drake-vrb vehicles``: five vehicles fly the paper's
 experiments through the whole session with no collision -- measured from telemetry and from
-the simulated vehicles' true states -- and bad input gets a clear message."""
+the simulated vehicles' true states --, a scenario's flight volume becomes every vehicle's own
+fence, and bad input gets a clear message."""
 
 import json
 import signal
@@ -76,8 +77,46 @@ def test_five_vehicles_fly_the_paper_experiments_without_collision(repo, tmp_pat
     assert set(np.unique(log["sent_system_id"])) == {1, 2, 3, 4, 5} and len(log["received_t"]) > 1000
 
 
+def fenced_scenario(repo, tmp_path):
+    """The paper's Experiment I in a fenced field: a 32 x 26 m inclusion, an exclusion circle out
+    of the swarm's way, an 8 m ceiling."""
+    text = (repo / "diagrams" / "paper_exp1_five_quads.yaml").read_text().replace(
+        "../formations/five_quads.yaml", str(repo / "formations" / "five_quads.yaml"))
+    path = tmp_path / "fenced.yaml"
+    path.write_text(text + "flight_volume:\n  ceiling: 8.0\n  margin: 0.2\n"
+                    "  inclusion: {polygon: [[-12.0, -12.0], [20.0, -12.0], [20.0, 14.0], [-12.0, 14.0]]}\n"
+                    "  exclusions: [{center: [-8.0, 10.0], radius: 1.5}]\n")
+    return path
+
+
+@pytest.mark.slow
+def test_fly_uploads_the_flight_volume_as_every_vehicles_fence(repo, tmp_path, vehicle_base_port, capsys):
+    """By default with a volume: uploaded after preflight, read back, GF_ACTION / GF_MAX_VER_DIST
+    set; the flight stays inside (no breach reported, none counted by the vehicles)."""
+    base = vehicle_base_port
+    scenario = str(fenced_scenario(repo, tmp_path))
+    vehicles = start_vehicles(5, base, tmp_path / "vehicles", "--speedup", "2", "--param", "COM_OF_LOSS_T=3")
+    try:
+        code = cli.main(["fly", scenario, "--vehicles", f"udpin:127.0.0.1:{base}-{base + 9}", "--out",
+                         str(tmp_path / "fly"), "--duration", "6", "--fence-action", "return"])
+    finally:
+        stop(vehicles)
+    printed = capsys.readouterr().out
+    session = json.loads((tmp_path / "fly" / "summary.json").read_text())["session"]
+    assert code == 0, (printed, session)
+    assert [step["step"] for step in session["steps"]] == SESSION[:2] + ["fence"] + SESSION[2:]
+    fence = session["fence"]
+    assert fence["uploaded"] and fence["items"] == 5 and fence["action"] == "return" and fence["breaches"] == {}
+    assert fence["parameters"] == {str(i): {"GF_ACTION": 3.0, "GF_MAX_VER_DIST": 8.0} for i in range(1, 6)}
+    assert "fence uploaded to every vehicle: inclusion polygon (4 vertices), exclusion circle (r 1.5 m)" in printed
+    report = json.loads((tmp_path / "vehicles" / "vehicles.json").read_text())
+    assert [(v["fence_items"], v["fence_breaches"]) for v in report["vehicles"]] == [(5, 0)] * 5
+
+
 def test_fly_reports_bad_input_and_missing_vehicles(repo, tmp_path, capsys, free_udp_port):
     scenario = str(repo / "diagrams" / "paper_exp1_five_quads.yaml")
+    assert cli.main(["fly", scenario, "--upload-fence"]) == 2
+    assert "paper_exp1_five_quads.yaml has no flight_volume fence zone or ceiling to upload" in capsys.readouterr().err
     assert cli.main(["fly", scenario, "--vehicles", "tcp:127.0.0.1:5760"]) == 2
     assert "expected udpin:HOST:PORT" in capsys.readouterr().err
     assert cli.main(["fly", str(tmp_path / "none.yaml")]) == 2

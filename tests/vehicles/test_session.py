@@ -1,9 +1,11 @@
-"""The checked session: failures name the step and the vehicle; a whole session (ArduPilot's
-GUIDED path) flies out to the slots and back and lands."""
+"""The checked session: failures name the step and the vehicle; the flight volume is checked
+before takeoff and along every transit; a whole session (ArduPilot's GUIDED path) flies out to
+the slots and back and lands."""
 
 import numpy as np
 import pytest
 
+from drake_vrb.geometry.flight_volume import FenceZone, FlightVolume
 from drake_vrb.mavlink.link import parse_udp_endpoints
 from drake_vrb.vehicles.ground_link import SwarmLink
 from drake_vrb.vehicles.session import Session, SessionError, SessionSettings
@@ -70,3 +72,39 @@ def test_an_ardupilot_session_flies_out_and_back(two_vehicles):
         assert [step["step"] for step in session.steps if step["ok"]][-2:] == ["return", "land"]
     finally:
         link.close()
+
+
+def test_preflight_refuses_a_vehicle_outside_the_flight_volume(two_vehicles):
+    """The vehicles stand at (0, 0) and (0, 2); the check names the vehicle, the key and the
+    boundary -- the fence (standing) and the ceiling (its takeoff column)."""
+    link = two_vehicles()
+    try:
+        fenced = FlightVolume(inclusion=FenceZone(polygon=[[-5.0, -5.0], [5.0, -5.0], [5.0, 1.5], [-5.0, 1.5]]))
+        session = Session(link, 2, SLOTS, 0.0, np.zeros((0, 3)), 0.6, 0.225, volume=fenced)
+        session.discover()
+        with pytest.raises(SessionError, match=r"preflight: vehicle 2: stands outside the flight volume: "
+                                               r"flight_volume.inclusion: at \(-?0.00\d, 2.00\d, -?0.00\d\) is "
+                                               r"inside the fence edge"):
+            session.preflight()
+        low = Session(link, 2, SLOTS, 0.0, np.zeros((0, 3)), 0.6, 0.225, volume=FlightVolume(ceiling=2.8))
+        low.discover()
+        with pytest.raises(SessionError, match=r"preflight: vehicle 1: would take off out of the flight volume: "
+                                               r"flight_volume.ceiling: at \(-?0.00\d, -?0.00\d, 2.5\d\d\) is "
+                                               r"0.[23]\d\d m from the ceiling, within the margin 0.525 m"):
+            low.preflight()
+    finally:
+        link.close()
+
+
+def test_transits_are_checked_against_the_flight_volume():
+    """A transit layer that does not fit under the ceiling, or a path across an exclusion zone, is
+    refused naming the vehicle (planning needs no link)."""
+    start, goal = np.array([[0.0, 0.0, 2.5]]), np.array([[6.0, 0.0, 2.0]])
+    for volume, boundary in ((FlightVolume(ceiling=2.9), "ceiling"),
+                             (FlightVolume(exclusions=[FenceZone(center=[3.0, 0.0], radius=1.0)]), "exclusions")):
+        session = Session(None, 1, goal, 0.0, np.zeros((0, 3)), 0.6, 0.225, volume=volume)
+        with pytest.raises(SessionError, match=rf"to_slots: vehicle 7: the transit would leave the flight volume: "
+                                               rf"flight_volume.{boundary}"):
+            session.plan("to_slots", [7], start, goal)
+    roomy = Session(None, 1, goal, 0.0, np.zeros((0, 3)), 0.6, 0.225, volume=FlightVolume(ceiling=4.0))
+    assert roomy.plan("to_slots", [7], start, goal).duration > 0
