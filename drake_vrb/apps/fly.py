@@ -7,10 +7,10 @@ guided, real or ``drake-vrb vehicles`` -- as one Virtual Rigid Body.
                   [--upload-fence | --no-upload-fence] [--fence-action {hold,return,land,warn}]
 
 The session is the checked sequence of ``drake_vrb.vehicles.session`` (discover, preflight,
-fence, assign, arm, takeoff, offboard, fly to the slots), then the swarm diagram runs in real time with
-the plant replaced by ``MavlinkSwarm`` (targets at ``--rate`` Hz per vehicle, the state from
-telemetry) and the operator flies: the scenario's script, or a live ``--input`` as in ``drake-vrb
-teleop``. At the end -- the duration, Ctrl-C, a failed step or a lost vehicle with ``--on-loss
+fence, assign, arm, takeoff, offboard, fly to the slots), then the swarm diagram runs in real
+time with the plant replaced by ``MavlinkSwarm`` (targets at ``--rate`` Hz per vehicle, the state
+from telemetry) and the operator flies: the scenario's script, or a live ``--input`` as in
+``drake-vrb teleop``. At the end -- the duration, Ctrl-C, a failed step or a lost vehicle with ``--on-loss
 land`` -- every vehicle flies back above its spawn point and lands.
 
 ``--vehicles``: comma-separated ``udpin:HOST:PORT[-LAST]`` (listen; PX4 SITL's vehicles send to
@@ -190,8 +190,8 @@ def fly(scenario, link, args, out_dir, origin, upload_fence=False):
     np.savez_compressed(out_dir / "link_log.npz", **log)
     vehicles = [i for i in session.system_ids if i in link.vehicles]
     report = session.report()
-    report["fence"] = {**(report["fence"] or {"uploaded": False}), "breaches": breach_reports(link, vehicles)}
-    report["fence"].setdefault("uploaded", True)
+    uploaded = report["fence"]
+    report["fence"] = {"uploaded": uploaded is not None, **(uploaded or {}), "breaches": breach_reports(link, vehicles)}
     summary.update({
         "session": {**report, "error": error or (None if landed else "not every vehicle landed"),
                     "interrupted": interrupted, "landed": landed, "on_loss": args.on_loss},

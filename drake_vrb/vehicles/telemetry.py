@@ -85,14 +85,17 @@ def heartbeat(view, autopilot, base_mode, custom_mode):
 
 
 def sys_status(view):
-    """The GEOFENCE bit: present and enabled while a fence is checked (ArduPilot's
-    AC_Fence::sys_status_*), healthy unless breached -- MAVProxy's fence module reports a breach
-    whenever the health bit is clear."""
-    fence = mavlink.MAV_SYS_STATUS_GEOFENCE if view.settings[C.S_FENCE_ACTION] else 0
-    breached = mavlink.MAV_SYS_STATUS_GEOFENCE if view.row[C.C_FENCE_BREACHES] else 0
-    health = ((SENSORS if view.healthy else SENSORS & ~NOT_YET_HEALTHY) | mavlink.MAV_SYS_STATUS_GEOFENCE) & ~breached
-    return mavlink.MAVLink_sys_status_message(SENSORS | fence, SENSORS | fence, health, 250, 16200, 1000, 95, 0, 0, 0,
-                                              0, 0, 0)
+    """The GEOFENCE bit as ArduPilot's ``AC_Fence::sys_status_*`` sets it: present while a fence
+    is checked (zones uploaded or a limit set), enabled unless it only reports, healthy unless
+    breached -- MAVProxy's fence module reports a breach whenever the health bit is clear."""
+    s, geofence = view.settings, mavlink.MAV_SYS_STATUS_GEOFENCE
+    limits = np.isfinite(s[[C.S_FENCE_ALT_MAX, C.S_FENCE_ALT_MIN, C.S_FENCE_RADIUS]]).any()
+    present = geofence if s[C.S_FENCE_ACTION] and (limits or view.fence is not None) else 0
+    enabled = present if s[C.S_FENCE_ACTION] > 1 else 0  # FenceAction: not NONE or WARN
+    healthy = 0 if view.row[C.C_FENCE_BREACHES] else geofence
+    health = (SENSORS if view.healthy else SENSORS & ~NOT_YET_HEALTHY) | healthy
+    return mavlink.MAVLink_sys_status_message(SENSORS | present, SENSORS | enabled, health, 250, 16200, 1000, 95, 0,
+                                              0, 0, 0, 0, 0)
 
 
 def extended_sys_state(view):

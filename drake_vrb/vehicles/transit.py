@@ -233,7 +233,7 @@ class TransitPlan:
         for k in range(samples.shape[1]):
             path = samples[:, k]
             start = 0
-            if volume_problem(volume, path[0], -volume.margin):
+            if volume_problem(volume, path[0], -volume.margin):  # beyond a boundary itself, not only its margin
                 start = next((n for n in range(len(path)) if not volume_problem(volume, path[n], clearance)), -1)
             problem = volume_problem(volume, path[start:], clearance)
             if problem:

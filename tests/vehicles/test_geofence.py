@@ -1,5 +1,6 @@
 """The simulated vehicles' geofence: containment against matplotlib's, the breach check's timing,
-edges, counts, ArduPilot's floor and backup fences, and what each autopilot does on a breach."""
+edges, counts, ArduPilot's floor and backup fences, what each autopilot does on a breach and
+how it reports it (FENCE_STATUS, SYS_STATUS)."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from drake_vrb.geometry.flight_volume import FenceZone, FlightVolume
 from drake_vrb.mavlink.fence import ALT_MAX, ALT_MIN, CIRCLE, POLYGON, fence_items
 from drake_vrb.mavlink.modes import COPTER_MODES
 from drake_vrb.vehicles import commander as C
+from drake_vrb.vehicles import telemetry
 from drake_vrb.vehicles.autopilots import ArduPilot, Px4
 from drake_vrb.vehicles.geofence import check, fence_names, inside_polygon, load_fence, polygon_distance
 from drake_vrb.vehicles.mission_transfer import Transfer
@@ -167,3 +169,23 @@ def test_px4_terminates_and_ardupilot_acts_as_fence_action_says():
     view.row[C.C_LANDED] = C.Landed.IN_AIR
     ardupilot.missions.geofence.cleared(view)
     assert view.events == [(mavlink.MAV_SEVERITY_NOTICE, "Fence breach cleared")]
+
+
+def test_fence_status_and_sys_status_report_the_breach():
+    """ArduPilot's FENCE_STATUS: breached, one breach, of the boundary, its time since boot; the
+    SYS_STATUS GEOFENCE bit present and enabled, not healthy while breached. PX4 sends no
+    FENCE_STATUS; with no fence at all the bit is neither present nor enabled."""
+    geofence_bit = mavlink.MAV_SYS_STATUS_GEOFENCE
+    view, _ = view_of(ArduPilot(), [12.0, 3.0, 4.0], {"FENCE_ENABLE": 1, "FENCE_ACTION": 4})
+    status = telemetry.fence_status(view)
+    assert (status.breach_status, status.breach_count, status.breach_type, status.breach_time) == (
+        1, 1, mavlink.FENCE_BREACH_BOUNDARY, 5000)
+    sys_status = telemetry.sys_status(view)
+    assert sys_status.onboard_control_sensors_present & geofence_bit
+    assert sys_status.onboard_control_sensors_enabled & geofence_bit
+    assert not sys_status.onboard_control_sensors_health & geofence_bit
+    view, _ = view_of(Px4(), [0.0, 0.0, 4.0], {})
+    assert telemetry.fence_status(view) is None
+    assert telemetry.sys_status(view).onboard_control_sensors_health & geofence_bit
+    view.fence = None
+    assert not telemetry.sys_status(view).onboard_control_sensors_present & geofence_bit
