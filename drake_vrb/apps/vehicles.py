@@ -8,10 +8,12 @@ MAVProxy, QGroundControl) and ``drake-vrb fly`` can fly.
 
 Vehicle i (system id i + 1) listens on UDP P + 40 + i and sends to P + i (P + 9 for i > 9), and
 talks to ground stations from P + 4030 + i to the GCS port (PX4's SITL ports for P = 14540, the
-default); docs/vehicles.md explains the layout. Ctrl-C (or ``--duration``) stops; ``--out DIR``
-then holds ``vehicles.json`` (per vehicle: mode, arming, failsafes, messages and link counters)
-and ``vehicles_log.npz`` (the airframes' simulated true states: ``t`` (T,), ``states`` (T, N,
-12) world ENU, Drake's quadrotor state layout).
+default); docs/vehicles.md explains the layout. Each vehicle takes a geofence uploaded over the
+mission protocol and acts on a breach with its GF_ACTION / FENCE_ACTION (``--param
+FENCE_ENABLE=1`` for ArduPilot, whose fence is off by default). Ctrl-C (or ``--duration``) stops;
+``--out DIR`` then holds ``vehicles.json`` (per vehicle: mode, arming, failsafes, fence items and
+breaches, messages and link counters) and ``vehicles_log.npz`` (the airframes' simulated true
+states: ``t`` (T,), ``states`` (T, N, 12) world ENU, Drake's quadrotor state layout).
 """
 
 import json

@@ -64,11 +64,10 @@ class Transfer:
 
 
 class MissionProtocol:
-    """What both autopilots do (module docstring); subclasses give the differences."""
-
-    geofence = None
-    retry, timeout = 1.0, 8.0  # s without the next item: ask again / give up
-    request_int = True
+    """What both autopilots do (module docstring); subclasses give the differences: the
+    flavour's ``geofence``, ``retry`` and ``timeout`` (s without the next item: ask again, give
+    up), ``request_int`` (MISSION_REQUEST_INT or MISSION_REQUEST), the answers to a busy upload
+    and to a bad request, and the hooks below."""
 
     # -- helpers -----------------------------------------------------------------------------------
     @staticmethod
@@ -187,6 +186,7 @@ class MissionProtocol:
 class Px4Missions(MissionProtocol):
     geofence = Px4Geofence()
     retry, timeout = 0.25, 5.0  # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, _PROTOCOL_TIMEOUT_DEFAULT
+    request_int = True
     busy = bad_request = ERROR
 
     @staticmethod
