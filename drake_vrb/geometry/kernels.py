@@ -391,6 +391,24 @@ def distances_kernel(rows, vertices, triangles, planes, points, shapes, distance
         distance[m], gradient[m, 0], gradient[m, 1], gradient[m, 2] = d, gx, gy, gz
 
 
+@kernel(types.void(IN2, IN2, INDEX2, IN2, IN2, INDEX1, types.float64, OUT1))
+def closest_kernel(rows, vertices, triangles, planes, points, shapes, threshold, out):
+    """``out = [smallest signed distance, count below threshold]`` over every pair of points
+    ``(N, 3)`` and shapes ``(S,)``; a pair whose :func:`distance_lower_bound` can neither lower
+    the smallest nor count is skipped (exact: the bound is below the distance)."""
+    best, count = np.inf, 0
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        for m in range(shapes.shape[0]):
+            k = shapes[m]
+            if distance_lower_bound(rows, k, px, py, pz) >= max(best, threshold):
+                continue
+            d = signed_distance(rows, vertices, triangles, planes, k, px, py, pz)[0]
+            best = min(best, d)
+            count += d < threshold
+    out[0], out[1] = best, count
+
+
 @kernel(types.void(IN2, IN2, INDEX1, IN2, OUT1))
 def support_kernel(rows, vertices, shapes, directions, out):
     """:func:`relative_support` of shapes ``(M,)`` along unit directions ``(M, 3)``."""

@@ -4,7 +4,7 @@ gradients, support functions, and the (point, shape) entries within reach (compi
 
 import numpy as np
 
-from drake_vrb.geometry.kernels import distances_kernel, near_kernel, reach_kernel, support_kernel
+from drake_vrb.geometry.kernels import closest_kernel, distances_kernel, near_kernel, reach_kernel, support_kernel
 
 
 def signed_distances(table, points, shapes):
@@ -24,6 +24,18 @@ def distance_matrix(table, points):
     K = len(table)
     d, _ = signed_distances(table, np.repeat(points, K, axis=0), np.tile(np.arange(K), len(points)))
     return d.reshape(len(points), K)
+
+
+def closest(table, points, shapes, threshold):
+    """``(smallest signed distance (m; inf without pairs), pairs below threshold)`` over every
+    point of ``points`` ``(N, 3)`` and shape of ``shapes`` (indices into the table), pruned by
+    bounding radii: the figures of the full distance matrix at a fraction of its cost."""
+    points = np.ascontiguousarray(points, float).reshape(-1, 3)
+    shapes = np.ascontiguousarray(shapes, np.int64)
+    out = np.array([np.inf, 0.0])
+    if len(points) and len(shapes):
+        closest_kernel(table.rows, table.vertices, table.triangles, table.planes, points, shapes, float(threshold), out)
+    return float(out[0]), int(out[1])
 
 
 def support(table, shapes, directions):

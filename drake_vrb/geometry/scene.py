@@ -29,15 +29,19 @@ MOVING_COLOR = (0.85, 0.5, 0.15, 0.75)
 SLAB = 0.02   # m, thickness of the drawn ground, ceiling and fence panels
 
 
+class _NoDeformableHalfSpaceWarning(logging.Filter):
+    """Drops Drake's warning that rigid half-spaces have no deformable contact (logged when a
+    context's proximity engine takes them in): this project queries points, never contact."""
+
+    def filter(self, record):
+        return "half spaces are not currently supported for deformable contact" not in record.getMessage()
+
+
+logging.getLogger("drake").addFilter(_NoDeformableHalfSpaceWarning())
+
+
 def _proximity(scene_graph, source, geometry):
-    # Drake warns that rigid half-spaces have no deformable contact; point queries need none.
-    drake_logger = logging.getLogger("drake")
-    level = drake_logger.level
-    drake_logger.setLevel(logging.ERROR)
-    try:
-        scene_graph.AssignRole(source, geometry, ProximityProperties())
-    finally:
-        drake_logger.setLevel(level)
+    scene_graph.AssignRole(source, geometry, ProximityProperties())
 
 
 def register_world(scene_graph, world, height=20.0, extent=((0.0, 0.0), 50.0)):

@@ -5,7 +5,7 @@
 import numpy as np
 
 from drake_vrb.geometry.movers import PARKED, STATUS_SIZE, place_moving_rows
-from drake_vrb.geometry.queries import distance_matrix
+from drake_vrb.geometry.queries import closest, distance_matrix
 from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE_GROUPS
 
 
@@ -13,25 +13,26 @@ def shape_figures(positions, table, groups, quad_radius):
     """Per sample, against the shapes of a ShapeTable (``groups`` ``(K,)``: OBSTACLE, GROUND,
     CEILING, FENCE): ``(obstacle clearance (T,) m body to surface, obstacle collisions
     (quad, shape) entries, volume clearance (T,) m body to the nearest boundary, ground contacts,
-    fence or ceiling breaches (quad centre beyond))``, from ``positions`` ``(T, N, 3)``."""
+    fence or ceiling breaches (quad centre beyond))``, from ``positions`` ``(T, N, 3)``. Exact,
+    with the pairs that cannot matter pruned by bounding radii (``geometry.queries.closest``)."""
     positions = np.asarray(positions, float)
-    T, N = positions.shape[:2]
-    obstacle, ground = np.isin(groups, OBSTACLE_GROUPS), groups == GROUND
-    boundary = np.isin(groups, (GROUND, CEILING, FENCE))
-    crossing = (groups == CEILING) | (groups == FENCE)
+    T = positions.shape[0]
+    obstacle = np.flatnonzero(np.isin(groups, OBSTACLE_GROUPS))
+    boundary = np.flatnonzero(np.isin(groups, (GROUND, CEILING, FENCE)))
+    ground = np.flatnonzero(groups == GROUND)
+    crossing = np.flatnonzero((groups == CEILING) | (groups == FENCE))
     figures = [np.full(T, np.inf), 0, np.full(T, np.inf), 0, 0]
-    chunk = max(1, 4_000_000 // max(1, N * len(groups)))
-    for start in range(0, T, chunk):
-        block = positions[start:start + chunk]
-        d = distance_matrix(table, block.reshape(-1, 3)).reshape(len(block), N, len(groups))
-        body = d - quad_radius
-        if obstacle.any():
-            figures[0][start:start + chunk] = body[..., obstacle].min(axis=(1, 2))
-            figures[1] += int(np.count_nonzero(body[..., obstacle] < 0))
-        if boundary.any():
-            figures[2][start:start + chunk] = body[..., boundary].min(axis=(1, 2))
-        figures[3] += int(np.count_nonzero(body[..., ground] < 0))
-        figures[4] += int(np.count_nonzero(d[..., crossing] < 0))
+    for k in range(T):
+        points = positions[k]
+        if obstacle.size:
+            d, collisions = closest(table, points, obstacle, quad_radius)
+            figures[0][k], figures[1] = d - quad_radius, figures[1] + collisions
+        if boundary.size:
+            figures[2][k] = closest(table, points, boundary, -np.inf)[0] - quad_radius
+        if ground.size:
+            figures[3] += closest(table, points, ground, quad_radius)[1]
+        if crossing.size:
+            figures[4] += closest(table, points, crossing, 0.0)[1]
     return tuple(figures)
 
 

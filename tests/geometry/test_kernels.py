@@ -156,3 +156,16 @@ def test_near_entries_are_exactly_the_entries_within_reach():
     expected = np.argwhere(full < reach[:, None])
     np.testing.assert_array_equal(np.c_[rows, cols], expected)
     np.testing.assert_array_equal(d, full[rows, cols])
+
+
+@pytest.mark.parametrize("threshold", [-np.inf, 0.0, 0.3, 1.0])
+def test_closest_is_the_full_matrix_smallest_and_count(threshold):
+    """The pruned search gives exactly the smallest distance and the count below the threshold
+    of the full distance matrix, for every shape kind and for subsets of the shapes."""
+    points = RNG.uniform(-3.0, 3.0, (300, 3))
+    full = queries.distance_matrix(TABLE, points)
+    for shapes in (np.arange(len(SPECS)), np.array([0, 4, 6]), np.array([5])):
+        smallest, count = queries.closest(TABLE, points, shapes, threshold)
+        assert smallest == full[:, shapes].min()
+        assert count == int(np.count_nonzero(full[:, shapes] < threshold))
+    assert queries.closest(TABLE, points[:0], np.arange(3), 0.0) == (np.inf, 0)
