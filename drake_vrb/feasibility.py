@@ -5,7 +5,8 @@ quadrotors can physically follow.
 and then :func:`check_flight`; each problem is a ``ValueError`` whose message starts with the
 scenario key. Two kinds of checks:
 
-* **Slots**: the formations' safety diameter must be at least two quad radii.
+* **Slots**: the formations' safety diameter must be at least two quad radii, and the quads
+  as far apart as the safety layer's tracking tube needs (:func:`fit_formations` scales them).
 * **Flight envelope** (``quadrotor.limits``): the control period must keep the sampled hover
   loop stable for the scenario's quadrotor and gains; the teleoperated VRB's top speed and the
   peak accelerations of its stick response (stick filter, velocity pole a, smoothing poles
@@ -15,6 +16,7 @@ scenario key. Two kinds of checks:
   smoothstep) must be within what the rotors can produce.
 """
 
+import dataclasses
 import functools
 import math
 
@@ -271,3 +273,30 @@ def check_flight(config, params, library):
         check_teleop_dynamics(config, envelope, float(np.max(np.linalg.norm(slots[:, :2], axis=1))))
     if len(library) > 1:
         check_transformations(library, config.transformation_duration or library.transformation_duration, envelope)
+
+
+def fit_formations(config, library, tube, notes):
+    """``(library, scale)``: the formation library as large as the tracking ``tube`` needs
+    (``formation_scale``), and ``config.fields.boundary_cutoff`` beyond the tube's margin, each
+    change noted in ``notes``; ValueError naming the key when a set scale leaves the quads too
+    close."""
+    diameter = min(formation.safety_diameter for formation in library)
+    needed = tube.separation / diameter if config.safety.enabled and config.safety.tube else 1.0
+    scale = config.formation_scale or max(1.0, needed)
+    if scale < needed * (1.0 - 1e-9):
+        raise ValueError(f"formation_scale: {scale:g} keeps the quads {scale * diameter:.3g} m apart; the tracking "
+                         f"tube of this environment needs {tube.separation:.3g} m ({tube.describe()}): use "
+                         f"formation_scale >= {needed:.3g}, 0 (as the tube needs), or safety.tube: false")
+    widened = config.safety.enabled and config.safety.tube and tube.obstacle > config.safety.obstacle_margin
+    if widened and config.fields.boundary_cutoff <= tube.margin:
+        cutoff = math.ceil((tube.margin + 0.2) * 10.0) / 10.0
+        notes.append(f"fields.boundary_cutoff: raised from {config.fields.boundary_cutoff:g} to {cutoff:g} m, so that "
+                     f"the VRB keeps its slots beyond the tracking tube's margin ({tube.margin:.3g} m) from the ground "
+                     f"and the flight volume's boundaries")
+        config.fields = dataclasses.replace(config.fields, boundary_cutoff=cutoff)
+    if scale == 1.0:
+        return library, 1.0
+    if not config.formation_scale:
+        notes.append(f"formations: scaled by {scale:.3g} to {scale * diameter:.3g} m between quads, as the "
+                     f"{config.environment.preset} environment's {tube.describe()} needs (formation_scale)")
+    return library.scaled(scale), scale

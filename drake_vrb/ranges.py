@@ -38,6 +38,7 @@ RANGES = {
     "num_quads": Range(1, MAX_QUADS, "(and as many as the formation file has)"),
     "transformation_duration": Range(0.0, TIME_LIMIT, "s (0 = the library's)"),
     "max_tracking_error": Range(0.0, 1e3, "m (0 = the library's safety diameter)"),
+    "formation_scale": Range(0.0, 100.0, "(0 = as the tracking tube needs)"),
     "duration": _positive(TIME_LIMIT, "s"),
     "quadrotor.overrides.mass": Range(1e-4, 1e4, "kg"),
     "quadrotor.overrides.arm_length": Range(1e-3, 100.0, "m"),
@@ -135,7 +136,7 @@ RANGES = {
     "faults[].duration": Range(0.0, TIME_LIMIT, "s"),
     "faults[].drift_speed": Range(0.0, MAX_SPEED, "m/s"),
     "faults[].drift_direction[]": Range(-COORDINATE_LIMIT, COORDINATE_LIMIT),
-    "fault_detection.error": _positive(1e3, "m"),
+    "fault_detection.error": Range(0.0, 1e3, "m (0 = 0.5 m or what the tracking tube lets an estimate trail)"),
     "fault_detection.velocity_error": _positive(1e3, "m/s"),
     "fault_detection.time": _positive(TIME_LIMIT, "s"),
     "fault_detection.acceleration_error": _positive(1e3, "m/s^2"),
@@ -169,6 +170,7 @@ RANGES = {
     "environment.sensing.position.latency": Range(0.0, 10.0, "s"),
     "environment.sensing.position.noise[]": Range(0.0, 100.0, "m"),
     "environment.sensing.position.drift[]": Range(0.0, 100.0, "m"),
+    "environment.sensing.position.common_drift[]": Range(0.0, 100.0, "m"),
     "environment.sensing.position.drift_time": _positive(TIME_LIMIT, "s"),
     "environment.sensing.onboard.latency": Range(0.0, 10.0, "s"),
     "environment.sensing.onboard.velocity_noise[]": Range(0.0, 100.0, "m/s"),
@@ -179,6 +181,8 @@ RANGES = {
     "environment.downwash.jet_constant": _positive(100.0),
     "environment.downwash.spreading_rate": _positive(1.0),
     "environment.downwash.air_density": _positive(100.0, "kg/m^3"),
+    "environment.disturbance.peak[]": Range(0.0, 100.0, "m/s^2"),
+    "environment.disturbance.mean[]": Range(0.0, 100.0, "m/s^2"),
 }
 
 

@@ -18,9 +18,9 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from drake_vrb.environment.config import EnvironmentConfig, resolve_environment
-from drake_vrb.faults.config import Fault, FaultDetection, check_faults
+from drake_vrb.faults.config import MIN_ERROR, Fault, FaultDetection, check_faults
 from drake_vrb.faults.detection import keep_out_rows
-from drake_vrb.feasibility import check_flight, safety_notes
+from drake_vrb.feasibility import check_flight, fit_formations, safety_notes
 from drake_vrb.fields.fields import VectorFieldParams
 from drake_vrb.formations.library import FormationLibrary
 from drake_vrb.geometry.config import Obstacle, mover, obstacle_spec
@@ -37,6 +37,7 @@ from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
 from drake_vrb.ranges import check_ranges
 from drake_vrb.safety.filter import SafetyParams, safety_constants
+from drake_vrb.safety.tube import Tube, tracking_tube
 from drake_vrb.shipped import find_file, shipped_file
 from drake_vrb.vrb.sources import VrbDynamicsParams
 from drake_vrb.world_checks import check_start, check_volume
@@ -132,6 +133,7 @@ class Scenario:
     initial_formation: str = ""
     transformation_duration: float = 0.0  # s; 0 = the formation library's own duration
     max_tracking_error: float = 0.0  # m; 0 = the formation library's safety diameter
+    formation_scale: float = 0.0  # 0 = as the tracking tube needs (1 in the ideal world)
     quadrotor: QuadrotorConfig = dataclasses.field(default_factory=QuadrotorConfig)
     initial_vrb: VrbPose = dataclasses.field(default_factory=VrbPose)
     obstacles: list[Obstacle] = dataclasses.field(default_factory=list)
@@ -173,6 +175,8 @@ class LoadedScenario:
             can brake from.
         environment: ``config.environment`` over its preset, every figure filled in;
             ``ideal``: True if it adds nothing (``environment.config.resolve_environment``).
+        tube: the safety layer's tracking tube in this environment (``safety.tube.Tube``).
+        formation_scale: the factor the library's formations were scaled by (1: as loaded).
     """
 
     config: Scenario
@@ -187,6 +191,8 @@ class LoadedScenario:
     notes: tuple = ()
     environment: EnvironmentConfig = dataclasses.field(default_factory=EnvironmentConfig)
     ideal: bool = True
+    tube: Tube = None
+    formation_scale: float = 1.0
 
     @property
     def num_quads(self):
@@ -209,27 +215,41 @@ class LoadedScenario:
         """m: a quad farther than this from its reference ends the run as failed."""
         return self.config.max_tracking_error or self.library.safety_diameter
 
+    @property
+    def allowances(self):
+        """``(pair, obstacle)`` m: how far a flown quad may be from its reference before two
+        quads could touch (half the layer's separation less a body radius) or one could touch
+        an obstacle (the layer's margin less a body radius)."""
+        constants = self.safety_constants()
+        return 0.5 * constants.separation - self.params.radius, constants.margin - self.params.radius
+
     def initial_vrb_pose(self):
         """``(position (3,), euler (3,))`` of the VRB at t = 0: the first keyframe of a
         choreographed VRB, else ``initial_vrb``."""
-        config = self.config
-        if config.operator.keyframes:
-            frame = config.operator.keyframes[0]
-            return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
-        return (np.asarray(config.initial_vrb.position, dtype=float),
-                np.array([0.0, 0.0, config.initial_vrb.yaw]))
+        return initial_pose(self.config)
 
     @property
     def safety_margin(self):
-        """m kept between a reference and a cylinder surface: the quad's body radius plus
-        ``safety.obstacle_margin``, or less when the initial formation starts closer (then the
-        margin is the start's clearance, and the summary says so)."""
-        return min(self.params.radius + self.config.safety.obstacle_margin, self.start_clearance)
+        """m kept between a reference and an obstacle: the quad's body radius plus the larger of
+        ``safety.obstacle_margin`` and the tracking tube to obstacles, or less when the initial
+        formation starts closer (then the margin is the start's clearance, and the notes say
+        so)."""
+        return min(self.tube.margin if self.tube_applies else self.params.radius + self.config.safety.obstacle_margin,
+                   self.start_clearance)
+
+    @property
+    def tube_applies(self):
+        """True if the layer keeps the tracking tube (``safety.tube``) beyond the formations'
+        safety diameter and ``safety.obstacle_margin``."""
+        return self.config.safety.tube and self.tube is not None
 
     def safety_constants(self):
         """The safety layer's constants for this scenario (``safety.filter.safety_constants``):
-        the separation is the smallest safety diameter of the library's formations."""
+        the separation is the smallest safety diameter of the library's formations (at least the
+        tube's)."""
         separation = min(formation.safety_diameter for formation in self.library)
+        if self.tube_applies:
+            separation = max(separation, self.tube.separation)
         return safety_constants(self.config.safety, self.params, separation, self.config.rates.planning,
                                 margin=self.safety_margin)
 
@@ -240,6 +260,14 @@ class LoadedScenario:
         return SimulatorConfig(integration_scheme="runge_kutta3",
                                max_step_size=self.config.rates.controller, use_error_control=False,
                                target_realtime_rate=1.0 if realtime else 0.0)
+
+
+def initial_pose(config):
+    """``(position (3,), euler (3,))`` of a ``Scenario``'s VRB at t = 0."""
+    if config.operator.keyframes:
+        frame = config.operator.keyframes[0]
+        return np.asarray(frame.position, dtype=float), np.asarray(frame.euler, dtype=float)
+    return np.asarray(config.initial_vrb.position, dtype=float), np.array([0.0, 0.0, config.initial_vrb.yaw])
 
 
 def resolve_path(scenario_dir, name):
@@ -377,24 +405,37 @@ def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
         config.operator.validate(library.names)
     except ValueError as error:
         raise ScenarioError(f"{where}: operator: {error}") from None
+    position, euler = initial_pose(config)
     try:
         check_flight(config, params, library)
-    except ValueError as error:
-        raise ScenarioError(f"{where}: {error}") from None
-    loaded = LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir),
-                            library=library, params=params, obstacles=obstacles, plant=plant, world=world,
-                            notes=tuple(notes + safety_notes(config, params, library)))
-    # The initial formation, placed at the initial VRB pose, must clear every obstacle.
-    position, euler = loaded.initial_vrb_pose()
-    p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T
-    try:
-        start_clearance = check_start(config, params, library, world, p_WQ)
-        check_volume(config, params, library, world)
         environment, ideal = resolve_environment(config.environment, config.quadrotor.preset, params, position[2],
                                                  config.rates.controller, config.num_quads)
+        if not ideal and plant is not PlantKind.SWARM_RK4:
+            raise ValueError(f"plant: the environment ({config.environment.preset} with its figures) is "
+                             f"modelled by the swarm_rk4 plant only, got {plant.value!r}")
+        tube = tracking_tube(environment, config.controller, config.safety, params, config.rates.controller,
+                             min(formation.safety_diameter for formation in library))
+        library, scale = fit_formations(config, library, tube, notes)
+        if scale != 1.0:
+            check_flight(config, params, library)
+        following = tube.terms["disturbance"] + tube.terms["noise"]   # how far an estimate trails its reference
+        if not config.fault_detection.error:
+            config.fault_detection = dataclasses.replace(config.fault_detection, error=max(MIN_ERROR, following))
+        elif config.fault_detection.error < following:
+            notes.append(f"fault_detection.error: {config.fault_detection.error:g} m is within the "
+                         f"{following:.3g} m a healthy quad's estimate may trail its reference in this environment "
+                         f"(the tracking tube's disturbance and noise): healthy quads may be taken for failed")
     except ValueError as error:
         raise ScenarioError(f"{where}: {error}") from None
-    if not ideal and plant is not PlantKind.SWARM_RK4:
-        raise ScenarioError(f"{where}: plant: the environment ({config.environment.preset} with its figures) is "
-                            f"modelled by the swarm_rk4 plant only, got {plant.value!r}")
-    return dataclasses.replace(loaded, start_clearance=start_clearance, environment=environment, ideal=ideal)
+    # The initial formation, placed at the initial VRB pose, must clear every obstacle.
+    p_WQ = position + library[config.initial_formation].positions @ rotation_from_rpy(np.asarray(euler)[None])[0].T
+    try:
+        margin = tube.margin if config.safety.tube else None
+        start_clearance = check_start(config, params, library, world, p_WQ, margin)
+        check_volume(config, params, library, world)
+    except ValueError as error:
+        raise ScenarioError(f"{where}: {error}") from None
+    return LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir), library=library,
+                          params=params, obstacles=obstacles, plant=plant, world=world,
+                          start_clearance=start_clearance, notes=tuple(notes + safety_notes(config, params, library)),
+                          environment=environment, ideal=ideal, tube=tube, formation_scale=scale)

@@ -63,6 +63,7 @@ from drake_vrb.monitoring.log import (
 from drake_vrb.monitoring.outputs import RunOutputs
 from drake_vrb.monitoring.resources import available_memory, check_memory, fitting_duration, gigabytes
 from drake_vrb.monitoring.tracking import TrackingMonitor
+from drake_vrb.monitoring.tube import TubeMonitor, tube_report
 from drake_vrb.operator_input.live import LiveOperatorSource
 from drake_vrb.operator_input.scripted import record_session, write_operator_yaml
 from drake_vrb.quadrotor.controller import FlightFault
@@ -165,6 +166,12 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         builder.Connect(swarm.GetOutputPort("cooperative"), tracking.get_cooperative_input_port())
     builder.Connect(swarm.GetOutputPort("state"), tracking.get_state_input_port())
     builder.Connect(swarm.GetOutputPort("flat_reference"), tracking.get_flat_reference_input_port())
+    tube = builder.AddNamedSystem("tube", TubeMonitor(
+        scenario.num_quads, config.controller, config.rates.controller, scenario.tube, scenario.allowances,
+        exempt=[(fault.quad, fault.time) for fault in config.faults]))
+    for name in ("state", "estimated_state", "flat_reference") + (
+            ("cooperative",) if swarm.HasOutputPort("cooperative") else ()):
+        builder.Connect(swarm.GetOutputPort(name), tube.GetInputPort(name))
     recording = None
     if isinstance(operator_source, LiveOperatorSource):
         recording = record_session(
@@ -230,6 +237,9 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
             "max_tracking_error_bound": float(scenario.max_tracking_error),
             "notes": list(scenario.notes),
             "environment": environment_summary(scenario),
+            "formation_scale": scenario.formation_scale,
+            "tube": tube_report(tube.get_tube_output_port().Eval(tube.GetMyContextFromRoot(context)), scenario.tube,
+                                scenario.allowances),
             **diagnostics(swarm, context),
         })
         script = None

@@ -18,9 +18,10 @@ from drake_vrb.vrb.kinematics import flat_outputs
 from drake_vrb.vrb.min_snap import min_snap_vrb
 
 
-def check_start(config, params, library, world, p_WQ):
+def check_start(config, params, library, world, p_WQ, margin=None):
     """The start the safety layer builds on: the initial formation, at world positions ``p_WQ``
-    ``(N, 3)``, clears every obstacle and keeps the safety margin inside the flight volume
+    ``(N, 3)``, clears every obstacle and keeps the safety ``margin`` (m from a quad's centre;
+    default its radius plus ``safety.obstacle_margin``) inside the flight volume
     (``world``, a ``geometry.world.World``) and, with a downwash metric, keeps the safety diameter
     in it; the acceleration box fits the quad. Returns the smallest distance (m) from a quad to
     an obstacle or a boundary (inf without any); ValueError naming the key."""
@@ -28,7 +29,7 @@ def check_start(config, params, library, world, p_WQ):
     if world:
         distance = distance_matrix(world.table, p_WQ)            # (N, rows)
         groups = world.groups
-        margin = params.radius + config.safety.obstacle_margin
+        margin = params.radius + config.safety.obstacle_margin if margin is None else margin
         for k in range(distance.shape[1]):
             i = int(np.argmin(distance[:, k]))
             if groups[k] == OBSTACLE and distance[i, k] < params.radius:
@@ -37,7 +38,13 @@ def check_start(config, params, library, world, p_WQ):
                                  f"{params.radius - distance[i, k]:.3f} m inside it)")
             start_clearance = min(start_clearance, float(distance[i, k]))
         if world.volume is not None:
-            check_inside(world.volume, p_WQ, margin, "flight_volume")
+            try:
+                check_inside(world.volume, p_WQ, margin, "flight_volume")
+            except ValueError as error:
+                if margin <= params.radius + config.safety.obstacle_margin:
+                    raise
+                raise ValueError(f"{error} (the body radius and the tracking tube of this environment: start "
+                                 f"farther inside, or safety.tube: false)") from None
         if world.movers:     # the scripted movers where they start
             motion = np.array([m.scripted_motion(0.0) if m.trajectory is not None else np.zeros(12)
                                for m in world.movers] + [np.zeros(12)] * len(world.keep_outs))

@@ -34,6 +34,8 @@ FULL = f"""
 num_quads: 5
 formations: {FIVE}
 duration: 2.0
+formation_scale: 1.0
+safety: {{tube: false}}   # the formations as they are, in outdoor_gps's wind and GNSS errors
 quadrotor: {{overrides: {{{', '.join(f'{name}: {getattr(QuadrotorParams(), name)}' for name in OVERRIDES)}}},
              inertia_diagonal: [0.0015, 0.0025, 0.0035]}}
 obstacles: [{{center: [20.0, 0.0], radius: 0.5}},
@@ -67,12 +69,13 @@ environment:
   model_error: {{mass_bias: 0.01, mass_spread: 0.03, inertia_bias: 0.01, inertia_spread: 0.1, thrust_bias: 0.01,
                 thrust_spread: 0.05, torque_bias: 0.01, torque_spread: 0.05}}
   sensing:
-    position: {{period: 0.125, latency: 0.125, noise: [0.02, 0.02, 0.02], drift: [0.1, 0.1, 0.15], drift_time: 60.0,
-               predicted: true}}
+    position: {{period: 0.125, latency: 0.125, noise: [0.02, 0.02, 0.02], drift: [0.03, 0.03, 0.05],
+               common_drift: [0.1, 0.1, 0.15], drift_time: 60.0, predicted: true}}
     onboard: {{latency: 0.0078125, velocity_noise: [0.05, 0.05, 0.05], attitude_noise: [0.004, 0.004, 0.004],
               rate_noise: [0.004, 0.004, 0.004]}}
   downwash: {{enabled: true, rotor_radius: 0.075, depth: 3.0, jet_constant: 5.8, spreading_rate: 0.094,
              air_density: 1.225}}
+  disturbance: {{peak: [4.0, 2.5], mean: [3.0, 1.5]}}
 """
 KEYFRAMES = "keyframes: [{time: 0.0, position: [0, 0, 1.5]}, {time: 5.0, position: [1, 0, 1.5], euler: [0, 0, 0.5]}]"
 
@@ -296,3 +299,36 @@ def test_a_transformation_faster_than_the_brake_is_noted_with_the_remedies(tmp_p
     # the brake's peak deceleration from cruise (exact extremes): BRAKE_PEAK brake_rate v
     _, lowest = brake_accel_range(np.array([[2.0, 0.0, 0.0, 0.0]]), 8.0)
     assert lowest[0] == pytest.approx(-BRAKE_PEAK * 8.0 * 2.0, rel=1e-9)
+
+
+def test_the_formations_grow_to_the_tracking_tube_and_a_smaller_set_scale_is_refused(tmp_path):
+    """indoor_mocap: the library is scaled so that its safety diameter is the tube's
+    separation (noted) and the layer keeps that separation and the tube's margin; outdoors the
+    boundary cutoff is raised past the tube's margin (noted); a set formation_scale below what
+    the tube needs is an error naming the key; safety.tube false keeps the library as it is;
+    the ideal world changes nothing."""
+    ideal = load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 2.0]}\n"))
+    assert ideal.formation_scale == 1.0 and ideal.safety_constants().separation == 0.6
+    indoor = load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 2.0]}\n"
+                                           "environment: {preset: indoor_mocap}\n"))
+    tube = indoor.tube
+    assert indoor.formation_scale == pytest.approx(tube.separation / 0.6)
+    assert indoor.library.safety_diameter == pytest.approx(tube.separation)
+    assert indoor.safety_constants().separation == pytest.approx(tube.separation)
+    assert indoor.safety_constants().margin == pytest.approx(tube.margin)
+    assert any("formations: scaled by" in note for note in indoor.notes)
+    outdoor = load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 4.0]}\n"
+                                            "environment: {preset: outdoor_gps}\n"))
+    assert outdoor.config.fields.boundary_cutoff > outdoor.tube.margin > 0.8
+    assert any("fields.boundary_cutoff: raised from 0.8" in note for note in outdoor.notes)
+    with pytest.raises(ScenarioError, match=r"formation_scale: 1\.5 keeps the quads 0\.9 m apart"):
+        load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 2.0]}\nformation_scale: 1.5\n"
+                                      "environment: {preset: indoor_mocap}\n"))
+    as_is = load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 2.0]}\nsafety: {tube: false}\n"
+                                          "environment: {preset: indoor_mocap}\n"))
+    assert as_is.formation_scale == 1.0 and as_is.safety_constants().separation == 0.6
+
+
+def test_a_start_inside_the_tubes_margin_from_the_ground_names_the_tube(tmp_path):
+    with pytest.raises(ScenarioError, match="ground_height.*the tracking tube of this environment"):
+        load_scenario(write(tmp_path, "initial_vrb: {position: [0.0, 0.0, 1.5]}\nenvironment: {preset: outdoor_gps}\n"))

@@ -163,12 +163,19 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
 
 
 def test_cli_simulate_in_an_environment_logs_truth_estimate_and_reference(tmp_path, capsys):
-    """``--environment outdoor_gps``: the log holds the true positions, the estimates and the
-    references as plain arrays, the summary the tracking error's RMS and 99.9th percentile
-    (recomputed from the log) and the environment flown; the estimate is off the truth by
-    GNSS-sized errors."""
-    assert cli_main(["simulate", str(REPO / "diagrams" / "paper_exp2_obstacles.yaml"), "--environment",
-                     "outdoor_gps", "--duration", "1.0", "--out", str(tmp_path), "--no-progress", "--no-replay"]) == 0
+    """``--environment outdoor_gps`` (the obstacle experiment started 3 m up: the tracking tube
+    keeps references 1.75 m off the ground there): the log holds the true positions, the
+    estimates and the references as plain arrays, the summary the tracking error's RMS and
+    99.9th percentile (recomputed from the log), the environment flown and the tube; the
+    estimate is off the truth by GNSS-sized errors."""
+    source = REPO / "diagrams" / "paper_exp2_obstacles.yaml"
+    raised = tmp_path / "raised.yaml"
+    raised.write_text(source.read_text().replace("position: [-6.0, 0.0, 1.5]", "position: [-6.0, 0.0, 3.0]")
+                      .replace("../formations/", f"{REPO / 'formations'}/"))
+    out = tmp_path / "out"
+    assert cli_main(["simulate", str(raised), "--environment", "outdoor_gps", "--duration", "1.0", "--out", str(out),
+                     "--no-progress", "--no-replay"]) == 0
+    tmp_path = out
     assert "environment outdoor_gps" in capsys.readouterr().out
     summary = json.loads((tmp_path / "summary.json").read_text())
     with np.load(tmp_path / "log.npz") as data:
@@ -180,6 +187,7 @@ def test_cli_simulate_in_an_environment_logs_truth_estimate_and_reference(tmp_pa
     assert 0.01 < summary["rms_estimation_error"] < 0.6
     assert summary["tracking_error_p999"] >= summary["rms_tracking_error"] > 0.005
     assert summary["environment"]["preset"] == "outdoor_gps" and summary["environment"]["figures"]["wind"]["mean"]
+    assert summary["formation_scale"] > 1.0 and summary["tube"]["separation"] > 0.6 and summary["tube"]["held"]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)

@@ -14,6 +14,7 @@ from drake_vrb.math.bounded_yaml import InputFileError
 from drake_vrb.monitoring.interrupts import EXIT_BAD_INPUT
 from drake_vrb.monitoring.outputs import OutputDirError
 from drake_vrb.monitoring.resources import RunTooLarge
+from drake_vrb.monitoring.tube import describe_report
 from drake_vrb.scenario import PLANTS, ScenarioError, load_scenario, resolve_scenario, shipped_file
 from drake_vrb.simulation import exit_code, run_simulation
 
@@ -85,6 +86,11 @@ def print_summary(summary, out_dir):
     if not environment.get("ideal", True):
         print(f"  environment {environment['preset']} (seed {environment['seed']}): estimate "
               f"{summary['rms_estimation_error'] * 100:.2f} cm RMS off the true positions")
+    if summary.get("tube"):
+        line, warning = describe_report(summary["tube"])
+        print(f"  {line}")
+        if warning:
+            print(warning, file=sys.stderr)
     safety = summary.get("safety")
     if safety:
         print(f"  safety layer: intervened {100 * safety['intervening_share']:.1f} % of the time (largest "

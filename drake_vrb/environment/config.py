@@ -81,7 +81,8 @@ class PositionSensingConfig:
     period: float | None = None  # s between fixes; at most the control period: every tick
     latency: float | None = None  # s from a fix to its use
     noise: list[float] | None = None  # m, white, per fix
-    drift: list[float] | None = None  # m, Gauss-Markov
+    drift: list[float] | None = None  # m, Gauss-Markov, each quad's own
+    common_drift: list[float] | None = None  # m, Gauss-Markov, one shared by every quad
     drift_time: float | None = None  # s
     predicted: bool | None = None  # estimate = true position + the fix's error (else the fix)
 
@@ -116,6 +117,16 @@ class DownwashConfig:
 
 
 @dataclasses.dataclass
+class DisturbanceConfig:
+    """Bounds the world's disturbance acceleration stays within, which the safety layer's
+    tracking tube assumes (``safety.tube``): m/s^2, [horizontal, vertical], every control
+    tick's (``peak``) and every 0.25 s average's (``mean``)."""
+
+    peak: list[float] | None = None
+    mean: list[float] | None = None
+
+
+@dataclasses.dataclass
 class EnvironmentConfig:
     """The ``environment`` scenario key (docs/scenarios.md)."""
 
@@ -127,6 +138,7 @@ class EnvironmentConfig:
     model_error: ModelErrorConfig = dataclasses.field(default_factory=ModelErrorConfig)
     sensing: SensingConfig = dataclasses.field(default_factory=SensingConfig)
     downwash: DownwashConfig = dataclasses.field(default_factory=DownwashConfig)
+    disturbance: DisturbanceConfig = dataclasses.field(default_factory=DisturbanceConfig)
 
 
 def given(config):
@@ -167,9 +179,16 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
         figures[section] = _deep(figures[section], values)
     env = _typed(EnvironmentConfig, {**figures, "preset": config.preset, "seed": config.seed})
     wind, aero, downwash = env.wind, env.aerodynamics, env.downwash
+    for name in ("peak", "mean"):
+        value = getattr(env.disturbance, name)
+        if len(value) != 2 or min(value) < 0:
+            raise ValueError(f"environment.disturbance.{name}: expected [horizontal, vertical] m/s^2 >= 0, got {value}")
+    if any(m > p for m, p in zip(env.disturbance.mean, env.disturbance.peak)):
+        raise ValueError(f"environment.disturbance.mean: {env.disturbance.mean} exceeds the peak "
+                         f"{env.disturbance.peak} (an average is at most the largest sample)")
     for key in ("wind.mean", "wind.turbulence", "aerodynamics.parasitic_drag", "sensing.position.noise",
-                "sensing.position.drift", "sensing.onboard.velocity_noise", "sensing.onboard.attitude_noise",
-                "sensing.onboard.rate_noise"):
+                "sensing.position.drift", "sensing.position.common_drift", "sensing.onboard.velocity_noise",
+                "sensing.onboard.attitude_noise", "sensing.onboard.rate_noise"):
         node = env
         for part in key.split("."):
             node = getattr(node, part)
@@ -214,7 +233,7 @@ def resolve_environment(config, vehicle, params, altitude, control_period, num_q
     _check_multiple(env.sensing.onboard.latency, control_period, "sensing.onboard.latency")
     if position.period > control_period:
         _check_multiple(position.period, control_period, "sensing.position.period")
-    if any(position.drift) and position.drift_time <= 0:
+    if (any(position.drift) or any(position.common_drift)) and position.drift_time <= 0:
         raise ValueError("environment.sensing.position.drift_time: a drift needs a correlation time above 0")
     try:
         wake_model(env, params)
@@ -275,7 +294,7 @@ def sensor_channels(env, control_period):
     p, o = env.sensing.position, env.sensing.onboard
     position = Channel(POSITION_COMPONENTS, max(1, int(round(p.period / control_period))),
                        int(round(p.latency / control_period)), tuple(p.noise), tuple(p.drift), p.drift_time,
-                       bool(p.predicted))
+                       bool(p.predicted), tuple(p.common_drift))
     onboard = Channel(ONBOARD_COMPONENTS, 1, int(round(o.latency / control_period)),
                       tuple(o.attitude_noise) + tuple(o.velocity_noise) + tuple(o.rate_noise))
     if position.exact and onboard.exact:

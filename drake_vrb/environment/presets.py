@@ -39,11 +39,24 @@ RotorPy's yaw-moment coefficient is not used: the yaw moment follows the quadrot
   floor), length scales from the flight altitude. Aerodynamics, motors, model error and
   downwash as indoors. Position fixes at 8 Hz (GNSS receivers give 5-10 Hz) 0.125 s late
   (PX4's default GNSS delay EKF2_GPS_DELAY is 110 ms), predicted between fixes by the
-  estimator, with decimetre errors: 0.02 m white plus a drift of 0.1 m horizontally and
-  0.15 m vertically correlated over 60 s (a decimetre-class receiver such as a float-RTK or
-  SBAS fix; a standalone receiver is at metres, RTK fixed at a centimetre). The onboard
+  estimator, with decimetre errors correlated over 60 s (a decimetre-class receiver such as
+  a float-RTK or SBAS fix; a standalone receiver is at metres, RTK fixed at a centimetre): a
+  drift of 0.1 m horizontally and 0.15 m vertically shared by every quad (satellite orbit and
+  clock, ionosphere and troposphere: the bulk of a GNSS error budget, the same for receivers
+  kilometres apart; Kaplan and Hegarty, *Understanding GPS/GNSS*, 3rd ed. 2017, ch. 7) plus
+  each receiver's own 0.03 m horizontally and 0.05 m vertically (multipath) and 0.02 m of
+  white noise. The onboard
   estimate: velocity 0.05 m/s of white noise (GNSS velocity accuracy of u-blox M8 receivers),
   attitude and rates as indoors.
+
+**Disturbance bounds** (``disturbance``: what the safety layer's tracking tube assumes, m/s^2,
+peak / 0.25 s mean, horizontal and vertical): about 1.3 times the largest the shipped
+scenarios measured in each preset with ``monitoring.tube.TubeMonitor`` (the 200-quad letters,
+the five-quad experiments and the pyramid choreography, seed 0): ``ideal`` 0.1 everywhere
+(measured 0.003: the sample hold and the attitude loop's lag), ``indoor_mocap`` 3 / 2.25 and
+2 / 1 (measured 2.1 / 1.7 and 1.3 / 0.7: rotor drag at the transformations' speeds and the
+model error), ``outdoor_gps`` 4 / 3.25 and 2.5 / 1.75 (measured 3.1 / 2.5 and 2.0 / 1.3: the
+wind's drag on top). A run past them is reported (the guarantee does not cover it).
 """
 
 import copy
@@ -74,12 +87,13 @@ _NONE = {
                     for kind in ("bias", "spread")},
     "sensing": {
         "position": {"period": 0.0, "latency": 0.0, "noise": [0.0, 0.0, 0.0], "drift": [0.0, 0.0, 0.0],
-                     "drift_time": 60.0, "predicted": False},
+                     "common_drift": [0.0, 0.0, 0.0], "drift_time": 60.0, "predicted": False},
         "onboard": {"latency": 0.0, "velocity_noise": [0.0, 0.0, 0.0], "attitude_noise": [0.0, 0.0, 0.0],
                     "rate_noise": [0.0, 0.0, 0.0]},
     },
     "downwash": {"enabled": False, "rotor_radius": 0.0, "depth": 0.0, "jet_constant": 5.8, "spreading_rate": 0.094,
                  "air_density": 1.225},
+    "disturbance": {"peak": [0.1, 0.1], "mean": [0.1, 0.1]},
 }
 
 _MODEL_ERROR = {"mass_spread": 0.03, "inertia_spread": 0.10, "thrust_spread": 0.05, "torque_spread": 0.05}
@@ -94,16 +108,18 @@ _CHANGES = {
             "onboard": {**_ONBOARD, "velocity_noise": [0.04, 0.04, 0.04]},
         },
         "downwash": {"enabled": True},
+        "disturbance": {"peak": [3.0, 2.0], "mean": [2.25, 1.0]},
     },
     "outdoor_gps": {
         "wind": {"mean": [3.0, 0.0, 0.0], "turbulence": [0.59, 0.59, 0.3]},
         "model_error": _MODEL_ERROR,
         "sensing": {
-            "position": {"period": 0.125, "latency": 0.125, "noise": [0.02, 0.02, 0.02], "drift": [0.1, 0.1, 0.15],
-                         "drift_time": 60.0, "predicted": True},
+            "position": {"period": 0.125, "latency": 0.125, "noise": [0.02, 0.02, 0.02], "drift": [0.03, 0.03, 0.05],
+                         "common_drift": [0.1, 0.1, 0.15], "drift_time": 60.0, "predicted": True},
             "onboard": {**_ONBOARD, "velocity_noise": [0.05, 0.05, 0.05]},
         },
         "downwash": {"enabled": True},
+        "disturbance": {"peak": [5.0, 2.5], "mean": [4.5, 1.75]},
     },
 }
 

@@ -10,9 +10,12 @@ and a latency, from two sources.
 * The **onboard estimate** (inertial sensors and the onboard filter): attitude, velocity and
   Euler-angle rates at every control tick, ``latency`` late.
 
-Each fix's error is white noise (``noise``) plus a first-order Gauss-Markov drift (``drift``,
-correlation time ``drift_time``: ``d_k = phi d_(k-1) + sqrt(1 - phi^2) drift w_k``,
-``phi = exp(-period / drift_time)``, started stationary), which is how GNSS errors wander.
+Each fix's error is white noise (``noise``) plus first-order Gauss-Markov drifts (correlation
+time ``drift_time``: ``d_k = phi d_(k-1) + sqrt(1 - phi^2) sigma w_k``,
+``phi = exp(-period / drift_time)``, started stationary), which is how GNSS errors wander: each
+quad's own (``drift``: multipath, receiver noise) and one that every quad shares
+(``common_drift``: the satellites' orbit and clock errors and the atmosphere's delays, the
+same for receivers a few kilometres apart -- why differential GNSS works).
 
 Timing, on the control grid of period h (every period and latency a whole number of ticks;
 a period shorter than h samples at every tick, which is all the controller can read): fix j is
@@ -47,9 +50,10 @@ class Channel:
         sample_ticks: control ticks between fixes (>= 1).
         delay_ticks: control ticks from a fix to its use (>= 0).
         noise, drift: ``(len(components),)`` standard deviations of the white error and of
-            the drift (the components' units).
-        drift_time: s, the drift's correlation time (used when any drift is positive).
+            each quad's drift (the components' units).
+        drift_time: s, the drifts' correlation time (used when any drift is positive).
         predicted: the estimate is the true value plus the fix's error (else the fix itself).
+        common_drift: ``(len(components),)`` standard deviations of the drift every quad shares.
     """
 
     components: tuple
@@ -59,12 +63,13 @@ class Channel:
     drift: tuple = ()
     drift_time: float = 1.0
     predicted: bool = False
+    common_drift: tuple = ()
 
     def __post_init__(self):
         k = len(self.components)
         if tuple(self.components) != tuple(range(self.components[0], self.components[0] + k)):
             raise ValueError(f"Channel.components: expected consecutive state indices, got {self.components}")
-        for name in ("noise", "drift"):
+        for name in ("noise", "drift", "common_drift"):
             value = np.broadcast_to(np.asarray(getattr(self, name) or 0.0, dtype=float), (k,))
             if not np.all(np.isfinite(value)) or np.any(value < 0):
                 raise ValueError(f"Channel.{name}: expected {k} non-negative standard deviations, got {value}")
@@ -77,7 +82,7 @@ class Channel:
 
     @property
     def drifts(self):
-        return any(self.drift)
+        return any(self.drift) or any(self.common_drift)
 
     @property
     def exact(self):
@@ -91,9 +96,9 @@ class Channel:
         return np.flatnonzero(self.noise)
 
     def noise_size(self, num_quads):
-        """Standard normal samples per fix: one per noisy component and quad, and one per
-        component and quad with drift."""
-        return num_quads * (len(self.noisy) + (len(self.components) if self.drifts else 0))
+        """Standard normal samples per fix: one per noisy component and quad, and with drift one
+        per component and quad and one per component (the shared drift)."""
+        return num_quads * len(self.noisy) + ((num_quads + 1) * len(self.components) if self.drifts else 0)
 
 
 class _ChannelState:
@@ -110,7 +115,7 @@ class _ChannelState:
         self.white = np.array(c.noise)[noisy]
         self.noisy = slice(noisy[0], noisy[-1] + 1) if noisy.size and np.all(np.diff(noisy) == 1) else noisy
         self.noisy_count = noisy.size
-        self.drift = np.array(c.drift)
+        self.drift, self.common_drift = np.array(c.drift), np.array(c.common_drift)
         self.noise = noise  # the fixes' NoiseStream, or None without error
         self.phi = math.exp(-c.sample_ticks * period / c.drift_time) if c.drifts else 0.0
         self.slots = -(-c.delay_ticks // c.sample_ticks) + 1
@@ -121,7 +126,8 @@ class _ChannelState:
         self.noisy_columns = (slice(first + self.noisy.start, first + self.noisy.stop)
                               if isinstance(self.noisy, slice) else first + self.noisy)
         self.ring = system.DeclareDiscreteState(self.slots * self.size) if self.stateful else None
-        self.drift_index = system.DeclareDiscreteState(self.size) if c.drifts else None
+        # each quad's drift, then the shared one
+        self.drift_index = system.DeclareDiscreteState(self.size + len(c.components)) if c.drifts else None
 
     def fix(self, index, truth, context):
         """``(measurement (N, k), drift (N, k) or None)`` of fix ``index`` (module docstring)."""
@@ -137,13 +143,14 @@ class _ChannelState:
             error[:, self.noisy] = self.white * noise[:white].reshape(n, -1)
         drift = None
         if c.drifts:
-            w = noise[white:].reshape(n, k)
+            w = noise[white:].reshape(n + 1, k)
+            sigma = np.vstack([np.broadcast_to(self.drift, (n, k)), self.common_drift])
             if index == 0:
-                drift = self.drift * w
+                drift = sigma * w
             else:
                 previous = context.get_discrete_state(self.drift_index).get_value().reshape(-1, k)
-                drift = self.phi * previous + math.sqrt(1.0 - self.phi ** 2) * self.drift * w
-            error = error + drift
+                drift = self.phi * previous + math.sqrt(1.0 - self.phi ** 2) * sigma * w
+            error = error + drift[:n] + drift[n]
         return (error if c.predicted else truth[:, self.columns] + error), drift
 
     def seen(self, tick, truth, context):

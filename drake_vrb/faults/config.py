@@ -46,6 +46,9 @@ class Fault:
         return np.array([math.cos(angle), math.sin(angle), 0.0])
 
 
+MIN_ERROR = 0.5  # m, the default fault_detection.error where the tracking tube is narrower
+
+
 @dataclasses.dataclass
 class FaultDetection:
     """How a failure is seen and kept out (``fault_detection``).
@@ -61,7 +64,7 @@ class FaultDetection:
         keep_outs: rows held for failed quads at once (0: one per scheduled fault, at least 2).
     """
 
-    error: float = 0.5
+    error: float = 0.0   # 0: the larger of MIN_ERROR and the tracking tube's (scenario resolution)
     velocity_error: float = 0.6
     time: float = 0.1
     acceleration_error: float = 2.0
@@ -91,7 +94,9 @@ def check_faults(faults, detection, num_quads, duration):
             raise ValueError(f"{where}: termination_delay, duration and drift_speed must be >= 0")
         if fault.drift_direction and (len(fault.drift_direction) != 3 or np.linalg.norm(fault.drift_direction) == 0):
             raise ValueError(f"{where}.drift_direction: expected a nonzero [x, y, z], got {fault.drift_direction}")
-    for name in ("error", "velocity_error", "time", "acceleration_error"):
+    if not detection.error >= 0:
+        raise ValueError(f"fault_detection.error: expected a number >= 0 (0: automatic), got {detection.error}")
+    for name in ("velocity_error", "time", "acceleration_error"):
         if not getattr(detection, name) > 0:
             raise ValueError(f"fault_detection.{name}: expected a positive number, got {getattr(detection, name)}")
     if detection.keep_outs < 0:

@@ -16,6 +16,7 @@ failsafe holds it there). Once failed, a quad stays failed.
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from drake_vrb.faults.config import MIN_ERROR
 from drake_vrb.geometry.movers import (
     ACCELERATION,
     EXTRA_REACH,
@@ -128,7 +129,7 @@ class FaultDetector(LeafSystem):
         lost = (self._status_port.Eval(context) < 0.5) if self._status_port.HasValue(context) else np.zeros(n, bool)
         error = np.sqrt(((state[:, :3] - reference[:, 0]) ** 2).sum(1))
         velocity_error = np.sqrt(((state[:, 6:9] - reference[:, 1]) ** 2).sum(1))
-        off = (error > self.detection.error) | (velocity_error > self.detection.velocity_error)
+        off = (error > (self.detection.error or MIN_ERROR)) | (velocity_error > self.detection.velocity_error)
         over = np.where(off, over + self.period, 0.0)
         failing = (detected < 0) & ((over >= self.detection.time - 1e-12) | lost | ~np.isfinite(error))
         detected[failing] = t

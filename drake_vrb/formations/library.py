@@ -145,6 +145,15 @@ class FormationLibrary:
         """Position of formation ``name`` in ``names``."""
         return self._index[self[name].name]
 
+    def scaled(self, factor):
+        """This library with every formation ``factor`` (> 0) times as large: slots and safety
+        diameters scaled, edges and the durations kept (transformations are planned anew)."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise FormationError(f"{self.source}: scale factor must be positive, got {factor!r}")
+        formations = [Formation(f.name, f.positions * factor, f.safety_diameter * factor, edges=f.edges)
+                      for f in self._formations]
+        return FormationLibrary(formations, self.transformation_duration, self.source, self.planning_latency)
+
     def transformation(self, a, b, duration=None):
         """Cached ``plan_transformation(self[a], self[b], duration or the library default)``."""
         fa, fb = self[a], self[b]

@@ -71,6 +71,9 @@ class SafetyParams:
         descent: the downward acceleration limit, as a share of g.
         mover_horizon: s over which a moving obstacle's reach is certified against (0, the
             default: 10 / brake_rate, by when a braked reference has shed 99 % of its speed).
+        tube: keep the tracking tube of the environment (``safety.tube``): the references at
+            least ``2 R + 2 rho`` apart and ``R + rho`` off obstacles, the formations scaled
+            to fit (``formation_scale``); false keeps only the diameter and obstacle_margin.
     """
 
     enabled: bool = True
@@ -86,6 +89,7 @@ class SafetyParams:
     thrust_use: float = 0.6
     descent: float = 0.6
     mover_horizon: float = 0.0
+    tube: bool = True
 
     def __post_init__(self):
         for name in ("obstacle_margin", "brake_rate", "rejoin_rate", "rejoin_error", "rejoin_speed",

@@ -47,7 +47,8 @@ def test_a_figure_over_a_preset_replaces_only_itself():
     env, _ = resolve(EnvironmentConfig(preset="outdoor_gps", wind=WindConfig(mean=[6.0, 0.0, 0.0]),
                                        sensing=SensingConfig(position=PositionSensingConfig(noise=[0.1, 0.1, 0.1]))))
     assert env.wind.mean == [6.0, 0.0, 0.0] and env.wind.turbulence == [0.59, 0.59, 0.3]
-    assert env.sensing.position.noise == [0.1, 0.1, 0.1] and env.sensing.position.drift == [0.1, 0.1, 0.15]
+    assert env.sensing.position.noise == [0.1, 0.1, 0.1] and env.sensing.position.drift == [0.03, 0.03, 0.05]
+    assert env.sensing.position.common_drift == [0.1, 0.1, 0.15]
     np.testing.assert_allclose(env.wind.length_scales, mil_length_scales(1.5))
 
 

@@ -104,6 +104,24 @@ def test_white_noise_and_drift_have_their_statistics():
     assert lag == pytest.approx(math.exp(-H / tau), abs=0.01)
 
 
+def test_a_common_drift_is_shared_and_an_own_drift_is_not():
+    """With only a shared drift every quad's error is the same, of the drift's deviation; with
+    both, the error between two quads has only the own drifts' sqrt(2) sigma (the shared
+    part cancels) while each quad's error has the sum of both variances."""
+    ticks, tau = 3000, 0.5
+    truth = np.array([Truth.at(k * H)[:, :3] for k in range(ticks)])
+    _, shared = fly(Channel(POSITION_COMPONENTS, 1, 0, drift_time=tau, predicted=True, common_drift=(0.1,) * 3),
+                    EXACT_ONBOARD, ticks, seed=6)
+    d = shared[:, :, :3] - truth
+    np.testing.assert_allclose(d, np.broadcast_to(d[:, :1], d.shape), atol=1e-12)
+    assert d.std() == pytest.approx(0.1, rel=0.3)
+    _, both = fly(Channel(POSITION_COMPONENTS, 1, 0, drift=(0.03,) * 3, drift_time=tau, predicted=True,
+                          common_drift=(0.1,) * 3), EXACT_ONBOARD, ticks, seed=6)
+    d = both[:, :, :3] - truth
+    assert (d[:, 0] - d[:, 1]).std() == pytest.approx(math.sqrt(2) * 0.03, rel=0.3)
+    assert d.std() == pytest.approx(math.hypot(0.1, 0.03), rel=0.3)
+
+
 def test_onboard_noise_and_a_seed_reproduce_a_run():
     onboard = Channel(ONBOARD_COMPONENTS, noise=(0.004,) * 3 + (0.05,) * 3 + (0.004,) * 3)
     _, a = fly(Channel(POSITION_COMPONENTS), onboard, 10, seed=7)

@@ -31,7 +31,10 @@ EXP2 = REPO / "diagrams" / "paper_exp2_obstacles.yaml"
 
 
 def with_environment(scenario, **environment):
-    config = dataclasses.replace(scenario.config, environment=EnvironmentConfig(**environment))
+    """The scenario in an environment, started 3 m up (outdoor_gps's tracking tube keeps the
+    references 1.75 m off the ground)."""
+    start = dataclasses.replace(scenario.config.initial_vrb, position=[*scenario.config.initial_vrb.position[:2], 3.0])
+    config = dataclasses.replace(scenario.config, environment=EnvironmentConfig(**environment), initial_vrb=start)
     return resolve_scenario(config, scenario.source, scenario.base_dir)
 
 
@@ -77,7 +80,7 @@ def test_a_seed_reproduces_a_flight_in_wind_and_gnss_noise():
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c, atol=1e-3)
     error = np.linalg.norm((a_estimate - a).reshape(-1, 12)[:, :3], axis=1)
-    assert 0.01 < error.mean() < 0.6  # a drift of 0.1-0.15 m per axis plus 0.02 m noise
+    assert 0.01 < error.mean() < 0.6  # drifts of 0.1-0.15 m (shared) and 0.03-0.05 m per axis, 0.02 m noise
 
 
 def test_downwash_pushes_the_quad_below_down():

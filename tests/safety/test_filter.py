@@ -100,6 +100,27 @@ def test_reference_is_one_c4_trajectory_inside_the_acceleration_box(exp2_at_2_m_
 
 
 @pytest.mark.slow
+def test_real_world_battery_sessions(repo, tmp_path):
+    """The first session of three real-world families (bench_safety.py --real-world runs all
+    54): the throttle held down indoors, a fenced-in flight and full stick at a cylinder
+    outdoors -- no collision, no ground contact, no fence breach, every reference margin kept,
+    and the flight inside its tracking tube's bounds."""
+    sweep = load_sweep(repo / "diagrams" / "sweeps" / "real_world_battery.yaml")
+    first = tuple(dataclasses.replace(family, sessions=dataclasses.replace(family.sessions, count=1))
+                  for family in sweep.families
+                  if family.name in ("indoor throttle down", "outdoor fenced", "outdoor full stick"))
+    runs = expand(dataclasses.replace(sweep, families=first))
+    assert len(runs) == 3
+    for k, run in enumerate(runs):
+        summary = run_simulation(run.scenario, tmp_path / str(k), progress=False, replay=False, plots=False)
+        safety, tube = summary["safety"], summary["tube"]
+        assert summary["collisions"] == summary["ground_contacts"] == summary["fence_breaches"] == 0, run.family
+        assert safety["violations"] == 0 and tube["held"], (run.family, tube["exceeded"])
+        assert summary["reference_min_separation"] >= safety["separation"] - 1e-6, run.family
+        assert tube["peak_tracking_error"] <= tube["allowances"]["pair"], run.family
+
+
+@pytest.mark.slow
 def test_safety_battery_sessions(repo, tmp_path):
     """One random-stick and one full-stick session of five quads and a full-stick session of
     fifty, from the battery (benchmarks/bench_safety.py runs all of them)."""
