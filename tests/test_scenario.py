@@ -179,4 +179,4 @@ def test_shipped_files_are_found_from_any_folder_by_path_or_short_name(tmp_path,
             find_file(name, kind)
     assert set(shipped_files("scenario")) >= {"paper_exp1_five_quads", "paper_exp2_obstacles", "paper_200_msl",
                                               "battery_5_quads"}
-    assert set(shipped_files("sweep")) == {"safety_battery", "speed_vs_clearance"}
+    assert set(shipped_files("sweep")) == {"safety_battery", "speed_vs_clearance", "real_world_battery", "presets"}

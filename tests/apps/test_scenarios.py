@@ -40,7 +40,7 @@ def test_commands_take_shipped_names_from_any_folder(tmp_path, monkeypatch, caps
 def installed_venv(root):
     """A fresh virtual environment at ``root`` with drake-vrb installed from a wheel built from
     this checkout (``pip wheel . --no-deps``, offline: the build uses this environment's
-    setuptools), its dependencies taken from this environment's site-packages (a .pth file)."""
+    setuptools), its dependencies then taken from this environment's site-packages (a .pth file)."""
     source = root / "src"
     shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info",
                                                                "__pycache__", ".pytest_cache"))
@@ -52,10 +52,12 @@ def installed_venv(root):
                    check=True)
     site = pathlib.Path(subprocess.run([venv / "bin" / "python", "-c", "import sysconfig; print(sysconfig.get_path("
                                         "'purelib'))"], check=True, capture_output=True, text=True).stdout.strip())
-    ours = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
-    (site / "dependencies.pth").write_text("\n".join(sorted(ours)) + "\n")
     subprocess.run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install", "--no-deps",
                     "--no-index", "--quiet", str(wheel)], check=True)
+    # After the install: with this environment's site-packages visible, pip would find drake-vrb there (a
+    # non-editable install) and install nothing.
+    ours = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
+    (site / "dependencies.pth").write_text("\n".join(sorted(ours)) + "\n")
     return venv
 
 
