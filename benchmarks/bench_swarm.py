@@ -25,9 +25,16 @@ Sizes above --switch-up-to (default 5000) fly without the switch, marked so in t
 dense assignment's cost matrices alone are 3 GB at N = 10000 (set it higher once the planner
 scales).
 
+Every table opens with the machine it was measured on: the CPU model, the cores this process
+may use, the kernels' thread setting (``--threads``, passed to each run as ``DRAKE_VRB_THREADS``)
+and the load average before and after (``os.getloadavg()``: the machine may be shared, and wall
+times then include waiting for the CPU). Besides the mean, every row gives its slowest simulated
+second ("slow RTF": the real-time factor of the simulated second that took longest, by wall
+time, and "slow cpu" by CPU time), which is what decides whether a show keeps up with real time.
+
 Run:  python benchmarks/bench_swarm.py [--sizes 5 50 200 1000 5000 10000] [--duration 10] [--no-switch]
                                        [--switch-up-to N] [--frame-period S] [--scenario FILE ...]
-                                       [--profile N] [--environment PRESET]
+                                       [--profile N] [--environment PRESET] [--threads K ...]
 e.g.  python benchmarks/bench_swarm.py --sizes --scenario diagrams/show_5000.yaml --duration 60
 """
 
@@ -36,7 +43,9 @@ import cProfile
 import dataclasses
 import functools
 import json
+import os
 import pathlib
+import platform
 import pstats
 import resource
 import subprocess
@@ -114,6 +123,7 @@ class StageTimers:
         self.first_step = None  # perf_counter / process_time at the plant's first and last steps
         self.loop_peak_mb = 0.0
         self.last_step = None
+        self.steps = []  # (simulated time, perf_counter, process_time) at every plant step
         self._stack = []
 
     def install(self):
@@ -148,6 +158,7 @@ class StageTimers:
                 now = (time.perf_counter(), time.process_time())
                 self.first_step = self.first_step or now
                 self.last_step = now
+                self.steps.append((args[1].get_time(), *now))
                 self.loop_peak_mb = peak_rss_mb()  # before any output is written
             stack.append(0.0)
             start = time.process_time()
@@ -160,6 +171,36 @@ class StageTimers:
                 if stack:
                     stack[-1] += elapsed
         return timed
+
+
+def slowest_second(steps):
+    """``(wall RTF, cpu RTF)`` of the slowest whole simulated second of ``steps`` ((simulated
+    time, wall, cpu) at every plant step), or the whole run's when it is shorter than 2 s."""
+    times = [t for t, _, _ in steps]
+    marks = [next(k for k, t in enumerate(times) if t >= second - 1e-9)
+             for second in range(int(times[0] + 1.0 - 1e-9), int(times[-1] + 1e-9) + 1)]
+    if len(marks) < 2:
+        marks = [0, len(steps) - 1]
+    spans = [(steps[b][0] - steps[a][0], steps[b][1] - steps[a][1], steps[b][2] - steps[a][2])
+             for a, b in zip(marks, marks[1:])]
+    return (min(sim / max(wall, 1e-9) for sim, wall, _ in spans),
+            min(sim / max(cpu, 1e-9) for sim, _, cpu in spans))
+
+
+def machine():
+    """The machine and the settings a table was measured with, one line."""
+    model = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            model = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {os.cpu_count()} cores ({usable} usable), Python {platform.python_version()}"
+
+
+def load():
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def generated_scenario(n, folder, switch=True, frame_period=0.0625):
@@ -232,6 +273,8 @@ def measure(path, duration, out, safety=True, environment=None):
     steps = summary["simulated_time"] / scenario.config.rates.controller
     wall = summary["wall_time"]
     cpu = timers.last_step[1] - timers.first_step[1]
+    slow_rtf, slow_cpu = slowest_second(timers.steps)
+    from drake_vrb.math import compiled
     stage_us = {stage: 1e6 * seconds / steps for stage, seconds in timers.seconds.items()}
     stage_us["planner"] -= 1e6 * timers.plan_cpu / steps
     stage_us["framework"] = 1e6 * (cpu - timers.plan_cpu) / steps - sum(stage_us.values())
@@ -246,6 +289,9 @@ def measure(path, duration, out, safety=True, environment=None):
         "sim": summary["simulated_time"],
         "wall": wall,
         "rtf": summary["real_time_factor"],
+        "slow_rtf": slow_rtf,
+        "slow_cpu": slow_cpu,
+        "threads": compiled.num_threads(),
         "rtf_no_plan": summary["simulated_time"] / max(wall - timers.plan_seconds, 1e-9),
         "rtf_cpu": summary["simulated_time"] / max(cpu - timers.plan_cpu, 1e-9),
         "us_step": 1e6 * (wall - timers.plan_seconds) / steps,
@@ -293,37 +339,42 @@ def profile_simulation(path, duration):
     pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
 
 
-def run_child(path, duration, safety=True, environment=None):
-    """``measure`` in a fresh interpreter (own peak memory); returns its dict."""
+def run_child(path, duration, safety=True, environment=None, threads=None):
+    """``measure`` in a fresh interpreter (own peak memory), the kernels on ``threads`` threads
+    (None: the default); returns its dict."""
+    env = dict(os.environ)
+    if threads is not None:
+        env["DRAKE_VRB_THREADS"] = str(threads)
     with tempfile.TemporaryDirectory() as tmp:
         result = subprocess.run([sys.executable, __file__, "--child", str(path), "--duration", str(duration),
                                  "--out", tmp, *([] if safety else ["--no-safety"]),
                                  *([] if environment is None else ["--environment", environment])],
-                                capture_output=True, text=True)
+                                capture_output=True, text=True, env=env)
     if result.returncode:
         raise SystemExit(f"{path}: benchmark child failed:\n{result.stderr[-3000:]}")
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def print_table(rows):
-    print(f"{'N':>6} {'environment':>12} {'switch':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} "
-          f"{'RTF w/o plan':>12} {'RTF cpu':>7} "
+def print_table(rows, loads):
+    print(f"\n{machine()}; {loads[0]} before, {loads[1]} after")
+    print(f"{'N':>6} {'threads':>7} {'environment':>12} {'switch':>6} {'Hz':>4} {'sim s':>5} {'wall s':>7} {'RTF':>6} "
+          f"{'slow RTF':>8} {'slow cpu':>8} {'RTF w/o plan':>12} {'RTF cpu':>7} "
           f"{'us/step':>8} {'plan s':>7} {'plan cpu':>8} {'start s':>7} {'start cpu':>9} {'peak MB':>7} "
           f"{'loop MB':>7} {'log MB':>6} {'replay MB':>9} {'collisions':>10} {'RMS track mm':>12} "
           f"{'p99.9 mm':>8}")
     for r in rows:
-        print(f"{r['n']:>6} {r['environment']:>12} {'yes' if r['switch'] else 'no':>6} {r['rate']:>4.0f} "
-              f"{r['sim']:>5.1f} "
-              f"{r['wall']:>7.2f} {r['rtf']:>6.2f} "
+        print(f"{r['n']:>6} {r['threads']:>7} {r['environment']:>12} {'yes' if r['switch'] else 'no':>6} "
+              f"{r['rate']:>4.0f} {r['sim']:>5.1f} {r['wall']:>7.2f} {r['rtf']:>6.2f} {r['slow_rtf']:>8.2f} "
+              f"{r['slow_cpu']:>8.2f} "
               f"{r['rtf_no_plan']:>12.2f} {r['rtf_cpu']:>7.2f} {r['us_step']:>8.0f} {r['plan_s']:>7.2f} "
               f"{r['plan_cpu_s']:>8.2f} {r['first_step_s']:>7.2f} {r['first_step_cpu_s']:>9.2f} "
               f"{r['peak_mb']:>7.0f} {r['loop_peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
               f"{r['collisions']:>10} {1e3 * r['rms_tracking']:>12.2f} {1e3 * r['p999_tracking']:>8.2f}")
     names = list(rows[0]["stages"])
     print("\nCPU time per control step by stage (us, exclusive):")
-    print(f"{'N':>6} " + " ".join(f"{name:>10}" for name in names))
+    print(f"{'N':>6} {'threads':>7} " + " ".join(f"{name:>10}" for name in names))
     for r in rows:
-        print(f"{r['n']:>6} " + " ".join(f"{r['stages'][name]:>10.0f}" for name in names))
+        print(f"{r['n']:>6} {r['threads']:>7} " + " ".join(f"{r['stages'][name]:>10.0f}" for name in names))
 
 
 def main():
@@ -342,6 +393,8 @@ def main():
     parser.add_argument("--no-safety", action="store_true", help="fly without the safety layer (for its cost)")
     parser.add_argument("--environment", default=None,
                         help="fly every scenario in this environment preset (ideal, indoor_mocap, outdoor_gps)")
+    parser.add_argument("--threads", type=int, nargs="*", default=[None],
+                        help="run every size with the kernels on each of these thread counts (default: all cores)")
     parser.add_argument("--child", type=pathlib.Path, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=pathlib.Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -350,18 +403,20 @@ def main():
                                  environment=args.environment)))
         return
     rows = []
+    loads = [load()]
     with tempfile.TemporaryDirectory() as tmp:
         folder = pathlib.Path(tmp)
-        for n in args.sizes:
-            switch = not args.no_switch and (n in SHIPPED or n <= args.switch_up_to)
-            rows.append(run_child(scenario_path(n, folder, switch, args.frame_period), args.duration,
-                                  safety=not args.no_safety, environment=args.environment))
-            print(f"  N = {n}: {rows[-1]['rtf']:.2f}x real time", file=sys.stderr, flush=True)
-        for path in args.scenario:
-            rows.append(run_child(path.resolve(), args.duration, safety=not args.no_safety,
-                                  environment=args.environment))
+        paths = [scenario_path(n, folder, not args.no_switch and (n in SHIPPED or n <= args.switch_up_to),
+                               args.frame_period) for n in args.sizes] + [path.resolve() for path in args.scenario]
+        for path in paths:
+            for threads in args.threads:
+                rows.append(run_child(path, args.duration, safety=not args.no_safety, environment=args.environment,
+                                      threads=threads))
+                print(f"  N = {rows[-1]['n']}, {rows[-1]['threads']} threads: {rows[-1]['rtf']:.2f}x real time "
+                      f"(slowest second {rows[-1]['slow_rtf']:.2f}x; {load()})", file=sys.stderr, flush=True)
+        loads.append(load())
         if rows:
-            print_table(rows)
+            print_table(rows, loads)
         if args.profile:
             profile_simulation(scenario_path(args.profile, folder, not args.no_switch, args.frame_period),
                                args.duration)

@@ -18,6 +18,7 @@ from drake_vrb.fields.fields import (
     v2_horizontal,
     v3_pair_field,
 )
+from drake_vrb.fields.kernels import pair_index
 from drake_vrb.fields.shape_fields import boundary_profile, v2_shapes
 from drake_vrb.geometry.movers import MovingRowInputs
 from drake_vrb.geometry.world import BOUNDARY_GROUPS, as_world
@@ -32,6 +33,10 @@ from drake_vrb.math.layouts import (
 )
 from drake_vrb.math.linear_chains import companion, zoh_discretize
 from drake_vrb.math.rotations import rotation_from_rpy
+
+NEIGHBOUR_SKIN = 0.6
+"""m: the V3 neighbour lists' skin (candidates within the cut-off plus this, rebuilt once a
+point has moved half of it)."""
 
 
 def reference_chain(formation_gain, smoothing_rate):
@@ -138,10 +143,12 @@ contact). V2 also reads the slot velocities
         self._obstacle_reach_sq = (self._obstacle_radius + self._obstacle_profile.zero_beyond) ** 2
         self._swarm_profile = swarm_profile(self.params)
         # Not context state: pure caches, the field is the same with or without them.
-        self._neighbours = NeighbourCache(self.params.swarm_cutoff)
-        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff)
+        # (a wide skin: fewer rebuilds while formations re-form; the extra candidates, beyond the
+        # cut-off, add exactly nothing)
+        self._neighbours = NeighbourCache(self.params.swarm_cutoff, NEIGHBOUR_SKIN)
+        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff, NEIGHBOUR_SKIN)
         self._union_of = (None, None)  # the two candidate lists self._union was made from
-        self._union = None
+        self._union = self._union_index = None
         self._slot_port = self.DeclareVectorInputPort("slot_targets", LOCAL_JET_SIZE * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)
         self._movers = MovingRowInputs(self, self._shapes, world.moving, world.first_mover - len(world.cylinders),
@@ -196,7 +203,8 @@ contact). V2 also reads the slot velocities
             pairs = self._neighbours.pairs(r)
             if smoothed is not None:
                 pairs = self._pair_union(pairs, self._smoothed_neighbours.pairs(smoothed))
-            field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed)
+            index = self._union_index if pairs is self._union else None
+            field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed, index)
             if field is not None:
                 total += field
         return total
@@ -252,12 +260,15 @@ contact). V2 also reads the slot velocities
     def _pair_union(self, pairs, smoothed_pairs):
         """Union of the two candidate lists sorted by (i, j) (= ``np.unique(.., axis=0)``),
         recomputed only when either was rebuilt (a NeighbourCache returns the same array
-        object until its next build). Pairs are encoded as ``i N + j`` so that the union is a
-        sort of one integer array."""
+        object until its next build), with the compiled V3's index of it. Pairs are encoded as
+        ``i N + j`` so that the union is a sort of one integer array."""
         if pairs is not self._union_of[0] or smoothed_pairs is not self._union_of[1]:
             n = self.num_quads
-            codes = np.union1d(pairs[:, 0] * n + pairs[:, 1], smoothed_pairs[:, 0] * n + smoothed_pairs[:, 1])
+            codes = np.concatenate([pairs[:, 0] * n + pairs[:, 1], smoothed_pairs[:, 0] * n + smoothed_pairs[:, 1]])
+            codes.sort()
+            codes = codes[np.concatenate([[True], codes[1:] != codes[:-1]])] if codes.size else codes
             self._union = np.stack(np.divmod(codes, n), axis=1).astype(np.intp, copy=False)
+            self._union_index = pair_index(self._union, n)
             self._union_of = (pairs, smoothed_pairs)
         return self._union
 

@@ -46,6 +46,8 @@ import dataclasses
 import numpy as np
 from scipy.spatial import cKDTree
 
+from drake_vrb.fields.kernels import gather_kernel, pair_forces_kernel, pair_index
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_non_negative, check_positive
 
 # ---- parameters ------------------------------------------------------------------------------
@@ -360,12 +362,16 @@ def swarm_profile(params):
 _XYZ = np.arange(3)
 
 
-def v3_pair_field(r, pairs, params, profile, r_smoothed=None):
+def v3_pair_field(r, pairs, params, profile, r_smoothed=None, index=None):
     """The body of :func:`v3_neighbours` (validated arrays, ``profile`` =
     :func:`swarm_profile`); returns None where the field is exactly zero for every quad (no
-    pair inside the cut-off), which is most steps of a formation flown at its spacing."""
+    pair inside the cut-off), which is most steps of a formation flown at its spacing.
+    Compiled (``fields.kernels``) when the kernels are enabled; ``index``:
+    ``kernels.pair_index(pairs)`` if the caller keeps it (it is made here otherwise)."""
     if pairs.shape[0] == 0:
         return None
+    if compiled.ENABLED:
+        return _v3_compiled(r, pairs, params, profile, r_smoothed, index)
     i, j = pairs[:, 0], pairs[:, 1]
     offset = r[i] - r[j]
     if params.swarm_planar:
@@ -395,3 +401,20 @@ def v3_pair_field(r, pairs, params, profile, r_smoothed=None):
     out = (np.bincount(((3 * i)[:, None] + _XYZ).ravel(), weights=force, minlength=size)
            - np.bincount(((3 * j)[:, None] + _XYZ).ravel(), weights=force, minlength=size))
     return out.reshape(r.shape[0], 3)
+
+
+def _v3_compiled(r, pairs, params, profile, r_smoothed, index):
+    """:func:`v3_pair_field` by ``fields.kernels``: the same arithmetic in the same order."""
+    r = np.ascontiguousarray(r, dtype=float)
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+    force = np.empty((pairs.shape[0], 3))
+    active = np.empty(pairs.shape[0])
+    smoothed = r if r_smoothed is None else np.ascontiguousarray(r_smoothed, dtype=float)
+    count = pair_forces_kernel(r, pairs, smoothed, float(params.swarm_planar), profile.zero_beyond, profile.clearance,
+                               profile._exponent_scale, profile._floor, profile._scale,
+                               0.0 if r_smoothed is None else 1.0, force, active)
+    if count == 0:
+        return None
+    out = np.empty(r.shape)
+    gather_kernel(force, active, *(pair_index(pairs, r.shape[0]) if index is None else index), out)
+    return out

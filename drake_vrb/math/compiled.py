@@ -14,6 +14,14 @@ cached on disk (``cache=True``, in ``__pycache__`` next to the module), so only 
 import ever compiles (a few seconds); later processes load the machine code. Inputs are typed
 read-only, so both Drake's read-only state views and ordinary (writable) arrays are accepted
 by the one compiled version.
+
+Threads: a kernel declared with ``parallel_kernel`` is compiled twice from one source, serial
+and parallel over its items (numba's ``prange``), and runs the parallel one when it has at least
+``min_items`` items and more than one thread is set. Each item (a quad, a pair, a (quad, shape)
+entry) is computed by the same operations in either, with nothing summed across items, so the
+results do not depend on the number of threads (tests/math/test_compiled.py runs 1 and 2).
+Threads: ``DRAKE_VRB_THREADS`` read at import (default: numba's, all cores), or
+:func:`set_num_threads` at run time.
 """
 
 import contextlib
@@ -31,6 +39,26 @@ ENABLED = _mode == "numba"
 """True: the systems run the numba kernels; False: the pure-numpy paths."""
 
 
+def set_num_threads(count):
+    """Run the parallel kernels on ``count`` threads (1 .. the cores numba was started with)."""
+    if not 1 <= int(count) <= numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"DRAKE_VRB_THREADS: expected 1 to {numba.config.NUMBA_NUM_THREADS} threads, got {count!r}")
+    numba.set_num_threads(int(count))
+
+
+def num_threads():
+    """The threads the parallel kernels run on."""
+    return numba.get_num_threads()
+
+
+_threads = os.environ.get("DRAKE_VRB_THREADS", "").strip()
+if _threads:
+    try:
+        set_num_threads(int(_threads))
+    except ValueError as error:
+        raise ValueError(f"DRAKE_VRB_THREADS: expected a whole number of threads, got {_threads!r}") from error
+
+
 # Argument types of the kernel signatures: C-contiguous float64 arrays, read-only inputs.
 F8 = types.float64
 IN1, IN2, IN3 = (types.Array(F8, d, "C", readonly=True) for d in (1, 2, 3))
@@ -39,6 +67,10 @@ OUT_BOOL1 = types.Array(types.boolean, 1, "C")
 IN2_STRIDED = types.Array(F8, 2, "A", readonly=True)  # e.g. the position columns of (N, 12) states
 INDEX1, INDEX2 = (types.Array(types.int64, d, "C", readonly=True) for d in (1, 2))
 OUT_INDEX2 = types.Array(types.int64, 2, "C")
+
+CHUNK = 64
+"""Items per chunk of a parallel kernel that needs scratch arrays (one set per chunk, not per
+item; a fixed size, so the chunks do not depend on the number of threads)."""
 
 
 def kernel(signature=None):
@@ -49,6 +81,33 @@ def kernel(signature=None):
         if signature is None:
             return numba.njit(cache=True, nogil=True)(function)
         return numba.njit([signature], cache=True, nogil=True)(function)
+    return decorate
+
+
+class ParallelKernel:
+    """A kernel compiled serial and parallel over its items (see the module docstring); called
+    as the function itself. The length of argument ``items_arg`` picks the variant."""
+
+    def __init__(self, function, signature, min_items, items_arg):
+        self.serial = numba.njit([signature], cache=True, nogil=True)(function)
+        self.parallel = numba.njit([signature], cache=True, nogil=True, parallel=True)(function)
+        self.min_items = min_items
+        self.items_arg = items_arg
+        self.__doc__, self.__name__ = function.__doc__, function.__name__
+
+    def __call__(self, *args):
+        if args[self.items_arg].shape[0] >= self.min_items and numba.get_num_threads() > 1:
+            return self.parallel(*args)
+        return self.serial(*args)
+
+
+def parallel_kernel(signature, min_items=1024, items_arg=0):
+    """Decorator: :func:`kernel` for a function whose outer loop is ``numba.prange`` over
+    independent items (as many as argument ``items_arg`` is long), compiled serial and parallel
+    (:class:`ParallelKernel`); the parallel one runs from ``min_items`` items on (below that,
+    waking the threads costs more than it saves)."""
+    def decorate(function):
+        return ParallelKernel(function, signature, min_items, items_arg)
     return decorate
 
 
