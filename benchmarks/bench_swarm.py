@@ -18,7 +18,8 @@ load with the formation generation, diagram build with the Meshcat scene), "star
 time the process used until then. Wall times on a loaded machine include waiting for the CPU,
 so the per-stage figures are CPU time: microseconds per control step spent in that stage's own
 Python callbacks (exclusive of the stages it evaluates upstream); "framework" is the rest of the
-loop's CPU time (Drake's event dispatch and port copies). "RTF cpu" is the real-time factor by
+loop's CPU time (Drake's event dispatch and port copies); the same by wall time is given too
+(with the kernels on several threads, CPU time adds up every thread's). "RTF cpu" is the real-time factor by
 the loop's CPU time, what an otherwise idle machine would give. "plan" is the one-off planning
 of the formation switch (the planner's cost, excluded from "RTF w/o plan" and "RTF cpu").
 Sizes above --switch-up-to (default 5000) fly without the switch, marked so in the table: the
@@ -116,7 +117,8 @@ class StageTimers:
     before the diagram is built: Drake binds the callbacks at declaration)."""
 
     def __init__(self):
-        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.seconds = dict.fromkeys(STAGES, 0.0)       # CPU (all threads)
+        self.wall_seconds = dict.fromkeys(STAGES, 0.0)
         self.plan_seconds = 0.0  # wall
         self.plan_cpu = 0.0
         self.plans = 0
@@ -150,7 +152,7 @@ class StageTimers:
         planner.plan_transformation = timed_plan
 
     def _wrap(self, stage, function):
-        stack, seconds = self._stack, self.seconds
+        stack, seconds, wall_seconds = self._stack, self.seconds, self.wall_seconds
 
         @functools.wraps(function)
         def timed(*args, **kwargs):
@@ -160,16 +162,17 @@ class StageTimers:
                 self.last_step = now
                 self.steps.append((args[1].get_time(), *now))
                 self.loop_peak_mb = peak_rss_mb()  # before any output is written
-            stack.append(0.0)
-            start = time.process_time()
+            stack.append((0.0, 0.0))
+            start, start_wall = time.process_time(), time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
-                elapsed = time.process_time() - start
-                children = stack.pop()
+                elapsed, elapsed_wall = time.process_time() - start, time.perf_counter() - start_wall
+                children, children_wall = stack.pop()
                 seconds[stage] += elapsed - children
+                wall_seconds[stage] += elapsed_wall - children_wall
                 if stack:
-                    stack[-1] += elapsed
+                    stack[-1] = (stack[-1][0] + elapsed, stack[-1][1] + elapsed_wall)
         return timed
 
 
@@ -278,6 +281,10 @@ def measure(path, duration, out, safety=True, environment=None):
     stage_us = {stage: 1e6 * seconds / steps for stage, seconds in timers.seconds.items()}
     stage_us["planner"] -= 1e6 * timers.plan_cpu / steps
     stage_us["framework"] = 1e6 * (cpu - timers.plan_cpu) / steps - sum(stage_us.values())
+    stage_wall_us = {stage: 1e6 * seconds / steps for stage, seconds in timers.wall_seconds.items()}
+    stage_wall_us["planner"] -= 1e6 * timers.plan_seconds / steps
+    stage_wall_us["framework"] = (1e6 * (timers.last_step[0] - timers.first_step[0] - timers.plan_seconds) / steps
+                                  - sum(stage_wall_us.values()))
     out = pathlib.Path(out)
     return {
         "n": scenario.num_quads,
@@ -311,6 +318,7 @@ def measure(path, duration, out, safety=True, environment=None):
         "log_mb": (out / "log.npz").stat().st_size / 1e6,
         "replay_mb": (out / "replay.html").stat().st_size / 1e6,
         "stages": stage_us,
+        "stages_wall": stage_wall_us,
     }
 
 
@@ -371,10 +379,11 @@ def print_table(rows, loads):
               f"{r['peak_mb']:>7.0f} {r['loop_peak_mb']:>7.0f} {r['log_mb']:>6.1f} {r['replay_mb']:>9.1f} "
               f"{r['collisions']:>10} {1e3 * r['rms_tracking']:>12.2f} {1e3 * r['p999_tracking']:>8.2f}")
     names = list(rows[0]["stages"])
-    print("\nCPU time per control step by stage (us, exclusive):")
-    print(f"{'N':>6} {'threads':>7} " + " ".join(f"{name:>10}" for name in names))
-    for r in rows:
-        print(f"{r['n']:>6} {r['threads']:>7} " + " ".join(f"{r['stages'][name]:>10.0f}" for name in names))
+    for key, what in (("stages_wall", "Wall"), ("stages", "CPU (all threads)")):
+        print(f"\n{what} time per control step by stage (us, exclusive):")
+        print(f"{'N':>6} {'threads':>7} " + " ".join(f"{name:>10}" for name in names))
+        for r in rows:
+            print(f"{r['n']:>6} {r['threads']:>7} " + " ".join(f"{r[key][name]:>10.0f}" for name in names))
 
 
 def main():

@@ -29,6 +29,7 @@ from drake_vrb.geometry.movers import (
 )
 from drake_vrb.geometry.shapes import ShapeSpec
 from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, STATE_SIZE
+from drake_vrb.math.ports import vector_view
 
 STOPPING_DECELERATION = 2.0   # m/s^2: a lost vehicle's own failsafe brakes at least this hard
 LOST_DRIFT = 1.0              # m a lost vehicle's position hold may drift from where it was last seen
@@ -123,8 +124,8 @@ class FaultDetector(LeafSystem):
     def _update(self, context, discrete_state):
         n, t = self.num_quads, context.get_time()
         over, detected, row_of = self._table(context).copy()
-        state = self._state_port.Eval(context).reshape(n, STATE_SIZE)
-        reference = self._reference_port.Eval(context).reshape(n, -1, FLAT_OUTPUTS)[:, :2, :3]
+        state = vector_view(self._state_port, context).reshape(n, STATE_SIZE)
+        reference = vector_view(self._reference_port, context).reshape(n, -1, FLAT_OUTPUTS)[:, :2, :3]
         lost = (self._status_port.Eval(context) < 0.5) if self._status_port.HasValue(context) else np.zeros(n, bool)
         error = np.sqrt(((state[:, :3] - reference[:, 0]) ** 2).sum(1))
         velocity_error = np.sqrt(((state[:, 6:9] - reference[:, 1]) ** 2).sum(1))

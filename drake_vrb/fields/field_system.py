@@ -32,6 +32,7 @@ from drake_vrb.math.layouts import (
     VRB_POSITION,
 )
 from drake_vrb.math.linear_chains import companion, zoh_discretize
+from drake_vrb.math.ports import vector_view
 from drake_vrb.math.rotations import rotation_from_rpy
 
 NEIGHBOUR_SKIN = 0.6
@@ -285,8 +286,8 @@ contact). V2 also reads the slot velocities
         return new_chain, field
 
     def _inputs(self, context):
-        slots = self._slot_port.Eval(context)
-        vrb = self._vrb_port.Eval(context)
+        slots = vector_view(self._slot_port, context)
+        vrb = vector_view(self._vrb_port, context)
         # Both come from the diagram's own systems: one reduction each (a sum is finite iff
         # every entry is, unless it overflows -- then the full test decides).
         if not (math.isfinite(slots.sum()) and math.isfinite(vrb.sum())) and not (
@@ -308,6 +309,6 @@ contact). V2 also reads the slot velocities
         return (chain.reshape(-1, 3 * JET_SIZE) @ self._jet_rows).reshape(chain.shape)
 
     def _calc_local_reference(self, context, output):
-        slots = self._slot_port.Eval(context)
+        slots = vector_view(self._slot_port, context)
         chain = context.get_discrete_state(self._chain_index).get_value()
         output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * JET_SIZE) @ self._jet_rows).reshape(-1))

@@ -70,11 +70,14 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
         ``(rows, field (len(rows), 3))``: the quads with a nonzero field and that field
         (m/s), or None where it is zero for every quad.
     """
-    reach = np.full(len(p_world), max(obstacle_profile.zero_beyond, boundary.zero_beyond))
+    longest = max(obstacle_profile.zero_beyond, boundary.zero_beyond)
+    reach = np.full(len(p_world), longest)
     if p_reference is not None:     # the flow is within reach + lag of whatever the reference is near
         lag = p_reference - p_world
         reach += np.sqrt(np.einsum("nd,nd->n", lag, lag))
-    quads, shapes, distance, normal = near_entries(table, p_world, reach)
+    # each shape within its own profile's reach (beyond it the magnitude is exactly 0)
+    shorter = longest - np.where(is_boundary, boundary.zero_beyond, obstacle_profile.zero_beyond)
+    quads, shapes, distance, normal = near_entries(table, p_world, reach, shorter)
     if p_reference is not None and quads.size:
         distance = np.minimum(distance, signed_distances(table, p_reference[quads], shapes)[0])
     if quads.size and (table.rows[shapes, HORIZON] > 0).any():

@@ -405,19 +405,21 @@ def reach_kernel(rows, shapes, directions, out):
         out[m] = motion_reach(rows, shapes[m], directions[m, 0], directions[m, 1], directions[m, 2])
 
 
-@kernel(types.int64(IN2, IN2, INDEX2, IN2, IN2, IN1, OUT_INDEX2, OUT1, OUT2))
-def near_kernel(rows, vertices, triangles, planes, points, reach, entries, distance, gradient):
+@kernel(types.int64(IN2, IN2, INDEX2, IN2, IN2, IN1, IN1, OUT_INDEX2, OUT1, OUT2))
+def near_kernel(rows, vertices, triangles, planes, points, reach, shorter, entries, distance, gradient):
     """(point, shape) entries whose signed distance (less a moving shape's reach) is below the
-    point's ``reach`` ``(N,)``, in point-then-shape order: fills ``entries`` ``(M, 2)``,
-    ``distance``, ``gradient`` while they have room and returns the count."""
+    point's ``reach`` ``(N,)`` less the shape's ``shorter`` ``(K,)``, in point-then-shape
+    order: fills ``entries`` ``(M, 2)``, ``distance``, ``gradient`` while they have room and
+    returns the count."""
     count = 0
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         for k in range(rows.shape[0]):
-            if distance_lower_bound(rows, k, px, py, pz) >= reach[i]:
+            limit = reach[i] - shorter[k]
+            if distance_lower_bound(rows, k, px, py, pz) >= limit:
                 continue
             d, gx, gy, gz = signed_distance(rows, vertices, triangles, planes, k, px, py, pz)
-            if d - rows[k, REACH] < reach[i]:       # (a moving shape: what it can reach)
+            if d - rows[k, REACH] < limit:       # (a moving shape: what it can reach)
                 if count < entries.shape[0]:
                     entries[count, 0], entries[count, 1] = i, k
                     distance[count] = d

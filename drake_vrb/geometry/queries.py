@@ -46,16 +46,18 @@ def motion_reaches(table, shapes, directions):
     return out
 
 
-def near_entries(table, points, reach):
+def near_entries(table, points, reach, shorter=None):
     """``(points (M,), shapes (M,), d (M,), gradient (M, 3))``: every (point, shape) entry whose
-    signed distance is below ``reach`` ``(N,)`` (m), ordered by point then shape."""
+    signed distance is below ``reach`` ``(N,)`` (m) less the shape's ``shorter`` ``(K,)`` (m,
+    default 0), ordered by point then shape."""
     points = np.ascontiguousarray(points, float).reshape(-1, 3)
     reach = np.ascontiguousarray(np.broadcast_to(reach, points.shape[:1]), float)
+    shorter = np.zeros(len(table)) if shorter is None else np.ascontiguousarray(shorter, float)
     size = max(16, 2 * len(points))
     while True:
         entries, d, gradient = np.empty((size, 2), np.int64), np.empty(size), np.empty((size, 3))
         count = 0 if len(table) == 0 else near_kernel(table.rows, table.vertices, table.triangles, table.planes,
-                                                       points, reach, entries, d, gradient)
+                                                       points, reach, shorter, entries, d, gradient)
         if count <= size:
             return (entries[:count, 0].astype(np.intp), entries[:count, 1].astype(np.intp), d[:count],
                     gradient[:count])

@@ -41,6 +41,7 @@ from drake_vrb.math.layouts import (
     VRB_JET_SIZE,
     VRB_POSITION,
 )
+from drake_vrb.math.ports import vector_view
 from drake_vrb.monitoring.operator_feedback import LiveStatus, lowest_margin_quads, quad_margins
 from drake_vrb.monitoring.scene import quad_colors, quad_edges, vrb_pose
 from drake_vrb.monitoring.scene_writer import Frame, LiveChannel, ReplayChannel, SceneWriter
@@ -248,7 +249,7 @@ class SwarmVisualizer(LeafSystem):
         return port.Eval(context) if port.HasValue(context) else None
 
     def _publish(self, context):
-        state = self._state_port.Eval(context).reshape(self.num_quads, STATE_SIZE)
+        state = vector_view(self._state_port, context).reshape(self.num_quads, STATE_SIZE).copy()  # (frames keep it)
         formation = self._optional(self._formation_port, context)
         self.draw(state[:, POSITION], state[:, RPY], context.get_time(),
                   vrb=self._optional(self._vrb_port, context) if self.show_vrb else None,

@@ -36,6 +36,7 @@ from drake_vrb.geometry.shapes import ShapeTable
 from drake_vrb.geometry.world import as_world
 from drake_vrb.math.checks import check_non_negative, check_num_quads, check_positive
 from drake_vrb.math.layouts import FLAT_OUTPUTS, FLAT_SIZE, FLAT_YAW, JET_SIZE
+from drake_vrb.math.ports import vector_view
 from drake_vrb.safety.braking import brake_design
 from drake_vrb.safety.step import MODE_BRAKE, MODE_SLIDE, SafetyConstants, filter_step
 
@@ -266,7 +267,8 @@ class SafetyFilter(LeafSystem):
         return self._step_cache.Eval(context)
 
     def _nominal(self, context):
-        flat = self._nominal_port.Eval(context).reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS)
+        # (a copy of the cached value, not Eval's entry-by-entry conversion: the step may keep it)
+        flat = vector_view(self._nominal_port, context).reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS).copy()
         return flat[:, :, :3], flat[:, :, FLAT_YAW]
 
     def _initialize(self, context, state):
