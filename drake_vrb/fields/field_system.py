@@ -18,10 +18,16 @@ from drake_vrb.fields.fields import (
     v2_horizontal,
     v3_pair_field,
 )
-from drake_vrb.fields.kernels import pair_index
+from drake_vrb.fields.kernels import (
+    cylinders_lateral_kernel,
+    cylinders_near_kernel,
+    cylinders_push_kernel,
+    pair_index,
+)
 from drake_vrb.fields.shape_fields import boundary_profile, v2_shapes
 from drake_vrb.geometry.movers import MovingRowInputs
 from drake_vrb.geometry.world import BOUNDARY_GROUPS, as_world
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import (
     DEFAULT_PERIOD,
@@ -216,6 +222,8 @@ contact). V2 also reads the slot velocities
         Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
         R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
         p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
+        if compiled.ENABLED:
+            return self._obstacle_field_compiled(r, smoothed, vrb, slot_velocities, R_WV, p_WQ)
         offset = p_WQ[:, None, :2] - self._obstacle_xy  # (N, K, 2)
         distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
         nearest_sq = distance_sq
@@ -235,6 +243,42 @@ contact). V2 also reads the slot velocities
                                       velocity, self._obstacle_profile,
                                       surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
+
+    def _obstacle_field_compiled(self, r, smoothed, vrb, slot_velocities, R_WV, p_WQ):
+        """``_obstacle_field`` by ``fields.kernels``: the same operations in the same order, with
+        numpy's rotations, tanh and sums over the cylinders kept (so the result is the same)."""
+        n, K = r.shape[0], self._obstacle_radius.shape[0]
+        p_WR = p_WQ if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        distance_sq, nearest_sq, rows = np.empty((n, K)), np.empty((n, K)), np.empty(n, np.int64)
+        count = cylinders_near_kernel(p_WQ, p_WR, 0.0 if smoothed is None else 1.0, self._obstacle_xy[0],
+                                      self._obstacle_reach_sq, distance_sq, nearest_sq, rows)
+        if count == 0:
+            return None
+        rows = rows[:count]
+        if count < n:
+            r = r[rows]
+            if slot_velocities is not None:
+                slot_velocities = slot_velocities[rows]
+        velocity = self._slot_velocity(r, slot_velocities, vrb, R_WV)
+        turn = np.zeros((count, K))
+        if self.params.obstacle_swirl:      # (fields.parting_direction)
+            lateral, at_rest = np.empty((count, K)), np.empty(count, bool)
+            cylinders_lateral_kernel(p_WQ, rows, np.ascontiguousarray(velocity), self._obstacle_xy[0], lateral,
+                                     at_rest)
+            turn = -np.tanh(lateral / self.params.obstacle_parting_width + 0.5)
+            if at_rest.any():
+                turn[at_rest] = 1.0
+        profile = self._obstacle_profile
+        scaled, tangential = np.empty((count, K, 2)), np.empty((count, K, 2))
+        cylinders_push_kernel(p_WQ, rows, self._obstacle_xy[0], distance_sq, nearest_sq, self._obstacle_radius,
+                              profile.clearance, profile._exponent_scale, profile._floor, profile._scale, turn,
+                              float(self.params.obstacle_swirl), scaled, tangential)
+        world = np.zeros((count, 3))
+        world[:, :2] = scaled.sum(axis=1)       # (as fields.v2_horizontal sums)
+        if self.params.obstacle_swirl:
+            world[:, 0] -= tangential[..., 1].sum(axis=1)
+            world[:, 1] += tangential[..., 0].sum(axis=1)
+        return rows.astype(np.intp, copy=False), world @ R_WV
 
     def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes):
         """V2 of the shapes and the flight volume (:func:`~drake_vrb.fields.shape_fields.v2_shapes`)

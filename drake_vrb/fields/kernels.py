@@ -14,7 +14,20 @@ import math
 import numpy as np
 from numba import prange, types
 
-from drake_vrb.math.compiled import F8, IN1, IN2, INDEX1, INDEX2, OUT1, OUT2, kernel, parallel_kernel
+from drake_vrb.math.compiled import (
+    F8,
+    IN1,
+    IN2,
+    INDEX1,
+    INDEX2,
+    OUT1,
+    OUT2,
+    OUT3,
+    OUT_BOOL1,
+    OUT_INDEX1,
+    kernel,
+    parallel_kernel,
+)
 
 
 @kernel()
@@ -91,3 +104,62 @@ def pair_index(pairs, num_quads):
         np.cumsum(np.bincount(pairs[:, end], minlength=num_quads), out=first[1:])
         out += [first, by]
     return tuple(out)
+
+
+@parallel_kernel(types.int64(IN2, IN2, F8, IN2, IN1, OUT2, OUT2, OUT_INDEX1), min_items=4096)
+def cylinders_near_kernel(p_flow, p_reference, has_reference, centres, reach_sq, distance_sq, nearest_sq, rows):
+    """The quads within reach of some cylinder (``VectorFieldSystem._obstacle_field``): flow
+    and reference positions ``(N, 3)`` (world), cylinder axes ``centres`` ``(K, 2)``, squared
+    reaches ``(K,)``; writes the squared horizontal distances of the flow and the nearer of the
+    two ``(N, K)``, and the near quads into ``rows`` (ascending); returns their count."""
+    n, k_count = p_flow.shape[0], centres.shape[0]
+    near = np.zeros(n, np.bool_)
+    for i in prange(n):
+        for k in range(k_count):
+            ox, oy = p_flow[i, 0] - centres[k, 0], p_flow[i, 1] - centres[k, 1]
+            distance_sq[i, k] = ox * ox + oy * oy
+            nearest = distance_sq[i, k]
+            if has_reference != 0.0:
+                lx, ly = p_reference[i, 0] - centres[k, 0], p_reference[i, 1] - centres[k, 1]
+                nearest = min(nearest, lx * lx + ly * ly)
+            nearest_sq[i, k] = nearest
+            if nearest < reach_sq[k]:
+                near[i] = True
+    count = 0
+    for i in range(n):
+        if near[i]:
+            rows[count] = i
+            count += 1
+    return count
+
+
+@kernel(types.void(IN2, INDEX1, IN2, IN2, OUT2, OUT_BOOL1))
+def cylinders_lateral_kernel(p_flow, rows, velocity, centres, lateral, at_rest):
+    """``fields.parting_direction`` up to its tanh, for the quads ``rows`` ``(M,)`` with world
+    velocities ``(M, 3)``: the lateral offsets ``(M, K)`` (m) and the quads at rest ``(M,)``."""
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        vx, vy = velocity[m, 0], velocity[m, 1]
+        speed = math.sqrt(vx * vx + vy * vy)
+        hx, hy = vx / max(speed, 1e-12), vy / max(speed, 1e-12)
+        at_rest[m] = speed <= 0.01
+        for k in range(centres.shape[0]):
+            lateral[m, k] = hx * (p_flow[i, 1] - centres[k, 1]) - hy * (p_flow[i, 0] - centres[k, 0])
+
+
+@kernel(types.void(IN2, INDEX1, IN2, IN2, IN2, IN1, F8, F8, F8, F8, IN2, F8, OUT3, OUT3))
+def cylinders_push_kernel(p_flow, rows, centres, distance_sq, nearest_sq, radii, clearance, exponent_scale, floor,
+                          scale, turn, swirl, scaled, tangential):
+    """``fields.v2_horizontal`` before its sums over the cylinders, for the quads ``rows``
+    ``(M,)``: the radial pushes ``scaled`` ``(M, K, 2)`` and, from the parting senses ``turn``
+    ``(M, K)``, the tangential ones ``swirl turn scaled`` ``(M, K, 2)`` (world, m/s)."""
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        for k in range(centres.shape[0]):
+            surface = math.sqrt(nearest_sq[i, k]) - radii[k]
+            magnitude = _profile(surface, clearance, exponent_scale, floor, scale)
+            ratio = magnitude / max(math.sqrt(distance_sq[i, k]), 1e-12)
+            sx, sy = ratio * (p_flow[i, 0] - centres[k, 0]), ratio * (p_flow[i, 1] - centres[k, 1])
+            scaled[m, k, 0], scaled[m, k, 1] = sx, sy
+            sense = swirl * turn[m, k]
+            tangential[m, k, 0], tangential[m, k, 1] = sense * sx, sense * sy

@@ -289,6 +289,7 @@ class MovingRowInputs:
         self.base, self.moving, self.first = table, list(moving), first
         self.horizon, self.period, self.swept = horizon, period, swept
         self.motion_port = self.status_port = None
+        self._placed = (None, None)   # (the inputs, the table placed from them): inputs rarely change
         if self.moving:
             M = len(self.moving)
             self.motion_port = system.DeclareVectorInputPort("obstacle_motion", MOTION_SIZE * M)
@@ -307,6 +308,9 @@ class MovingRowInputs:
         if not self.moving:
             return self.base
         motion, status = self.arrays(context)
-        rows = place_moving_rows(self.base.rows.copy(), self.first, self.moving, motion, status, self.horizon,
-                                 self.period, self.swept)
-        return self.base.with_rows(rows)
+        key = motion.tobytes() + status.tobytes()
+        if key != self._placed[0]:
+            rows = place_moving_rows(self.base.rows.copy(), self.first, self.moving, motion, status, self.horizon,
+                                     self.period, self.swept)
+            self._placed = (key, self.base.with_rows(rows))
+        return self._placed[1]

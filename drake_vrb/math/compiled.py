@@ -66,6 +66,7 @@ OUT1, OUT2, OUT3 = (types.Array(F8, d, "C") for d in (1, 2, 3))
 OUT_BOOL1 = types.Array(types.boolean, 1, "C")
 IN2_STRIDED = types.Array(F8, 2, "A", readonly=True)  # e.g. the position columns of (N, 12) states
 INDEX1, INDEX2 = (types.Array(types.int64, d, "C", readonly=True) for d in (1, 2))
+OUT_INDEX1 = types.Array(types.int64, 1, "C")
 OUT_INDEX2 = types.Array(types.int64, 2, "C")
 
 CHUNK = 64

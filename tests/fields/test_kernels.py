@@ -1,4 +1,5 @@
-"""The compiled V3 (``fields.kernels``) against its numpy original.
+"""The compiled fields (``fields.kernels``: V3, and V2 of the cylinders) against their numpy
+originals.
 
 Both take the same operations in the same order, and both sum a quad's pair forces in pair
 order; they may differ only where numpy's and the compiled code's ``exp`` round differently
@@ -8,6 +9,7 @@ order; they may differ only where numpy's and the compiled code's ``exp`` round 
 import numpy as np
 import pytest
 
+from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.fields.fields import VectorFieldParams, swarm_profile, v3_pair_field
 from drake_vrb.fields.kernels import pair_index
 from drake_vrb.math import compiled
@@ -43,3 +45,26 @@ def test_compiled_v3_is_none_without_a_pair_inside_the_cut_off():
     r = np.array([[0.0, 0, 0], [5.0, 0, 0]])
     with compiled.use_kernels(True):
         assert v3_pair_field(r, np.array([[0, 1]]), params, swarm_profile(params)) is None
+
+
+@pytest.mark.parametrize("count", [1, 2, 5])
+def test_compiled_cylinder_field_matches_numpy(count):
+    """V2 of ``count`` cylinders on quads scattered round them, some at rest, the VRB turning:
+    the same rows, and the same field to round-off."""
+    rng = np.random.default_rng(8 + count)
+    obstacles = np.c_[rng.uniform(-8, 8, (count, 2)), rng.uniform(0.3, 2.0, count)]
+    system = VectorFieldSystem(1500, obstacles, VectorFieldParams())
+    r = rng.uniform(-12, 12, (1500, 3))
+    smoothed = r + rng.normal(size=r.shape) * 0.2
+    velocities = rng.normal(size=r.shape)
+    velocities[:40] *= 1e-3                                  # at rest: the default sense
+    vrb = np.zeros((2, 5, 3))
+    vrb[0, :2] = rng.normal(size=(2, 3))
+    vrb[1, 0, 2], vrb[1, 1, 2] = 0.7, 0.3
+    with compiled.use_kernels(False):
+        rows, reference = system._obstacle_field(r, smoothed, vrb, velocities)
+    with compiled.use_kernels(True):
+        fast_rows, fast = system._obstacle_field(r, smoothed, vrb, velocities)
+    assert 100 < len(rows) < 1500
+    assert np.array_equal(fast_rows, rows)
+    np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)

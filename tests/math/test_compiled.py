@@ -12,6 +12,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_vrb.diagram import build_swarm_diagram, initialize_context
 from drake_vrb.fields import kernels as field_kernels
+from drake_vrb.fields.field_system import VectorFieldSystem
 from drake_vrb.fields.fields import VectorFieldParams, swarm_profile, v3_pair_field
 from drake_vrb.geometry.shapes import cylinder_specs, pack
 from drake_vrb.math import compiled
@@ -60,7 +61,8 @@ def assert_same(one, two):
 
 def test_the_kernels_have_parallel_builds():
     assert {k.__name__ for k in PARALLEL} >= {"rk4_kernel", "controller_kernel", "free_certificates_kernel",
-                                                "pair_certificate_kernel", "pair_forces_kernel", "gather_kernel"}
+                                                "pair_certificate_kernel", "pair_forces_kernel", "gather_kernel",
+                                                "cylinders_near_kernel"}
 
 
 def test_plant_and_controller_steps_do_not_depend_on_the_threads(threads):
@@ -97,6 +99,16 @@ def test_certificates_do_not_depend_on_the_threads(threads):
     assert_same(one, two)
     pairs = one[5]
     one, two = threads(lambda: pair_certificate(x, pairs, c))
+    assert_same(one, two)
+
+
+def test_cylinder_field_does_not_depend_on_the_threads(threads):
+    rng = np.random.default_rng(7)
+    system = VectorFieldSystem(2000, np.array([[0.0, 0.0, 1.0], [6.0, 2.0, 2.0]]))
+    r = rng.uniform(-10, 10, (2000, 3))
+    vrb = np.zeros((2, 5, 3))
+    one, two = threads(lambda: system._obstacle_field(r, r + 0.1, vrb, np.ones_like(r)))
+    assert len(one[0]) > 100
     assert_same(one, two)
 
 
