@@ -196,13 +196,15 @@ contact). V2 also reads the slot velocities
         r = slot_positions + z
         smoothed = None if e is None else slot_positions + e
         total = np.zeros_like(r)
+        frame = self._world_positions(r, smoothed, vrb) if self.params.obstacle_gain != 0.0 else None
         if self.obstacles.shape[0] and self.params.obstacle_gain != 0.0:
-            near = self._obstacle_field(r, smoothed, vrb, slot_velocities)
+            near = self._obstacle_field(r, smoothed, vrb, slot_velocities, frame)
             if near is not None:
                 rows, field = near
                 total[rows] = field
         if len(self._shapes) and self.params.obstacle_gain != 0.0:
-            near = self._shape_field(r, smoothed, vrb, slot_velocities, self._shapes if shapes is None else shapes)
+            near = self._shape_field(r, smoothed, vrb, slot_velocities, self._shapes if shapes is None else shapes,
+                                     frame)
             if near is not None:
                 rows, field = near
                 total[rows] += field
@@ -216,19 +218,27 @@ contact). V2 also reads the slot velocities
                 total += field
         return total
 
-    def _obstacle_field(self, r, smoothed, vrb, slot_velocities):
+    @staticmethod
+    def _world_positions(r, smoothed, vrb):
+        """``(R_WV, p_WQ, p_WR)``: the VRB's rotation and the world positions of the flow ``r``
+        and of the smoothed references (None without them), shared by V2's parts."""
+        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
+        p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        return R_WV, vrb[VRB_POSITION, 0] + r @ R_WV.T, p_WR
+
+    def _obstacle_field(self, r, smoothed, vrb, slot_velocities, frame=None):
         """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
         ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
-        Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
-        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
-        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
+        Equal to :func:`v2_local` on those rows (and it is zero on the others). ``frame``:
+        ``_world_positions`` (made here if None)."""
+        R_WV, p_WQ, p_WR = self._world_positions(r, smoothed, vrb) if frame is None else frame
         if compiled.ENABLED:
-            return self._obstacle_field_compiled(r, smoothed, vrb, slot_velocities, R_WV, p_WQ)
+            return self._obstacle_field_compiled(r, smoothed, vrb, slot_velocities, R_WV, p_WQ, p_WR)
         offset = p_WQ[:, None, :2] - self._obstacle_xy  # (N, K, 2)
         distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
         nearest_sq = distance_sq
         if smoothed is not None:
-            lagged = (vrb[VRB_POSITION, 0] + smoothed @ R_WV.T)[:, None, :2] - self._obstacle_xy
+            lagged = p_WR[:, None, :2] - self._obstacle_xy
             nearest_sq = np.minimum(distance_sq, np.einsum("nkd,nkd->nk", lagged, lagged))
         rows = np.flatnonzero((nearest_sq < self._obstacle_reach_sq).any(axis=1))
         if rows.size == 0:
@@ -244,11 +254,11 @@ contact). V2 also reads the slot velocities
                                       surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
 
-    def _obstacle_field_compiled(self, r, smoothed, vrb, slot_velocities, R_WV, p_WQ):
+    def _obstacle_field_compiled(self, r, smoothed, vrb, slot_velocities, R_WV, p_WQ, p_WR):
         """``_obstacle_field`` by ``fields.kernels``: the same operations in the same order, with
         numpy's rotations, tanh and sums over the cylinders kept (so the result is the same)."""
         n, K = r.shape[0], self._obstacle_radius.shape[0]
-        p_WR = p_WQ if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        p_WR = p_WQ if smoothed is None else p_WR
         distance_sq, nearest_sq, rows = np.empty((n, K)), np.empty((n, K)), np.empty(n, np.int64)
         count = cylinders_near_kernel(p_WQ, p_WR, 0.0 if smoothed is None else 1.0, self._obstacle_xy[0],
                                       self._obstacle_reach_sq, distance_sq, nearest_sq, rows)
@@ -280,14 +290,12 @@ contact). V2 also reads the slot velocities
             world[:, 1] += tangential[..., 0].sum(axis=1)
         return rows.astype(np.intp, copy=False), world @ R_WV
 
-    def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes):
+    def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes, frame=None):
         """V2 of the shapes and the flight volume (:func:`~drake_vrb.fields.shape_fields.v2_shapes`)
         in the VRB frame: ``(rows, V2 (len(rows), 3))`` or None."""
-        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
-        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
-        p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        R_WV, p_WQ, p_WR = self._world_positions(r, smoothed, vrb) if frame is None else frame
         near = v2_shapes(p_WQ, shapes, self._is_boundary, self.params, self._obstacle_profile,
-                         self._boundary_profile, self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
+                         self._boundary_profile, lambda: self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
         if near is None:
             return None
         return near[0], near[1] @ R_WV

@@ -63,7 +63,8 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
         table: the ShapeTable; ``is_boundary`` ``(K,)`` marks the flight volume's rows.
         params: VectorFieldParams; ``obstacle_profile``, ``boundary``: the magnitude profiles
             of obstacles and of boundaries.
-        velocity_world: ``(N, 3)`` slot velocities (world, m/s), which pick the side to pass on.
+        velocity_world: ``(N, 3)`` slot velocities (world, m/s), which pick the side to pass on
+            (or a function giving them, called only if some quad is near a shape).
         p_reference: ``(N, 3)`` or None: the smoothed references; an entry's magnitude is then
             taken at the nearer of the two distances (its direction stays the flow's).
     Returns:
@@ -87,6 +88,8 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
         normal = out_of_the_way(table, shapes, p_world[quads], normal)
     if quads.size == 0:
         return None
+    if callable(velocity_world):
+        velocity_world = velocity_world()
     boundary_entry = is_boundary[shapes]
     magnitude = np.where(boundary_entry, boundary(distance), obstacle_profile(distance))
     active = magnitude > 0

@@ -22,6 +22,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_vrb.geometry.shapes import ORIGIN, ROTATION, set_motion
 from drake_vrb.math.checks import check_positive
+from drake_vrb.math.ports import vector_view
 from drake_vrb.math.rotations import rotation_from_rpy
 
 MOTION_SIZE = 12        # per mover: p_WM (3), rpy (3), velocity (3), acceleration (3)
@@ -299,10 +300,10 @@ class MovingRowInputs:
         return {self.motion_port.ticket(), self.status_port.ticket()} if self.moving else set()
 
     def arrays(self, context):
-        """``(motion (M, 12), status (M, 3))`` of the context's inputs."""
+        """``(motion (M, 12), status (M, 3))`` of the context's inputs (read-only views)."""
         M = len(self.moving)
-        return (self.motion_port.Eval(context).reshape(M, MOTION_SIZE),
-                self.status_port.Eval(context).reshape(M, STATUS_SIZE))
+        return (vector_view(self.motion_port, context).reshape(M, MOTION_SIZE),
+                vector_view(self.status_port, context).reshape(M, STATUS_SIZE))
 
     def table(self, context):
         if not self.moving:
