@@ -19,8 +19,9 @@ time the process used until then. Wall times on a loaded machine include waiting
 so the per-stage figures are CPU time: microseconds per control step spent in that stage's own
 Python callbacks (exclusive of the stages it evaluates upstream); "framework" is the rest of the
 loop's CPU time (Drake's event dispatch and port copies); the same by wall time is given too
-(with the kernels on several threads, CPU time adds up every thread's). "RTF cpu" is the real-time factor by
-the loop's CPU time, what an otherwise idle machine would give. "plan" is the one-off planning
+(with the kernels on several threads, CPU time adds up every thread's). "RTF cpu" is the
+real-time factor by the loop's CPU time, what an otherwise idle machine would give on one
+thread. "plan" is the one-off planning
 of the formation switch (the planner's cost, excluded from "RTF w/o plan" and "RTF cpu").
 Sizes above --switch-up-to (default 5000) fly without the switch, marked so in the table: the
 dense assignment's cost matrices alone are 3 GB at N = 10000 (set it higher once the planner
@@ -109,6 +110,7 @@ STAGES = {
     "downwash": ("drake_vrb.environment.downwash", "DownwashField", ("_update",)),
     "sensor": ("drake_vrb.environment.sensing", "SwarmStateSensor", ("_update", "_calc_estimate")),
     "log": ("drake_vrb.monitoring.log", "SwarmLogger", ("_record",)),
+    "faults": ("drake_vrb.faults.detection", "FaultDetector", ("_update",)),
 }
 
 

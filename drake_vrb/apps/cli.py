@@ -12,6 +12,7 @@ import signal
 import sys
 
 from drake_vrb.monitoring.interrupts import (
+    EXIT_BAD_INPUT,
     EXIT_FAILED,
     StopOnSignals,
     interrupted_exit_code,
@@ -51,6 +52,11 @@ def main(argv=None):
     # signals held until the import is done: an interruption inside a pybind11 module's
     # initialization would surface as an ImportError.
     with StopOnSignals("the start-up", announce=False) as starting:
+        try:    # the kernels' settings (DRAKE_VRB_KERNELS, DRAKE_VRB_THREADS) first: bad ones are bad input
+            importlib.import_module("drake_vrb.math.compiled")
+        except ValueError as error:
+            _report(f"drake-vrb: {error}")
+            return EXIT_BAD_INPUT
         try:
             module = importlib.import_module(COMMANDS[argv[0]][0]) if argv and argv[0] in COMMANDS else None
         except (ImportError, KeyboardInterrupt):

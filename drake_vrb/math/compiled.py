@@ -53,10 +53,9 @@ def num_threads():
 
 _threads = os.environ.get("DRAKE_VRB_THREADS", "").strip()
 if _threads:
-    try:
-        set_num_threads(int(_threads))
-    except ValueError as error:
-        raise ValueError(f"DRAKE_VRB_THREADS: expected a whole number of threads, got {_threads!r}") from error
+    if not _threads.isdigit():
+        raise ValueError(f"DRAKE_VRB_THREADS: expected a whole number of threads, got {_threads!r}")
+    set_num_threads(int(_threads))
 
 
 # Argument types of the kernel signatures: C-contiguous float64 arrays, read-only inputs.

@@ -6,6 +6,10 @@ IEEE operations in the serial and the parallel build (no fast-math, nothing summ
 items), so the results are compared for equality: any difference is a bug, not round-off.
 """
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -141,3 +145,13 @@ def test_a_flight_does_not_depend_on_the_threads(threads, repo):
 
     one, two = threads(fly)
     assert_same(one, two)
+
+
+@pytest.mark.parametrize("setting", ["DRAKE_VRB_THREADS=two", "DRAKE_VRB_THREADS=0", "DRAKE_VRB_KERNELS=fortran"])
+def test_a_bad_kernel_setting_is_bad_input_in_one_line(setting, repo):
+    name, value = setting.split("=")
+    result = subprocess.run([sys.executable, "-m", "drake_vrb.apps.cli", "simulate", "--help"], cwd=repo,
+                            env=dict(os.environ, **{name: value}), capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]
+    assert name in result.stderr and value in result.stderr and "Traceback" not in result.stderr
