@@ -75,7 +75,7 @@ def pair_forces_kernel(r, pairs, smoothed, planar, zero_beyond, clearance, expon
     return count
 
 
-@parallel_kernel(types.void(IN2, IN1, INDEX1, INDEX1, INDEX1, INDEX1, OUT2))
+@parallel_kernel(types.void(IN2, IN1, INDEX1, INDEX1, INDEX1, INDEX1, OUT2), min_items=4096)
 def gather_kernel(force, active, first_of_i, by_i, first_of_j, by_j, out):
     """``out`` ``(N, 3)``: for each quad q, the sum of the active forces of its pairs as i minus
     that of its pairs as j, each in pair order (``bincount``'s order). ``by_i`` lists the pairs

@@ -341,7 +341,8 @@ def _quad_pairs(x, i, points, radii, grid, D, metric, P, nu, disp_gain, omega, r
     return checked, smallest, failed
 
 
-@parallel_kernel(types.void(IN3, IN2, IN2, INDEX2, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2))
+@parallel_kernel(types.void(IN3, IN2, IN2, INDEX2, IN2, IN2, F8, IN1, F8, F8, F8, IN1, IN2, OUT1, OUT_INDEX2),
+                 min_items=256)   # (microseconds per quad while a swarm re-forms)
 def free_certificates_kernel(x, rows, vertices, triangles, planes, P, nu, disp_gain, omega, margin, D, metric, ybar,
                              out, failing):
     """The obstacle and pair tests of ``step._free_step`` in one pass: jets ``x``
