@@ -11,7 +11,7 @@ on a local Ray like ``drake-vrb sweep``; prints one row per family:
     python benchmarks/bench_safety.py                 # all 60 sessions (several minutes)
     python benchmarks/bench_safety.py --per-family 1  # one session per family
     python benchmarks/bench_safety.py --out DIR --resume
-    python benchmarks/bench_safety.py --step-cost     # the filter's step alone, N = 200 .. 5000
+    python benchmarks/bench_safety.py --step-cost [--threads 1 2]   # the filter's step alone, N = 200 .. 10000
 
 Needs the [sweep] extra (Ray, pyarrow). Exit status 1 if any session collided or the references
 broke the guarantee.
@@ -25,7 +25,9 @@ import threading
 import time
 
 import numpy as np
+from bench_swarm import load, machine
 
+from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import filter_step
@@ -78,13 +80,17 @@ def print_table(table):
         print(f"{family:<{width}}  " + "  ".join(cells))
 
 
-def step_costs(sizes=(200, 1000, 5000), seconds=4.0, period=1.0 / 64.0):
+def step_costs(sizes=(200, 1000, 5000, 10000), seconds=4.0, period=1.0 / 64.0, threads=(None,)):
     """Microseconds per tick of ``filter_step`` for a square grid of N quads at 1.2 m spacing
     flying at 2 m/s into a row of cylinders it must part round (the nominal goes straight
-    through them): the first second is free flight, then the filter intervenes."""
+    through them): the first second is free flight, then the filter intervenes. Each size on
+    each of ``threads`` (None: all cores); the median tick of each phase and the slowest."""
     c = safety_constants(SafetyParams(), QuadrotorParams.drake_default(), 0.6, period)
-    print(f"{'N':>6}  {'free us/tick':>12}  {'intervening us/tick':>19}  {'quads braked (peak)':>19}")
-    for n in sizes:
+    print(f"{machine()}; {load()}")
+    print(f"{'N':>6}  {'threads':>7}  {'free us/tick':>12}  {'intervening us/tick':>19}  {'slowest us':>10}  "
+          f"{'quads braked (peak)':>19}")
+    for n, count in ((n, count) for n in sizes for count in threads):
+        compiled.set_num_threads(count)
         side = int(math.ceil(math.sqrt(n)))
         xs, ys = np.meshgrid(np.arange(side) * 1.2, np.arange(side) * 1.2, indexing="ij")
         start = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 2.0)], 1)[:n]
@@ -107,8 +113,9 @@ def step_costs(sizes=(200, 1000, 5000), seconds=4.0, period=1.0 / 64.0):
             cost = 1e6 * (time.perf_counter() - tick)
             (busy if mode.any() else free).append(cost)
             peak = max(peak, int(mode.astype(bool).sum()))
-        print(f"{n:>6}  {np.median(free) if free else math.nan:>12.0f}  "
-              f"{np.median(busy) if busy else math.nan:>19.0f}  {peak:>19}")
+        print(f"{n:>6}  {compiled.num_threads():>7}  {np.median(free) if free else math.nan:>12.0f}  "
+              f"{np.median(busy) if busy else math.nan:>19.0f}  {max(free + busy):>10.0f}  {peak:>19}")
+    print(load())
 
 
 def main(argv=None):
@@ -118,9 +125,11 @@ def main(argv=None):
     parser.add_argument("--out", default="out/bench_safety", help="output directory (runs and table)")
     parser.add_argument("--resume", action="store_true", help="keep the results already in --out")
     parser.add_argument("--step-cost", action="store_true", help="time the filter's step alone and exit")
+    parser.add_argument("--threads", type=int, nargs="*", default=[None],
+                        help="--step-cost on each of these thread counts (default: all cores)")
     args = parser.parse_args(argv)
     if args.step_cost:
-        step_costs()
+        step_costs(threads=args.threads)
         return 0
 
     sweep = load_sweep(BATTERY)

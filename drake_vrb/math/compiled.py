@@ -39,8 +39,10 @@ ENABLED = _mode == "numba"
 """True: the systems run the numba kernels; False: the pure-numpy paths."""
 
 
-def set_num_threads(count):
-    """Run the parallel kernels on ``count`` threads (1 .. the cores numba was started with)."""
+def set_num_threads(count=None):
+    """Run the parallel kernels on ``count`` threads (1 .. the cores numba was started with;
+    None: all of them)."""
+    count = numba.config.NUMBA_NUM_THREADS if count is None else count
     if not 1 <= int(count) <= numba.config.NUMBA_NUM_THREADS:
         raise ValueError(f"DRAKE_VRB_THREADS: expected 1 to {numba.config.NUMBA_NUM_THREADS} threads, got {count!r}")
     numba.set_num_threads(int(count))
