@@ -19,7 +19,7 @@ correction, and the real-time factor.
     python benchmarks/bench_safety.py --real-world    # the 54 real-world sessions
     python benchmarks/bench_safety.py --per-family 1  # one session per family
     python benchmarks/bench_safety.py --out DIR --resume
-    python benchmarks/bench_safety.py --step-cost     # the filter's step alone, N = 200 .. 5000
+    python benchmarks/bench_safety.py --step-cost [--threads 1 2]   # the filter's step alone, N = 200 .. 10000
 
 Needs the [sweep] extra (Ray, pyarrow). Exit status 1 if any session collided or the references
 broke the guarantee.
@@ -33,10 +33,12 @@ import threading
 import time
 
 import numpy as np
+from bench_swarm import load, machine
 from pydrake.math import RollPitchYaw
 
 from drake_vrb.geometry.shapes import ShapeSpec
 from drake_vrb.geometry.world import World
+from drake_vrb.math import compiled
 from drake_vrb.monitoring.world_clearance import shape_figures
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.filter import SafetyParams, safety_constants
@@ -97,13 +99,17 @@ def print_table(table):
         print(f"{family:<{width}}  " + "  ".join(cells))
 
 
-def step_costs(sizes=(200, 1000, 5000), seconds=4.0, period=1.0 / 64.0):
+def step_costs(sizes=(200, 1000, 5000, 10000), seconds=4.0, period=1.0 / 64.0, threads=(None,)):
     """Microseconds per tick of ``filter_step`` for a square grid of N quads at 1.2 m spacing
     flying at 2 m/s into a row of cylinders it must part round (the nominal goes straight
-    through them): the first second is free flight, then the filter intervenes."""
+    through them): the first second is free flight, then the filter intervenes. Each size on
+    each of ``threads`` (None: all cores); the median tick of each phase and the slowest."""
     c = safety_constants(SafetyParams(), QuadrotorParams.drake_default(), 0.6, period)
-    print(f"{'N':>6}  {'free us/tick':>12}  {'intervening us/tick':>19}  {'quads braked (peak)':>19}")
-    for n in sizes:
+    print(f"{machine()}; {load()}")
+    print(f"{'N':>6}  {'threads':>7}  {'free us/tick':>12}  {'intervening us/tick':>19}  {'slowest us':>10}  "
+          f"{'quads braked (peak)':>19}")
+    for n, count in ((n, count) for n in sizes for count in threads):
+        compiled.set_num_threads(count)
         side = int(math.ceil(math.sqrt(n)))
         xs, ys = np.meshgrid(np.arange(side) * 1.2, np.arange(side) * 1.2, indexing="ij")
         start = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 2.0)], 1)[:n]
@@ -126,8 +132,9 @@ def step_costs(sizes=(200, 1000, 5000), seconds=4.0, period=1.0 / 64.0):
             cost = 1e6 * (time.perf_counter() - tick)
             (busy if mode.any() else free).append(cost)
             peak = max(peak, int(mode.astype(bool).sum()))
-        print(f"{n:>6}  {np.median(free) if free else math.nan:>12.0f}  "
-              f"{np.median(busy) if busy else math.nan:>19.0f}  {peak:>19}")
+        print(f"{n:>6}  {compiled.num_threads():>7}  {np.median(free) if free else math.nan:>12.0f}  "
+              f"{np.median(busy) if busy else math.nan:>19.0f}  {max(free + busy):>10.0f}  {peak:>19}")
+    print(load())
 
 
 def random_shapes(rng, count, lo, hi):
@@ -186,12 +193,14 @@ def main(argv=None):
     parser.add_argument("--out", default="out/bench_safety", help="output directory (runs and table)")
     parser.add_argument("--resume", action="store_true", help="keep the results already in --out")
     parser.add_argument("--step-cost", action="store_true", help="time the filter's step alone and exit")
+    parser.add_argument("--threads", type=int, nargs="*", default=[None],
+                        help="--step-cost on each of these thread counts (default: all cores)")
     parser.add_argument("--shape-cost", action="store_true",
                         help="time the filter's step and the clearance figures among random shapes and exit")
     parser.add_argument("--real-world", action="store_true", help="the real-world battery (indoor_mocap, outdoor_gps)")
     args = parser.parse_args(argv)
     if args.step_cost:
-        step_costs()
+        step_costs(threads=args.threads)
         return 0
     if args.shape_cost:
         shape_costs()

@@ -18,9 +18,16 @@ from drake_vrb.fields.fields import (
     v2_horizontal,
     v3_pair_field,
 )
+from drake_vrb.fields.kernels import (
+    cylinders_lateral_kernel,
+    cylinders_near_kernel,
+    cylinders_push_kernel,
+    pair_index,
+)
 from drake_vrb.fields.shape_fields import boundary_profile, v2_shapes
 from drake_vrb.geometry.movers import MovingRowInputs
 from drake_vrb.geometry.world import BOUNDARY_GROUPS, as_world
+from drake_vrb.math import compiled
 from drake_vrb.math.checks import check_num_quads, check_positive
 from drake_vrb.math.layouts import (
     DEFAULT_PERIOD,
@@ -31,7 +38,12 @@ from drake_vrb.math.layouts import (
     VRB_POSITION,
 )
 from drake_vrb.math.linear_chains import companion, zoh_discretize
+from drake_vrb.math.ports import vector_view
 from drake_vrb.math.rotations import rotation_from_rpy
+
+NEIGHBOUR_SKIN = 0.6
+"""m: the V3 neighbour lists' skin (candidates within the cut-off plus this, rebuilt once a
+point has moved half of it)."""
 
 
 def reference_chain(formation_gain, smoothing_rate):
@@ -138,10 +150,12 @@ contact). V2 also reads the slot velocities
         self._obstacle_reach_sq = (self._obstacle_radius + self._obstacle_profile.zero_beyond) ** 2
         self._swarm_profile = swarm_profile(self.params)
         # Not context state: pure caches, the field is the same with or without them.
-        self._neighbours = NeighbourCache(self.params.swarm_cutoff)
-        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff)
+        # (a wide skin: fewer rebuilds while formations re-form; the extra candidates, beyond the
+        # cut-off, add exactly nothing)
+        self._neighbours = NeighbourCache(self.params.swarm_cutoff, NEIGHBOUR_SKIN)
+        self._smoothed_neighbours = NeighbourCache(self.params.swarm_cutoff, NEIGHBOUR_SKIN)
         self._union_of = (None, None)  # the two candidate lists self._union was made from
-        self._union = None
+        self._union = self._union_index = None
         self._slot_port = self.DeclareVectorInputPort("slot_targets", LOCAL_JET_SIZE * n)
         self._vrb_port = self.DeclareVectorInputPort("vrb_jet", VRB_JET_SIZE)
         self._movers = MovingRowInputs(self, self._shapes, world.moving, world.first_mover - len(world.cylinders),
@@ -182,13 +196,15 @@ contact). V2 also reads the slot velocities
         r = slot_positions + z
         smoothed = None if e is None else slot_positions + e
         total = np.zeros_like(r)
+        frame = self._world_positions(r, smoothed, vrb) if self.params.obstacle_gain != 0.0 else None
         if self.obstacles.shape[0] and self.params.obstacle_gain != 0.0:
-            near = self._obstacle_field(r, smoothed, vrb, slot_velocities)
+            near = self._obstacle_field(r, smoothed, vrb, slot_velocities, frame)
             if near is not None:
                 rows, field = near
                 total[rows] = field
         if len(self._shapes) and self.params.obstacle_gain != 0.0:
-            near = self._shape_field(r, smoothed, vrb, slot_velocities, self._shapes if shapes is None else shapes)
+            near = self._shape_field(r, smoothed, vrb, slot_velocities, self._shapes if shapes is None else shapes,
+                                     frame)
             if near is not None:
                 rows, field = near
                 total[rows] += field
@@ -196,22 +212,33 @@ contact). V2 also reads the slot velocities
             pairs = self._neighbours.pairs(r)
             if smoothed is not None:
                 pairs = self._pair_union(pairs, self._smoothed_neighbours.pairs(smoothed))
-            field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed)
+            index = self._union_index if pairs is self._union else None
+            field = v3_pair_field(r, pairs, self.params, self._swarm_profile, smoothed, index)
             if field is not None:
                 total += field
         return total
 
-    def _obstacle_field(self, r, smoothed, vrb, slot_velocities):
+    @staticmethod
+    def _world_positions(r, smoothed, vrb):
+        """``(R_WV, p_WQ, p_WR)``: the VRB's rotation and the world positions of the flow ``r``
+        and of the smoothed references (None without them), shared by V2's parts."""
+        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
+        p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        return R_WV, vrb[VRB_POSITION, 0] + r @ R_WV.T, p_WR
+
+    def _obstacle_field(self, r, smoothed, vrb, slot_velocities, frame=None):
         """Eq. (5) for the quads within reach of some obstacle: ``(rows, V2)`` with V2
         ``(len(rows), 3)`` in the VRB frame, or None if V2 is exactly zero for every quad.
-        Equal to :func:`v2_local` on those rows (and it is zero on the others)."""
-        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
-        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
+        Equal to :func:`v2_local` on those rows (and it is zero on the others). ``frame``:
+        ``_world_positions`` (made here if None)."""
+        R_WV, p_WQ, p_WR = self._world_positions(r, smoothed, vrb) if frame is None else frame
+        if compiled.ENABLED:
+            return self._obstacle_field_compiled(r, smoothed, vrb, slot_velocities, R_WV, p_WQ, p_WR)
         offset = p_WQ[:, None, :2] - self._obstacle_xy  # (N, K, 2)
         distance_sq = np.einsum("nkd,nkd->nk", offset, offset)
         nearest_sq = distance_sq
         if smoothed is not None:
-            lagged = (vrb[VRB_POSITION, 0] + smoothed @ R_WV.T)[:, None, :2] - self._obstacle_xy
+            lagged = p_WR[:, None, :2] - self._obstacle_xy
             nearest_sq = np.minimum(distance_sq, np.einsum("nkd,nkd->nk", lagged, lagged))
         rows = np.flatnonzero((nearest_sq < self._obstacle_reach_sq).any(axis=1))
         if rows.size == 0:
@@ -227,14 +254,48 @@ contact). V2 also reads the slot velocities
                                       surface=np.sqrt(nearest_sq) - self._obstacle_radius)
         return rows, world @ R_WV
 
-    def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes):
+    def _obstacle_field_compiled(self, r, smoothed, vrb, slot_velocities, R_WV, p_WQ, p_WR):
+        """``_obstacle_field`` by ``fields.kernels``: the same operations in the same order, with
+        numpy's rotations, tanh and sums over the cylinders kept (so the result is the same)."""
+        n, K = r.shape[0], self._obstacle_radius.shape[0]
+        p_WR = p_WQ if smoothed is None else p_WR
+        distance_sq, nearest_sq, rows = np.empty((n, K)), np.empty((n, K)), np.empty(n, np.int64)
+        count = cylinders_near_kernel(p_WQ, p_WR, 0.0 if smoothed is None else 1.0, self._obstacle_xy[0],
+                                      self._obstacle_reach_sq, distance_sq, nearest_sq, rows)
+        if count == 0:
+            return None
+        rows = rows[:count]
+        if count < n:
+            r = r[rows]
+            if slot_velocities is not None:
+                slot_velocities = slot_velocities[rows]
+        velocity = self._slot_velocity(r, slot_velocities, vrb, R_WV)
+        turn = np.zeros((count, K))
+        if self.params.obstacle_swirl:      # (fields.parting_direction)
+            lateral, at_rest = np.empty((count, K)), np.empty(count, bool)
+            cylinders_lateral_kernel(p_WQ, rows, np.ascontiguousarray(velocity), self._obstacle_xy[0], lateral,
+                                     at_rest)
+            turn = -np.tanh(lateral / self.params.obstacle_parting_width + 0.5)
+            if at_rest.any():
+                turn[at_rest] = 1.0
+        profile = self._obstacle_profile
+        scaled, tangential = np.empty((count, K, 2)), np.empty((count, K, 2))
+        cylinders_push_kernel(p_WQ, rows, self._obstacle_xy[0], distance_sq, nearest_sq, self._obstacle_radius,
+                              profile.clearance, profile._exponent_scale, profile._floor, profile._scale, turn,
+                              float(self.params.obstacle_swirl), scaled, tangential)
+        world = np.zeros((count, 3))
+        world[:, :2] = scaled.sum(axis=1)       # (as fields.v2_horizontal sums)
+        if self.params.obstacle_swirl:
+            world[:, 0] -= tangential[..., 1].sum(axis=1)
+            world[:, 1] += tangential[..., 0].sum(axis=1)
+        return rows.astype(np.intp, copy=False), world @ R_WV
+
+    def _shape_field(self, r, smoothed, vrb, slot_velocities, shapes, frame=None):
         """V2 of the shapes and the flight volume (:func:`~drake_vrb.fields.shape_fields.v2_shapes`)
         in the VRB frame: ``(rows, V2 (len(rows), 3))`` or None."""
-        R_WV = rotation_from_rpy(vrb[VRB_EULER, 0][None])[0]
-        p_WQ = vrb[VRB_POSITION, 0] + r @ R_WV.T
-        p_WR = None if smoothed is None else vrb[VRB_POSITION, 0] + smoothed @ R_WV.T
+        R_WV, p_WQ, p_WR = self._world_positions(r, smoothed, vrb) if frame is None else frame
         near = v2_shapes(p_WQ, shapes, self._is_boundary, self.params, self._obstacle_profile,
-                         self._boundary_profile, self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
+                         self._boundary_profile, lambda: self._slot_velocity(r, slot_velocities, vrb, R_WV), p_WR)
         if near is None:
             return None
         return near[0], near[1] @ R_WV
@@ -252,12 +313,15 @@ contact). V2 also reads the slot velocities
     def _pair_union(self, pairs, smoothed_pairs):
         """Union of the two candidate lists sorted by (i, j) (= ``np.unique(.., axis=0)``),
         recomputed only when either was rebuilt (a NeighbourCache returns the same array
-        object until its next build). Pairs are encoded as ``i N + j`` so that the union is a
-        sort of one integer array."""
+        object until its next build), with the compiled V3's index of it. Pairs are encoded as
+        ``i N + j`` so that the union is a sort of one integer array."""
         if pairs is not self._union_of[0] or smoothed_pairs is not self._union_of[1]:
             n = self.num_quads
-            codes = np.union1d(pairs[:, 0] * n + pairs[:, 1], smoothed_pairs[:, 0] * n + smoothed_pairs[:, 1])
+            codes = np.concatenate([pairs[:, 0] * n + pairs[:, 1], smoothed_pairs[:, 0] * n + smoothed_pairs[:, 1]])
+            codes.sort()
+            codes = codes[np.concatenate([[True], codes[1:] != codes[:-1]])] if codes.size else codes
             self._union = np.stack(np.divmod(codes, n), axis=1).astype(np.intp, copy=False)
+            self._union_index = pair_index(self._union, n)
             self._union_of = (pairs, smoothed_pairs)
         return self._union
 
@@ -274,8 +338,8 @@ contact). V2 also reads the slot velocities
         return new_chain, field
 
     def _inputs(self, context):
-        slots = self._slot_port.Eval(context)
-        vrb = self._vrb_port.Eval(context)
+        slots = vector_view(self._slot_port, context)
+        vrb = vector_view(self._vrb_port, context)
         # Both come from the diagram's own systems: one reduction each (a sum is finite iff
         # every entry is, unless it overflows -- then the full test decides).
         if not (math.isfinite(slots.sum()) and math.isfinite(vrb.sum())) and not (
@@ -297,6 +361,6 @@ contact). V2 also reads the slot velocities
         return (chain.reshape(-1, 3 * JET_SIZE) @ self._jet_rows).reshape(chain.shape)
 
     def _calc_local_reference(self, context, output):
-        slots = self._slot_port.Eval(context)
+        slots = vector_view(self._slot_port, context)
         chain = context.get_discrete_state(self._chain_index).get_value()
         output.SetFromVector(slots + (chain.reshape(self.num_quads, 3 * JET_SIZE) @ self._jet_rows).reshape(-1))

@@ -63,18 +63,22 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
         table: the ShapeTable; ``is_boundary`` ``(K,)`` marks the flight volume's rows.
         params: VectorFieldParams; ``obstacle_profile``, ``boundary``: the magnitude profiles
             of obstacles and of boundaries.
-        velocity_world: ``(N, 3)`` slot velocities (world, m/s), which pick the side to pass on.
+        velocity_world: ``(N, 3)`` slot velocities (world, m/s), which pick the side to pass on
+            (or a function giving them, called only if some quad is near a shape).
         p_reference: ``(N, 3)`` or None: the smoothed references; an entry's magnitude is then
             taken at the nearer of the two distances (its direction stays the flow's).
     Returns:
         ``(rows, field (len(rows), 3))``: the quads with a nonzero field and that field
         (m/s), or None where it is zero for every quad.
     """
-    reach = np.full(len(p_world), max(obstacle_profile.zero_beyond, boundary.zero_beyond))
+    longest = max(obstacle_profile.zero_beyond, boundary.zero_beyond)
+    reach = np.full(len(p_world), longest)
     if p_reference is not None:     # the flow is within reach + lag of whatever the reference is near
         lag = p_reference - p_world
         reach += np.sqrt(np.einsum("nd,nd->n", lag, lag))
-    quads, shapes, distance, normal = near_entries(table, p_world, reach)
+    # each shape within its own profile's reach (beyond it the magnitude is exactly 0)
+    shorter = longest - np.where(is_boundary, boundary.zero_beyond, obstacle_profile.zero_beyond)
+    quads, shapes, distance, normal = near_entries(table, p_world, reach, shorter)
     if p_reference is not None and quads.size:
         distance = np.minimum(distance, signed_distances(table, p_reference[quads], shapes)[0])
     if quads.size and (table.rows[shapes, HORIZON] > 0).any():
@@ -84,6 +88,8 @@ def v2_shapes(p_world, table, is_boundary, params, obstacle_profile, boundary, v
         normal = out_of_the_way(table, shapes, p_world[quads], normal)
     if quads.size == 0:
         return None
+    if callable(velocity_world):
+        velocity_world = velocity_world()
     boundary_entry = is_boundary[shapes]
     magnitude = np.where(boundary_entry, boundary(distance), obstacle_profile(distance))
     active = magnitude > 0

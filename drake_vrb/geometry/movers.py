@@ -22,6 +22,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_vrb.geometry.shapes import ORIGIN, ROTATION, set_motion
 from drake_vrb.math.checks import check_positive
+from drake_vrb.math.ports import vector_view
 from drake_vrb.math.rotations import rotation_from_rpy
 
 MOTION_SIZE = 12        # per mover: p_WM (3), rpy (3), velocity (3), acceleration (3)
@@ -289,6 +290,7 @@ class MovingRowInputs:
         self.base, self.moving, self.first = table, list(moving), first
         self.horizon, self.period, self.swept = horizon, period, swept
         self.motion_port = self.status_port = None
+        self._placed = (None, None)   # (the inputs, the table placed from them): inputs rarely change
         if self.moving:
             M = len(self.moving)
             self.motion_port = system.DeclareVectorInputPort("obstacle_motion", MOTION_SIZE * M)
@@ -298,15 +300,18 @@ class MovingRowInputs:
         return {self.motion_port.ticket(), self.status_port.ticket()} if self.moving else set()
 
     def arrays(self, context):
-        """``(motion (M, 12), status (M, 3))`` of the context's inputs."""
+        """``(motion (M, 12), status (M, 3))`` of the context's inputs (read-only views)."""
         M = len(self.moving)
-        return (self.motion_port.Eval(context).reshape(M, MOTION_SIZE),
-                self.status_port.Eval(context).reshape(M, STATUS_SIZE))
+        return (vector_view(self.motion_port, context).reshape(M, MOTION_SIZE),
+                vector_view(self.status_port, context).reshape(M, STATUS_SIZE))
 
     def table(self, context):
         if not self.moving:
             return self.base
         motion, status = self.arrays(context)
-        rows = place_moving_rows(self.base.rows.copy(), self.first, self.moving, motion, status, self.horizon,
-                                 self.period, self.swept)
-        return self.base.with_rows(rows)
+        key = motion.tobytes() + status.tobytes()
+        if key != self._placed[0]:
+            rows = place_moving_rows(self.base.rows.copy(), self.first, self.moving, motion, status, self.horizon,
+                                     self.period, self.swept)
+            self._placed = (key, self.base.with_rows(rows))
+        return self._placed[1]
