@@ -181,10 +181,10 @@ def pair_minimum(difference, window_matrices, edges, weights, thr, required, tol
     ``difference`` ``(P, 3, D + 1)``: monomial coefficients of each pair's d = r_i - r_j;
     ``window_matrices`` ``(W, D + 1, D + 1)``: monomial -> Bernstein on the first windows
     ``edges``; ``weights`` ``(D + 1, D + 1)``: the product weights of |d|^2. Writes each pair's
-    least achieved squared distance (inf if it never comes within ``thr``) and its u into
-    ``pair_sq``, ``pair_u``; returns a proven lower bound on the least squared distance. A box
-    is split (de Casteljau) while it may hold the least distance below ``thr`` or decide its
-    pair's status against ``required``, until its bound is within ``tol`` (relative to thr^2).
+    least achieved squared distance and its u into ``pair_sq``, ``pair_u``; returns a proven
+    lower bound on the least squared distance. A box is split (de Casteljau) while it may hold
+    the least distance below ``thr`` or decide its pair's status against ``required``, until its
+    bound is within ``tol`` (relative to thr^2).
     """
     num_pairs, _, size = difference.shape
     windows = window_matrices.shape[0]

@@ -171,11 +171,17 @@ def pair_minimum(coeff_diff, thr, required, tol=1e-10, windows=8):
     """Branch and bound of ``|d(u)|^2`` over [0, 1] for pair differences ``(P, 3, 11)``.
 
     Returns ``(pair_min (P,), pair_u (P,), lower_bound)``: each pair's least achieved distance
-    (inf if it never comes within ``thr``, an upper bound on the global minimum) with its u, and
-    a proven lower bound on the minimum over all pairs (within ``tol`` relative of the least
-    ``pair_min``). A pair's conflict status (below ``required``) is always decided. Compiled:
-    ``check_kernels.pair_minimum`` (depth first per pair); else level by level over all pairs.
+    (an upper bound on its minimum) with its u, and a proven lower bound on the minimum over all
+    pairs: ``lower_bound^2 >= min(min(pair_min)^2, thr^2) - tol thr^2``. A pair's conflict status
+    (below ``required``) is always decided: a pair not reported below it stays above
+    ``sqrt(required'^2 - tol thr^2)`` (required' = required (1 - RTOL)). A pair is refined only
+    while it may hold the global minimum or its status is open, so the ``pair_min`` of the other
+    pairs depend on the order of refinement. ``thr``: a finite threshold (m), e.g. an achieved
+    distance. Compiled: ``check_kernels.pair_minimum`` (depth first per pair); else level by level
+    over all pairs.
     """
+    if not np.isfinite(thr):  # the tolerance is relative to thr^2: nothing would be refined
+        raise ValueError(f"pair_minimum: expected a finite threshold thr (m), got {thr!r}")
     coeff_diff = np.ascontiguousarray(coeff_diff, dtype=float)
     num_pairs = len(coeff_diff)
     edges = np.linspace(0.0, 1.0, windows + 1)

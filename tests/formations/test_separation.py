@@ -10,6 +10,7 @@ from drake_vrb.formations import check_kernels
 from drake_vrb.formations import separation as S
 from drake_vrb.formations.assignment import assign_min_sum
 from drake_vrb.math import compiled
+from drake_vrb.math.checks import RTOL
 
 
 def conflict_set(separation):
@@ -70,20 +71,50 @@ def test_curved_check_is_exact_and_reports_every_conflict(kernels_on):
             assert all(dense[i, j] < required + 1e-4 for i, j in conflict_set(separation))
 
 
+def horner_roundoff(coeffs):
+    """Per quad ``(N,)``: a bound on the round-off of evaluating its position or (times the
+    window's half width) its velocity at any u in [0, 1] (m): Horner's error <= 2 D eps
+    sum_m m |c_m| (D = 10), over three axes; 64 eps times that sum is returned."""
+    return 64 * np.finfo(float).eps * np.abs(coeffs * np.arange(1, coeffs.shape[-1] + 1)).sum(axis=(1, 2))
+
+
+def window_gaps(coeffs, thr, pairs):
+    """Per pair ``(P,)``: how far its mid-window distance is from the sweep's test ``thr +
+    reach_i + reach_j`` in the window where it is closest to it (m)."""
+    edges, accel = S.window_edges(coeffs, thr), S.acceleration_bounds(coeffs)
+    gaps = np.full(len(pairs), np.inf)
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        mid = 0.5 * (lo + hi)
+        p = np.einsum("nkm,m->nk", coeffs, mid ** np.arange(coeffs.shape[-1]))
+        reach = S.window_reach_numpy(coeffs, accel, mid, 0.5 * (hi - lo))
+        distance = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+        gaps = np.minimum(gaps, np.abs(distance - thr - reach[pairs[:, 0]] - reach[pairs[:, 1]]))
+    return gaps
+
+
 def test_sweep_kernel_matches_its_numpy_twin_and_is_complete():
+    """The kernel (hashed grid, Horner) and the twin (KD-tree, power sums) test the same
+    inequality on positions and reaches that differ by round-off (``horner_roundoff``): they may
+    disagree only on a pair within that round-off of the test's boundary in some window."""
     coeffs = interrupted(n=120, seed=1)
     thr = 1.2
     with compiled.use_kernels(True):
         kernel = S.candidate_pairs(coeffs, thr)
     with compiled.use_kernels(False):
         twin = S.candidate_pairs(coeffs, thr)
-    assert {tuple(p) for p in kernel.tolist()} == {tuple(p) for p in twin.tolist()}
+    disputed = np.array(sorted({tuple(p) for p in kernel.tolist()} ^ {tuple(p) for p in twin.tolist()}),
+                        dtype=int).reshape(-1, 2)
+    roundoff = horner_roundoff(coeffs)
+    assert np.all(window_gaps(coeffs, thr, disputed) <= 4 * (roundoff[disputed[:, 0]] + roundoff[disputed[:, 1]]))
+    assert len(kernel) > 200
     dense = dense_pair_minima(coeffs, 2001)
     close = {(i, j) for i, j in zip(*np.nonzero(np.triu(dense <= thr)))}
     assert close <= {tuple(p) for p in kernel.tolist()}
 
 
 def test_window_reach_kernel_matches_numpy_and_bounds_the_motion():
+    """Kernel and twin agree to the round-off of the velocity's evaluation (near u = 1 the
+    Hermite coefficients, thousands of metres, cancel: a relative tolerance would not hold)."""
     coeffs = interrupted(n=40)
     edges = S.window_edges(coeffs, 0.6)
     accel = S.acceleration_bounds(coeffs)
@@ -91,7 +122,8 @@ def test_window_reach_kernel_matches_numpy_and_bounds_the_motion():
         half, mid = 0.5 * (edges[w + 1] - edges[w]), 0.5 * (edges[w + 1] + edges[w])
         reach = np.empty(len(coeffs))
         check_kernels.window_reach(coeffs, accel, mid, half, reach)
-        np.testing.assert_allclose(reach, S.window_reach_numpy(coeffs, accel, mid, half), rtol=1e-12)
+        # Horner against power sums: equal up to the round-off of the velocity (times h)
+        assert np.all(np.abs(reach - S.window_reach_numpy(coeffs, accel, mid, half)) <= half * horner_roundoff(coeffs))
         u = np.linspace(edges[w], edges[w + 1], 201)
         path = np.einsum("nkm,sm->snk", coeffs, u[:, None] ** np.arange(11))
         middle = np.einsum("nkm,m->nk", coeffs, mid ** np.arange(11))
@@ -127,17 +159,87 @@ def test_speed_bound_is_a_bound():
     assert np.all(bound >= sampled - 1e-12) and np.all(bound < 20 * sampled)
 
 
-def test_branch_and_bound_kernel_matches_its_numpy_twin():
+def squared_distance_roundoff(difference, windows=8):
+    """Per pair ``(P,)``: how far round-off can move the branch and bound's values of |d|^2
+    (m^2). Each control point is a sum of 11 products of monomial coefficients with window
+    matrix entries in [0, 1] (error <= 11 eps S, S the largest sum of |coefficients| of an
+    axis), de Casteljau halving only averages, and each Bernstein value of |d|^2 sums 21
+    weighted products of control points (each <= B, the largest on the first windows): the
+    error is below ~eps (22 S B + 21 B^2); 64 eps (S B + B^2) is returned."""
+    edges = np.linspace(0.0, 1.0, windows + 1)
+    control = np.concatenate([difference @ S._window_matrix(lo, hi).T for lo, hi in zip(edges[:-1], edges[1:])],
+                             axis=-1)
+    largest, total = np.abs(control).max(axis=(1, 2)), np.abs(difference).sum(axis=2).max(axis=1)
+    return 64 * np.finfo(float).eps * (total * largest + largest ** 2)
+
+
+def squared_distance_at(difference, u):
+    """``|d_p(u_p)|^2`` of pair differences ``(P, 3, 11)`` at ``u`` ``(P,)`` (Horner)."""
+    value = difference[..., -1]
+    for m in range(difference.shape[-1] - 2, -1, -1):
+        value = value * u[:, None] + difference[..., m]
+    return (value * value).sum(axis=1)
+
+
+@pytest.mark.parametrize("kernels_on", [True, False], ids=["kernel", "numpy"])
+def test_branch_and_bound_keeps_its_guarantees(kernels_on):
+    """What ``pair_minimum`` promises, on both paths: each pair's value is achieved, the lower
+    bound is proven and within ``tol thr^2`` of the least value, and a pair not reported below
+    ``required`` does not come below it.
+
+    Tolerances: ``atol = tol thr^2`` is the algorithm's own stopping rule (tol = 1e-10), plus
+    round-off (``squared_distance_roundoff``; for the global bounds that of the pairs within
+    thr + 0.1 m: a farther pair's boxes stay above thr^2 by far more than their round-off).
+    The dense sampling is an upper bound of each pair's true minimum."""
     coeffs = interrupted(n=60)
     pairs = np.array([(i, j) for i in range(60) for j in range(i + 1, 60)])
     difference = coeffs[pairs[:, 0]] - coeffs[pairs[:, 1]]
-    for thr, required in ((0.6, 0.6), (1.5, 0.6), (np.inf, 0.9)):
+    dense = dense_pair_minima(coeffs, 2001)[pairs[:, 0], pairs[:, 1]]
+    roundoff = squared_distance_roundoff(difference)
+    with compiled.use_kernels(kernels_on):
+        for thr, required in ((0.6, 0.6), (1.5, 0.6), (1.2, 0.9)):
+            pair_min, pair_u, lower = S.pair_minimum(difference, thr, required)
+            atol = 1e-10 * thr ** 2
+            assert np.all(np.abs(pair_min ** 2 - squared_distance_at(difference, pair_u)) <= roundoff)  # achieved
+            best = pair_min.min()
+            near = dense < thr + 0.1
+            assert roundoff.max() < 0.01 * ((thr + 0.1) ** 2 - thr ** 2)
+            slack = roundoff[near].max()
+            assert lower ** 2 <= dense.min() ** 2 + slack and lower <= best                      # proven
+            assert lower ** 2 >= min(best, thr) ** 2 - atol - slack                              # tight
+            req2 = (required * (1 - RTOL)) ** 2
+            clear = pair_min >= required * (1 - RTOL)                                            # status decided
+            assert np.all(dense[clear] ** 2 >= req2 - atol - roundoff[clear])
+            assert (~clear).sum() >= 5 and clear.sum() > 1000
+    with pytest.raises(ValueError, match="finite threshold"):
+        S.pair_minimum(difference, np.inf, 0.9)
+
+
+def test_branch_and_bound_kernel_agrees_with_its_numpy_twin_where_both_are_exact():
+    """The compiled branch and bound (depth first, pair by pair) and its numpy twin (level by
+    level) refine different boxes, so a pair that neither holds the minimum nor sits near
+    ``required`` keeps whatever achieved value its path stopped at (here three tied pairs at
+    0.5303 m: refined by the kernel before the 0.5063 m minimum was found, not by the twin).
+    What both prove agrees: the least distance (each within ``tol thr^2`` of the true minimum,
+    so within that of each other) and every pair's conflict status, except a pair whose
+    achieved value lies within ``tol thr^2`` of ``required``, which either may call a conflict.
+    """
+    coeffs = interrupted(n=60)
+    pairs = np.array([(i, j) for i in range(60) for j in range(i + 1, 60)])
+    difference = coeffs[pairs[:, 0]] - coeffs[pairs[:, 1]]
+    each = squared_distance_roundoff(difference)
+    dense = dense_pair_minima(coeffs, 2001)[pairs[:, 0], pairs[:, 1]]
+    for thr, required in ((0.6, 0.6), (1.5, 0.6), (1.2, 0.9)):
+        roundoff = each[dense < thr + 0.1].max()   # (as in the test above)
         with compiled.use_kernels(True):
             kernel = S.pair_minimum(difference, thr, required)
         with compiled.use_kernels(False):
             twin = S.pair_minimum(difference, thr, required)
-        for got, want in ((kernel[0], twin[0]), (kernel[2], twin[2])):
-            low = np.minimum(want, required)
-            np.testing.assert_allclose(np.minimum(got, required), low, rtol=1e-8)  # same minima below required
-        np.testing.assert_array_equal(kernel[0] < required * (1 - 1e-9), twin[0] < required * (1 - 1e-9))
-        assert kernel[2] <= kernel[0].min() and abs(kernel[2] - twin[2]) <= 1e-8 * max(twin[2], 1.0)
+        atol = 1e-10 * thr ** 2
+        assert abs(kernel[0].min() ** 2 - twin[0].min() ** 2) <= atol + roundoff
+        assert abs(kernel[2] ** 2 - twin[2] ** 2) <= atol + roundoff
+        req2 = (required * (1 - RTOL)) ** 2
+        conflict_k, conflict_t = kernel[0] < required * (1 - RTOL), twin[0] < required * (1 - RTOL)
+        disputed = conflict_k != conflict_t
+        assert np.all(np.minimum(kernel[0], twin[0])[disputed] ** 2 >= req2 - atol - roundoff)
+        assert conflict_k.sum() >= 5
