@@ -65,6 +65,8 @@ def test_pure_path_is_scipy_exact_without_certificate():
 
 
 def test_kernels_match_their_numpy_twins():
+    """Each value is one squared distance plus a price (four roundings, values below ~40), then
+    an exact min or max: the paths differ by at most a few ulp of 40 (~1e-14); 1e-12 is used."""
     rng = np.random.default_rng(2)
     start, target, prices = rng.normal(size=(70, 3)), rng.normal(size=(90, 3)), rng.uniform(0, 3, 90)
     out = np.empty(70)

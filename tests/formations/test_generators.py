@@ -85,6 +85,10 @@ def test_text_in_vertical_plane():
 
 
 def test_farthest_point_sample_kernel_equals_numpy():
+    """Equal indices, ties included, on any x86-64 CPU: both paths compute each squared distance
+    as (dx dx + dy dy), one IEEE-rounded subtraction, multiplication and addition at a time
+    (numba compiles without fast-math, so no fused multiply-add; numpy's einsum runs its baseline
+    loop, which has none), so the values are the same bits and the first maximum is the same."""
     rng = np.random.default_rng(8)
     candidates = np.round(rng.uniform(0, 30, size=(900, 2)), 1)  # rounded: ties occur
     picked = {}

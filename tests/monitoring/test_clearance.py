@@ -95,7 +95,9 @@ def test_rigid_fit_residual_ignores_rigid_motion(kernels):
 def test_separation_cache_equals_a_fresh_search_every_sample(kernels):
     """A lattice formation flying, turning, breathing and with two quads meeting: the cached
     minimum, pair and contact count equal a KD-tree search per sample, and the tree is
-    rebuilt only a few times."""
+    rebuilt only a few times. Both take the norm of the same difference (a few ulp apart:
+    rtol 1e-14 is ~45 ulp); with 5 cm of noise on the lattice, distinct pairs' distances lie
+    ~1e-4 m apart, so the closest pair and the contacts are decided far from round-off."""
     rng = np.random.default_rng(7)
     grid = np.stack(np.meshgrid(np.arange(20.0), np.arange(15.0), [0.0], indexing="ij"), -1).reshape(-1, 3)
     grid += rng.normal(scale=0.05, size=grid.shape)

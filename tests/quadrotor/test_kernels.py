@@ -1,4 +1,9 @@
-"""The compiled kernels against their numpy originals (drake_vrb.quadrotor.kernels)."""
+"""The compiled kernels against their numpy originals (drake_vrb.quadrotor.kernels).
+
+Both evaluate the same formulas in another order (and numpy's sin and cos may differ from
+libm's by an ulp or two), so their results differ by round-off: a few ulp of each quantity's
+magnitude per operation that feeds it. The tolerances below (1e-13 of a state, 1e-12 of a
+thrust: hundreds of ulp) follow from that, not from one CPU's sums."""
 
 import numpy as np
 import pytest
@@ -8,9 +13,10 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.controller import FlatnessController, FlightFault, controller_step, controller_step_compiled
+from drake_vrb.quadrotor.flatness import flat_to_reference
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.plant import SwarmQuadrotorPlant, rk4_step, rk4_step_compiled
-from drake_vrb.quadrotor.se3 import ControllerGains
+from drake_vrb.quadrotor.se3 import ControllerGains, allocation_inverse, se3_control
 
 PRESETS = [QuadrotorParams.drake_default(), QuadrotorParams.crazyflie()]
 
@@ -29,6 +35,9 @@ def random_flight(params, n, rng):
 
 @pytest.mark.parametrize("params", PRESETS, ids=["drake", "crazyflie"])
 def test_rk4_kernel_equals_numpy_step(params):
+    """One RK4 step: x + h/6 (k1 + 2 k2 + 2 k3 + k4) off by a few ulp of |x| (~10) and of h |k|,
+    well inside 1e-13 (1 + |x|). With the kernels off both calls run the same numpy code on the
+    same inputs, hence the same bits on any CPU."""
     rng = np.random.default_rng(1)
     _, state = random_flight(params, 300, rng)
     u = rng.uniform(0.0, params.max_rotor_thrust, (300, 4))
@@ -42,6 +51,9 @@ def test_rk4_kernel_equals_numpy_step(params):
 
 @pytest.mark.parametrize("params", PRESETS, ids=["drake", "crazyflie"])
 def test_controller_kernel_equals_numpy_step(params):
+    """Rotor commands to 1e-12 of the largest thrust (round-off of ~100 operations). The clamp
+    decisions agree because no unclamped command lies within 1e-9 of a rotor limit (asserted);
+    ``weak`` is the same expression of the same inputs on both paths."""
     rng = np.random.default_rng(2)
     gains = ControllerGains(kp=[5.0, 6.0, 14.0])
     flat, state = random_flight(params, 400, rng)
@@ -49,6 +61,8 @@ def test_controller_kernel_equals_numpy_step(params):
     with compiled.use_kernels(True):
         u_fast, clamped_fast, weak_fast = controller_step_compiled(flat, state, params, gains)
     u, clamped, weak = controller_step(flat, state, params, gains)
+    unclamped = allocation_inverse(params) @ se3_control(state, flat_to_reference(flat, params), params, gains).T
+    assert np.minimum(np.abs(unclamped), np.abs(unclamped - params.max_rotor_thrust)).min() > 1e-9
     assert 0 < clamped.sum() < len(clamped)
     np.testing.assert_array_equal(clamped_fast, clamped)
     np.testing.assert_array_equal(weak_fast, weak)
@@ -68,6 +82,8 @@ def test_controller_kernel_refuses_as_numpy_does():
 
 
 def test_full_inertia_takes_the_numpy_path():
+    """The kernels cover diagonal inertia only: a full one runs the numpy code, the very same
+    calls as the reference here, so the bits agree on any CPU."""
     base = QuadrotorParams.drake_default()
     params = QuadrotorParams(inertia=((0.0015, 1e-4, 0.0), (1e-4, 0.0025, 0.0), (0.0, 0.0, 0.0035)))
     assert base.inertia != params.inertia
@@ -82,7 +98,9 @@ def test_full_inertia_takes_the_numpy_path():
 def test_systems_fly_the_same_with_and_without_kernels(kernels):
     """A closed loop (continuous controller + RK4 plant, as the swarm diagram's fast path) over
     200 steps from scattered starts: with either setting the states stay within round-off of a
-    pure-numpy reference run."""
+    pure-numpy reference run. The loop is stable, so per-step differences (~1e-15 of |x| ~ 5)
+    add up at most over the 200 steps: 1e-11 leaves a factor of ten. A rotor clamped on one
+    path and not the other changes nothing beyond round-off (clipping is continuous)."""
     n, h = 30, 1 / 128
     params = QuadrotorParams.drake_default()
     rng = np.random.default_rng(5)

@@ -1,4 +1,12 @@
-"""The compiled certificates against their numpy originals, row for row."""
+"""The compiled certificates against their numpy originals, row for row.
+
+Both evaluate the same closed forms (a few dozen operations per certificate; exp, cbrt, arccos
+and cos within a few ulp of each other; cubic roots polished by Newton, where the dip is
+stationary) in another order, so their values differ by round-off: ``roundoff(scale)`` = 1e3
+eps times the certificate's scale in metres (or m/s^2). Their decisions (which pairs and entries
+are near, which bound decides, the sign) agree on any CPU when no decision of the test data lies
+within that round-off of its threshold: each test asserts that every one of them lies farther
+than BAND, far above the round-off."""
 
 import numpy as np
 import pytest
@@ -15,6 +23,28 @@ from drake_vrb.safety.certificates import (
 )
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import free_certificates
+
+EPS = np.finfo(float).eps
+BAND = 1e-9
+
+
+def roundoff(scale):
+    """How far round-off can move a certificate of ``scale`` (module doc)."""
+    return 1e3 * EPS * scale
+
+
+def along(x, pairs, n, c):
+    """``(pos (M,), z (M, 4))`` of the pair certificate of ``pairs`` along the directions ``n``
+    ``(M, 3)`` (in the separation metric's space), as ``certificates.pair_certificate`` forms them."""
+    dx = x[pairs[:, 0]] - x[pairs[:, 1]]
+    return np.einsum("md,md->m", n, dx[:, 0] * c.metric) - c.separation, np.einsum("mkd,md->mk", dx[:, 1:],
+                                                                                      n * c.metric)
+
+
+def pair_gaps(points, radii, D):
+    """Every pair's distance from the candidate test |p_i - p_j| < D + r_i + r_j ``(P,)``."""
+    i, j = np.triu_indices(len(points), 1)
+    return np.abs(np.linalg.norm(points[i] - points[j], axis=1) - (D + radii[i] + radii[j]))
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +70,11 @@ def test_certificate_kernel_matches_numpy(constants):
     # the exact branch must have been exercised, on both signs
     exact = (pos >= 0) & (pos < bound)
     assert (exact & (reference < 0)).sum() > 100 and (exact & (reference >= 0)).sum() > 100
-    np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)
+    # the decisions (cheap bound or exact dip, the sign) are clear of round-off; where the
+    # bound is 0 (at rest, or moving away) both compute exactly pos - 0
+    moving = bound > 0
+    assert np.abs(pos - bound)[moving].min() > BAND and np.abs(reference[moving]).min() > BAND
+    np.testing.assert_allclose(fast, reference, rtol=0, atol=roundoff(np.abs(pos).max() + bound.max()))
     assert np.array_equal(fast >= 0, reference >= 0)
 
 
@@ -53,7 +87,38 @@ def test_accel_kernel_matches_numpy(constants):
     with compiled.use_kernels(True):
         fast = accel_certificate(x, constants)
     assert (reference < 0).sum() > 100 and (reference >= 0).sum() > 100
-    np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)
+    # the decisions (the per-axis bound inside the box or the exact extremes) are clear of round-off
+    peak = (np.abs(np.swapaxes(x[:, 1:], 1, 2)) @ constants.brake.acc_gain)
+    easy = np.minimum(np.abs(peak[:, 0] ** 2 + peak[:, 1] ** 2 - constants.accel_horizontal ** 2),
+                      np.abs(peak[:, 2] - min(constants.accel_up, constants.accel_down)))
+    assert easy.min() > BAND
+    np.testing.assert_allclose(fast, reference, rtol=0, atol=roundoff(peak.max()))
+
+
+def assert_clear_decisions(x, obstacles, c):
+    """Every decision of the free check at jets x lies farther than BAND from its threshold:
+    near or not (entries and pairs), the cheap bound or the exact dip, the certificate's sign."""
+    brake = c.brake
+    off = x[:, None, 0, :2] - obstacles[None, :, :2]
+    surface = np.linalg.norm(off, axis=-1) - obstacles[None, :, 2]
+    reach = c.margin + brake.path_bound(x[:, 1:, :2])
+    assert np.abs(surface - reach[:, None]).min() > BAND
+    row, col = np.nonzero(surface < reach[:, None])
+    radial = off[row, col] / np.linalg.norm(off[row, col], axis=1, keepdims=True)
+    pos = [np.linalg.norm(off[row, col], axis=1) - obstacles[col, 2] - c.margin]
+    z = [np.einsum("mkd,md->mk", x[row, 1:, :2], radial)]
+    points = x[:, 0] * c.metric
+    radii = brake.path_bound((x[:, 1:] - x[:, 1:].mean(axis=0)) * c.metric)
+    assert pair_gaps(points, radii, c.separation).min() > BAND
+    pairs = candidate_pairs(points, radii, c.separation)
+    dp = points[pairs[:, 0]] - points[pairs[:, 1]]
+    for part, value in zip((pos, z), along(x, pairs, dp / np.linalg.norm(dp, axis=1, keepdims=True), c)):
+        part.append(value)
+    pos, z = np.concatenate(pos), np.concatenate(z)
+    with compiled.use_kernels(False):
+        g = certificate_value(pos.copy(), z, c)
+    assert np.abs(pos - c.brake.dip_bound(z)).min(initial=np.inf) > BAND
+    assert np.abs(g).min(initial=np.inf) > BAND
 
 
 def test_free_certificates_kernel_matches_numpy(constants):
@@ -71,8 +136,9 @@ def test_free_certificates_kernel_matches_numpy(constants):
             reference = free_certificates(x, obstacles, constants)
         with compiled.use_kernels(True):
             fast = free_certificates(x, obstacles, constants)
+        assert_clear_decisions(x, obstacles, constants)
         assert fast[:3] == reference[:3]
-        np.testing.assert_allclose(fast[3:5], reference[3:5], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast[3:5], reference[3:5], rtol=0, atol=roundoff(10.0))
         assert sorted(map(tuple, fast[5])) == sorted(map(tuple, reference[5]))   # the failing pairs
         assert reference[0] == (len(reference[5]) == 0 and reference[3] >= 0)
         decided.add(reference[0])
@@ -89,14 +155,26 @@ def test_pair_certificate_kernel_matches_numpy(constants):
     alt = rng.normal(size=(3000, 3))
     alt /= np.linalg.norm(alt, axis=1, keepdims=True)
     has_alt = rng.random(3000) < 0.5
+    # the decisions (the cheap bound or the exact dip along either direction, which direction
+    # wins) are clear of round-off; coincident pairs (7, 7) take the fallback direction exactly
+    apart = pairs[:, 0] != pairs[:, 1]
+    dp = (x[pairs[:, 0], 0] - x[pairs[:, 1], 0]) * constants.metric
+    radial = dp / np.where(apart, np.linalg.norm(dp, axis=1), 1.0)[:, None]
+    values = []
+    for n in (radial, alt):
+        pos, z = along(x, pairs, n, constants)
+        assert np.abs(pos - constants.brake.dip_bound(z))[apart].min() > BAND
+        with compiled.use_kernels(False):
+            values.append(certificate_value(pos.copy(), z, constants))
+    assert np.abs(values[0] - values[1])[apart & has_alt].min() > BAND
     for args in ((), (alt, has_alt)):
         with compiled.use_kernels(False):
             g_ref, n_ref = pair_certificate(x, pairs, constants, *args)
         with compiled.use_kernels(True):
             g, n = pair_certificate(x, pairs, constants, *args)
         assert (g_ref < 0).sum() > 100 and (g_ref >= 0).sum() > 100
-        np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(n, n_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(g, g_ref, rtol=0, atol=roundoff(np.abs(g_ref).max() + 10.0))
+        np.testing.assert_allclose(n, n_ref, rtol=0, atol=roundoff(1.0))
     assert not np.allclose(n, pair_certificate(x, pairs, constants)[1])  # some alternatives won
 
 
@@ -104,6 +182,7 @@ def test_pairs_of_given_quads_match_the_full_candidate_list():
     rng = np.random.default_rng(7)
     points = rng.uniform(0, 12, size=(300, 3)) * np.array([1, 1, 0.2])
     radii = rng.uniform(0, 0.8, 300)
+    assert pair_gaps(points, radii, 0.6).min() > BAND    # no pair within round-off of the test
     full = {tuple(p) for p in candidate_pairs(points, radii, 0.6)}
     for quads in (np.array([3]), rng.choice(300, 40, replace=False), np.arange(300), np.arange(0, 300, 2)):
         expected = {p for p in full if p[0] in set(quads) or p[1] in set(quads)}
@@ -120,6 +199,9 @@ def test_near_obstacle_entries_match_numpy():
     p_next = p_prev + rng.normal(scale=0.5, size=(2000, 3))
     reach_prev, reach_next = rng.uniform(0, 12, 2000), rng.uniform(0, 12, 2000)
     obstacles = np.column_stack([rng.uniform(0, 30, (25, 2)), rng.uniform(0.3, 2.0, 25)])
+    for p, reach in ((p_prev, reach_prev), (p_next, reach_next)):   # none within round-off of the test
+        surface = np.linalg.norm(p[:, None, :2] - obstacles[None, :, :2], axis=-1) - obstacles[None, :, 2]
+        assert np.abs(surface - reach[:, None]).min() > BAND
     with compiled.use_kernels(False):
         reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, obstacles)
     with compiled.use_kernels(True):

@@ -80,6 +80,8 @@ def taylor_residual(jets, period):
 
 @pytest.mark.parametrize("period", PERIODS)
 def test_free_space_is_left_alone_bit_for_bit(period):
+    """Bit for bit on any CPU: a free tick hands on the nominal's values (the array itself, or
+    copied), no arithmetic touches them, which is what the filter promises."""
     t = np.arange(int(3.0 / period) + 1) * period
     nominal = cruise(grid(5, 5, 1.2), t, [1.4, 1.4, 0.0])
     outputs, modes, _ = run(nominal, np.array([[60.0, 0.0, 1.0]]), constants(period))

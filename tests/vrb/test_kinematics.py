@@ -111,7 +111,9 @@ def test_vrb_jet_helper():
 
 
 def test_vrb_composer_matches_pure_function(kernels):
-    # numpy path: bit for bit; the compiled kernel sums the Leibniz products in another order.
+    """numpy path: bit for bit, on any CPU -- the system calls the very function it is compared
+    with (one BLAS product of the same arrays, the operator built by the same code). The
+    compiled kernel sums the 15 Leibniz products in another order: a few ulp of |p| ~ 10."""
     def assert_same(actual, desired):
         if kernels:
             np.testing.assert_allclose(actual, desired, rtol=1e-13, atol=1e-13)
