@@ -11,7 +11,9 @@ references it hands on, a dense simulation of the brake behind its certificates,
 it reports. Each documented setting is shown to change what the layer does.
 """
 
+import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -22,9 +24,9 @@ from scipy.spatial.distance import pdist
 
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.safety.certificates import obstacle_certificate, pair_certificate
+from drake_vrb.safety.certificates import certificate_value, obstacle_certificate, pair_certificate
 from drake_vrb.safety.filter import STATUS, SafetyFilter, SafetyParams, safety_constants
-from drake_vrb.safety.step import MODE_FREE, filter_step
+from drake_vrb.safety.step import MODE_BRAKE, MODE_FREE, MODE_SLIDE, filter_step
 
 PERIOD = 1.0 / 64.0
 QUAD = QuadrotorParams()                 # the default quad: contact at 0.45 m centre to centre
@@ -102,6 +104,50 @@ def separation(jets, gamma):
     return np.array([pdist(p * [1.0, 1.0, 1.0 / gamma]).min() for p in jets[:, :, 0]])
 
 
+# ------------------------------------------------------------------------- the settings
+
+def test_the_documented_defaults_are_the_defaults(repo):
+    """docs/scenarios.md's table of ``safety.*`` keys gives every setting's default; the
+    README's numbers (obstacle_margin 0.1 m, brake_rate 8, ...) are those defaults."""
+    documented = {}
+    for key, text in re.findall(r"^\| `safety\.(\w+)` \| ([^|]+) \|", (repo / "docs" / "scenarios.md").read_text(),
+                                re.MULTILINE):
+        documented.setdefault(key, text.strip())     # (the first table: defaults; the second: ranges)
+    defaults = SafetyParams()
+    assert sorted(documented) == sorted(field.name for field in dataclasses.fields(SafetyParams))
+    for key, text in documented.items():
+        assert getattr(defaults, key) == (True if text == "true" else float(text)), key
+    assert (defaults.obstacle_margin, defaults.brake_rate) == (0.1, 8.0)
+
+
+@pytest.mark.parametrize("key, refused, accepted", [
+    ("obstacle_margin", 0.0, 1e-3), ("brake_rate", 0.0, 0.5), ("rejoin_rate", -1.0, 0.5), ("rejoin_error", 0.0, 0.1),
+    ("rejoin_speed", 0.0, 0.1), ("slow_distance", 0.0, 0.1), ("slow_onset", -0.1, 0.0), ("downwash_ratio", 0.99, 1.0),
+    ("max_tilt", 80.0, 79.9), ("thrust_use", 1.0, 0.99), ("descent", 1.0, 0.99)])
+def test_a_setting_out_of_its_documented_range_is_refused_by_name(key, refused, accepted):
+    """docs/scenarios.md's ranges at their ends: a value just outside is refused with the
+    setting's name, one at or just inside is taken."""
+    with pytest.raises(ValueError, match=f"SafetyParams.*{key}"):
+        SafetyParams(**{key: refused})
+    assert getattr(SafetyParams(**{key: accepted}), key) == accepted
+
+
+def test_a_box_the_quad_cannot_fly_is_refused():
+    """The box's corner (full horizontal and full upward acceleration) needs a thrust of
+    m hypot(g tan(max_tilt), g + up); the default quad has 2.5 times its weight: 60 degrees
+    with thrust_use 0.9 needs more (refused, naming both settings), 35 degrees with 0.6 less."""
+    g = QUAD.gravity
+    thrust_to_weight = 4 * QUAD.force_constant * QUAD.max_rotor_thrust / (QUAD.mass * g)
+    for max_tilt, thrust_use in ((60.0, 0.9), (35.0, 0.6), (45.0, 0.75)):
+        needed = math.hypot(math.tan(math.radians(max_tilt)), 1.0 + thrust_use * (thrust_to_weight - 1.0))
+        settings = SafetyParams(max_tilt=max_tilt, thrust_use=thrust_use)
+        if needed > thrust_to_weight:
+            with pytest.raises(ValueError, match="max_tilt.*thrust_use"):
+                settings.acceleration_box(QUAD)
+        else:
+            assert settings.acceleration_box(QUAD) == pytest.approx(readme_box(max_tilt, thrust_use))
+
+
 # ------------------------------------------------------------------------- (b) cylinders
 
 @pytest.mark.parametrize("obstacle_margin", [0.1, 0.4])
@@ -118,6 +164,59 @@ def test_a_reference_flown_at_a_cylinder_keeps_the_readme_margin_and_no_more(obs
     assert clearance(references, obstacles).min() <= margin + 0.03
     assert references[-1, 0, 0, 0] > 3.0 and modes.any()                  # it went past, by the layer
     assert all(s["entry_violations"] == s["unresolved"] == 0 for s in stats)
+
+
+def test_a_quad_flows_round_a_cylinder_counter_clockwise_and_rejoins():
+    """Straight at a cylinder's axis (an exact tie) at 1 m/s: the reference turns counter-
+    clockwise (to the right of the flight, -y), flows round at the margin without stopping
+    (past the cylinder 1 s after its nominal, never more than 1.6 m behind it), and re-joins."""
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    nominal = straight(np.array([[-6.0, 0.0, 2.0]]), np.array([[1.0, 0.0, 0.0]]), 12.0)
+    references, modes, _ = fly(nominal, obstacles, configured())
+    y = references[:, 0, 0, 1]
+    assert y.min() < -(0.5 + README_MARGIN) and y.max() < 0.15
+    deviation = np.linalg.norm(references[:, 0, 0] - nominal[:, 0, 0], axis=-1)
+    assert deviation.max() < 1.6 and deviation[-1] < 0.1 and modes[-1, 0] == MODE_FREE
+    past = np.flatnonzero(references[:, 0, 0, 0] > 0.5 + README_MARGIN)[0] * PERIOD
+    assert past < (6.0 + 0.5 + README_MARGIN) / 1.0 + 1.0
+
+
+def test_quads_meeting_head_on_both_keep_right():
+    """Two quads flown at each other along one line (an exact tie) pass, each keeping to its
+    right, and keep D apart."""
+    nominal = np.concatenate([straight(np.array([[-5.0, 0.0, 2.0]]), np.array([[1.5, 0.0, 0.0]]), 7.0),
+                              straight(np.array([[5.0, 0.0, 2.0]]), np.array([[-1.5, 0.0, 0.0]]), 7.0)], axis=1)
+    references, _, _ = fly(nominal, np.zeros((0, 3)), configured())
+    left_to_right, right_to_left = references[:, 0, 0, 1], references[:, 1, 0, 1]
+    assert left_to_right.min() < -0.2 and left_to_right.max() < 0.1            # its right: -y
+    assert right_to_left.max() > 0.2 and right_to_left.min() > -0.1            # its right: +y
+    assert separation(references, 1.0).min() >= README_D - ROUND_OFF
+    assert references[-1, 0, 0, 0] > 3.0 and references[-1, 1, 0, 0] < -3.0
+
+
+def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead():
+    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s, on one line): the
+    layer brakes the one approaching faster, so the one ahead keeps its nominal, bit for bit."""
+    nominal = np.concatenate([straight(np.array([[0.0, 0.0, 2.0]]), np.array([[0.5, 0.0, 0.0]]), 6.0),
+                              straight(np.array([[-4.0, 0.0, 2.0]]), np.array([[1.5, 0.0, 0.0]]), 6.0)], axis=1)
+    references, modes, _ = fly(nominal, np.zeros((0, 3)), configured())
+    assert separation(nominal, 1.0).min() < 0.1 and separation(references, 1.0).min() >= README_D - ROUND_OFF
+    assert not modes[:, 0].any() and np.array_equal(references[:, 0], nominal[:, 0])
+    assert modes[:, 1].any()
+
+
+def test_a_start_that_breaks_the_guarantee_is_counted_not_hidden():
+    """A start closer than the margin to a cylinder (0.2 m) and a pair closer than D (0.5 m):
+    every tick counts both as entry violations and as unresolved, reports the certificates'
+    exact (negative) values in metres, and brakes those quads; the others fly free."""
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    start = np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0], [8.0, 0.0, 2.0]])
+    _, modes, stats = fly(straight(start, np.zeros((4, 3)), 0.25), obstacles, configured())
+    for tick in stats:
+        assert tick["entry_violations"] == tick["unresolved"] == 2
+        assert tick["min_obstacle_certificate"] == pytest.approx(0.2 - README_MARGIN, abs=1e-12)
+        assert tick["min_pair_certificate"] == pytest.approx(0.5 - README_D, abs=1e-12)
+    assert (modes[1:, :3] != MODE_FREE).all() and not modes[:, 3].any()
 
 
 # ------------------------------------------------------------------------- (a) pairs
@@ -151,6 +250,10 @@ def test_a_crowd_keeps_the_libraries_safety_diameter_and_the_margin(diameter):
         assert clearance(references, obstacles).min() >= README_MARGIN - ROUND_OFF
         assert all(s["entry_violations"] == s["unresolved"] == s["accel_unresolved"] == 0 for s in stats)
         assert (modes != MODE_FREE).mean() > 0.02
+        for tick, mode in zip(stats, modes[1:]):     # the tick's own account of what it did
+            free = (mode == MODE_FREE).sum()
+            assert (tick["free"], tick["slide"] + tick["brake"]) == (free, len(mode) - free)
+            assert tick["intervening_share"] == (mode != MODE_FREE).mean()
 
 
 # ------------------------------------------------------------------------- acceleration box, C4
@@ -234,6 +337,30 @@ def test_certificates_hold_on_a_dense_simulation_of_the_brake(kernels_on):
         np.testing.assert_allclose(component[:, ~holds & ~inside].min(axis=0), g[~holds & ~inside], atol=1e-3)
 
 
+@pytest.mark.parametrize("kernels_on", [True, False], ids=["kernel", "numpy"])
+def test_the_dip_is_exact_where_the_brakes_velocity_is_a_quadratic_or_a_line(kernels_on):
+    """The braked velocity is e^-tau times a cubic in tau = omega t whose coefficients follow
+    from (v, a, j, s); states whose snap (and jerk) cancel its cubic (and quadratic) term make
+    it a quadratic or a line, where the roots take other branches. The certificate at pos = 0
+    is minus the worst future dip: checked against a dense simulation of the brake."""
+    c = configured()
+    omega = 8.0
+    rng = np.random.default_rng(12)
+    v, a = rng.normal(size=300) * 2.0, rng.normal(size=300) * 12.0
+    b0, b1 = v, a / omega + v
+    line = np.arange(300) % 3 == 0                                  # b2 = b3 = 0: a line
+    j = np.where(line, omega ** 2 * (b0 - 2 * b1), rng.normal(size=300) * 60.0)
+    b2 = 0.5 * (j / omega ** 2 + 2 * b1 - b0)
+    z = np.stack([v, a, j, -omega ** 3 * (6 * b2 - 3 * b1 + b0)], axis=1)    # b3 = 0
+    jets = np.zeros((300, 5, 3))
+    jets[:, 1:, 0] = z
+    dip = -np.minimum(dense_brake(jets, omega)[:, :, 0].min(axis=0), 0.0)
+    assert (dip > 0.01).sum() > 50 and (dip[line] > 0.01).sum() > 10
+    with compiled.use_kernels(kernels_on):
+        g = certificate_value(np.zeros(300), z, c)
+    np.testing.assert_allclose(g, -dip, atol=1e-4)
+
+
 # ------------------------------------------------------------------------- re-joining, slowing the VRB
 
 def catch_up(behind, c, seconds):
@@ -279,36 +406,74 @@ def test_the_speed_scale_follows_the_largest_deviation(slow_onset, slow_distance
 
 # ------------------------------------------------------------------------- the system and its status
 
-def test_the_filter_system_reports_what_it_did(time_function_source):
-    """SafetyFilter in a diagram, a quad flown at a cylinder: the references it outputs are
-    filter_step's, and safety_status counts what happened -- ticks, ticks and quad-ticks of
-    intervention, the largest deviation, the smallest certificates (>= 0), no violations."""
-    c = configured()
-    obstacles = np.array([[0.0, 0.0, 0.5]])
-    nominal = straight(np.array([[-3.0, 0.0, 2.0], [-3.0, 2.0, 2.0]]), np.array([[2.0, 0.0, 0.0], [2.0, 0, 0]]), 3.0)
+def run_filter_system(nominal, obstacles, c, source_class, times):
+    """A SafetyFilter fed ``nominal`` (T, N, 5, 3) tick by tick: its (flat_reference, status)
+    at each of ``times`` (s), in order."""
     flat = np.zeros(nominal.shape[:3] + (4,))
     flat[..., :3] = nominal
-    ticks = len(nominal) - 1
-
-    def at(t):
-        return flat[min(int(round(t / PERIOD)), ticks)]
-
+    last = len(nominal) - 1
     builder = DiagramBuilder()
-    source = builder.AddSystem(time_function_source("nominal", flat[0].size, at))
-    safety = builder.AddSystem(SafetyFilter(2, c, obstacles))
+    source = builder.AddSystem(source_class("nominal", flat[0].size, lambda t: flat[min(int(t / PERIOD + 1e-9), last)]))
+    safety = builder.AddSystem(SafetyFilter(nominal.shape[1], c, obstacles))
     builder.Connect(source.get_output_port(), safety.get_nominal_reference_input_port())
     simulator = Simulator(builder.Build())
-    simulator.AdvanceTo(ticks * PERIOD)
-    context = safety.GetMyContextFromRoot(simulator.get_context())
-    status = safety.get_safety_status_output_port().Eval(context)
-    output = safety.get_flat_reference_output_port().Eval(context).reshape(2, 5, 4)
+    simulator.Initialize()
+    out = []
+    for t in times:
+        simulator.AdvanceTo(t)
+        context = safety.GetMyContextFromRoot(simulator.get_context())
+        out.append((safety.get_flat_reference_output_port().Eval(context).reshape(-1, 5, 4)[..., :3].copy(),
+                    safety.get_safety_status_output_port().Eval(context).copy()))
+    return out
+
+
+def test_the_filter_system_hands_on_each_tick_and_reports_what_it_did(time_function_source):
+    """SafetyFilter in a diagram: a quad flown at a cylinder, one flying fast waves (braked
+    for its acceleration), one far away. Between ticks and at a tick (before and after its
+    update runs) the output is filter_step's reference of that tick; safety_status counts what
+    filter_step did -- ticks, intervening ticks, sliding and braking quad-ticks, acceleration
+    brakes, the deviation now and the largest, the smallest certificates -- and starts at
+    speed scale 1 with no certificate yet."""
+    c = configured()
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    nominal = np.concatenate([straight(np.array([[-3.0, 0.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0),
+                              waves(np.array([[0.0, 6.0, 2.0]]), 3.0, seed=5, amplitude=1.2, rates=(2.0, 4.0)),
+                              straight(np.array([[-3.0, -6.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0)], axis=1)
+    nominal[0, 1] = at_rest(nominal[0, 1:2])[0]      # (a filter starts on its nominal, at rest)
     references, modes, stats = fly(nominal, obstacles, c)
-    np.testing.assert_array_equal(output[..., :3], references[-1])
-    assert status[STATUS["ticks"]] == ticks
-    assert status[STATUS["intervening_ticks"]] == (modes[1:] != MODE_FREE).any(axis=1).sum() > 10
-    assert status[STATUS["slide_quad_ticks"]] + status[STATUS["brake_quad_ticks"]] == (modes != MODE_FREE).sum()
-    assert status[STATUS["largest_deviation"]] == pytest.approx(max(s["max_deviation"] for s in stats), abs=1e-12)
-    assert status[STATUS["largest_deviation"]] > 0.3
-    assert 0 <= status[STATUS["min_obstacle_certificate"]] < 0.05
+    k = len(nominal) - 11
+    (initial, first), (reference, status), (between, later) = run_filter_system(
+        nominal, obstacles, c, time_function_source, [0.0, k * PERIOD, (k + 0.25) * PERIOD])
+    assert first[STATUS["speed_scale"]] == 1.0 and first[STATUS["ticks"]] == 0
+    assert np.isinf(first[[STATUS["min_obstacle_certificate"], STATUS["min_pair_certificate"]]]).all()
+    np.testing.assert_array_equal(initial, nominal[0])
+    np.testing.assert_array_equal(reference, references[k])          # at the tick, before its update
+    np.testing.assert_array_equal(between, references[k])            # after it, until the next one
+    np.testing.assert_array_equal(status, later)
+    done, now = stats[:k], modes[k]
+    assert status[STATUS["ticks"]] == k
+    assert status[STATUS["sliding"]] == (now == MODE_SLIDE).sum()
+    assert status[STATUS["braking"]] == (now == MODE_BRAKE).sum()
+    assert status[STATUS["intervening_ticks"]] == (modes[1:k + 1] != MODE_FREE).any(axis=1).sum() > 10
+    assert status[STATUS["slide_quad_ticks"]] == (modes[1:k + 1] == MODE_SLIDE).sum() > 0
+    assert status[STATUS["brake_quad_ticks"]] == (modes[1:k + 1] == MODE_BRAKE).sum() > 0
+    assert status[STATUS["acceleration_brakes"]] == sum(s["accel_brakes"] for s in done) > 0
+    assert status[STATUS["deviation"]] == done[-1]["max_deviation"]
+    assert status[STATUS["largest_deviation"]] == max(s["max_deviation"] for s in done) > 0.3
+    assert status[STATUS["speed_scale"]] == done[-1]["speed_scale"]
+    assert status[STATUS["min_obstacle_certificate"]] == min(s["min_obstacle_certificate"] for s in done)
+    assert status[STATUS["min_pair_certificate"]] == min(s["min_pair_certificate"] for s in done)
+    assert -ROUND_OFF <= status[STATUS["min_obstacle_certificate"]] < 0.05
     assert status[STATUS["violations"]] == 0
-    assert status[STATUS["speed_scale"]] == stats[-1]["speed_scale"]
+
+
+def test_the_filter_system_counts_every_violation_of_an_invalid_start(time_function_source):
+    """Started 0.2 m from a cylinder and with a pair 0.5 m apart, the system counts every tick's
+    entry violations and unresolved certificates in safety_status' violations."""
+    c = configured()
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    nominal = straight(np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0]]), np.zeros((3, 3)), 0.25)
+    _, _, stats = fly(nominal, obstacles, c)
+    [(_, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [0.25])
+    expected = sum(s["entry_violations"] + s["unresolved"] + s["accel_unresolved"] for s in stats)
+    assert status[STATUS["violations"]] == expected == 4 * len(stats)
