@@ -1,0 +1,60 @@
+"""The collision check's promises where the shipped cases do not reach: the pruned straight
+check with a certificate far from zero, and the layered re-check finding a pair that only the
+layering brings together (both kernel settings)."""
+
+import numpy as np
+import pytest
+
+from drake_vrb.formations import separation as S
+from drake_vrb.formations.transformation import BUMP
+from drake_vrb.math import compiled
+
+
+def conflicts(separation):
+    return {tuple(p) for p in np.sort(separation.conflicts, axis=1).tolist()}
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_pruning_with_a_large_certificate_still_finds_the_exact_minimum(seed):
+    """straight_pruned needs only that every pair has d0 . d1 >= -tau. For a deliberately poor
+    (random) assignment tau is large -- here computed by brute force -- and the pruned check
+    must still equal the all-pairs check."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-5, 5, (80, 3)) * [1, 1, 0.2]
+    goal = rng.uniform(-5, 5, (80, 3)) * [1, 1, 0.2]
+    d0, d1 = start[:, None] - start[None], goal[:, None] - goal[None]
+    tau = max(0.0, -np.einsum("ijk,ijk->ij", d0, d1).min())
+    assert tau > 10.0
+    for required in (0.6, 1.2):
+        want = S.straight_all_pairs(start, goal, required)
+        got = S.straight_pruned(start, goal, required, tau)
+        assert got.distance == pytest.approx(want.distance, rel=1e-12) and got.pair == want.pair
+        assert conflicts(got) == conflicts(want) and len(conflicts(want)) > 0
+
+
+def straight_coefficients(start, goal):
+    """(N, 3, 11) coefficients in u of straight paths from ``start`` to ``goal`` (N, 3)."""
+    coeffs = np.zeros((len(start), 3, 11))
+    coeffs[..., 0], coeffs[..., 1] = start, goal - start
+    return coeffs
+
+
+@pytest.mark.parametrize("kernels_on", [True, False], ids=["kernel", "numpy"])
+def test_the_layered_recheck_finds_a_pair_the_layering_brings_together(kernels_on):
+    """Quad 0 crosses under quad 1, 3 m below it: far beyond the base check's threshold (set by
+    two quads 0.8 m apart), so the pair is not among the base's candidates. Raising quad 0 by
+    2.8 m at mid-move brings them 0.2 m apart: the re-check from the base must find that pair,
+    as a full check does, with the same exact minimum."""
+    start = np.array([[-2.0, 0.0, 0.0], [0.0, -2.0, 3.0], [10.0, 0.0, 1.0], [10.8, 0.0, 1.0]])
+    goal = np.array([[2.0, 0.0, 0.0], [0.0, 2.0, 3.0], [10.0, 1.0, 1.0], [10.8, 1.0, 1.0]])
+    coeffs = straight_coefficients(start, goal)
+    with compiled.use_kernels(kernels_on):
+        base, swept = S.polynomial_separation(coeffs, 0.6)
+        assert swept[2] == pytest.approx(0.8) and (0, 1) not in {tuple(p) for p in swept[1].tolist()}
+        layered = coeffs.copy()
+        layered[0, 2] += 2.8 * BUMP
+        again, _ = S.polynomial_separation(layered, 0.6, base=swept)
+        full, _ = S.polynomial_separation(layered, 0.6)
+    assert not len(base.conflicts)
+    assert conflicts(again) == conflicts(full) == {(0, 1)}
+    assert again.distance == pytest.approx(full.distance, abs=1e-9) and again.distance == pytest.approx(0.2, abs=1e-6)
