@@ -1,9 +1,11 @@
 """The collision check's promises where the shipped cases do not reach: the pruned straight
-check with a certificate far from zero, and the layered re-check finding a pair that only the
-layering brings together (both kernel settings)."""
+check with a certificate far from zero, the candidate sweep with one quad far faster than the
+rest, and the layered re-check finding a pair that only the layering brings together (both
+kernel settings)."""
 
 import numpy as np
 import pytest
+from scipy.spatial.distance import pdist, squareform
 
 from drake_vrb.formations import separation as S
 from drake_vrb.formations.transformation import BUMP
@@ -58,3 +60,23 @@ def test_the_layered_recheck_finds_a_pair_the_layering_brings_together(kernels_o
     assert not len(base.conflicts)
     assert conflicts(again) == conflicts(full) == {(0, 1)}
     assert again.distance == pytest.approx(full.distance, abs=1e-9) and again.distance == pytest.approx(0.2, abs=1e-6)
+
+
+@pytest.mark.parametrize("kernels_on", [True, False], ids=["kernel", "numpy"])
+def test_the_sweep_finds_every_pair_of_a_quad_far_faster_than_the_rest(kernels_on):
+    """A lattice of 64 quads drifting slowly and one quad crossing it 40 m in the move: the
+    sweep's cells are sized for the typical (slow) quad, so the fast one must scan wider; every
+    pair that comes within thr at any of 4001 sampled times is a candidate."""
+    lattice = np.array([[x, y, 0.0] for x in range(8) for y in range(8)], dtype=float) * 1.5
+    start = np.vstack([lattice, [[-20.0, 5.3, 0.0]]])
+    goal = np.vstack([lattice + [0.3, 0.2, 0.0], [20.0, 5.2, 0.0]])
+    coeffs = straight_coefficients(start, goal)
+    thr = 1.0
+    with compiled.use_kernels(kernels_on):
+        found = {tuple(p) for p in S.candidate_pairs(coeffs, thr).tolist()}
+    u = np.linspace(0.0, 1.0, 4001)
+    closest = np.full((65, 65), np.inf)
+    for p in np.einsum("nkm,sm->snk", coeffs, u[:, None] ** np.arange(11)):
+        np.minimum(closest, squareform(pdist(p)), out=closest)
+    close = {(i, j) for i, j in zip(*np.nonzero(np.triu(closest <= thr, 1)))}
+    assert sum(64 in p for p in close) >= 8 and close <= found
