@@ -83,7 +83,8 @@ def test_layer_levels_colour_the_conflict_graph_with_the_least_levels():
         levels = greedy_levels(50, pairs)
         assert np.all(levels[pairs[:, 0]] != levels[pairs[:, 1]])
         assert not levels[40:].any()
-        shuffled = np.concatenate([pairs[:, ::-1], pairs])[rng.permutation(2 * len(pairs))]
+        again = pairs[rng.random(len(pairs)) < 0.3, ::-1]              # some pairs twice, reversed
+        shuffled = np.concatenate([again, pairs])[rng.permutation(len(again) + len(pairs))]
         np.testing.assert_array_equal(greedy_levels(50, shuffled), levels)
     assert sorted(greedy_levels(3, [(0, 1), (1, 2), (0, 2)])) == [-1, 0, 1]
     every = [(i, j) for i in range(5) for j in range(i + 1, 5)]
@@ -137,10 +138,10 @@ def test_a_layered_plan_is_its_straight_paths_plus_the_reported_bumps():
 # ------------------------------------------------------------------------- at rest, bad input
 
 def test_a_start_moving_by_less_than_a_nanometre_counts_as_at_rest():
-    """Derivatives that move the path by at most 1e-9 m times the formation's extent (here 20 m:
-    the ~1e-12 residuals after a transformation) count as at rest: a straight plan; more is a
-    moving start: Hermite paths."""
-    start, target = jittered_lattice(9, 10.0, 3), jittered_lattice(9, 10.0, 4)
+    """Derivatives that move the path by at most 1e-9 m times the larger formation's extent
+    (here the target's, 25 m: the ~1e-12 residuals after a transformation) count as at rest: a
+    straight plan; more is a moving start: Hermite paths."""
+    start, target = jittered_lattice(9, 4.0, 3), jittered_lattice(9, 25.0, 4)
     extent = max(1.0, np.abs(start.positions).max(), np.abs(target.positions).max())
     jets = start.rest_jets()
     for factor, at_rest in ((0.5, True), (2.0, False)):
