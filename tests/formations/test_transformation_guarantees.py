@@ -135,6 +135,24 @@ def test_a_layered_plan_is_its_straight_paths_plus_the_reported_bumps():
     assert dense_min_separation(plan, 4001) >= D
 
 
+def test_layers_grow_for_the_quads_still_in_conflict():
+    """A switch mid-transformation that takes two rounds of layering (lattices at 0.8 m): the
+    levels are 1.5 D high at first, then 1.6 times higher for the quads still in conflict; the
+    paths are the Hermite paths plus exactly the reported bumps, and keep D."""
+    a, b, c = (jittered_lattice(24, 0.8, 22 + k) for k in (0, 20, 40))
+    jets = F.plan_transformation(a, b, 4.0).jet(1.3)
+    plan = F.plan_transformation(jets, c, 3.0)
+    assert plan.planning_info["rounds"] == 2
+    base = F.hermite_coefficients(jets, c.positions[plan.assignment], 3.0)
+    expected = base.copy()
+    expected[:, 2] += plan.layer_offsets[:, None] * BUMP
+    np.testing.assert_allclose(plan.coefficients, expected, rtol=0, atol=1e-12 * np.abs(base).max())
+    ratios = np.abs(plan.layer_offsets[plan.layer_offsets != 0]) / (1.5 * D)     # level x growth
+    grown = np.abs(ratios / 1.6 - np.round(ratios / 1.6)) < 1e-9
+    assert np.all(grown | (np.abs(ratios - np.round(ratios)) < 1e-9)) and grown.any() and not grown.all()
+    assert dense_min_separation(plan, 4001) >= D - 1e-9
+
+
 # ------------------------------------------------------------------------- at rest, bad input
 
 def test_a_start_moving_by_less_than_a_nanometre_counts_as_at_rest():
