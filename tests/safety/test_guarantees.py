@@ -163,7 +163,7 @@ def test_a_reference_flown_at_a_cylinder_keeps_the_readme_margin_and_no_more(obs
     assert clearance(references, obstacles).min() >= margin - ROUND_OFF
     assert clearance(references, obstacles).min() <= margin + 0.03
     assert references[-1, 0, 0, 0] > 3.0 and modes.any()                  # it went past, by the layer
-    assert all(s["entry_violations"] == s["unresolved"] == 0 for s in stats)
+    assert all(s["entry_violations"] == s["unresolved"] == s["accel_brakes"] == 0 for s in stats)
 
 
 def test_a_quad_flows_round_a_cylinder_counter_clockwise_and_rejoins():
@@ -195,14 +195,19 @@ def test_quads_meeting_head_on_both_keep_right():
 
 
 def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead():
-    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s, on one line): the
-    layer brakes the one approaching faster, so the one ahead keeps its nominal, bit for bit."""
-    nominal = np.concatenate([straight(np.array([[0.0, 0.0, 2.0]]), np.array([[0.5, 0.0, 0.0]]), 6.0),
-                              straight(np.array([[-4.0, 0.0, 2.0]]), np.array([[1.5, 0.0, 0.0]]), 6.0)], axis=1)
-    references, modes, _ = fly(nominal, np.zeros((0, 3)), configured())
-    assert separation(nominal, 1.0).min() < 0.1 and separation(references, 1.0).min() >= README_D - ROUND_OFF
-    assert not modes[:, 0].any() and np.array_equal(references[:, 0], nominal[:, 0])
-    assert modes[:, 1].any()
+    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal,
+    the one ahead also drifting sideways), listed first or second: the layer brakes the one
+    approaching faster, so the one ahead keeps its nominal, bit for bit."""
+    line = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    ahead = straight(np.array([[0.0, 0.0, 2.0]]), (0.5 * line + [0.15, -0.15, 0.0])[None], 6.0)
+    behind = straight(np.array([[-2.8, -2.8, 2.0]]), 1.5 * line[None], 6.0)
+    for first_ahead in (True, False):
+        nominal = np.concatenate([ahead, behind] if first_ahead else [behind, ahead], axis=1)
+        k, other = (0, 1) if first_ahead else (1, 0)
+        references, modes, _ = fly(nominal, np.zeros((0, 3)), configured())
+        assert separation(nominal, 1.0).min() < 0.3 and separation(references, 1.0).min() >= README_D - ROUND_OFF
+        assert not modes[:, k].any() and np.array_equal(references[:, k], nominal[:, k])
+        assert modes[:, other].any()
 
 
 def test_a_start_that_breaks_the_guarantee_is_counted_not_hidden():
@@ -267,7 +272,8 @@ def test_references_accelerate_inside_the_readme_box_and_stay_c4(settings):
     crackle's term, a bounded crackle)."""
     start = np.array([[0.0, 0.0, 2.0], [8.0, 0.0, 2.0], [0.0, 8.0, 2.0], [8.0, 8.0, 2.0]])
     nominal = waves(start, 4.0, seed=5, amplitude=1.2, rates=(2.0, 4.0))
-    references, _, _ = fly(nominal, np.zeros((0, 3)), configured(**settings), at_rest(nominal[0]))
+    references, _, stats = fly(nominal, np.zeros((0, 3)), configured(**settings), at_rest(nominal[0]))
+    assert sum(s["accel_brakes"] for s in stats) > 0                      # braked for the box
     horizontal, up, down = readme_box(**settings)
     a = references[:, :, 2]
     assert np.hypot(nominal[:, :, 2, 0], nominal[:, :, 2, 1]).max() > 2 * horizontal
