@@ -129,6 +129,12 @@ class Mover:
     trajectory: tuple = None
     feed: object = None
 
+    def __reduce__(self):
+        # Drake's PiecewisePolynomial does not pickle (a sweep ships scenarios to its workers):
+        # a scripted trajectory is rebuilt from the keyframes, which determine it.
+        scripted = self.trajectory is not None
+        return _unpickled_mover, (self.spec, self.motion, scripted, self.feed)
+
     def moving_row(self):
         return MovingRow(np.asarray(self.spec.R_WO, float), False, self.motion.max_acceleration, self.motion.max_speed,
                          self.motion.planar)
@@ -142,6 +148,10 @@ class Mover:
         out[VELOCITY] = position.EvalDerivative(t, 1)[:, 0]
         out[ACCELERATION] = position.EvalDerivative(t, 2)[:, 0]
         return out
+
+
+def _unpickled_mover(spec, motion, scripted, feed):
+    return Mover(spec, motion, keyframe_trajectory(motion.keyframes, "obstacles[]") if scripted else None, feed)
 
 
 def peak_speed(mover, radius, samples=400):
