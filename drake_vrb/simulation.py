@@ -42,7 +42,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from threadpoolctl import threadpool_limits
 
 from drake_vrb.diagram import build_swarm_diagram, diagnostics, environment_summary, initialize_context
-from drake_vrb.faults.report import fault_report, healthy_view
+from drake_vrb.faults.report import false_alarms, fault_report, healthy_view
 from drake_vrb.faults.report import log_arrays as fault_log_arrays
 from drake_vrb.monitoring.interrupts import (
     EXIT_FAILED,
@@ -225,6 +225,7 @@ def run_simulation(scenario, out_dir, *, meshcat=None, realtime=False, duration=
         if config.faults or "fault_detections" in log and (log["fault_detections"] >= 0).any():
             summary["faults"] = fault_report(log, config.faults, scenario.params.radius)
             summary["failed_quads"] = [int(i) for i in np.flatnonzero(log["fault_detections"] >= 0)]
+            summary["false_alarms"] = false_alarms(log)
         summary.update({
             "scenario": str(scenario.source),
             "num_quads": int(scenario.num_quads),

@@ -31,6 +31,20 @@ from drake_vrb.vehicles.simulated import SimulatedVehicles  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
+# Tests that keep pace with the wall clock (MAVLink vehicles and links, live sessions, signals) or
+# start a local Ray instance: under pytest-xdist they run one after another on one worker, so that
+# each has a core to itself while the other workers run the rest.
+WALL_CLOCK = ("tests/vehicles/", "tests/mavlink/", "tests/operator_input/test_live_mavlink.py",
+              "tests/apps/test_fly.py", "tests/apps/test_teleop.py", "tests/apps/test_cli.py",
+              "tests/studies/test_runner.py", "tests/monitoring/test_visualizer_browser.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.relative_to(REPO).as_posix().startswith(WALL_CLOCK):
+            item.add_marker(pytest.mark.xdist_group("wall_clock"))
+
+
 @pytest.fixture(scope="session")
 def repo():
     """The repository's root folder (``diagrams/``, ``formations/``, ``docs/``, ...)."""

@@ -27,15 +27,26 @@ def log_arrays(faults, detections):
 
 def failed_mask(log):
     """``(T, N)`` True where a quad has failed: from its scheduled fault's time, or from its
-    detection (whichever is earlier)."""
+    detection if that came first. A quad found failed with no fault scheduled (a false alarm,
+    :func:`false_alarms`) is healthy: it stays in the swarm's figures."""
     t, n = log["t"], log["positions"].shape[1]
     since = np.full(n, np.inf)
     for quad, time in zip(log.get("fault_quads", ()), log.get("fault_times", ())):
         since[quad] = min(since[quad], time)
     detections = np.asarray(log.get("fault_detections", np.full(n, -1.0)), float)
-    found = detections >= 0
+    found = (detections >= 0) & np.isfinite(since)
     since[found] = np.minimum(since[found], detections[found])
     return t[:, None] >= since[None, :]
+
+
+def false_alarms(log):
+    """``{"quad", "detected"}`` (s) of each quad found failed with no fault scheduled: it was
+    healthy, and from then on the safety layer braked its reference to a stop and kept the
+    others off it."""
+    detections = np.asarray(log.get("fault_detections", ()), float)
+    scheduled = set(int(q) for q in log.get("fault_quads", ()))
+    return [{"quad": int(q), "detected": float(detections[q])} for q in np.flatnonzero(detections >= 0)
+            if int(q) not in scheduled]
 
 
 def healthy_view(log):
@@ -45,7 +56,9 @@ def healthy_view(log):
     if not mask.any():
         return log
     view = dict(log)
-    for key in ("positions", "reference_positions"):
+    for key in ("positions", "reference_positions", "estimated_positions"):
+        if key not in log:
+            continue
         moved = np.array(log[key], float)
         rows, quads = np.nonzero(mask)
         moved[rows, quads] = np.stack([FAR + 10.0 * quads, np.zeros(len(quads)), np.full(len(quads), FAR)], 1)

@@ -291,8 +291,11 @@ class SafetyFilter(LeafSystem):
         memory = old.memory if np.array_equal(active, np.ones_like(active) if before is None else before) else None
         if active.all():
             x, mode, stats, memory = filter_step(old.x, old.nominal, nominal, shapes, self.constants, memory)
-        else:   # the healthy quads only; the failed ones fly their nominal (they follow nothing)
-            x, mode = nominal.copy(), np.zeros(self.num_quads, int)
+        else:   # the healthy quads only; a quad taken for failed brakes to a stop where its reference
+            # is (a real failure follows nothing; a false alarm, or a lost link that comes back,
+            # then holds smoothly, with no jump to a nominal it may have been held far from)
+            x, mode = np.matmul(self.constants.brake.phi_brake, old.x), np.zeros(self.num_quads, int)
+            yaw[~active] = old.yaw[~active] @ self.constants.brake.phi_brake.T
             x[active], mode[active], stats, memory = filter_step(old.x[active], old.nominal[active], nominal[active],
                                                                  shapes, self.constants, memory)
             memory = dict(memory, active=active)

@@ -80,7 +80,9 @@ def test_the_safety_layer_certifies_the_healthy_against_the_keep_out(time_functi
     """Two quads fly head on; one is found failed and stops: the other's reference keeps the
     margin from the failed one's keep-out (a sphere of its body radius grown by what it can
     reach within the horizon at an acceleration error of 2 m/s^2), while the failed one's
-    reference is passed through."""
+    reference, no longer following its nominal (which flies on at 0.5 m/s), brakes to a stop
+    where it was: without a jump, within the brake's stopping distance (v times its four poles'
+    time constants, 4 / brake_rate)."""
     from drake_vrb.quadrotor.params import QuadrotorParams
     from drake_vrb.safety.filter import SafetyParams, safety_constants
 
@@ -94,7 +96,7 @@ def test_the_safety_layer_certifies_the_healthy_against_the_keep_out(time_functi
     def nominal(t):
         flat = np.zeros((n, 5, 4))
         flat[0, 0, :3], flat[0, 1, 0] = [-4.0 + 1.0 * t, 0.0, 2.0], 1.0
-        flat[1, 0, :3] = [4.0, 0.0, 2.0]
+        flat[1, 0, :3], flat[1, 1, 1] = [4.0, 0.5 * t, 2.0], 0.5
         return flat
     source = builder.AddSystem(time_function_source("nominal", FLAT_SIZE * n, nominal))
     cooperative = builder.AddSystem(time_function_source("cooperative", n, lambda t: [1.0, 0.0 if t > 1.0 else 1.0]))
@@ -110,14 +112,19 @@ def test_the_safety_layer_certifies_the_healthy_against_the_keep_out(time_functi
     builder.Connect(motion.get_output_port(), safety.get_obstacle_motion_input_port())
     builder.Connect(seen.get_output_port(), safety.get_obstacle_status_input_port())
     simulator = Simulator(builder.Build())
-    closest = np.inf
+    closest, failed = np.inf, []
     for t in np.arange(0.5, 12.0, 0.25):
         simulator.AdvanceTo(t)
         context = safety.GetMyContextFromRoot(simulator.get_context())
         x = safety.get_flat_reference_output_port().Eval(context).reshape(n, 5, 4)
         table = safety.shapes_at(context)
         closest = min(closest, distance_matrix(table, x[:1, 0, :3])[0, -1] if t > 1.1 else np.inf)
-        np.testing.assert_array_equal(x[1, 0, :3], [4.0, 0.0, 2.0])          # the failed one: passed through
+        failed.append(x[1, :2, :3].copy())
+    failed = np.array(failed)
+    assert np.abs(np.diff(failed[:, 0, 1])).max() <= 0.5 * 0.25 + 1e-9            # no faster than it flew
+    stop = 4.0 * 0.5 / constants.brake.omega      # from where it was at the first tick past t = 1 s
+    assert 0.5 < failed[-1, 0, 1] <= 0.5 * (1.0 + 2 * PERIOD) + stop + 1e-9 and np.abs(failed[-1, 1]).max() < 1e-6
+    np.testing.assert_allclose(failed[:, 0, [0, 2]], [[4.0, 2.0]] * len(failed), atol=1e-12)
     horizon = constants.mover_horizon + PERIOD
     reach = 0.5 * 2.0 * horizon ** 2
     assert closest >= constants.margin + reach - 1e-9 and closest < constants.margin + reach + 0.2

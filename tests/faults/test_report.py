@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from drake_vrb.faults.config import Fault
-from drake_vrb.faults.report import FAR, failed_mask, fault_report, healthy_view, log_arrays
+from drake_vrb.faults.report import FAR, failed_mask, false_alarms, fault_report, healthy_view, log_arrays
 from drake_vrb.scenario import load_scenario
 from drake_vrb.simulation import run_simulation
 
@@ -30,6 +30,23 @@ def test_the_healthy_view_moves_the_failed_quad_away_from_its_failure_on():
     assert np.all(view["positions"][log["t"] >= 2.0, 0, 0] >= FAR)
     np.testing.assert_array_equal(view["positions"][:, 1:], log["positions"][:, 1:])
     np.testing.assert_array_equal(view["positions"][log["t"] < 2.0], log["positions"][log["t"] < 2.0])
+
+
+def test_a_healthy_quad_taken_for_failed_stays_in_the_figures_and_is_reported():
+    """Quad 2 found failed at 1 s with no fault scheduled: a false alarm, listed, and (unlike
+    quad 0, which failed) kept in the healthy view, its estimate too."""
+    log = synthetic_log()
+    log["estimated_positions"] = log["positions"] + 0.01
+    log["fault_detections"] = np.array([2.5, -1.0, 1.0])
+    assert false_alarms(log) == [{"quad": 2, "detected": 1.0}]
+    mask = failed_mask(log)
+    assert mask[:, 0].tolist() == (log["t"] >= 2.0).tolist() and not mask[:, 1:].any()
+    view = healthy_view(log)
+    np.testing.assert_array_equal(view["positions"][:, 2], log["positions"][:, 2])
+    # the failed quad's estimate moved with its position (no error from the move), the others' kept
+    error = view["estimated_positions"] - view["positions"]
+    np.testing.assert_array_equal(error[mask], 0.0)
+    np.testing.assert_allclose(error[~mask], 0.01, atol=1e-9)
 
 
 def test_each_fault_reports_its_detection_distance_and_impact():
