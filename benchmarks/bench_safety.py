@@ -10,8 +10,9 @@ on a local Ray like ``drake-vrb sweep``.
 
 It prints one row per family: cases, collisions, ground contacts and fence breaches (flown),
 the worst REFERENCE margins (what the safety layer guarantees: pair separation minus its
-separation, distance to an obstacle minus its margin, over the runs where no mover came at a
-quad faster than braking keeps it off; those runs are counted as "mover lost"), the worst FLOWN
+separation, distance to an obstacle minus its margin; "mover lost": the runs where a mover or a
+failed quad came at a quad faster than braking keeps it off, outside the guarantee's
+assumptions), the worst FLOWN
 figures (body to obstacle, centre to centre), the largest tracking error against the tracking
 tube's allowance and the runs that stayed inside the tube's bounds, healthy quads taken for
 failed ("false alarms"), how often the layer intervened, its largest correction, and the
@@ -74,11 +75,11 @@ def family_figures(rows):
         "ground": sum(int(row.get("ground_contacts") or 0) for row in rows),
         "fence": sum(int(row.get("fence_breaches") or 0) for row in rows),
         "ref sep - D": min(row["reference_min_separation"] - row["safety.separation"] for row in rows),
-        # (a run where a mover came at a quad faster than braking could keep it off is outside
-        # the guarantee's assumptions: counted under "mover lost", its flown figures still shown)
-        "ref obst - margin": min([(row["reference_min_obstacle_distance"] or math.inf) - row["safety.margin"]
-                                  for row in rows if not row.get("safety.mover_lost")] or [math.inf]),
+        "ref obst - margin": min(obstacle_margin(row) for row in rows),
+        # runs where a mover (or a failed quad) came at a quad faster than braking keeps it off:
+        # outside the guarantee's assumptions, so a margin broken there does not fail the battery
         "mover lost": sum(bool(row.get("safety.mover_lost")) for row in rows),
+        "unexplained": sum(obstacle_margin(row) < -TOLERANCE and not row.get("safety.mover_lost") for row in rows),
         "false alarms": sum(len(json.loads(row.get("false_alarms") or "[]")) for row in rows),
         "flown clearance": worst("min_obstacle_clearance"),
         "flown sep": worst("min_separation"),
@@ -92,10 +93,15 @@ def family_figures(rows):
     }
 
 
+def obstacle_margin(row):
+    return (row["reference_min_obstacle_distance"] or math.inf) - row["safety.margin"]
+
+
 COLUMNS = (("cases", "d"), ("not ok", "d"), ("collisions", "d"), ("ground", "d"), ("fence", "d"),
-           ("ref sep - D", ".3f"), ("ref obst - margin", ".3f"), ("mover lost", "d"), ("flown clearance", ".3f"), ("flown sep", ".3f"),
-           ("track peak", ".3f"), ("allowance", ".3f"), ("tube held", "d"), ("false alarms", "d"), ("intervening", ".1%"),
-           ("largest corr", ".2f"), ("violations", "d"), ("RTF", ".2f"))
+           ("ref sep - D", ".3f"), ("ref obst - margin", ".3f"), ("mover lost", "d"), ("flown clearance", ".3f"),
+           ("flown sep", ".3f"), ("track peak", ".3f"), ("allowance", ".3f"), ("tube held", "d"),
+           ("false alarms", "d"), ("intervening", ".1%"), ("largest corr", ".2f"), ("violations", "d"),
+           ("RTF", ".2f"))
 
 
 def print_table(table):
@@ -233,7 +239,7 @@ def main(argv=None):
     print_table(table)
     total = table["all"]
     broken = (total["collisions"] or total["ground"] or total["fence"] or total["not ok"] or total["violations"]
-              or total["ref sep - D"] < -TOLERANCE or total["ref obst - margin"] < -TOLERANCE)
+              or total["ref sep - D"] < -TOLERANCE or total["unexplained"])
     return 1 if broken else 0
 
 

@@ -199,8 +199,9 @@ def build_swarm_diagram(scenario, meshcat=None, operator_source=None, plant_over
     source = register_world(scene_graph, world, height=2.0 * scenario.initial_vrb_pose()[0][2] + 2.0,
                             extent=scene_extent(scenario))
     movers, moving_frames = add_moving_obstacles(builder, scene_graph, source, world, planning)
+    detection = scenario.fault_detection or config.fault_detection
     detector = builder.AddNamedSystem("fault_detector", FaultDetector(
-        n, config.fault_detection, len(world.keep_outs), planning)) if world.keep_outs else None
+        n, detection, len(world.keep_outs), planning)) if world.keep_outs else None
     moving = MovingOutputs.combine(builder, movers, detector)
     horizon = scenario.safety_constants().mover_horizon
     fields = builder.AddNamedSystem("vector_fields", VectorFieldSystem(n, world, config.fields, planning, horizon))

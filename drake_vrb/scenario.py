@@ -193,6 +193,7 @@ class LoadedScenario:
     ideal: bool = True
     tube: Tube = None
     formation_scale: float = 1.0
+    fault_detection: FaultDetection = None   # config.fault_detection with its automatic error resolved
 
     @property
     def num_quads(self):
@@ -419,8 +420,10 @@ def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
         if scale != 1.0:
             check_flight(config, params, library)
         following = tube.terms["disturbance"] + tube.terms["noise"]   # how far an estimate trails its reference
-        if not config.fault_detection.error:
-            config.fault_detection = dataclasses.replace(config.fault_detection, error=max(MIN_ERROR, following))
+        # (resolved beside the config, which keeps 0 = automatic: a sweep re-resolves it per environment)
+        detection = config.fault_detection
+        if not detection.error:
+            detection = dataclasses.replace(detection, error=max(MIN_ERROR, following))
         elif config.fault_detection.error < following:
             notes.append(f"fault_detection.error: {config.fault_detection.error:g} m is within the "
                          f"{following:.3g} m a healthy quad's estimate may trail its reference in this environment "
@@ -438,4 +441,5 @@ def resolve_scenario(config, source="<scenario>", base_dir=".", notes=()):
     return LoadedScenario(config=config, source=where, base_dir=pathlib.Path(base_dir), library=library,
                           params=params, obstacles=obstacles, plant=plant, world=world,
                           start_clearance=start_clearance, notes=tuple(notes + safety_notes(config, params, library)),
-                          environment=environment, ideal=ideal, tube=tube, formation_scale=scale)
+                          environment=environment, ideal=ideal, tube=tube, formation_scale=scale,
+                          fault_detection=detection)

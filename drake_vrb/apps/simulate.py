@@ -93,9 +93,10 @@ def print_summary(summary, out_dir):
             print(warning, file=sys.stderr)
     alarms = summary.get("false_alarms")
     if alarms:
-        print(f"warning: {len(alarms)} healthy quads were taken for failed (quads "
-              f"{', '.join(str(a['quad']) for a in alarms)}, the first at t = {min(a['detected'] for a in alarms):.2f} s); "
-              f"their references braked to a stop: raise fault_detection.error or velocity_error", file=sys.stderr)
+        quads = ", ".join(str(a["quad"]) for a in alarms)
+        print(f"warning: {len(alarms)} healthy quads were taken for failed (quads {quads}, the first at t = "
+              f"{min(a['detected'] for a in alarms):.2f} s); their references braked to a stop: raise "
+              f"fault_detection.error or velocity_error", file=sys.stderr)
     safety = summary.get("safety")
     if safety:
         print(f"  safety layer: intervened {100 * safety['intervening_share']:.1f} % of the time (largest "
