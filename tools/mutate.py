@@ -55,11 +55,13 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 # a mutant surviving there runs again with DRAKE_VRB_KERNELS=numpy ("*": every function).
 GROUPS = {
     "safety": {
-        "modules": {"drake_vrb/safety/braking.py": 40, "drake_vrb/safety/certificates.py": 60,
-                    "drake_vrb/safety/kernels.py": 40, "drake_vrb/safety/rejoin.py": 35,
-                    "drake_vrb/safety/step.py": 120, "drake_vrb/safety/filter.py": 100},
+        "modules": {"drake_vrb/safety/step.py": 120, "drake_vrb/safety/filter.py": 100,
+                    "drake_vrb/safety/tube.py": 40, "drake_vrb/safety/certificates.py": 60,
+                    "drake_vrb/safety/braking.py": 40, "drake_vrb/safety/rejoin.py": 35,
+                    "drake_vrb/safety/kernels.py": 40},
         "tests": ["tests/safety/test_braking.py", "tests/safety/test_kernels.py", "tests/safety/test_rejoin.py",
-                  "tests/safety/test_step.py", "tests/safety/test_guarantees.py", "tests/safety/test_filter.py"],
+                  "tests/safety/test_step.py", "tests/safety/test_tube.py", "tests/safety/test_guarantees.py",
+                  "tests/safety/test_filter.py", "tests/safety/test_shapes.py"],
         "twins": {"real_cubic_roots", "brake_dip", "brake_accel_range", "_brake_coefficients", "BrakeDesign.dip_bound",
                   "certificate_value", "pair_certificate", "candidate_pairs", "candidate_pairs_of",
                   "near_obstacle_entries", "accel_certificate", "free_certificates"},

@@ -115,8 +115,8 @@ def test_the_documented_defaults_are_the_defaults(repo):
         documented.setdefault(key, text.strip())     # (the first table: defaults; the second: ranges)
     defaults = SafetyParams()
     assert sorted(documented) == sorted(field.name for field in dataclasses.fields(SafetyParams))
-    for key, text in documented.items():
-        assert getattr(defaults, key) == (True if text == "true" else float(text)), key
+    for key, text in documented.items():    # (a number may be followed by what it stands for)
+        assert getattr(defaults, key) == (True if text == "true" else float(text.split()[0])), key
     assert (defaults.obstacle_margin, defaults.brake_rate) == (0.1, 8.0)
 
 
