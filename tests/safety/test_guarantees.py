@@ -24,7 +24,7 @@ from scipy.spatial.distance import pdist
 
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.safety.certificates import certificate_value, obstacle_certificate, pair_certificate
+from drake_vrb.safety.certificates import as_shape_table, certificate_value, obstacle_certificate, pair_certificate
 from drake_vrb.safety.filter import STATUS, SafetyFilter, SafetyParams, safety_constants
 from drake_vrb.safety.step import MODE_BRAKE, MODE_FREE, MODE_SLIDE, filter_step
 
@@ -196,11 +196,12 @@ def test_quads_meeting_head_on_both_keep_right():
 
 def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead():
     """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal,
-    the one ahead also drifting sideways), listed first or second: the layer brakes the one
-    approaching faster, so the one ahead keeps its nominal, bit for bit."""
+    the one ahead also drifting sideways; their nominals meet at 3 s), listed first or second:
+    the layer brakes the one approaching faster, so the one ahead keeps its nominal, bit for bit."""
     line = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    ahead = straight(np.array([[0.0, 0.0, 2.0]]), (0.5 * line + [0.15, -0.15, 0.0])[None], 6.0)
-    behind = straight(np.array([[-2.8, -2.8, 2.0]]), 1.5 * line[None], 6.0)
+    v_ahead, v_behind = 0.5 * line + [0.15, -0.15, 0.0], 1.5 * line
+    ahead = straight(np.array([[0.0, 0.0, 2.0]]), v_ahead[None], 6.0)
+    behind = straight(np.array([[0.0, 0.0, 2.0]]) + 3.0 * (v_ahead - v_behind), v_behind[None], 6.0)
     for first_ahead in (True, False):
         nominal = np.concatenate([ahead, behind] if first_ahead else [behind, ahead], axis=1)
         k, other = (0, 1) if first_ahead else (1, 0)
@@ -327,15 +328,17 @@ def test_certificates_hold_on_a_dense_simulation_of_the_brake(kernels_on):
     cylinders = np.column_stack([jets[::2, 0, :2] + rng.normal(scale=1.2, size=(200, 2)), rng.uniform(0.2, 1.0, 200)])
     with compiled.use_kernels(kernels_on):
         g_pair, n_pair = pair_certificate(jets, pairs, c)
-        g_obstacle, n_obstacle = obstacle_certificate(jets[::2], cylinders, c)
+        g_obstacle, n_obstacle = obstacle_certificate(jets[::2], as_shape_table(cylinders), np.arange(200), c)
+    assert not n_obstacle[:, 2].any()                  # a vertical cylinder's direction is horizontal
     braked = dense_brake(jets, 6.0)
     metric = np.array([1.0, 1.0, 0.5])
     gap = (braked[:, pairs[:, 0]] - braked[:, pairs[:, 1]]) * metric
-    surface = np.linalg.norm(braked[:, ::2, :2] - cylinders[:, :2], axis=-1) - cylinders[:, 2] - README_MARGIN
+    offset = braked[:, ::2, :2] - cylinders[:, :2]
+    surface = np.linalg.norm(offset, axis=-1) - cylinders[:, 2] - README_MARGIN
     for g, distance, component in ((g_pair, np.linalg.norm(gap, axis=-1) - README_D,
                                     np.einsum("tmd,md->tm", gap, n_pair) - README_D),
-                                   (g_obstacle, surface, np.einsum("tmd,md->tm", braked[:, ::2, :2] - cylinders[:, :2],
-                                                                   n_obstacle) - cylinders[:, 2] - README_MARGIN)):
+                                   (g_obstacle, surface, np.einsum("tmd,md->tm", offset, n_obstacle[:, :2])
+                                    - cylinders[:, 2] - README_MARGIN)):
         holds, inside = g >= 0, component[0] < 0
         assert 20 < holds.sum() < len(g) - 20 and (~holds & ~inside).sum() > 20
         assert distance[:, holds].min() >= -1e-9                                # safe for the whole stop
