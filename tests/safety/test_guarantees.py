@@ -477,12 +477,17 @@ def test_the_filter_system_hands_on_each_tick_and_reports_what_it_did(time_funct
 
 
 def test_the_filter_system_counts_every_violation_of_an_invalid_start(time_function_source):
-    """Started 0.2 m from a cylinder and with a pair 0.5 m apart, the system counts every tick's
-    entry violations and unresolved certificates in safety_status' violations."""
+    """Started 0.2 m from a cylinder, with a pair 0.5 m apart and a quad accelerating at twice
+    the box, the system counts every tick's entry violations, unresolved certificates and
+    accelerations left outside the box (while the brake sheds it) in safety_status'
+    violations."""
     c = configured()
     obstacles = np.array([[0.0, 0.0, 0.5]])
-    nominal = straight(np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0]]), np.zeros((3, 3)), 0.25)
+    nominal = straight(np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0], [10.0, 0.0, 2.0]]),
+                       np.zeros((4, 3)), 0.25)
+    nominal[:, 3, 2, 0] = 2.0 * readme_box()[0]
     _, _, stats = fly(nominal, obstacles, c)
     [(_, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [0.25])
-    expected = sum(s["entry_violations"] + s["unresolved"] + s["accel_unresolved"] for s in stats)
-    assert status[STATUS["violations"]] == expected == 4 * len(stats)
+    outside_the_box = sum(s["accel_unresolved"] for s in stats)
+    assert all(s["entry_violations"] == s["unresolved"] == 2 for s in stats) and outside_the_box > 0
+    assert status[STATUS["violations"]] == 4 * len(stats) + outside_the_box

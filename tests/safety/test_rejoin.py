@@ -4,6 +4,7 @@ vector's own tangential sense (exact ties: counter-clockwise round a cylinder); 
 is left alone; every contact of a quad is applied."""
 
 import numpy as np
+import pytest
 
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.filter import SafetyParams, safety_constants
@@ -55,3 +56,21 @@ def test_after_a_contact_the_free_candidate_pulls_round_the_constraint():
     _, q = free_candidate(x_prev, nominal, nominal, memory, c)
     toward = c.rejoin_error * np.array([1.0, -0.2]) / np.hypot(1.0, 0.2)      # (into the contact: +x)
     np.testing.assert_allclose(q[0] - x_prev[0, 0], [0.0, toward[1] - toward[0], 0.0], atol=1e-12)
+
+
+def test_a_small_offset_shrinks_at_q_rate():
+    """A reference 1 m behind its nominal (at rest, nothing near) is shown rejoin_error of it:
+    the rest, 0.5 m, is the virtual offset, which shrinks at min(q_rate |q|, rejoin_speed) --
+    at the default q_rate of 1/s, q_rate |q| < rejoin_speed throughout, so the gap dies out as e^(-q_rate t). Checked
+    from 6 s to 8 s to 2 %: by then the chain's own modes (poles at rejoin_rate = 3 q_rate)
+    have decayed below 1 % of the offset's mode."""
+    h = 1.0 / 64.0
+    c = safety_constants(SafetyParams(), QuadrotorParams(), 0.6, h)
+    nominal = np.zeros((1, 5, 3))
+    x, memory, gaps = nominal.copy(), initial_memory(1), []
+    x[0, 0, 0] = -1.0
+    for _ in range(int(8.0 / h)):
+        x, memory["q"] = free_candidate(x, nominal, nominal, memory, c)
+        gaps.append(np.linalg.norm(x[0, 0]))
+    rate = np.log(gaps[int(6.0 / h) - 1] / gaps[-1]) / 2.0
+    assert rate == pytest.approx(1.0, rel=0.02)      # q_rate: 1/s

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
+from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import MODE_FREE, SafetyConstants, filter_step
 
 PERIODS = (1.0 / 64.0, 1.0 / 128.0)
@@ -154,3 +156,16 @@ def test_two_quads_head_on_pass_each_other():
     gap = np.linalg.norm(outputs[:, 0, 0] - outputs[:, 1, 0], axis=-1)
     assert gap.min() >= D - 1e-9
     assert outputs[-1, 0, 0, 0] > 3.0 and outputs[-1, 1, 0, 0] < -3.0  # they passed
+
+
+def test_constants_made_directly_default_to_the_documented_settings():
+    """SafetyConstants made without a scenario re-join and slow the VRB as docs/scenarios.md's
+    defaults say (rejoin_error 0.5 m, rejoin_speed 1 m/s, slow_onset 1 m, slow_distance 2 m), and
+    certify movers over 10 / brake_rate = 1.25 s at the default brake_rate 8 -- what a scenario's
+    SafetyParams make."""
+    direct = constants(PERIODS[0])
+    configured = safety_constants(SafetyParams(), QuadrotorParams(), D, PERIODS[0])
+    documented = {"rejoin_error": 0.5, "rejoin_speed": 1.0, "slow_onset": 1.0, "slow_distance": 2.0,
+                  "mover_horizon": 10.0 / 8.0}
+    for name, value in documented.items():
+        assert getattr(direct, name) == getattr(configured, name) == value, name

@@ -1,16 +1,19 @@
 """The tracking tube: the sampled error loop, its peak-to-peak gains, the two-level disturbance
 bound, the white-noise response, and the tube of the presets."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from drake_vrb.environment.config import DisturbanceConfig, EnvironmentConfig, resolve_environment
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.quadrotor.se3 import ControllerGains
-from drake_vrb.safety.filter import SafetyParams
+from drake_vrb.safety.filter import BRAKE_PEAK, SafetyParams
 from drake_vrb.safety.tube import (
+    HORIZON,
     WINDOW,
     axis_loop,
     disturbance_gains,
@@ -131,3 +134,69 @@ def test_the_tube_grows_with_the_disturbance_and_the_drift():
     assert tracking_tube(pushed, ControllerGains(), SafetyParams(), params, H, 0.6).terms["disturbance"] > steady
     assert math.isclose(base.terms["noise"], tracking_tube(env, ControllerGains(), SafetyParams(), params, H,
                                                            0.6).terms["noise"])
+
+
+# Per preset, README.md's table (Drake's default quadrotor, default gains): the tube between
+# quads and to obstacles (cm), the separation S and the margin M (m) -- and with the stiffer
+# gains kp 15, kv 9 on every axis, the tube between quads (cm).
+README_TUBES = {"ideal": (1.7, 1.7, 0.6, 0.325, None), "indoor_mocap": (58, 58, 1.61, 0.80, 31),
+                "outdoor_gps": (108, 166, 2.62, 1.89, 66)}
+
+
+@pytest.mark.parametrize("preset", list(README_TUBES))
+def test_the_tube_of_each_preset_is_the_readmes(preset):
+    """The README's figures, each to half a unit of its last printed digit."""
+    pair, obstacle, separation, margin, stiff = README_TUBES[preset]
+    env, params = resolved(preset)
+    tube = tracking_tube(env, ControllerGains(), SafetyParams(), params, H, 0.6)
+    half = 0.05 if preset == "ideal" else 0.5
+    assert 100 * tube.pair == pytest.approx(pair, abs=half)
+    assert 100 * tube.obstacle == pytest.approx(obstacle, abs=half)
+    assert tube.separation == pytest.approx(separation, abs=0.005)
+    assert tube.margin == pytest.approx(margin, abs=0.0005 if preset == "ideal" else 0.005)
+    if stiff is not None:
+        gains = ControllerGains(kp=[15.0] * 3, kv=[9.0] * 3)
+        assert 100 * tracking_tube(env, gains, SafetyParams(), params, H, 0.6).pair == pytest.approx(stiff, abs=0.5)
+
+
+def test_the_estimate_bound_is_four_sigmas_of_the_drift_and_the_fixs_age_at_the_certified_speed():
+    """Module docstring: four standard deviations of the drift per axis (horizontal: of the
+    xy pair's norm), to obstacles with the drift every quad shares, plus the age of a fix --
+    latency plus its period held, less the tick that reads it -- times the fastest speed the
+    layer certifies (``SafetyParams.certifiable_speed``; vertically the smaller of the box's up
+    and down over the brake's peak, BRAKE_PEAK brake_rate). Indoors a fix is 1 tick old and
+    has no drift; outdoors the fix is predicted (no age) and drifts."""
+    safety = SafetyParams()
+    for preset, age in (("indoor_mocap", H), ("outdoor_gps", 0.0)):
+        env, params = resolved(preset)
+        tube = tracking_tube(env, ControllerGains(), safety, params, H, 0.6)
+        speed = safety.certifiable_speed(params)
+        vertical = min(safety.acceleration_box(params)[1:]) / (BRAKE_PEAK * safety.brake_rate)
+        p = env.sensing.position
+        for name, drifts in (("pair", [p.drift]), ("obstacle", [p.drift, p.common_drift])):
+            sigma = np.sqrt(np.sum(np.square(drifts), axis=0))
+            expected = (4 * math.hypot(sigma[0], sigma[1]) + age * speed, 4 * sigma[2] + age * vertical)
+            np.testing.assert_allclose(tube.estimate[name], expected, rtol=1e-12)
+    env, params = resolved("outdoor_gps")
+    held = dataclasses.replace(env, sensing=dataclasses.replace(
+        env.sensing, position=dataclasses.replace(env.sensing.position, predicted=False)))
+    tube = tracking_tube(held, ControllerGains(), safety, params, H, 0.6)
+    # a 1/8 s fix used 1/8 s late: 8 ticks of latency and 8 held, read on the first
+    age = (8 + 8 - 1) * H
+    assert tube.estimate["pair"][0] == pytest.approx(4 * math.hypot(0.03, 0.03) + age * speed, rel=1e-12)
+
+
+def test_a_repeated_pole_takes_the_step_by_step_response():
+    """Gains for which the sampled loop's two poles coincide (its eigenvectors are parallel,
+    the eigenvalue route is ill-conditioned): the l1 gain is that of the response simulated
+    tick by tick (summed over HORIZON, the tail beyond 1e-12 of it), and a held unit input
+    settles at 1 / kp."""
+    def discriminant(kv):
+        A, _ = axis_loop(KP, kv, H)
+        return np.trace(A) ** 2 - 4 * np.linalg.det(A)
+    kv = brentq(discriminant, 2 * math.sqrt(KP) - 1.0, 2 * math.sqrt(KP) + 1.0, xtol=1e-15)
+    A, B = axis_loop(KP, kv, H)
+    assert np.linalg.cond(np.linalg.eig(A)[1]) > 1e6
+    response = errors(A, B, np.r_[1.0, np.zeros(int(HORIZON / H) - 1)])
+    assert peak_gain(A, B, H) == pytest.approx(np.abs(response).sum(), rel=1e-9)
+    assert errors(A, B, np.ones(int(HORIZON / H)))[-1] == pytest.approx(1.0 / KP, rel=1e-9)
