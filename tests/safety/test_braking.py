@@ -71,3 +71,38 @@ def test_one_tick_steps_are_the_exact_discretisations():
     d = np.array([q, 0, 0, 0, 0])
     np.testing.assert_allclose(design.phi_rejoin @ d + design.gamma_rejoin * design.rejoin_gains[0] * q, d,
                                atol=1e-12)
+
+
+def test_the_path_bound_is_about_1_34_times_the_stop_from_cruise():
+    """BrakeDesign: from cruise at v the brake stops in 4 v / omega; the Lyapunov path bound
+    is about 1.34 times that (brake_design's docstring), to the two digits it gives."""
+    design = brake_design(OMEGA, 1.0 / 64.0, 3.0)
+    for v in (0.5, 3.0):
+        positions, _ = simulate_brake(np.array([[v, 0.0, 0.0, 0.0]]))
+        assert positions[-1, 0] == pytest.approx(4 * v / OMEGA, rel=1e-6)
+        assert design.path_bound(np.array([v, 0.0, 0.0, 0.0])) / (4 * v / OMEGA) == pytest.approx(1.34, abs=0.005)
+
+
+def test_the_pre_test_gains_are_the_unit_responses_peaks_inflated_by_1_percent():
+    """disp_gain and acc_gain: the largest |displacement| and |acceleration| of the brake from
+    each unit state e_k, inflated by 1 % (plus 1e-12). The simulation samples at 1/2000 s, which
+    misses a peak by a relative (omega dt)^2 / 8 < 1e-5; the inflation is 1000 times that."""
+    design = brake_design(OMEGA, 1.0 / 64.0, 3.0)
+    positions, accelerations = simulate_brake(np.eye(4), seconds=5.0)
+    for gain, peak in ((design.disp_gain, np.abs(positions).max(axis=0)),
+                       (design.acc_gain, np.abs(accelerations).max(axis=0))):
+        assert np.all(gain >= peak) and np.all(gain <= 1.01 * peak * (1 + 1e-5) + 1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e-3, 1e3, 1e6])
+def test_the_dip_and_the_acceleration_range_scale_with_the_state(states, scale):
+    """The brake is linear: from ``scale`` times a state its lowest point and its acceleration's
+    extremes are ``scale`` times those -- whichever branch of the root finder a state's
+    coefficients take at that scale (micrometres per second to kilometres). Allowed: 1e4 eps of
+    the largest value, the round-off of the closed forms at the roots (a few tens of eps)."""
+    dip, (high, low) = brake_dip(states, OMEGA), brake_accel_range(states, OMEGA)
+    scaled_high, scaled_low = brake_accel_range(scale * states, OMEGA)
+    eps = np.finfo(float).eps
+    np.testing.assert_allclose(brake_dip(scale * states, OMEGA) / scale, dip, rtol=0, atol=1e4 * eps * dip.max())
+    for scaled, value in ((scaled_high, high), (scaled_low, low)):
+        np.testing.assert_allclose(scaled / scale, value, rtol=0, atol=1e4 * eps * np.abs(value).max())
