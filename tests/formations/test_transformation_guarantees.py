@@ -39,6 +39,7 @@ def test_capt_spacing_gives_straight_collision_free_plans_from_rest(seed):
     plan = F.plan_transformation(start, target, 5.0)
     dense = dense_min_separation(plan)
     assert plan.straight and not plan.layer_offsets.any() and plan.planning_info["rounds"] == 0
+    assert plan.collision_free and plan.required_separation == D
     assert D <= plan.min_separation_lower_bound <= plan.min_separation <= dense + 1e-12
     assert dense - plan.min_separation < 1e-3
 
