@@ -194,12 +194,15 @@ def test_quads_meeting_head_on_both_keep_right():
     assert references[-1, 0, 0, 0] > 3.0 and references[-1, 1, 0, 0] < -3.0
 
 
-def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead():
-    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal,
-    the one ahead also drifting sideways; their nominals meet at 3 s), listed first or second:
-    the layer brakes the one approaching faster, so the one ahead keeps its nominal, bit for bit."""
-    line = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    v_ahead, v_behind = 0.5 * line + [0.15, -0.15, 0.0], 1.5 * line
+@pytest.mark.parametrize("heading", [45.0, 135.0, 225.0, 315.0])
+def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead(heading):
+    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal
+    of any quadrant, the one ahead also drifting sideways; their nominals meet at 3 s), listed
+    first or second: the layer brakes the one approaching faster, so the one ahead keeps its
+    nominal, bit for bit."""
+    angle = np.radians(heading)
+    line, side = np.array([np.cos(angle), np.sin(angle), 0.0]), np.array([np.sin(angle), -np.cos(angle), 0.0])
+    v_ahead, v_behind = 0.5 * line + 0.15 * np.sqrt(2.0) * side, 1.5 * line
     ahead = straight(np.array([[0.0, 0.0, 2.0]]), v_ahead[None], 6.0)
     behind = straight(np.array([[0.0, 0.0, 2.0]]) + 3.0 * (v_ahead - v_behind), v_behind[None], 6.0)
     for first_ahead in (True, False):

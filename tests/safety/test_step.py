@@ -10,6 +10,7 @@ from scipy.spatial.distance import pdist
 
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.certificates import accel_certificate
 from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import MODE_FREE, SafetyConstants, filter_step
 
@@ -169,3 +170,16 @@ def test_constants_made_directly_default_to_the_documented_settings():
                   "mover_horizon": 10.0 / 8.0}
     for name, value in documented.items():
         assert getattr(direct, name) == getattr(configured, name) == value, name
+
+
+def test_an_acceleration_inside_the_box_is_not_braked():
+    """At the first tick (every quad checked): a quad accelerating at 0.95 of the horizontal box
+    from rest (its braked acceleration stays 0.28 m/s^2 inside the box: certified, but by
+    little) keeps its nominal bit for bit, and no acceleration brake is counted."""
+    c = constants(PERIODS[0])
+    x = np.zeros((2, 5, 3))
+    x[:, 0] = [[0.0, 0.0, 2.0], [10.0, 0.0, 2.0]]
+    x[1, 2, 0] = 0.95 * BOX[0]
+    assert 0.0 < accel_certificate(x, c)[1] < 0.5
+    out, mode, stats, _ = filter_step(x, x, x, np.zeros((0, 3)), c, None)
+    assert np.array_equal(out, x) and not mode.any() and stats["accel_brakes"] == 0
