@@ -20,6 +20,7 @@ import pytest
 import scipy.linalg
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 from scipy.spatial.distance import pdist
 
 from drake_vrb.math import compiled
@@ -418,9 +419,9 @@ def test_the_speed_scale_follows_the_largest_deviation(slow_onset, slow_distance
 
 # ------------------------------------------------------------------------- the system and its status
 
-def run_filter_system(nominal, obstacles, c, source_class, times):
-    """A SafetyFilter fed ``nominal`` (T, N, 5, 3) tick by tick: its (flat_reference, status)
-    at each of ``times`` (s), in order."""
+def run_filter_system(nominal, obstacles, c, source_class, times, cooperative=None):
+    """A SafetyFilter fed ``nominal`` (T, N, 5, 3) tick by tick (and the ``cooperative`` mask
+    (N,), if given): its (flat_reference, status) at each of ``times`` (s), in order."""
     flat = np.zeros(nominal.shape[:3] + (4,))
     flat[..., :3] = nominal
     last = len(nominal) - 1
@@ -428,6 +429,9 @@ def run_filter_system(nominal, obstacles, c, source_class, times):
     source = builder.AddSystem(source_class("nominal", flat[0].size, lambda t: flat[min(int(t / PERIOD + 1e-9), last)]))
     safety = builder.AddSystem(SafetyFilter(nominal.shape[1], c, obstacles))
     builder.Connect(source.get_output_port(), safety.get_nominal_reference_input_port())
+    if cooperative is not None:
+        mask = builder.AddSystem(ConstantVectorSource(np.asarray(cooperative, float)))
+        builder.Connect(mask.get_output_port(), safety.get_cooperative_input_port())
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     out = []
@@ -494,3 +498,20 @@ def test_the_filter_system_counts_every_violation_of_an_invalid_start(time_funct
     outside_the_box = sum(s["accel_unresolved"] for s in stats)
     assert all(s["entry_violations"] == s["unresolved"] == 2 for s in stats) and outside_the_box > 0
     assert status[STATUS["violations"]] == 4 * len(stats) + outside_the_box
+
+
+def test_with_a_failed_quad_the_others_keep_their_memory(time_function_source):
+    """A quad marked failed (``cooperative`` 0) flies its nominal; the healthy one, flowing round
+    a cylinder, gets bit for bit what filter_step gives it alone with its memory carried from
+    tick to tick (the detour it remembers), not a first tick's check at every tick."""
+    c = configured()
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    nominal = np.concatenate([straight(np.array([[-3.0, 0.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0),
+                              straight(np.array([[-3.0, 5.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0)], axis=1)
+    alone, modes, _ = fly(nominal[:, :1], obstacles, c)
+    k = len(nominal) - 1
+    [(reference, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [k * PERIOD], [1.0, 0.0])
+    assert modes[1:].any() and np.abs(alone[k, 0] - nominal[k, 0]).max() > 0.01
+    np.testing.assert_array_equal(reference[0], alone[k, 0])
+    np.testing.assert_array_equal(reference[1], nominal[k, 1])
+    assert status[STATUS["violations"]] == 0
