@@ -23,6 +23,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from scipy.spatial.distance import pdist
 
+from drake_vrb.geometry.shapes import set_motion
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.certificates import as_shape_table, certificate_value, obstacle_certificate, pair_certificate
@@ -515,3 +516,19 @@ def test_with_a_failed_quad_the_others_keep_their_memory(time_function_source):
     np.testing.assert_array_equal(reference[0], alone[k, 0])
     np.testing.assert_array_equal(reference[1], nominal[k, 1])
     assert status[STATUS["violations"]] == 0
+
+
+def test_a_mover_too_close_to_certify_is_counted_as_lost_not_braked(time_function_source):
+    """A moving cylinder (here one standing still over its 1 s horizon) 0.2 m from a quad, inside
+    the margin: braking cannot restore that certificate, so the quad keeps its free flow and
+    each tick's entry is counted in safety_status' mover_lost (not as a violation)."""
+    c = configured()
+    table = as_shape_table(np.array([[0.0, 0.0, 0.5]]))
+    rows = table.rows.copy()
+    set_motion(rows, 0, np.zeros(3), np.zeros(3), 1.0)
+    table = table.with_rows(rows)
+    nominal = straight(np.array([[0.7, 0.0, 2.0], [6.0, 0.0, 2.0]]), np.zeros((2, 3)), 0.25)
+    _, modes, stats = fly(nominal, table, c)
+    [(_, status)] = run_filter_system(nominal, table, c, time_function_source, [0.25])
+    assert all(s["mover_lost"] == 1 and s["entry_violations"] == 0 for s in stats) and not modes.any()
+    assert status[STATUS["mover_lost"]] == len(stats) and status[STATUS["violations"]] == 0

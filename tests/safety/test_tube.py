@@ -19,6 +19,7 @@ from drake_vrb.safety.tube import (
     disturbance_gains,
     noise_rms,
     peak_gain,
+    peak_gain_of,
     tracking_tube,
 )
 
@@ -200,3 +201,22 @@ def test_a_repeated_pole_takes_the_step_by_step_response():
     response = errors(A, B, np.r_[1.0, np.zeros(int(HORIZON / H) - 1)])
     assert peak_gain(A, B, H) == pytest.approx(np.abs(response).sum(), rel=1e-9)
     assert errors(A, B, np.ones(int(HORIZON / H)))[-1] == pytest.approx(1.0 / KP, rel=1e-9)
+
+
+def test_different_loops_on_two_axes_combine_by_the_root_sum_of_squares():
+    """A vector's l1 gain (``peak_gain_of``): the loop's own when every axis has the same loop
+    (it acts on the vector's norm), the root sum of squares of the axes' gains when they differ."""
+    loops = [axis_loop(KP, KV, H), axis_loop(KP, KV, H), axis_loop(15.0, 9.0, H)]
+    gains = [peak_gain(A, B, H) for A, B in loops]
+    assert peak_gain_of(loops, (0, 1), H) == gains[0]
+    assert peak_gain_of(loops, (1, 2), H) == pytest.approx(math.hypot(gains[1], gains[2]), rel=1e-15)
+    assert gains[2] < 0.5 * gains[0]
+
+
+def test_a_mean_window_shorter_than_a_tick_holds_one_sample():
+    """Averages over less than a tick are single samples: the bound is that of a one-tick window
+    (every sample within d_mean): its peak gain is 0, its mean gain (summed by parts) at least
+    the l1 gain."""
+    A, B = axis_loop(KP, KV, H)
+    short, one = disturbance_gains(A, B, H, window=0.4 * H), disturbance_gains(A, B, H, window=H)
+    assert short == one and one[0] == 0.0 and one[1] >= peak_gain(A, B, H)
