@@ -116,10 +116,10 @@ def noise_rms(A, B, sigma, hold_ticks=1):
     lifted = np.linalg.matrix_power(A, hold_ticks)
     P = solve_discrete_lyapunov(lifted, sigma ** 2 * steps[-1] @ steps[-1].T)
     worst, power = 0.0, np.eye(2)
-    for m in range(hold_ticks):
-        cov = power @ P @ power.T + sigma ** 2 * steps[m + 1] @ steps[m + 1].T
-        worst = max(worst, float(cov[0, 0]))
+    for m in range(1, hold_ticks + 1):   # m ticks into a draw: the draws before, decayed m ticks, and this one
         power = A @ power
+        cov = power @ P @ power.T + sigma ** 2 * steps[m] @ steps[m].T
+        worst = max(worst, float(cov[0, 0]))
     return math.sqrt(worst)
 
 

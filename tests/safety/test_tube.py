@@ -220,3 +220,51 @@ def test_a_mean_window_shorter_than_a_tick_holds_one_sample():
     A, B = axis_loop(KP, KV, H)
     short, one = disturbance_gains(A, B, H, window=0.4 * H), disturbance_gains(A, B, H, window=H)
     assert short == one and one[0] == 0.0 and one[1] >= peak_gain(A, B, H)
+
+
+def impulse_response(A, B, steps):
+    """``g_k``: the position error k ticks after a unit input at tick 0, simulated tick by tick."""
+    return np.r_[0.0, errors(A, B, np.r_[1.0, np.zeros(steps - 2)])]
+
+
+@pytest.mark.parametrize("window", [WINDOW, 3 * H, H])
+def test_the_disturbance_gains_are_the_sum_by_parts_of_the_simulated_response(window):
+    """Module docstring: e = sum_m (g_(m-1) - g_m) S_m with |S_m| <= (m - r) d_mean + r d_peak,
+    r = m mod (window's ticks) the samples beyond whole windows; so G_peak = sum |g_(m-1) - g_m| r
+    and G_mean = sum |g_(m-1) - g_m| (m - r), here from the response simulated tick by tick (its
+    round-off is far below the 1e-9 allowed)."""
+    A, B = axis_loop(KP, KV, H)
+    g = impulse_response(A, B, int(HORIZON / H))[1:]
+    steps = np.abs(np.diff(np.r_[g, 0.0]))
+    m = np.arange(1, g.size + 1)
+    r = m % int(round(window / H))
+    g_peak, g_mean = disturbance_gains(A, B, H, window)
+    assert g_peak == pytest.approx(np.sum(steps * r), rel=1e-9, abs=1e-15)
+    assert g_mean == pytest.approx(np.sum(steps * (m - r)), rel=1e-9)
+
+
+@pytest.mark.parametrize("hold", [1, 3, 8])
+def test_the_noise_deviation_is_the_exact_sum_over_past_draws(hold):
+    """The error's variance ``phase`` ticks into a draw is sigma^2 times the sum, over the draws
+    before, of the squared response to a unit draw held ``hold`` ticks (independent draws),
+    summed over 60 s (its tail is below 1e-20); noise_rms is its square root at the worst phase,
+    to 1e-9 (round-off of the two computations)."""
+    A, B = axis_loop(KP, KV, H)
+    sigma = 0.03
+    held = errors(A, KP * B, np.r_[np.ones(hold), np.zeros(int(HORIZON / H))])
+    worst = max(np.sum(held[phase::hold] ** 2) for phase in range(hold))
+    assert noise_rms(A, KP * B, sigma, hold) == pytest.approx(sigma * math.sqrt(worst), rel=1e-9)
+
+
+def test_the_description_names_every_part_that_shows_at_a_millimetre():
+    """``describe``: the radii in cm to one decimal, the pair radius's parts among them -- each
+    part that prints as at least 0.1 cm, none that would print as 0.0."""
+    env, params = resolved("indoor_mocap")
+    tube = tracking_tube(env, ControllerGains(), SafetyParams(), params, H, 0.6)
+    assert tube.describe() == (f"tracking tube {100 * tube.pair:.1f} cm between quads (disturbance "
+                               f"{100 * tube.terms['disturbance']:.1f}, estimate {100 * tube.terms['estimate']:.1f}, "
+                               f"noise {100 * tube.terms['noise']:.1f} cm), {100 * tube.obstacle:.1f} cm to obstacles")
+    small = dataclasses.replace(tube, terms={"disturbance": 0.3, "estimate": 0.0007, "noise": 0.0004})
+    assert "estimate 0.1" in small.describe() and "noise" not in small.describe()
+    ideal = dataclasses.replace(small, terms={"disturbance": 0.0, "estimate": 0.0, "noise": 0.0})
+    assert "(" not in ideal.describe()
