@@ -11,7 +11,8 @@ than BAND, far above the round-off."""
 import numpy as np
 import pytest
 
-from drake_vrb.geometry.shapes import ShapeSpec, cylinder_specs, pack
+from drake_vrb.geometry.queries import support
+from drake_vrb.geometry.shapes import ORIGIN, ShapeSpec, cylinder_specs, pack
 from drake_vrb.math import compiled
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.quadrotor.params import QuadrotorParams
@@ -22,6 +23,7 @@ from drake_vrb.safety.certificates import (
     certificate_value,
     free_certificates,
     near_obstacle_entries,
+    obstacle_certificate,
     pair_certificate,
 )
 from drake_vrb.safety.filter import SafetyParams, safety_constants
@@ -221,3 +223,39 @@ def test_near_obstacle_entries_match_numpy():
     assert len(reference[0]) > 8000                      # more than the first buffer holds
     assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
     assert set(reference[1]) == set(range(len(shapes)))   # every kind took part
+
+
+def test_obstacle_certificate_kernel_matches_numpy(constants):
+    """The compiled (quad, shape) certificate against spheres, boxes and capsules (3-D shapes:
+    their directions have a vertical part) picks the same direction and value as the numpy
+    path, radial or the alternative where it does better; the alternative's own certificate is
+    formed here from the shape's support function (``n . (p - o) - h(n) - margin - W``)."""
+    rng = np.random.default_rng(8)
+    specs = [ShapeSpec("sphere", rng.uniform(-3, 3, 3), np.eye(3), np.array([rng.uniform(0.3, 1.0), 0, 0]))
+             for _ in range(4)]
+    specs += [ShapeSpec(kind, rng.uniform(-3, 3, 3), rotation_from_rpy(rng.uniform(-3, 3, (1, 3)))[0],
+                        rng.uniform(0.3, 1.0, 3)) for kind in ("box", "capsule") for _ in range(4)]
+    shapes = pack(specs)
+    x = _jets(rng, 1500, np.array([2.5, 1.0, 3.0, 20.0, 100.0])[None, :, None])
+    cols = rng.integers(0, len(shapes), 1500)
+    has_alt = rng.random(1500) < 0.5
+    with compiled.use_kernels(False):
+        g_radial, radial = obstacle_certificate(x, shapes, cols, constants)
+        alt = radial + 0.7 * rng.normal(size=(1500, 3))        # tilted off the radial direction
+        alt /= np.linalg.norm(alt, axis=1, keepdims=True)
+        pos = np.einsum("md,md->m", alt, x[:, 0] - shapes.rows[cols, ORIGIN:ORIGIN + 3]) - support(
+            shapes, cols, alt) - constants.margin
+        z = np.einsum("mkd,md->mk", x[:, 1:], alt)
+        assert np.abs(pos - constants.brake.dip_bound(z)).min() > BAND
+        g_alt = certificate_value(pos, z, constants)
+    assert np.abs(g_alt - g_radial)[has_alt].min() > BAND and (g_alt > g_radial)[has_alt].sum() > 20
+    for args in ((), (alt, has_alt)):
+        with compiled.use_kernels(False):
+            g_ref, n_ref = obstacle_certificate(x, shapes, cols, constants, *args)
+        with compiled.use_kernels(True):
+            g, n = obstacle_certificate(x, shapes, cols, constants, *args)
+        assert (g_ref < 0).sum() > 20 and (g_ref >= 0).sum() > 20
+        np.testing.assert_allclose(g, g_ref, rtol=0, atol=roundoff(np.abs(g_ref).max() + 10.0))
+        np.testing.assert_allclose(n, n_ref, rtol=0, atol=roundoff(1.0))
+    np.testing.assert_allclose(g_ref, np.where(has_alt, np.maximum(g_radial, g_alt), g_radial), rtol=0,
+                               atol=roundoff(np.abs(g_ref).max() + 10.0))
