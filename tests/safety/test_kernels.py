@@ -183,12 +183,15 @@ def test_pair_certificate_kernel_matches_numpy(constants):
 
 
 def test_pairs_of_given_quads_match_the_full_candidate_list():
+    """Compiled or not, the pairs of some quads are exactly the full list's pairs with a member
+    among them, each once."""
     rng = np.random.default_rng(7)
     points = rng.uniform(0, 12, size=(300, 3)) * np.array([1, 1, 0.2])
     radii = rng.uniform(0, 0.8, 300)
     assert pair_gaps(points, radii, 0.6).min() > BAND    # no pair within round-off of the test
     full = {tuple(p) for p in candidate_pairs(points, radii, 0.6)}
-    for quads in (np.array([3]), rng.choice(300, 40, replace=False), np.arange(300), np.arange(0, 300, 2)):
+    for quads in ([5, 17, 200], np.array([3]), rng.choice(300, 40, replace=False), np.arange(300),
+                  np.arange(0, 300, 2)):                           # (a list too: any sequence of indices)
         expected = {p for p in full if p[0] in set(quads) or p[1] in set(quads)}
         for enabled in (False, True):
             with compiled.use_kernels(enabled):
