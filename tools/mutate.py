@@ -49,10 +49,11 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-# Module groups: the modules mutated with the size of the sample drawn from each (None: every
-# mutant), the test files that concern them (fastest first: -x stops at the first failure), and
-# the numpy twins: functions whose code the kernels replace (or that only a twin calls), so that
-# a mutant surviving there runs again with DRAKE_VRB_KERNELS=numpy ("*": every function).
+# Module groups: the modules mutated (in the order they run: the safety-critical first) with the
+# size of the sample drawn from each (None: every mutant), the test files that concern them
+# (fastest first: -x stops at the first failure), and the numpy twins: functions whose code the
+# kernels replace (or that only a twin calls), so that a mutant surviving there runs again with
+# DRAKE_VRB_KERNELS=numpy ("*": every function).
 GROUPS = {
     "safety": {
         "modules": {"drake_vrb/safety/step.py": 120, "drake_vrb/safety/filter.py": 100,

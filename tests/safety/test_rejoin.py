@@ -61,9 +61,9 @@ def test_after_a_contact_the_free_candidate_pulls_round_the_constraint():
 def test_a_small_offset_shrinks_at_q_rate():
     """A reference 1 m behind its nominal (at rest, nothing near) is shown rejoin_error of it:
     the rest, 0.5 m, is the virtual offset, which shrinks at min(q_rate |q|, rejoin_speed) --
-    at the default q_rate of 1/s, q_rate |q| < rejoin_speed throughout, so the gap dies out as e^(-q_rate t). Checked
-    from 6 s to 8 s to 2 %: by then the chain's own modes (poles at rejoin_rate = 3 q_rate)
-    have decayed below 1 % of the offset's mode."""
+    at the default q_rate of 1/s, q_rate |q| < rejoin_speed throughout, so the gap dies out as
+    e^(-q_rate t). Checked from 6 s to 8 s to 2 %: by then the chain's own modes (poles at
+    rejoin_rate = 3 q_rate) have decayed below 1 % of the offset's mode."""
     h = 1.0 / 64.0
     c = safety_constants(SafetyParams(), QuadrotorParams(), 0.6, h)
     nominal = np.zeros((1, 5, 3))
