@@ -3,6 +3,7 @@ bound, the white-noise response, and the tube of the presets."""
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -218,7 +219,9 @@ def test_a_mean_window_shorter_than_a_tick_holds_one_sample():
     (every sample within d_mean): its peak gain is 0, its mean gain (summed by parts) at least
     the l1 gain."""
     A, B = axis_loop(KP, KV, H)
-    short, one = disturbance_gains(A, B, H, window=0.4 * H), disturbance_gains(A, B, H, window=H)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # (no division by a window of zero ticks)
+        short, one = disturbance_gains(A, B, H, window=0.4 * H), disturbance_gains(A, B, H, window=H)
     assert short == one and one[0] == 0.0 and one[1] >= peak_gain(A, B, H)
 
 
