@@ -85,13 +85,14 @@ def test_the_path_bound_is_about_1_34_times_the_stop_from_cruise():
 
 def test_the_pre_test_gains_are_the_unit_responses_peaks_inflated_by_1_percent():
     """disp_gain and acc_gain: the largest |displacement| and |acceleration| of the brake from
-    each unit state e_k, inflated by 1 % (plus 1e-12). The simulation samples at 1/2000 s, which
-    misses a peak by a relative (omega dt)^2 / 8 < 1e-5; the inflation is 1000 times that."""
+    each unit state e_k, inflated by 1 % (plus 1e-12). Both this simulation (at 1/2000 s) and
+    the design's sampling miss a peak by a relative (omega dt)^2 / 8 < 1e-5: the gains are 1.01
+    times the simulated peaks to 1e-5."""
     design = brake_design(OMEGA, 1.0 / 64.0, 3.0)
     positions, accelerations = simulate_brake(np.eye(4), seconds=5.0)
     for gain, peak in ((design.disp_gain, np.abs(positions).max(axis=0)),
                        (design.acc_gain, np.abs(accelerations).max(axis=0))):
-        assert np.all(gain >= peak) and np.all(gain <= 1.01 * peak * (1 + 1e-5) + 1e-12)
+        assert np.all(gain >= peak) and np.all(np.abs(gain - 1e-12 - 1.01 * peak) <= 1e-5 * 1.01 * peak)
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1e-3, 1e3, 1e6])
