@@ -99,8 +99,14 @@ def test_the_pre_test_gains_are_the_unit_responses_peaks_inflated_by_1_percent()
 def test_the_dip_and_the_acceleration_range_scale_with_the_state(states, scale):
     """The brake is linear: from ``scale`` times a state its lowest point and its acceleration's
     extremes are ``scale`` times those -- whichever branch of the root finder a state's
-    coefficients take at that scale (micrometres per second to kilometres). Allowed: 1e4 eps of
-    the largest value, the round-off of the closed forms at the roots (a few tens of eps)."""
+    coefficients take at that scale (micrometres per second to kilometres), also for states
+    whose braked velocity is a quadratic (its cubic term cancelled by the snap). Allowed: 1e4 eps
+    of the largest value, the round-off of the closed forms at the roots (a few tens of eps)."""
+    quadratic = states[120:240].copy()
+    b0, b1 = quadratic[:, 0], quadratic[:, 1] / OMEGA + quadratic[:, 0]
+    b2 = 0.5 * (quadratic[:, 2] / OMEGA ** 2 + 2 * b1 - b0)
+    quadratic[:, 3] = -OMEGA ** 3 * (6 * b2 - 3 * b1 + b0)          # b3 = 0
+    states = np.concatenate([states, quadratic])
     dip, (high, low) = brake_dip(states, OMEGA), brake_accel_range(states, OMEGA)
     scaled_high, scaled_low = brake_accel_range(scale * states, OMEGA)
     eps = np.finfo(float).eps
