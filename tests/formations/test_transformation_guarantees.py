@@ -111,6 +111,24 @@ def test_a_group_is_layered_to_the_side_that_keeps_it_apart():
     assert np.linalg.norm(mid[0] - mid[1]) > 1.0 and np.linalg.norm(mid[2] - mid[3]) > 1.0
 
 
+def test_a_quad_passing_just_below_is_turned_down_to_the_farther_side():
+    """oriented_levels on a pair whose paths cross with one 5 cm below the other: both sides
+    nearly tie, and the side chosen is the one whose least distance (sampled densely: 20001
+    points of a polynomial path, which miss its minimum by far less than the 6 cm between
+    the sides) is the larger."""
+    coeffs = np.zeros((2, 3, 11))
+    coeffs[:, :, 0] = [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.05]]
+    coeffs[:, :, 1] = [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0]]
+    u = np.linspace(0.0, 1.0, 20001) ** np.arange(11)[:, None]
+    least = {}
+    for side in (1.0, -1.0):
+        layered = coeffs.copy()
+        layered[0, 2] += side * 0.9 * BUMP
+        least[side] = np.linalg.norm(np.einsum("km,mt->kt", layered[0] - layered[1], u), axis=0).min()
+    assert least[-1.0] > least[1.0] + 0.05
+    assert oriented_levels(coeffs, np.array([0.9, 0.0]), np.array([[0, 1]]), D)[0] == -0.9
+
+
 def test_a_layered_plan_is_its_straight_paths_plus_the_reported_bumps():
     """The crossing pair (paths 0.85 D apart at mid-move) is layered: its paths are CAPT's
     straight lines plus ``layer_offsets (4u(1-u))^5`` in z, the record names one conflicting
