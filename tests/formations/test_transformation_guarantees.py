@@ -111,13 +111,14 @@ def test_a_group_is_layered_to_the_side_that_keeps_it_apart():
     assert np.linalg.norm(mid[0] - mid[1]) > 1.0 and np.linalg.norm(mid[2] - mid[3]) > 1.0
 
 
-def test_a_quad_passing_just_below_is_turned_down_to_the_farther_side():
-    """oriented_levels on a pair whose paths cross with one 5 cm below the other: both sides
-    nearly tie, and the side chosen is the one whose least distance (sampled densely: 20001
-    points of a polynomial path, which miss its minimum by far less than the 6 cm between
-    the sides) is the larger."""
+@pytest.mark.parametrize("below", [0.05, -0.05])
+def test_a_quad_passing_just_below_or_above_is_turned_to_the_farther_side(below):
+    """oriented_levels on a pair whose paths cross with one 5 cm below (or above) the other:
+    both sides nearly tie, and the side chosen -- down for the one below, up for the one above
+    -- is the one whose least distance (sampled densely: 20001 points of a polynomial path,
+    which miss its minimum by far less than the 6 cm between the sides) is the larger."""
     coeffs = np.zeros((2, 3, 11))
-    coeffs[:, :, 0] = [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.05]]
+    coeffs[:, :, 0] = [[-1.0, 0.0, 0.0], [0.0, -1.0, below]]
     coeffs[:, :, 1] = [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0]]
     u = np.linspace(0.0, 1.0, 20001) ** np.arange(11)[:, None]
     least = {}
@@ -125,8 +126,9 @@ def test_a_quad_passing_just_below_is_turned_down_to_the_farther_side():
         layered = coeffs.copy()
         layered[0, 2] += side * 0.9 * BUMP
         least[side] = np.linalg.norm(np.einsum("km,mt->kt", layered[0] - layered[1], u), axis=0).min()
-    assert least[-1.0] > least[1.0] + 0.05
-    assert oriented_levels(coeffs, np.array([0.9, 0.0]), np.array([[0, 1]]), D)[0] == -0.9
+    farther = -np.sign(below)
+    assert least[farther] > least[-farther] + 0.05
+    assert oriented_levels(coeffs, np.array([0.9, 0.0]), np.array([[0, 1]]), D)[0] == farther * 0.9
 
 
 def test_a_layered_plan_is_its_straight_paths_plus_the_reported_bumps():
