@@ -20,11 +20,13 @@ import pytest
 import scipy.linalg
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 from scipy.spatial.distance import pdist
 
+from drake_vrb.geometry.shapes import set_motion
 from drake_vrb.math import compiled
 from drake_vrb.quadrotor.params import QuadrotorParams
-from drake_vrb.safety.certificates import certificate_value, obstacle_certificate, pair_certificate
+from drake_vrb.safety.certificates import as_shape_table, certificate_value, obstacle_certificate, pair_certificate
 from drake_vrb.safety.filter import STATUS, SafetyFilter, SafetyParams, safety_constants
 from drake_vrb.safety.step import MODE_BRAKE, MODE_FREE, MODE_SLIDE, filter_step
 
@@ -115,8 +117,8 @@ def test_the_documented_defaults_are_the_defaults(repo):
         documented.setdefault(key, text.strip())     # (the first table: defaults; the second: ranges)
     defaults = SafetyParams()
     assert sorted(documented) == sorted(field.name for field in dataclasses.fields(SafetyParams))
-    for key, text in documented.items():
-        assert getattr(defaults, key) == (True if text == "true" else float(text)), key
+    for key, text in documented.items():    # (a number may be followed by what it stands for)
+        assert getattr(defaults, key) == (True if text == "true" else float(text.split()[0])), key
     assert (defaults.obstacle_margin, defaults.brake_rate) == (0.1, 8.0)
 
 
@@ -194,13 +196,17 @@ def test_quads_meeting_head_on_both_keep_right():
     assert references[-1, 0, 0, 0] > 3.0 and references[-1, 1, 0, 0] < -3.0
 
 
-def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead():
-    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal,
-    the one ahead also drifting sideways), listed first or second: the layer brakes the one
-    approaching faster, so the one ahead keeps its nominal, bit for bit."""
-    line = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    ahead = straight(np.array([[0.0, 0.0, 2.0]]), (0.5 * line + [0.15, -0.15, 0.0])[None], 6.0)
-    behind = straight(np.array([[-2.8, -2.8, 2.0]]), 1.5 * line[None], 6.0)
+@pytest.mark.parametrize("heading", [45.0, 135.0, 225.0, 315.0])
+def test_the_quad_approaching_from_behind_brakes_not_the_one_ahead(heading):
+    """A quad catching up with another from behind (1.5 m/s against 0.5 m/s along a diagonal
+    of any quadrant, the one ahead also drifting sideways; their nominals meet at 3 s), listed
+    first or second: the layer brakes the one approaching faster, so the one ahead keeps its
+    nominal, bit for bit."""
+    angle = np.radians(heading)
+    line, side = np.array([np.cos(angle), np.sin(angle), 0.0]), np.array([np.sin(angle), -np.cos(angle), 0.0])
+    v_ahead, v_behind = 0.5 * line + 0.15 * np.sqrt(2.0) * side, 1.5 * line
+    ahead = straight(np.array([[0.0, 0.0, 2.0]]), v_ahead[None], 6.0)
+    behind = straight(np.array([[0.0, 0.0, 2.0]]) + 3.0 * (v_ahead - v_behind), v_behind[None], 6.0)
     for first_ahead in (True, False):
         nominal = np.concatenate([ahead, behind] if first_ahead else [behind, ahead], axis=1)
         k, other = (0, 1) if first_ahead else (1, 0)
@@ -327,15 +333,17 @@ def test_certificates_hold_on_a_dense_simulation_of_the_brake(kernels_on):
     cylinders = np.column_stack([jets[::2, 0, :2] + rng.normal(scale=1.2, size=(200, 2)), rng.uniform(0.2, 1.0, 200)])
     with compiled.use_kernels(kernels_on):
         g_pair, n_pair = pair_certificate(jets, pairs, c)
-        g_obstacle, n_obstacle = obstacle_certificate(jets[::2], cylinders, c)
+        g_obstacle, n_obstacle = obstacle_certificate(jets[::2], as_shape_table(cylinders), np.arange(200), c)
+    assert not n_obstacle[:, 2].any()                  # a vertical cylinder's direction is horizontal
     braked = dense_brake(jets, 6.0)
     metric = np.array([1.0, 1.0, 0.5])
     gap = (braked[:, pairs[:, 0]] - braked[:, pairs[:, 1]]) * metric
-    surface = np.linalg.norm(braked[:, ::2, :2] - cylinders[:, :2], axis=-1) - cylinders[:, 2] - README_MARGIN
+    offset = braked[:, ::2, :2] - cylinders[:, :2]
+    surface = np.linalg.norm(offset, axis=-1) - cylinders[:, 2] - README_MARGIN
     for g, distance, component in ((g_pair, np.linalg.norm(gap, axis=-1) - README_D,
                                     np.einsum("tmd,md->tm", gap, n_pair) - README_D),
-                                   (g_obstacle, surface, np.einsum("tmd,md->tm", braked[:, ::2, :2] - cylinders[:, :2],
-                                                                   n_obstacle) - cylinders[:, 2] - README_MARGIN)):
+                                   (g_obstacle, surface, np.einsum("tmd,md->tm", offset, n_obstacle[:, :2])
+                                    - cylinders[:, 2] - README_MARGIN)):
         holds, inside = g >= 0, component[0] < 0
         assert 20 < holds.sum() < len(g) - 20 and (~holds & ~inside).sum() > 20
         assert distance[:, holds].min() >= -1e-9                                # safe for the whole stop
@@ -412,9 +420,9 @@ def test_the_speed_scale_follows_the_largest_deviation(slow_onset, slow_distance
 
 # ------------------------------------------------------------------------- the system and its status
 
-def run_filter_system(nominal, obstacles, c, source_class, times):
-    """A SafetyFilter fed ``nominal`` (T, N, 5, 3) tick by tick: its (flat_reference, status)
-    at each of ``times`` (s), in order."""
+def run_filter_system(nominal, obstacles, c, source_class, times, cooperative=None):
+    """A SafetyFilter fed ``nominal`` (T, N, 5, 3) tick by tick (and the ``cooperative`` mask
+    (N,), if given): its (flat_reference, status) at each of ``times`` (s), in order."""
     flat = np.zeros(nominal.shape[:3] + (4,))
     flat[..., :3] = nominal
     last = len(nominal) - 1
@@ -422,6 +430,9 @@ def run_filter_system(nominal, obstacles, c, source_class, times):
     source = builder.AddSystem(source_class("nominal", flat[0].size, lambda t: flat[min(int(t / PERIOD + 1e-9), last)]))
     safety = builder.AddSystem(SafetyFilter(nominal.shape[1], c, obstacles))
     builder.Connect(source.get_output_port(), safety.get_nominal_reference_input_port())
+    if cooperative is not None:
+        mask = builder.AddSystem(ConstantVectorSource(np.asarray(cooperative, float)))
+        builder.Connect(mask.get_output_port(), safety.get_cooperative_input_port())
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     out = []
@@ -474,12 +485,50 @@ def test_the_filter_system_hands_on_each_tick_and_reports_what_it_did(time_funct
 
 
 def test_the_filter_system_counts_every_violation_of_an_invalid_start(time_function_source):
-    """Started 0.2 m from a cylinder and with a pair 0.5 m apart, the system counts every tick's
-    entry violations and unresolved certificates in safety_status' violations."""
+    """Started 0.2 m from a cylinder, with a pair 0.5 m apart and a quad accelerating at twice
+    the box, the system counts every tick's entry violations, unresolved certificates and
+    accelerations left outside the box (while the brake sheds it) in safety_status'
+    violations."""
     c = configured()
     obstacles = np.array([[0.0, 0.0, 0.5]])
-    nominal = straight(np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0]]), np.zeros((3, 3)), 0.25)
+    nominal = straight(np.array([[0.7, 0.0, 2.0], [4.0, 0.0, 2.0], [4.5, 0.0, 2.0], [10.0, 0.0, 2.0]]),
+                       np.zeros((4, 3)), 0.25)
+    nominal[:, 3, 2, 0] = 2.0 * readme_box()[0]
     _, _, stats = fly(nominal, obstacles, c)
     [(_, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [0.25])
-    expected = sum(s["entry_violations"] + s["unresolved"] + s["accel_unresolved"] for s in stats)
-    assert status[STATUS["violations"]] == expected == 4 * len(stats)
+    outside_the_box = sum(s["accel_unresolved"] for s in stats)
+    assert all(s["entry_violations"] == s["unresolved"] == 2 for s in stats) and outside_the_box > 0
+    assert status[STATUS["violations"]] == 4 * len(stats) + outside_the_box
+
+
+def test_with_a_failed_quad_the_others_keep_their_memory(time_function_source):
+    """A quad marked failed (``cooperative`` 0) flies its nominal; the healthy one, flowing round
+    a cylinder, gets bit for bit what filter_step gives it alone with its memory carried from
+    tick to tick (the detour it remembers), not a first tick's check at every tick."""
+    c = configured()
+    obstacles = np.array([[0.0, 0.0, 0.5]])
+    nominal = np.concatenate([straight(np.array([[-3.0, 0.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0),
+                              straight(np.array([[-3.0, 5.0, 2.0]]), np.array([[2.0, 0.0, 0.0]]), 3.0)], axis=1)
+    alone, modes, _ = fly(nominal[:, :1], obstacles, c)
+    k = len(nominal) - 1
+    [(reference, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [k * PERIOD], [1.0, 0.0])
+    assert modes[1:].any() and np.abs(alone[k, 0] - nominal[k, 0]).max() > 0.01
+    np.testing.assert_array_equal(reference[0], alone[k, 0])
+    np.testing.assert_array_equal(reference[1], nominal[k, 1])
+    assert status[STATUS["violations"]] == 0
+
+
+def test_a_mover_too_close_to_certify_is_counted_as_lost_not_braked(time_function_source):
+    """A moving cylinder (here one standing still over its 1 s horizon) 0.2 m from a quad, inside
+    the margin: braking cannot restore that certificate, so the quad keeps its free flow and
+    each tick's entry is counted in safety_status' mover_lost (not as a violation)."""
+    c = configured()
+    table = as_shape_table(np.array([[0.0, 0.0, 0.5]]))
+    rows = table.rows.copy()
+    set_motion(rows, 0, np.zeros(3), np.zeros(3), 1.0)
+    table = table.with_rows(rows)
+    nominal = straight(np.array([[0.7, 0.0, 2.0], [6.0, 0.0, 2.0]]), np.zeros((2, 3)), 0.25)
+    _, modes, stats = fly(nominal, table, c)
+    [(_, status)] = run_filter_system(nominal, table, c, time_function_source, [0.25])
+    assert all(s["mover_lost"] == 1 and s["entry_violations"] == 0 for s in stats) and not modes.any()
+    assert status[STATUS["mover_lost"]] == len(stats) and status[STATUS["violations"]] == 0

@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
+from drake_vrb.quadrotor.params import QuadrotorParams
 from drake_vrb.safety.braking import brake_design
+from drake_vrb.safety.certificates import accel_certificate
+from drake_vrb.safety.filter import SafetyParams, safety_constants
 from drake_vrb.safety.step import MODE_FREE, SafetyConstants, filter_step
 
 PERIODS = (1.0 / 64.0, 1.0 / 128.0)
@@ -154,3 +157,29 @@ def test_two_quads_head_on_pass_each_other():
     gap = np.linalg.norm(outputs[:, 0, 0] - outputs[:, 1, 0], axis=-1)
     assert gap.min() >= D - 1e-9
     assert outputs[-1, 0, 0, 0] > 3.0 and outputs[-1, 1, 0, 0] < -3.0  # they passed
+
+
+def test_constants_made_directly_default_to_the_documented_settings():
+    """SafetyConstants made without a scenario re-join and slow the VRB as docs/scenarios.md's
+    defaults say (rejoin_error 0.5 m, rejoin_speed 1 m/s, slow_onset 1 m, slow_distance 2 m), and
+    certify movers over 10 / brake_rate = 1.25 s at the default brake_rate 8 -- what a scenario's
+    SafetyParams make."""
+    direct = constants(PERIODS[0])
+    configured = safety_constants(SafetyParams(), QuadrotorParams(), D, PERIODS[0])
+    documented = {"rejoin_error": 0.5, "rejoin_speed": 1.0, "slow_onset": 1.0, "slow_distance": 2.0,
+                  "mover_horizon": 10.0 / 8.0}
+    for name, value in documented.items():
+        assert getattr(direct, name) == getattr(configured, name) == value, name
+
+
+def test_an_acceleration_inside_the_box_is_not_braked():
+    """At the first tick (every quad checked): a quad accelerating at 0.95 of the horizontal box
+    from rest (its braked acceleration stays 0.28 m/s^2 inside the box: certified, but by
+    little) keeps its nominal bit for bit, and no acceleration brake is counted."""
+    c = constants(PERIODS[0])
+    x = np.zeros((2, 5, 3))
+    x[:, 0] = [[0.0, 0.0, 2.0], [10.0, 0.0, 2.0]]
+    x[1, 2, 0] = 0.95 * BOX[0]
+    assert 0.0 < accel_certificate(x, c)[1] < 0.5
+    out, mode, stats, _ = filter_step(x, x, x, np.zeros((0, 3)), c, None)
+    assert np.array_equal(out, x) and not mode.any() and stats["accel_brakes"] == 0
