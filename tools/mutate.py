@@ -388,7 +388,7 @@ class Sandbox:
         """``(status, seconds, last lines of output)`` of the tests: passed, failed, crashed,
         timeout, error."""
         env = dict(os.environ, PYTHONPATH=str(self.repo), DRAKE_VRB_KERNELS=kernels, PYTHONDONTWRITEBYTECODE="1")
-        command = ["nice", "-n", "10", sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+        command = ["nice", "-n", "10", sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p", "no:cacheprovider",
                    "-m", "not slow", "--no-header", *extra, *tests]
         clock = time.perf_counter()
         process = subprocess.Popen(command, cwd=self.repo, env=env, stdout=subprocess.PIPE,
@@ -416,7 +416,7 @@ class Sandbox:
         out = self.root / f"trace-{kernels}.json"
         env = dict(os.environ, PYTHONPATH=str(self.repo), DRAKE_VRB_KERNELS=kernels, PYTHONDONTWRITEBYTECODE="1")
         command = ["nice", "-n", "10", sys.executable, str(self.repo / "tools" / "mutate.py"), "--trace", str(out),
-                   *modules, "--", "-q", "-p", "no:cacheprovider", "-m", "not slow", *extra, *tests]
+                   *modules, "--", "-q", "-n", "0", "-p", "no:cacheprovider", "-m", "not slow", *extra, *tests]
         result = subprocess.run(command, cwd=self.repo, env=env, capture_output=True, text=True)
         if result.returncode != 0:
             raise SystemExit(f"the traced test run failed ({kernels} kernels):\n{result.stdout[-2000:]}")
