@@ -4,10 +4,12 @@ operator sources, free UDP ports, bound addresses and simulated MAVLink vehicles
 marker for end-to-end flights."""
 
 import ctypes
+import fcntl
 import glob
 import os
 import pathlib
 import socket
+import tempfile
 import threading
 
 # Before anything imports pygame or pymavlink: SDL without a display, pymavlink in MAVLink 2.
@@ -32,17 +34,32 @@ REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
 # Tests that keep pace with the wall clock (MAVLink vehicles and links, live sessions, signals) or
-# start a local Ray instance: under pytest-xdist they run one after another on one worker, so that
-# each has a core to itself while the other workers run the rest.
+# start a local Ray instance. Under pytest-xdist they run on one worker, one after another, each
+# with the machine to itself: it holds a lock the other workers' tests share.
 WALL_CLOCK = ("tests/vehicles/", "tests/mavlink/", "tests/operator_input/test_live_mavlink.py",
               "tests/apps/test_fly.py", "tests/apps/test_teleop.py", "tests/apps/test_cli.py",
               "tests/studies/test_runner.py", "tests/monitoring/test_visualizer_browser.py")
 
 
+def wall_clock(item):
+    return item.path.relative_to(REPO).as_posix().startswith(WALL_CLOCK)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.relative_to(REPO).as_posix().startswith(WALL_CLOCK):
+        if wall_clock(item):
             item.add_marker(pytest.mark.xdist_group("wall_clock"))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")     # set on xdist's workers, the same for all
+    if run is None:
+        yield
+        return
+    with open(pathlib.Path(tempfile.gettempdir()) / f"drake-vrb-tests-{run}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX if wall_clock(item) else fcntl.LOCK_SH)   # released on close
+        yield
 
 
 @pytest.fixture(scope="session")

@@ -502,7 +502,9 @@ def test_the_filter_system_counts_every_violation_of_an_invalid_start(time_funct
 
 
 def test_with_a_failed_quad_the_others_keep_their_memory(time_function_source):
-    """A quad marked failed (``cooperative`` 0) flies its nominal; the healthy one, flowing round
+    """A quad marked failed (``cooperative`` 0) brakes to a stop from where its reference was (its
+    jet is the brake's one-tick step applied k times: equal to round-off of those k products,
+    1e-9 m here); the healthy one, flowing round
     a cylinder, gets bit for bit what filter_step gives it alone with its memory carried from
     tick to tick (the detour it remembers), not a first tick's check at every tick."""
     c = configured()
@@ -514,7 +516,9 @@ def test_with_a_failed_quad_the_others_keep_their_memory(time_function_source):
     [(reference, status)] = run_filter_system(nominal, obstacles, c, time_function_source, [k * PERIOD], [1.0, 0.0])
     assert modes[1:].any() and np.abs(alone[k, 0] - nominal[k, 0]).max() > 0.01
     np.testing.assert_array_equal(reference[0], alone[k, 0])
-    np.testing.assert_array_equal(reference[1], nominal[k, 1])
+    braked = np.linalg.matrix_power(c.brake.phi_brake, k) @ nominal[0, 1]
+    np.testing.assert_allclose(reference[1], braked, rtol=0, atol=1e-9)
+    assert np.abs(reference[1, 0] - nominal[k, 1, 0]).max() > 1.0     # not on its nominal
     assert status[STATUS["violations"]] == 0
 
 
