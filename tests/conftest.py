@@ -33,12 +33,13 @@ from drake_vrb.vehicles.simulated import SimulatedVehicles  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
-# Tests that keep pace with the wall clock (MAVLink vehicles and links, live sessions, signals) or
-# start a local Ray instance. Under pytest-xdist they run on one worker, one after another, each
-# with the machine to itself: it holds a lock the other workers' tests share.
+# Tests whose vehicles and links keep pace with the wall clock (MAVLink vehicles, live sessions):
+# under pytest-xdist they run on one worker, one after another, each with the machine to itself
+# (it holds a lock the other workers' tests share). The tests that start a local Ray instance run
+# one after another on one worker too.
 WALL_CLOCK = ("tests/vehicles/", "tests/mavlink/", "tests/operator_input/test_live_mavlink.py",
-              "tests/apps/test_fly.py", "tests/apps/test_teleop.py", "tests/apps/test_cli.py",
-              "tests/studies/test_runner.py", "tests/monitoring/test_visualizer_browser.py")
+              "tests/apps/test_fly.py", "tests/apps/test_teleop.py", "tests/monitoring/test_visualizer_browser.py")
+RAY = ("tests/studies/test_runner.py",)
 
 
 def wall_clock(item):
@@ -49,6 +50,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if wall_clock(item):
             item.add_marker(pytest.mark.xdist_group("wall_clock"))
+        elif item.path.relative_to(REPO).as_posix().startswith(RAY):
+            item.add_marker(pytest.mark.xdist_group("ray"))
 
 
 @pytest.hookimpl(hookwrapper=True)
