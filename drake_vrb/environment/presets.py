@@ -52,11 +52,12 @@ RotorPy's yaw-moment coefficient is not used: the yaw moment follows the quadrot
 **Disturbance bounds** (``disturbance``: what the safety layer's tracking tube assumes, m/s^2,
 peak / 0.25 s mean, horizontal and vertical): about 1.3 times the largest the shipped
 scenarios measured in each preset with ``monitoring.tube.TubeMonitor`` (the 200-quad letters,
-the five-quad experiments and the pyramid choreography, seed 0): ``ideal`` 0.1 everywhere
-(measured 0.003: the sample hold and the attitude loop's lag), ``indoor_mocap`` 3 / 2.25 and
+the five-quad experiments and the pyramid choreography, seed 0): ``ideal`` 0.25 / 0.15
+(measured up to 0.10 / 0.06 in the letters' transformations: the sample hold and the attitude
+loop's lag; about 2.5 times, for a bound that small), ``indoor_mocap`` 3 / 2.25 and
 2 / 1 (measured 2.1 / 1.7 and 1.3 / 0.7: rotor drag at the transformations' speeds and the
-model error), ``outdoor_gps`` 4 / 3.25 and 2.5 / 1.75 (measured 3.1 / 2.5 and 2.0 / 1.3: the
-wind's drag on top). A run past them is reported (the guarantee does not cover it).
+model error), ``outdoor_gps`` 5 / 4.5 and 2.5 / 1.75 (measured 4.3 / 3.9 and 2.0 / 1.3 on the
+field course: the wind's drag on top). A run past them is reported (the guarantee does not cover it).
 """
 
 import copy
@@ -93,7 +94,7 @@ _NONE = {
     },
     "downwash": {"enabled": False, "rotor_radius": 0.0, "depth": 0.0, "jet_constant": 5.8, "spreading_rate": 0.094,
                  "air_density": 1.225},
-    "disturbance": {"peak": [0.1, 0.1], "mean": [0.1, 0.1]},
+    "disturbance": {"peak": [0.25, 0.25], "mean": [0.15, 0.15]},
 }
 
 _MODEL_ERROR = {"mass_spread": 0.03, "inertia_spread": 0.10, "thrust_spread": 0.05, "torque_spread": 0.05}

@@ -141,7 +141,7 @@ def test_the_tube_grows_with_the_disturbance_and_the_drift():
 # Per preset, README.md's table (Drake's default quadrotor, default gains): the tube between
 # quads and to obstacles (cm), the separation S and the margin M (m) -- and with the stiffer
 # gains kp 15, kv 9 on every axis, the tube between quads (cm).
-README_TUBES = {"ideal": (1.7, 1.7, 0.6, 0.325, None), "indoor_mocap": (58, 58, 1.61, 0.80, 31),
+README_TUBES = {"ideal": (3.8, 3.8, 0.6, 0.325, None), "indoor_mocap": (58, 58, 1.61, 0.80, 31),
                 "outdoor_gps": (108, 166, 2.62, 1.89, 66)}
 
 
