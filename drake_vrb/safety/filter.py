@@ -195,8 +195,9 @@ class SafetyFilter(LeafSystem):
     rows every tick: each shape swept over what it can reach within ``mover_horizon`` plus its
     age (``geometry.movers.place_moving_rows``). ``cooperative`` (N, optional: all when
     unconnected) marks the quads the layer certifies; a failed one (0, ``faults.detection``)
-    passes its nominal through and is, for the others, the keep-out its detector places (the
-    layer's memory starts afresh when the set changes, as at the first tick).
+    has its reference braked to a stop where it was (no jump to its nominal: a false alarm then
+    holds smoothly) and is, for the others, the keep-out its detector places (the layer's memory
+    starts afresh when the set changes, as at the first tick).
 
     One step per ``period`` (:func:`~drake_vrb.safety.step.filter_step`), computed in a
     cache entry from the stored state of the last tick and the nominal of this one, and stored
