@@ -97,6 +97,7 @@ def test_the_safety_layer_certifies_the_healthy_against_the_keep_out(time_functi
         flat = np.zeros((n, 5, 4))
         flat[0, 0, :3], flat[0, 1, 0] = [-4.0 + 1.0 * t, 0.0, 2.0], 1.0
         flat[1, 0, :3], flat[1, 1, 1] = [4.0, 0.5 * t, 2.0], 0.5
+        flat[1, 0, 3], flat[1, 1, 3] = 0.2 * t, 0.2          # and turns at 0.2 rad/s
         return flat
     source = builder.AddSystem(time_function_source("nominal", FLAT_SIZE * n, nominal))
     cooperative = builder.AddSystem(time_function_source("cooperative", n, lambda t: [1.0, 0.0 if t > 1.0 else 1.0]))
@@ -119,11 +120,13 @@ def test_the_safety_layer_certifies_the_healthy_against_the_keep_out(time_functi
         x = safety.get_flat_reference_output_port().Eval(context).reshape(n, 5, 4)
         table = safety.shapes_at(context)
         closest = min(closest, distance_matrix(table, x[:1, 0, :3])[0, -1] if t > 1.1 else np.inf)
-        failed.append(x[1, :2, :3].copy())
-    failed = np.array(failed)
+        failed.append(x[1, :2].copy())
+    failed = np.array(failed)                                # (T, position and velocity, xyz + yaw)
     assert np.abs(np.diff(failed[:, 0, 1])).max() <= 0.5 * 0.25 + 1e-9            # no faster than it flew
     stop = 4.0 * 0.5 / constants.brake.omega      # from where it was at the first tick past t = 1 s
     assert 0.5 < failed[-1, 0, 1] <= 0.5 * (1.0 + 2 * PERIOD) + stop + 1e-9 and np.abs(failed[-1, 1]).max() < 1e-6
+    turn = 4.0 * 0.2 / constants.brake.omega                 # its yaw brakes to a stop the same way
+    assert 0.2 < failed[-1, 0, 3] <= 0.2 * (1.0 + 2 * PERIOD) + turn + 1e-9
     np.testing.assert_allclose(failed[:, 0, [0, 2]], [[4.0, 2.0]] * len(failed), atol=1e-12)
     horizon = constants.mover_horizon + PERIOD
     reach = 0.5 * 2.0 * horizon ** 2

@@ -108,3 +108,21 @@ def test_values_the_scenario_rejects_name_the_sweep_and_the_grid_point(folder, g
         expand(sweep)
     assert str(error.value).startswith(f"{folder / 'sweep.yaml'}: family 'base', grid point"), error.value
     assert message in str(error.value), error.value
+
+
+def test_automatic_settings_are_resolved_for_each_runs_environment(folder):
+    """fault_detection.error 0 (automatic) is resolved per run: the ideal world's 0.5 m, the
+    outdoor one's tracking tube (what a healthy estimate may trail its reference by) -- not the
+    base scenario's ideal value carried into the outdoor runs."""
+    runs = expand(sweep_of(folder, """
+scenario: base.yaml
+grid:
+  environment.preset: [ideal, outdoor_gps]
+  "initial_vrb.position[2]": [4.0]
+  "obstacles[0].center[0]": [40.0]
+"""))
+    detection = {run.params["environment.preset"]: run.scenario.fault_detection for run in runs}
+    tube = next(run.scenario.tube for run in runs if run.params["environment.preset"] == "outdoor_gps")
+    assert detection["ideal"].error == 0.5
+    assert detection["outdoor_gps"].error == pytest.approx(tube.terms["disturbance"] + tube.terms["noise"], rel=1e-12)
+    assert detection["outdoor_gps"].error > 0.8 and all(run.scenario.config.fault_detection.error == 0 for run in runs)
