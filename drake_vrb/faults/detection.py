@@ -133,15 +133,22 @@ class FaultDetector(LeafSystem):
         off = (error > (self.detection.error or MIN_ERROR)) | (velocity_error > self.detection.velocity_error)
         over = np.where(off, over + self.period, 0.0)
         failing = (detected < 0) & ((over >= self.detection.time - 1e-12) | lost | ~np.isfinite(error))
-        detected[failing] = t
+        if failing.any():
+            detected[failing] = t
+            taken = set(row_of[row_of >= 0].astype(int))
+            free = [r for r in range(self.rows) if r not in taken]
+            for i in np.flatnonzero(failing):
+                if free:
+                    row_of[i] = free.pop(0)
+            discrete_state.get_mutable_vector(self._cooperative).set_value((detected < 0).astype(float))
+        discrete_state.get_mutable_vector(self._quads).set_value(np.concatenate([over, detected, row_of]))
+        tracked = np.flatnonzero(row_of >= 0)
+        if tracked.size == 0:   # (a state group not written keeps its value: most ticks end here)
+            return
         motion = context.get_discrete_state(self._motion).get_value().reshape(self.rows, MOTION_SIZE).copy()
         status = context.get_discrete_state(self._row_status).get_value().reshape(self.rows, STATUS_SIZE).copy()
         previous = context.get_discrete_state(self._velocity).get_value().reshape(self.rows, 3).copy()
-        free = [r for r in range(self.rows) if r not in set(row_of[row_of >= 0].astype(int))]
-        for i in np.flatnonzero(failing):
-            if free:
-                row_of[i] = free.pop(0)
-        for i in np.flatnonzero(row_of >= 0):
+        for i in tracked:
             r = int(row_of[i])
             p, v = state[i, :3], state[i, 6:9]
             if not np.all(np.isfinite(p)):
@@ -155,8 +162,6 @@ class FaultDetector(LeafSystem):
                 motion[r, VELOCITY] = v
                 status[r, EXTRA_REACH] = 0.0
             previous[r], status[r, SEEN] = v, 1.0
-        discrete_state.get_mutable_vector(self._quads).set_value(np.concatenate([over, detected, row_of]))
-        discrete_state.get_mutable_vector(self._cooperative).set_value((detected < 0).astype(float))
         discrete_state.get_mutable_vector(self._motion).set_value(motion.reshape(-1))
         discrete_state.get_mutable_vector(self._row_status).set_value(status.reshape(-1))
         discrete_state.get_mutable_vector(self._velocity).set_value(previous.reshape(-1))

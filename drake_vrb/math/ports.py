@@ -8,11 +8,14 @@ value for about 1 us whatever its size. The systems read their large inputs this
 
 from pydrake.systems.framework import Context_
 
+# (looked up once: indexing a pydrake template costs about 8 us a call)
+_CONTEXT = Context_[float]
+
 
 def vector_view(port, context):
     """Read-only numpy view of the value of the vector-valued ``port`` in ``context`` (valid
     until the context changes; copy it to keep it). Object scalars (AutoDiffXd, Expression)
     cannot be viewed: for them this is ``port.Eval(context)``, a copy."""
-    if isinstance(context, Context_[float]):
+    if isinstance(context, _CONTEXT):
         return port.EvalBasicVector(context).get_value()
     return port.Eval(context)

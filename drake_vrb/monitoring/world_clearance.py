@@ -9,6 +9,11 @@ from drake_vrb.geometry.queries import closest, distance_matrix
 from drake_vrb.geometry.world import CEILING, FENCE, GROUND, OBSTACLE_GROUPS
 
 
+def _member(groups, values):
+    """``np.isin(groups, values)`` for a few values, without its set-up (tens of us a call)."""
+    return (np.asarray(groups)[:, None] == np.asarray(values)[None]).any(axis=1)
+
+
 def shape_figures(positions, table, groups, quad_radius):
     """Per sample, against the shapes of a ShapeTable (``groups`` ``(K,)``: OBSTACLE, GROUND,
     CEILING, FENCE): ``(obstacle clearance (T,) m body to surface, obstacle collisions
@@ -17,8 +22,8 @@ def shape_figures(positions, table, groups, quad_radius):
     with the pairs that cannot matter pruned by bounding radii (``geometry.queries.closest``)."""
     positions = np.asarray(positions, float)
     T = positions.shape[0]
-    obstacle = np.flatnonzero(np.isin(groups, OBSTACLE_GROUPS))
-    boundary = np.flatnonzero(np.isin(groups, (GROUND, CEILING, FENCE)))
+    obstacle = np.flatnonzero(_member(groups, OBSTACLE_GROUPS))
+    boundary = np.flatnonzero(_member(groups, (GROUND, CEILING, FENCE)))
     ground = np.flatnonzero(groups == GROUND)
     crossing = np.flatnonzero((groups == CEILING) | (groups == FENCE))
     figures = [np.full(T, np.inf), 0, np.full(T, np.inf), 0, 0]
@@ -41,7 +46,7 @@ def moving_figures(positions, table, groups, first, moving, motion, quad_radius)
     placed at ``motion`` ``(T, M, 12)``: ``(clearance (T,) m body to surface, collisions)``."""
     T = positions.shape[0]
     clearance, collisions = np.full(T, np.inf), 0
-    rows = np.flatnonzero(np.isin(groups[first:first + len(moving)], OBSTACLE_GROUPS)) + first
+    rows = np.flatnonzero(_member(groups[first:first + len(moving)], OBSTACLE_GROUPS)) + first
     if not rows.size:
         return clearance, collisions
     seen = np.zeros((len(moving), STATUS_SIZE))

@@ -272,9 +272,10 @@ class SafetyFilter(LeafSystem):
         return self._step_cache.Eval(context)
 
     def _nominal(self, context):
-        # (a copy of the cached value, not Eval's entry-by-entry conversion: the step may keep it)
-        flat = vector_view(self._nominal_port, context).reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS).copy()
-        return flat[:, :, :3], flat[:, :, FLAT_YAW]
+        # (copies of the cached value, not Eval's entry-by-entry conversion: the step may keep
+        # them; contiguous, as the kernels take them)
+        flat = vector_view(self._nominal_port, context).reshape(self.num_quads, JET_SIZE, FLAT_OUTPUTS)
+        return np.ascontiguousarray(flat[:, :, :3]), flat[:, :, FLAT_YAW].copy()
 
     def _initialize(self, context, state):
         nominal, yaw = self._nominal(context)

@@ -243,3 +243,53 @@ def test_branch_and_bound_kernel_agrees_with_its_numpy_twin_where_both_are_exact
         disputed = conflict_k != conflict_t
         assert np.all(np.minimum(kernel[0], twin[0])[disputed] ** 2 >= req2 - atol - roundoff)
         assert conflict_k.sum() >= 5
+
+
+@pytest.mark.parametrize("kernels_on", [True, False], ids=["kernel", "numpy"])
+def test_branch_and_bound_reads_any_array_and_no_pairs(kernels_on):
+    """``pair_minimum`` takes any float array (a strided view: the same values, so the same
+    result exactly) and no pairs at all (nothing achieved, nothing to bound)."""
+    coeffs = interrupted(n=20)
+    pairs = np.array([(i, j) for i in range(20) for j in range(i + 1, 20)])
+    difference = np.zeros((len(pairs), 3, 22))[..., ::2]             # a strided view ...
+    difference[...] = coeffs[pairs[:, 0]] - coeffs[pairs[:, 1]]
+    with compiled.use_kernels(kernels_on):
+        got = S.pair_minimum(difference, 1.0, 0.6)
+        want = S.pair_minimum(np.ascontiguousarray(difference), 1.0, 0.6)
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+        pair_min, pair_u, lower = S.pair_minimum(np.zeros((0, 3, 11)), 1.0, 0.6)
+    assert pair_min.shape == pair_u.shape == (0,) and lower == np.inf
+
+
+def test_a_lone_quad_has_no_closest_pair():
+    coeffs = np.zeros((1, 3, 11))
+    coeffs[0, :, 0], coeffs[0, 0, 1] = [1.0, 2.0, 3.0], 2.0
+    separation, _ = S.polynomial_separation(coeffs, 0.5)
+    assert separation.distance == np.inf and separation.pair == (-1, -1) and len(separation.conflicts) == 0
+
+
+def test_windows_hold_about_half_the_threshold_of_travel():
+    """``window_edges``: the 75th-percentile quad's path length (trapezoid rule on 65 speed
+    samples, exact for a speed linear in u) over thr / 2 windows, spread half by travel and half
+    uniformly in u. One quad at r(u) = 10 u^2 m: 10 m, so 20 windows for thr = 1 m; its travel
+    in a window, 10 (u_k+1^2 - u_k^2), is half the even share plus half u's -- up to the
+    linear interpolation between the 65 samples (h = 1/64) of that share, 0.5 u^2 + 0.5 u:
+    at most h^2 / 8 at each edge."""
+    coeffs = np.zeros((1, 3, 11))
+    coeffs[0, 0, 2] = 10.0
+    edges = S.window_edges(coeffs, 1.0)
+    assert len(edges) == 21 and edges[0] == 0.0 and edges[-1] == pytest.approx(1.0, abs=1e-15)
+    share = 0.5 * edges ** 2 + 0.5 * edges
+    np.testing.assert_allclose(np.diff(share), 1.0 / 20, rtol=0, atol=2 * (1 / 64) ** 2 / 8)
+
+
+def test_sweep_finds_pairs_a_large_lift_brings_together():
+    """Two quads at rest 4 m apart vertically, each of whose paths may rise or sink by 3 m
+    (``lift``): they can meet, so both paths list the pair; without the lift neither does."""
+    coeffs = np.zeros((2, 3, 11))
+    coeffs[1, 2, 0] = 4.0
+    for kernels_on in (True, False):
+        with compiled.use_kernels(kernels_on):
+            assert S.candidate_pairs(coeffs, 1.0, lift=np.array([3.0, 3.0])).tolist() == [[0, 1]]
+            assert S.candidate_pairs(coeffs, 1.0).tolist() == []

@@ -114,6 +114,20 @@ def test_bad_flat_outputs():
         flat_to_reference(flat, params)
 
 
+def test_array_likes_are_read_as_floats():
+    """Nested lists and integer arrays are flat outputs too: the same reference as the float
+    array (the same arithmetic on the same values, so exactly)."""
+    params = PRESETS["drake_default"]
+    flat = np.zeros((2, 5, 4), dtype=int)
+    flat[:, 0] = [[1, 2, 3, 0], [-4, 0, 2, 1]]
+    flat[:, 2, 0] = [2, -1]
+    expected = flat_to_reference(flat.astype(float), params)
+    for given in (flat, flat.tolist()):
+        got = flat_to_reference(given, params)
+        for name in expected._fields:
+            np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
+
+
 class FeedForwardSource(LeafSystem):
     """Rotor thrusts of flat_to_state_and_input evaluated at the context time."""
 

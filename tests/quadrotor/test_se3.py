@@ -86,6 +86,8 @@ def test_allocation_round_trip_and_clamping():
     assert clamped.tolist() == [i in (3, 7) for i in range(20)]
     assert back.min() >= 0.0 and back.max() <= PARAMS.max_rotor_thrust
     assert np.allclose(back[~clamped], u[~clamped])
+    back, clamped = allocate_rotors(np.zeros((0, 4)), PARAMS)     # no quads (a swarm all failed)
+    assert back.shape == (0, 4) and clamped.shape == (0,)
 
 
 def matrix_form_se3_control(state, ref, params, gains):
