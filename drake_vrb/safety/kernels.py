@@ -15,7 +15,7 @@ import numpy as np
 from numba import prange, types
 
 from drake_vrb.geometry.kernels import distance_lower_bound, relative_support, signed_distance
-from drake_vrb.geometry.shapes import KIND, ORIGIN, PRISM, REACH, VERTICAL_CYLINDER
+from drake_vrb.geometry.shapes import BOUND, HALF_SPACE, INFLATION, KIND, ORIGIN, PRISM, REACH, VERTICAL_CYLINDER
 from drake_vrb.math.compiled import (
     CHUNK,
     F8,
@@ -411,20 +411,59 @@ def _within(rows, vertices, triangles, planes, k, px, py, pz, reach):
     return signed_distance(rows, vertices, triangles, planes, k, px, py, pz)[0] - rows[k, REACH] < reach
 
 
+@kernel()
+def _mark_near(p, reach, reach_3d, rows, vertices, triangles, planes, near):
+    """Sets ``near[i, k]`` where quad i at ``p`` (N, 3) is within its reach of shape k
+    (:func:`_within`), testing only the quads whose x lies in the slab of shape k's bounding
+    sphere widened by the largest reach: for any other quad ``distance_lower_bound`` (at least
+    |x - x_k| less the bound) is above its reach, so :func:`_within` is False. Half-spaces have
+    no slab: every quad is tested."""
+    n = p.shape[0]
+    order = np.argsort(p[:, 0], kind="mergesort")
+    xs = p[order, 0]
+    largest, largest_3d = reach.max(), reach_3d.max()
+    magnitude = max(abs(xs[0]), abs(xs[n - 1])) if n else 0.0
+    for k in range(rows.shape[0]):
+        vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
+        lo, hi = 0, n
+        if rows[k, KIND] != HALF_SPACE and math.isfinite(magnitude):
+            width = rows[k, BOUND] + rows[k, INFLATION] + rows[k, REACH] + (largest if vertical else largest_3d)
+            width += 1e-9 * (abs(rows[k, ORIGIN]) + width + magnitude)    # (far above the round-off)
+            lo = np.searchsorted(xs, rows[k, ORIGIN] - width, side="left")
+            hi = np.searchsorted(xs, rows[k, ORIGIN] + width, side="right")
+        for m in range(lo, hi):
+            i = order[m]
+            if _within(rows, vertices, triangles, planes, k, p[i, 0], p[i, 1], p[i, 2],
+                       reach[i] if vertical else reach_3d[i]):
+                near[i, k] = 1
+
+
 @kernel(types.int64(IN2, IN1, IN1, IN2, IN1, IN1, IN2, IN2, INDEX2, IN2, OUT_INDEX2))
 def _near_entries(p_prev, reach_prev, reach_prev_3d, p_next, reach_next, reach_next_3d, rows, vertices, triangles,
                   planes, out):
     """(quad, shape) entries whose signed distance at ``p_prev`` or ``p_next`` (N, 3) is below
     that quad's reach (horizontal for vertically infinite shapes, else the 3-D one); fills
-    ``out`` while it has room, returns the count."""
+    ``out`` while it has room, returns the count. The quads are pruned by slabs in x
+    (:func:`_mark_near`) unless a reach is not finite (then every entry is tested)."""
+    n, shapes = p_prev.shape[0], rows.shape[0]
+    near = np.zeros((n, shapes), np.uint8)
+    reaches = reach_prev.sum() + reach_prev_3d.sum() + reach_next.sum() + reach_next_3d.sum()
+    if math.isfinite(reaches):
+        _mark_near(p_prev, reach_prev, reach_prev_3d, rows, vertices, triangles, planes, near)
+        _mark_near(p_next, reach_next, reach_next_3d, rows, vertices, triangles, planes, near)
+    else:
+        for i in range(n):
+            for k in range(shapes):
+                vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
+                if (_within(rows, vertices, triangles, planes, k, p_prev[i, 0], p_prev[i, 1], p_prev[i, 2],
+                            reach_prev[i] if vertical else reach_prev_3d[i])
+                        or _within(rows, vertices, triangles, planes, k, p_next[i, 0], p_next[i, 1], p_next[i, 2],
+                                   reach_next[i] if vertical else reach_next_3d[i])):
+                    near[i, k] = 1
     count = 0
-    for i in range(p_prev.shape[0]):
-        for k in range(rows.shape[0]):
-            vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
-            reach = reach_prev[i] if vertical else reach_prev_3d[i]
-            near = _within(rows, vertices, triangles, planes, k, p_prev[i, 0], p_prev[i, 1], p_prev[i, 2], reach)
-            reach = reach_next[i] if vertical else reach_next_3d[i]
-            if near or _within(rows, vertices, triangles, planes, k, p_next[i, 0], p_next[i, 1], p_next[i, 2], reach):
+    for i in range(n):
+        for k in range(shapes):
+            if near[i, k]:
                 if count < out.shape[0]:
                     out[count, 0], out[count, 1] = i, k
                 count += 1

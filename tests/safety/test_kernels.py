@@ -12,7 +12,17 @@ import numpy as np
 import pytest
 
 from drake_vrb.geometry.queries import support
-from drake_vrb.geometry.shapes import ORIGIN, ShapeSpec, cylinder_specs, pack
+from drake_vrb.geometry.shapes import (
+    BOUND,
+    HALF_SPACE,
+    INFLATION,
+    KIND,
+    ORIGIN,
+    REACH,
+    ShapeSpec,
+    cylinder_specs,
+    pack,
+)
 from drake_vrb.math import compiled
 from drake_vrb.math.rotations import rotation_from_rpy
 from drake_vrb.quadrotor.params import QuadrotorParams
@@ -226,6 +236,36 @@ def test_near_obstacle_entries_match_numpy():
     assert len(reference[0]) > 8000                      # more than the first buffer holds
     assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
     assert set(reference[1]) == set(range(len(shapes)))   # every kind took part
+
+
+def test_near_obstacle_entries_pruned_by_slabs_are_exact():
+    """The kernel tests only the quads within the x-slab of each shape's bounding sphere (widened
+    by the largest reach); with small reaches over a wide field that skips most entries, and
+    the list must still equal the numpy twin's, which tests every entry -- with inflated and
+    moving shapes (their motion reach), quads whose lower bound is exactly their reach, a quad
+    not finite, and one infinite reach (every entry tested)."""
+    rng = np.random.default_rng(9)
+    shapes = mixed_shapes(rng)
+    rows = shapes.rows.copy()
+    rows[:, INFLATION] += rng.uniform(0.0, 0.3, len(rows))
+    rows[::3, REACH] = rng.uniform(0.0, 2.0, len(rows[::3]))
+    shapes = shapes.with_rows(rows)
+    n = 3000
+    p_prev = rng.uniform(-5, 35, size=(n, 3))
+    p_next = p_prev + rng.normal(scale=0.3, size=(n, 3))
+    reach_prev, reach_next = rng.uniform(0, 1.5, (2, n)), rng.uniform(0, 1.5, (2, n))
+    bounded = np.flatnonzero(rows[:, KIND] != HALF_SPACE)
+    for i, k in enumerate(bounded):          # at the edge: |x - x_k| = bound + reach exactly
+        p_prev[i] = rows[k, ORIGIN:ORIGIN + 3]
+        p_prev[i, 0] += rows[k, BOUND] + rows[k, INFLATION] + rows[k, REACH] + reach_prev[1, i]
+    p_next[len(bounded)] = np.nan
+    for reach in (reach_next, np.where(np.arange(n) == 7, np.inf, reach_next)):
+        with compiled.use_kernels(False):
+            reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach, shapes)
+        with compiled.use_kernels(True):
+            fast = near_obstacle_entries(p_prev, reach_prev, p_next, reach, shapes)
+        assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
+        assert 0.01 * n * len(shapes) < len(reference[0]) < 0.2 * n * len(shapes)
 
 
 def test_obstacle_certificate_kernel_matches_numpy(constants):
