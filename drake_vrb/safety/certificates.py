@@ -28,6 +28,7 @@ from drake_vrb.safety.kernels import (
     near_entries,
     obstacle_certificate_kernel,
     pair_certificate_kernel,
+    path_bounds_kernel,
 )
 from drake_vrb.safety.neighbours import grid_pairs, pairs_touching
 
@@ -193,6 +194,20 @@ def candidate_pairs_of(points, radii, D, quads):
     row, j = np.nonzero(hit)
     i = quads[row]
     return np.stack([np.minimum(i, j), np.maximum(i, j)], 1).astype(np.intp)
+
+
+def jet_path_bounds(x, brake, axes=3, offset=None, scale=None):
+    """``(N,)`` ``brake.path_bound`` of every quad's velocity jet of ``x`` ``(N, 5, 3)``: of its
+    components ``(x[:, 1:, d] - offset[:, d]) scale[d]`` (offset ``(4, 3)``, scale ``(3,)``)
+    over the first ``axes`` axes. Compiled (``kernels.path_bounds_kernel``) when kernels are
+    enabled."""
+    offset = np.zeros((4, 3)) if offset is None else np.ascontiguousarray(offset, float)
+    scale = np.ones(3) if scale is None else np.ascontiguousarray(scale, float)
+    if compiled.ENABLED:
+        out = np.empty(len(x))
+        path_bounds_kernel(np.ascontiguousarray(x), brake.P, brake.nu, axes, offset, scale, out)
+        return out
+    return brake.path_bound(((x[:, 1:] - offset) * scale)[..., :axes])
 
 
 def near_obstacle_entries(p_prev, reach_prev, p_next, reach_next, shapes):

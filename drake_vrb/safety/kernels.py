@@ -222,12 +222,23 @@ def _path_bound(x, i, P, nu, axes, offset, scale):
     summed over the first ``axes`` axes (``BrakeDesign.path_bound``)."""
     quad = 0.0
     for d in range(axes):
-        for r in range(4):
-            row = 0.0
-            for k in range(4):
-                row += (x[i, 1 + k, d] - offset[k, d]) * scale[d] * P[k, r]
-            quad += row * (x[i, 1 + r, d] - offset[r, d]) * scale[d]
+        y0 = (x[i, 1, d] - offset[0, d]) * scale[d]
+        y1 = (x[i, 2, d] - offset[1, d]) * scale[d]
+        y2 = (x[i, 3, d] - offset[2, d]) * scale[d]
+        y3 = (x[i, 4, d] - offset[3, d]) * scale[d]
+        quad += (y0 * P[0, 0] + y1 * P[1, 0] + y2 * P[2, 0] + y3 * P[3, 0]) * y0
+        quad += (y0 * P[0, 1] + y1 * P[1, 1] + y2 * P[2, 1] + y3 * P[3, 1]) * y1
+        quad += (y0 * P[0, 2] + y1 * P[1, 2] + y2 * P[2, 2] + y3 * P[3, 2]) * y2
+        quad += (y0 * P[0, 3] + y1 * P[1, 3] + y2 * P[2, 3] + y3 * P[3, 3]) * y3
     return math.sqrt(max(quad, 0.0)) / nu
+
+
+@parallel_kernel(types.void(IN3, IN2, F8, types.int64, IN2, IN1, OUT1))
+def path_bounds_kernel(x, P, nu, axes, offset, scale, out):
+    """``out[i]``: the braking path bound of quad i's components ``(x[i, 1:, d] - offset[:, d])
+    scale[d]`` summed over the first ``axes`` axes, for jets ``x`` ``(N, 5, 3)``."""
+    for i in prange(x.shape[0]):
+        out[i] = _path_bound(x, i, P, nu, axes, offset, scale)
 
 
 @kernel()

@@ -38,6 +38,7 @@ from drake_vrb.safety.certificates import (
     candidate_pairs,
     candidate_pairs_of,
     free_certificates,
+    jet_path_bounds,
     near_obstacle_entries,
     obstacle_certificate,
     pair_certificate,
@@ -209,14 +210,14 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     x_brake = _apply(brake.phi_brake, x_prev)
     delta = x_brake - x_free
     delta_p = np.sqrt(np.einsum("nd,nd->n", delta[:, 0], delta[:, 0]))
-    B_delta = brake.path_bound(delta[:, 1:])     # B(Pi y) <= B(y) for any orthogonal projector Pi
+    B_delta = jet_path_bounds(delta, brake)     # B(Pi y) <= B(y) for any orthogonal projector Pi
 
     # ---- near (quad, shape) entries: every entry left out is certified by the ball bound at
     # x_prev and at every member of the family (so also by its radial direction); the reach is
     # horizontal for vertically infinite shapes, 3-D for the others
     if K:
-        reach_prev = c.margin + np.stack([brake.path_bound(x_prev[:, 1:, :2]), brake.path_bound(x_prev[:, 1:])])
-        reach_next = c.margin + np.stack([brake.path_bound(x_free[:, 1:, :2]), brake.path_bound(x_free[:, 1:])])
+        reach_prev = c.margin + np.stack([jet_path_bounds(x_prev, brake, 2), jet_path_bounds(x_prev, brake)])
+        reach_next = c.margin + np.stack([jet_path_bounds(x_free, brake, 2), jet_path_bounds(x_free, brake)])
         reach_next += B_delta + delta_p
         o_row, o_col = near_obstacle_entries(x_prev[:, 0], reach_prev, x_free[:, 0], reach_next, shapes)
     else:
@@ -249,11 +250,11 @@ def filter_step(x_prev, nom_prev, nom, obstacles, c, memory=None):
     pairs = np.zeros((0, 2), np.intp)
     if N > 1:
         ybar = np.median(x_free[:, 1:], axis=0)
-        rad = brake.path_bound((x_free[:, 1:] - ybar) * s) + B_delta + delta_p
+        rad = jet_path_bounds(x_free, brake, 3, ybar, s) + B_delta + delta_p
         if entry:
             ybp = np.median(x_prev[:, 1:], axis=0)
             pairs = np.concatenate([candidate_pairs(points, rad, c.separation), candidate_pairs(
-                x_prev[:, 0] * s, brake.path_bound((x_prev[:, 1:] - ybp) * s), c.separation)])
+                x_prev[:, 0] * s, jet_path_bounds(x_prev, brake, 3, ybp, s), c.separation)])
         else:
             pairs = certificates[5]
     listed = np.full(N, entry)      # quads all of whose pairs are listed

@@ -32,6 +32,7 @@ from drake_vrb.safety.certificates import (
     candidate_pairs_of,
     certificate_value,
     free_certificates,
+    jet_path_bounds,
     near_obstacle_entries,
     obstacle_certificate,
     pair_certificate,
@@ -236,6 +237,24 @@ def test_near_obstacle_entries_match_numpy():
     assert len(reference[0]) > 8000                      # more than the first buffer holds
     assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
     assert set(reference[1]) == set(range(len(shapes)))   # every kind took part
+
+
+def test_path_bounds_kernel_matches_numpy(constants):
+    """``jet_path_bounds`` compiled and in numpy: the same quadratic form ``y^T P y`` summed in
+    another order, so its squares agree within the round-off of that sum -- 64 eps times the sum
+    of the absolute terms (48 products of three factors, each rounded), over nu^2."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(scale=3.0, size=(3000, 5, 3))
+    brake = constants.brake
+    for axes, offset, scale in ((3, None, None), (2, None, None), (3, rng.normal(size=(4, 3)), constants.metric)):
+        with compiled.use_kernels(False):
+            reference = jet_path_bounds(x, brake, axes, offset, scale)
+        with compiled.use_kernels(True):
+            fast = jet_path_bounds(x, brake, axes, offset, scale)
+        y = np.abs((x[:, 1:] - (0.0 if offset is None else offset)) * (1.0 if scale is None else scale))[..., :axes]
+        terms = np.einsum("nkd,kr,nrd->n", y, np.abs(brake.P), y)
+        assert np.all(np.abs(fast ** 2 - reference ** 2) <= 64 * np.finfo(float).eps * terms / brake.nu ** 2)
+        assert reference.min() > 0
 
 
 def test_near_obstacle_entries_pruned_by_slabs_are_exact():
