@@ -182,7 +182,10 @@ class Transformation:
         self.name = name
         self.planning_info = dict(planning_info or {})
         self.num_quads = coefficients.shape[0]
-        self._deriv = _derivative_coefficients(coefficients, self.duration)  # (5, N, 3, 11)
+        # (N 5 3, 11) rows: a jet is one matrix-vector product (an einsum over the (5, N, 3, 11)
+        # array took 2.3x longer at 5000 quads)
+        self._jet_rows = np.ascontiguousarray(
+            _derivative_coefficients(coefficients, self.duration).transpose(1, 0, 2, 3)).reshape(-1, MAX_DEGREE + 1)
         self.start_positions = coefficients[..., 0].copy()
         self.target_positions = coefficients.sum(axis=-1)
 
@@ -193,7 +196,7 @@ class Transformation:
     def jet(self, t):
         """Local jets ``(N, 5, 3)`` at time t (s); t is clamped to [0, duration]."""
         u = min(max(float(t) / self.duration, 0.0), 1.0)
-        return np.einsum("knam,m->nka", self._deriv, powers(u))
+        return (self._jet_rows @ powers(u)).reshape(self.num_quads, JET_SIZE, 3)
 
     def positions(self, times):
         """Positions ``(K, N, 3)`` at the times ``(K,)`` (clamped to [0, duration])."""
