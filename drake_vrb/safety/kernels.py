@@ -430,16 +430,18 @@ def _mark_near(p, reach, reach_3d, rows, vertices, triangles, planes, near):
     |x - x_k| less the bound) is above its reach, so :func:`_within` is False. Half-spaces have
     no slab: every quad is tested."""
     n = p.shape[0]
+    if n == 0:
+        return
     order = np.argsort(p[:, 0], kind="mergesort")
     xs = p[order, 0]
     largest, largest_3d = reach.max(), reach_3d.max()
-    magnitude = max(abs(xs[0]), abs(xs[n - 1])) if n else 0.0
     for k in range(rows.shape[0]):
         vertical = rows[k, KIND] == VERTICAL_CYLINDER or rows[k, KIND] == PRISM
         lo, hi = 0, n
-        if rows[k, KIND] != HALF_SPACE and math.isfinite(magnitude):
+        if rows[k, KIND] != HALF_SPACE:
             width = rows[k, BOUND] + rows[k, INFLATION] + rows[k, REACH] + (largest if vertical else largest_3d)
-            width += 1e-9 * (abs(rows[k, ORIGIN]) + width + magnitude)    # (far above the round-off)
+            # (the slab's ends and the bound's subtractions round by a few eps of |x_k| + width)
+            width += 1e-9 * (abs(rows[k, ORIGIN]) + width)
             lo = np.searchsorted(xs, rows[k, ORIGIN] - width, side="left")
             hi = np.searchsorted(xs, rows[k, ORIGIN] + width, side="right")
         for m in range(lo, hi):

@@ -285,6 +285,8 @@ def test_near_obstacle_entries_pruned_by_slabs_are_exact():
             fast = near_obstacle_entries(p_prev, reach_prev, p_next, reach, shapes)
         assert all(np.array_equal(a, b) for a, b in zip(fast, reference))
         assert 0.01 * n * len(shapes) < len(reference[0]) < 0.2 * n * len(shapes)
+    none = near_obstacle_entries(np.zeros((0, 3)), np.zeros((2, 0)), np.zeros((0, 3)), np.zeros((2, 0)), shapes)
+    assert none[0].size == none[1].size == 0                  # no quads (a swarm all failed)
 
 
 def test_obstacle_certificate_kernel_matches_numpy(constants):
