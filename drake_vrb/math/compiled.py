@@ -26,6 +26,7 @@ Threads: ``DRAKE_VRB_THREADS`` read at import (default: numba's, all cores), or
 
 import contextlib
 import os
+import types as types_module
 
 import numba
 from numba import types
@@ -92,7 +93,7 @@ class ParallelKernel:
 
     def __init__(self, function, signature, min_items, items_arg):
         self.serial = numba.njit([signature], cache=True, nogil=True)(function)
-        self.parallel = numba.njit([signature], cache=True, nogil=True, parallel=True)(function)
+        self.parallel = numba.njit([signature], cache=True, nogil=True, parallel=True)(_renamed(function, "parallel"))
         self.min_items = min_items
         self.items_arg = items_arg
         self.__doc__, self.__name__ = function.__doc__, function.__name__
@@ -101,6 +102,17 @@ class ParallelKernel:
         if args[self.items_arg].shape[0] >= self.min_items and numba.get_num_threads() > 1:
             return self.parallel(*args)
         return self.serial(*args)
+
+
+def _renamed(function, suffix):
+    """``function`` under another qualified name. numba's disk cache is keyed by a function's
+    qualified name, line and signature, not by its compile options: the parallel build of the
+    same function would load the serial build's machine code (and run on one thread)."""
+    copy = types_module.FunctionType(function.__code__, function.__globals__, function.__name__,
+                                     function.__defaults__, function.__closure__)
+    copy.__qualname__ = f"{function.__qualname__}_{suffix}"
+    copy.__doc__, copy.__module__ = function.__doc__, function.__module__
+    return copy
 
 
 def parallel_kernel(signature, min_items=1024, items_arg=0):

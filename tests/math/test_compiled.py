@@ -69,6 +69,15 @@ def test_the_kernels_have_parallel_builds():
                                                 "cylinders_near_kernel"}
 
 
+def test_the_parallel_builds_are_cached_apart_from_the_serial_ones():
+    """numba's disk cache is keyed by a function's name, line and signature, not by its compile
+    options: under one name, the parallel build would load the serial build's machine code from
+    the cache and run on one thread."""
+    for k in PARALLEL:
+        assert k.serial._cache._cache_file._index_path != k.parallel._cache._cache_file._index_path, k.__name__
+        assert k.parallel.targetoptions.get("parallel") and not k.serial.targetoptions.get("parallel")
+
+
 def test_plant_and_controller_steps_do_not_depend_on_the_threads(threads):
     rng = np.random.default_rng(4)
     params = QuadrotorParams.drake_default()
