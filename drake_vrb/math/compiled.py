@@ -21,7 +21,8 @@ and parallel over its items (numba's ``prange``), and runs the parallel one when
 entry) is computed by the same operations in either, with nothing summed across items, so the
 results do not depend on the number of threads (tests/math/test_compiled.py runs 1 and 2).
 Threads: ``DRAKE_VRB_THREADS`` read at import (default: numba's, all cores), or
-:func:`set_num_threads` at run time.
+:func:`set_num_threads` at run time; idle threads wait passively (``OMP_WAIT_POLICY``, unless
+set).
 """
 
 import contextlib
@@ -30,6 +31,12 @@ import types as types_module
 
 import numba
 from numba import types
+
+# Between parallel kernels numba's OpenMP threads would spin, busy, for the rest of the tick:
+# twice the CPU for the same wall time, taken from whatever else runs (the suite's other
+# workers, a sweep's other runs). Read when numba first starts its threads; a user's own
+# setting stands.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 MODES = ("numba", "numpy")
 _mode = os.environ.get("DRAKE_VRB_KERNELS", "numba").strip().lower() or "numba"

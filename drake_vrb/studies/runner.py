@@ -22,6 +22,7 @@ import tempfile
 import time
 import traceback
 
+from drake_vrb.math import compiled
 from drake_vrb.simulation import run_simulation
 from drake_vrb.studies.results import DIVERGED, FAILED, LOG_FILES, LOST, OK, PLOT_FILES, REPLAY_FILES
 
@@ -84,6 +85,7 @@ def execute_run(scenario, outputs):
     them. Returns the result: ``status``, ``error``, ``run_wall_time``, ``host``, ``pid``, the
     ``summary`` and ``files`` (name -> bytes: ``summary.json`` and what ``outputs`` keeps)."""
     start = time.perf_counter()
+    compiled.set_num_threads(1)     # one run per CPU: the runs are the sweep's parallelism
     result = {"host": socket.gethostname(), "pid": os.getpid()}
     keep = ["summary.json", *LOG_FILES * outputs.logs, *PLOT_FILES * outputs.plots,
             *REPLAY_FILES * outputs.replays]
