@@ -16,6 +16,10 @@ import threading
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("MAVLINK20", "1")
+# Under pytest-xdist the workers are the parallelism: each runs the kernels on one thread (the
+# tests of the threads set their own), so that the workers do not compete for the cores.
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    os.environ.setdefault("DRAKE_VRB_THREADS", "1")
 
 import msgpack  # noqa: E402
 import numpy as np  # noqa: E402

@@ -59,7 +59,7 @@ GROUPS = {
         "modules": {"drake_vrb/safety/step.py": 120, "drake_vrb/safety/filter.py": 100,
                     "drake_vrb/safety/tube.py": 40, "drake_vrb/safety/certificates.py": 60,
                     "drake_vrb/safety/braking.py": 40, "drake_vrb/safety/rejoin.py": 35,
-                    "drake_vrb/safety/kernels.py": 40},
+                    "drake_vrb/safety/kernels.py": 40, "drake_vrb/safety/near_entries.py": 10},
         "tests": ["tests/safety/test_braking.py", "tests/safety/test_kernels.py", "tests/safety/test_rejoin.py",
                   "tests/safety/test_step.py", "tests/safety/test_tube.py", "tests/safety/test_guarantees.py",
                   "tests/safety/test_filter.py", "tests/safety/test_shapes.py"],

@@ -96,17 +96,26 @@ def kernel(signature=None):
 
 class ParallelKernel:
     """A kernel compiled serial and parallel over its items (see the module docstring); called
-    as the function itself. The length of argument ``items_arg`` picks the variant."""
+    as the function itself. The length of argument ``items_arg`` picks the variant. The
+    parallel build is compiled (or loaded from the cache) when it is first needed: a process
+    that never runs it does not pay for it."""
 
     def __init__(self, function, signature, min_items, items_arg):
         self.serial = numba.njit([signature], cache=True, nogil=True)(function)
-        self.parallel = numba.njit([signature], cache=True, nogil=True, parallel=True)(_renamed(function, "parallel"))
+        self._function, self._signature, self._parallel = function, signature, None
         self.min_items = min_items
         self.items_arg = items_arg
         self.__doc__, self.__name__ = function.__doc__, function.__name__
 
+    @property
+    def parallel(self):
+        if self._parallel is None:
+            self._parallel = numba.njit([self._signature], cache=True, nogil=True, parallel=True)(
+                _renamed(self._function, "parallel"))
+        return self._parallel
+
     def __call__(self, *args):
-        if args[self.items_arg].shape[0] >= self.min_items and numba.get_num_threads() > 1:
+        if numba.get_num_threads() > 1 and args[self.items_arg].shape[0] >= self.min_items:
             return self.parallel(*args)
         return self.serial(*args)
 

@@ -25,11 +25,11 @@ from drake_vrb.safety.kernels import (
     accel_kernel,
     certificate_kernel,
     free_certificates_kernel,
-    near_entries,
     obstacle_certificate_kernel,
     pair_certificate_kernel,
     path_bounds_kernel,
 )
+from drake_vrb.safety.near_entries import near_entries
 from drake_vrb.safety.neighbours import grid_pairs, pairs_touching
 
 

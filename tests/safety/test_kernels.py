@@ -262,7 +262,7 @@ def test_near_obstacle_entries_pruned_by_slabs_are_exact():
     by the largest reach); with small reaches over a wide field that skips most entries, and
     the list must still equal the numpy twin's, which tests every entry -- with inflated and
     moving shapes (their motion reach), quads whose lower bound is exactly their reach, a quad
-    not finite, and one infinite reach (every entry tested)."""
+    not finite, one infinite reach (every entry tested) and one NaN reach (near nothing)."""
     rng = np.random.default_rng(9)
     shapes = mixed_shapes(rng)
     rows = shapes.rows.copy()
@@ -278,7 +278,8 @@ def test_near_obstacle_entries_pruned_by_slabs_are_exact():
         p_prev[i] = rows[k, ORIGIN:ORIGIN + 3]
         p_prev[i, 0] += rows[k, BOUND] + rows[k, INFLATION] + rows[k, REACH] + reach_prev[1, i]
     p_next[len(bounded)] = np.nan
-    for reach in (reach_next, np.where(np.arange(n) == 7, np.inf, reach_next)):
+    for reach in (reach_next, np.where(np.arange(n) == 7, np.inf, reach_next),
+                  np.where(np.arange(n) == 7, np.nan, reach_next)):
         with compiled.use_kernels(False):
             reference = near_obstacle_entries(p_prev, reach_prev, p_next, reach, shapes)
         with compiled.use_kernels(True):
