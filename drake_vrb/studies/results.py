@@ -217,7 +217,9 @@ def plot_against(rows, axis, figures, path):
             ok, color = (family == group) & ~failed, FAMILY_COLORS[i % len(FAMILY_COLORS)]
             ax.scatter(x[ok], y[ok], s=12, alpha=0.7, color=color, label=group or None)
             slots = np.unique(x[family == group])
-            means = [np.nanmean(y[(x == s) & (family == group)]) for s in slots]
+            # (a value whose runs all lack the figure has no mean: NaN, not numpy's warning)
+            means = [np.nanmean(v) if np.isfinite(v).any() else np.nan
+                     for v in (y[(x == s) & (family == group)] for s in slots)]
             if categories:  # the mean of each value
                 ax.scatter(slots, means, marker="_", s=300, color="black", lw=1.0)
             else:

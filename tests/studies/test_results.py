@@ -3,6 +3,7 @@ done, rows carry every column in order, mixed columns survive CSV and Parquet, a
 plots chart what varies."""
 
 import json
+import warnings
 
 import pyarrow.csv
 import pyarrow.parquet
@@ -88,3 +89,14 @@ def test_summary_plots_chart_each_axis(tmp_path, axis, values):
     rows.append({"run": "other family", "status": "ok", "m": 5.0, "c": 1})  # has no such axis
     (path,) = write_summary_plots(rows, ["m", "c"], [axis, "missing"], tmp_path)
     assert path.parent == tmp_path / "plots" and path.stat().st_size > 5_000
+
+
+def test_a_value_whose_runs_all_lack_a_figure_is_plotted_without_a_warning(tmp_path):
+    """A run without a figure (a failed run's NaN) leaves its value with no mean: a gap in the
+    line, and no 'Mean of empty slice' on the user's terminal."""
+    rows = [{"run": str(i), "status": "ok", "vrb_dynamics.e1": e1, "m": m}
+            for i, (e1, m) in enumerate([(3.0, 1.0), (6.0, float("nan")), (9.0, 2.0)])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (path,) = write_summary_plots(rows, ["m"], ["vrb_dynamics.e1"], tmp_path)
+    assert path.stat().st_size > 5_000
