@@ -272,12 +272,13 @@ def test_a_lone_quad_has_no_closest_pair():
 def test_windows_hold_about_half_the_threshold_of_travel():
     """``window_edges``: the 75th-percentile quad's path length (trapezoid rule on 65 speed
     samples, exact for a speed linear in u) over thr / 2 windows, spread half by travel and half
-    uniformly in u. One quad at r(u) = 10 u^2 m: 10 m, so 20 windows for thr = 1 m; its travel
-    in a window, 10 (u_k+1^2 - u_k^2), is half the even share plus half u's -- up to the
+    uniformly in u. One quad at r(u) = 9.75 u^2 m: 9.75 m, so ceil(19.5) = 20 windows for thr =
+    1 m (half a window from the rounding up, whatever the round-off); its travel in a window,
+    9.75 (u_k+1^2 - u_k^2), is half the even share plus half u's -- up to the
     linear interpolation between the 65 samples (h = 1/64) of that share, 0.5 u^2 + 0.5 u:
     at most h^2 / 8 at each edge."""
     coeffs = np.zeros((1, 3, 11))
-    coeffs[0, 0, 2] = 10.0
+    coeffs[0, 0, 2] = 9.75
     edges = S.window_edges(coeffs, 1.0)
     assert len(edges) == 21 and edges[0] == 0.0 and edges[-1] == pytest.approx(1.0, abs=1e-15)
     share = 0.5 * edges ** 2 + 0.5 * edges
